@@ -1,0 +1,64 @@
+"""Channel context: the symbols a sliding-mode design is written in (SPEC §4 preamble).
+
+A channel obeys ``q̈ = f + g u + Δ``; with ``e = q − q_d`` the design sees ``e``, ``ė``, ``t``, the
+reference acceleration ``q̈_d`` and, for each internal signal ``y`` (operator outputs, adaptive gains), the
+rule for ``ẏ``. The derivation engine differentiates a surface along exactly these rules, so a new block
+(e.g. a fractional operator) only has to register its output and derivative with :meth:`add_signal`.
+
+All quantities may be vectors (the three channels of a loop); operations are elementwise.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import casadi as ca
+
+
+@dataclasses.dataclass
+class ChannelContext:
+    """Symbols of one loop (``n`` channels) as CasADi SX column vectors.
+
+    Attributes
+    ----------
+    e, edot : tracking error and its derivative (plant state minus reference).
+    t : time (scalar).
+    u : the loop's inputs, the unknowns of the equivalent control.
+    f, g : drift and input gain, ``ë = f + g u − q̈_d`` (elementwise ``g``).
+    qdd_d : reference acceleration.
+    names : channel names (``x, y, z`` or ``phi, theta, psi``).
+    """
+    e: ca.SX
+    edot: ca.SX
+    t: ca.SX
+    u: ca.SX
+    f: ca.SX
+    g: ca.SX
+    qdd_d: ca.SX
+    names: tuple
+    signals: list = dataclasses.field(default_factory=list)
+
+    @property
+    def n(self):
+        return self.e.numel()
+
+    @property
+    def eddot(self):
+        """``ë`` along the nominal channel dynamics (the unknown Δ is what switching handles)."""
+        return self.f + self.g * self.u - self.qdd_d
+
+    def add_signal(self, symbol, derivative, name):
+        """Register an internal signal ``y`` with its time derivative ``ẏ`` (SPEC §3 derivation rule)."""
+        self.signals.append((name, symbol, derivative))
+
+    def time_derivative_rules(self):
+        """Pairs ``(symbol, d/dt symbol)`` for the chain rule: e, ė, t and every registered signal."""
+        rules = [(self.e, self.edot), (self.edot, self.eddot), (self.t, ca.SX(1))]
+        return rules + [(sym, der) for _, sym, der in self.signals]
+
+    @classmethod
+    def symbolic(cls, names, prefix=""):
+        """A context of fresh symbols (for inspection and for checking the engine)."""
+        n = len(names)
+        mk = lambda s: ca.SX.sym(f"{prefix}{s}", n)
+        return cls(e=mk("e"), edot=mk("edot"), t=ca.SX.sym("t"), u=mk("u"), f=mk("f"), g=mk("g"),
+                   qdd_d=mk("qdd_d"), names=tuple(names))

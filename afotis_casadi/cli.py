@@ -1,0 +1,191 @@
+"""Command-line interface: ``afotis <command> …`` (see ``afotis --help``)."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import AfotisError, ParameterError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage dump), exit code 2."""
+
+    def error(self, message):
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def _nonneg_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
+def _add_simulate(sub):
+    p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
+                       description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
+                                   "timeseries.npz and PNG figures into --out.")
+    p.add_argument("--scenario", default="S1", help="S1, S2, S3 or L80 (default S1)")
+    p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`)")
+    p.add_argument("--params", help="TOML file of plant parameters (SPEC §1 symbols, [limits] table)")
+    p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
+    p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--ground-effect", action="store_true", help="include Cheeseman–Bennett ground effect")
+    p.add_argument("--wind", choices=["scenario", "none", "wind-like", "dryden"], default="scenario",
+                   help="wind model (default: the scenario's); dryden = MIL-F-8785C turbulence")
+    p.add_argument("--wind-speed", type=float, default=7.72,
+                   help="Dryden W20, wind speed at 20 ft in m/s (default 7.72 = 15 kt, light turbulence)")
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
+    p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
+    p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
+    p.add_argument("--jit", action="store_true", help="compile the step function with the C compiler")
+    p.add_argument("--out", help="output folder (created; omitted = print only)")
+    p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_simulate)
+
+
+def _parse_gains(items):
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise ParameterError(f"--gain expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ParameterError(f"--gain {name}: expected a number, got {value!r}") from None
+    return out
+
+
+def simulate_from_args(args):
+    """Build and run the simulation an ``afotis simulate`` command line describes."""
+    from . import controllers, references, scenarios, simulate
+    from .params import NOMINAL, QuadParams
+
+    scen = scenarios.get(args.scenario)
+    ctrl = controllers.get(args.controller)
+    params = QuadParams.from_toml(args.params) if args.params else NOMINAL
+    ref = references.from_toml(args.reference) if args.reference else references.builtin(scen.reference)
+    dist = scen.with_seed(args.seed)
+    if args.wind == "none":
+        dist = dataclasses.replace(dist, wind_like=False, dryden_w20=None)
+    elif args.wind == "wind-like":
+        dist = dataclasses.replace(dist, wind_like=True, dryden_w20=None)
+    elif args.wind == "dryden":
+        if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
+            raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
+        dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
+    gains = _parse_gains(args.gain)
+    ctrl.gains(gains)  # validate before building anything
+    sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
+                             integrator=args.integrator, jit=args.jit)
+    progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
+    return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
+                   info={"scenario": scen.name, "seed": args.seed, "wind": args.wind})
+
+
+def _table(metrics):
+    lines = ["channel   IAE", "-------  --------"]
+    lines += [f"{c:<7}  {v:8.4f}" for c, v in metrics["IAE"].items()]
+    lines += ["", "input     ISI          TV", "-----  ----------  ----------"]
+    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4f}  {metrics['TV'][n]:10.4f}" for n in metrics["ISI"]]
+    return "\n".join(lines)
+
+
+def cmd_simulate(args):
+    from . import metrics, plots
+
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    result = simulate_from_args(args)
+    summary = metrics.summary(result)
+    summary["info"] = result.info
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=str))
+        result.save(out / "timeseries.npz")
+        if args.csv:
+            import numpy as np
+            cols = ["t"] + [f"state_{n}" for n in _state_names()] + result.names
+            data = np.column_stack([result.t, result.x, result.record])
+            np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="")
+        if not args.no_plots:
+            plots.save_figures(result, out)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print(f"{result.info['controller']} on {result.info['scenario']} ({result.info['reference']}), "
+              f"{summary['duration']:.1f} s, seed {result.info['seed']}")
+        print(_table(summary))
+        if args.out:
+            print(f"wrote {args.out}/metrics.json, timeseries.npz" + ("" if args.no_plots else ", figures"))
+    return 0
+
+
+def _state_names():
+    from .plant import STATE_NAMES
+    return STATE_NAMES
+
+
+def cmd_list(args):
+    from . import controllers, scenarios
+    print("controllers:")
+    for name in controllers.REGISTRY:
+        c = controllers.get(name)
+        print(f"  {name:<10} {c.description}; gains: {', '.join(c.gain_names)}")
+    print("scenarios:")
+    for s in scenarios.SCENARIOS.values():
+        print(f"  {s.name:<10} {s.description}")
+    return 0
+
+
+def build_parser():
+    parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    _add_simulate(sub)
+    p = sub.add_parser("list", help="list controllers and scenarios")
+    p.set_defaults(func=cmd_list)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except AfotisError as exc:
+        sys.stderr.write(f"afotis: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("afotis: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,265 @@
+"""Cascade controllers built from declarations (SPEC §2, §4).
+
+A :class:`Design` is a declaration — surface + reaching law (+ adaptation) — applied to every channel of a
+loop with common gains. A :class:`CascadeController` pairs a position design and an attitude design; the
+derivation engine (:mod:`afotis_casadi.derive`) turns each into a law. The cascade itself (SPEC §2):
+
+1. position loop: virtual controls ``u = (ux, uy, uz)`` for ``q̈ = f + u``, ``f = −(K/m) q̇``;
+2. ``U1 = m√(ux² + uy² + (uz + g)²)``, ``φd = asin(clip(m(ux sψd − uy cψd)/U1, ±sin φmax))``,
+   ``θd = atan2(ux cψd + uy sψd, max(uz + g, g_floor))`` clipped to ``±θmax``;
+3. a second-order command filter (ω_n = 40 rad/s, ζ = 1) gives ``φd, φ̇d, φ̈d, θd, θ̇d, θ̈d``;
+4. attitude loop: ``η̈ = f_η + U/I`` with the gyroscopic term evaluated at the previous step's ``Ω̄r``
+   (the current one depends on the torques being solved for — a one-step delay, documented choice);
+5. actuator limits of SPEC §1 applied to ``U1..U4``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import casadi as ca
+import numpy as np
+
+from . import plant
+from .channel import ChannelContext
+from .derive import derive
+from .errors import ParameterError
+from .params import QuadParams
+from .reaching import ReachingLaw
+from .surfaces import LinearSurface, Surface
+
+POSITION = ("x", "y", "z")
+ATTITUDE = ("phi", "theta", "psi")
+CHANNELS = POSITION + ATTITUDE
+LOOP_SUFFIX = {"position": "pos", "attitude": "att"}
+G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
+
+
+@dataclasses.dataclass
+class Design:
+    """Declaration of one loop's law: a surface and a reaching law (adaptation: later blocks)."""
+    surface: Surface
+    reaching: ReachingLaw
+
+    def gain_specs(self):
+        return tuple(self.surface.gains) + tuple(self.reaching.gains)
+
+    def memory(self, n):
+        return self.surface.memory(n)
+
+    def symbolic_law(self, names, gains=None):
+        """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
+
+        Returns ``(law, ctx, memory symbols, memory updates, signals)``; ``gains`` maps gain names to
+        expressions (fresh symbols named after the gains by default).
+        """
+        ctx = ChannelContext.symbolic(names)
+        k = gains if gains is not None else {g.name: ca.SX.sym(g.name) for g in self.gain_specs()}
+        mem = {name: ca.SX.sym(name, size) for name, size, _ in self.memory(ctx.n)}
+        s, updates = self.surface.expression(ctx, k, mem)
+        law = derive(ctx, s, self.reaching.rate(s, k))
+        return law, ctx, mem, updates, {"s": s}
+
+    def law(self, bind, k, mem):
+        """The law with the cascade's expressions bound to the symbols.
+
+        ``bind`` maps ``e, edot, t, f, g, qdd_d`` to expressions; ``mem`` maps memory names to the
+        controller-memory slices. Returns ``(u, memory updates, signals)``.
+        """
+        names = bind["names"]
+        law, ctx, mem_sym, updates, signals = self.symbolic_law(names, k)
+        src = [ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d] + [mem_sym[n] for n in mem_sym]
+        dst = [ca.densify(ca.SX(bind[n])) for n in ("e", "edot", "t", "f", "g", "qdd_d")] + [mem[n] for n in mem_sym]
+        exprs = [law.u] + [updates[n] for n in mem_sym] + list(signals.values())
+        out = ca.substitute(exprs, src, dst)
+        u = out[0]
+        upd = dict(zip(mem_sym, out[1:1 + len(mem_sym)]))
+        sig = dict(zip(signals, out[1 + len(mem_sym):]))
+        return u, upd, sig
+
+
+@dataclasses.dataclass
+class CascadeController:
+    """A cascade of a position design and an attitude design with common gains per loop.
+
+    Attributes
+    ----------
+    name : registry name (``smc``, ``smc-sat``, …).
+    position, attitude : :class:`Design` of each loop.
+    defaults : default gains by full name (``lam_pos``, ``k_att``, …).
+    filter_wn, filter_zeta : command-filter natural frequency and damping (SPEC §2).
+    """
+    name: str
+    position: Design
+    attitude: Design
+    defaults: dict
+    filter_wn: float = 40.0
+    filter_zeta: float = 1.0
+    description: str = ""
+
+    # -- gains ------------------------------------------------------------------------------------
+    def gain_specs(self):
+        """``[(full name, GainSpec)]`` in gain-vector order."""
+        out = []
+        for loop, design in (("position", self.position), ("attitude", self.attitude)):
+            out += [(f"{g.name}_{LOOP_SUFFIX[loop]}", g) for g in design.gain_specs()]
+        return out
+
+    @property
+    def gain_names(self):
+        return tuple(n for n, _ in self.gain_specs())
+
+    def gains(self, overrides=None) -> dict:
+        """Validated gains: the defaults updated by ``overrides`` (unknown names are an error)."""
+        overrides = dict(overrides or {})
+        unknown = sorted(set(overrides) - set(self.gain_names))
+        if unknown:
+            raise ParameterError(f"controller {self.name} has no gain {unknown[0]!r} "
+                                 f"(gains: {', '.join(self.gain_names)})")
+        values = {**self.defaults, **overrides}
+        return {n: spec.check(values[n], n) for n, spec in self.gain_specs()}
+
+    def gain_vector(self, overrides=None) -> np.ndarray:
+        g = self.gains(overrides)
+        return np.array([g[n] for n in self.gain_names])
+
+    # -- memory -----------------------------------------------------------------------------------
+    def memory_layout(self):
+        """``[(name, size)]`` of the controller memory, in state-vector order."""
+        layout = [("cmd_filter", 4), ("omega_r", 1)]
+        for loop, design in (("position", self.position), ("attitude", self.attitude)):
+            layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
+        return layout
+
+    @property
+    def n_memory(self):
+        return sum(size for _, size in self.memory_layout())
+
+    def initial_memory(self) -> np.ndarray:
+        parts = [np.zeros(4), np.zeros(1)]
+        for design in (self.position, self.attitude):
+            parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
+        return np.concatenate(parts)
+
+    def _loop_memory(self, split, loop):
+        suffix = "_" + LOOP_SUFFIX[loop]
+        return {n[:-len(suffix)]: v for n, v in split.items() if n.endswith(suffix)}
+
+    def _split_memory(self, mem):
+        out, i = {}, 0
+        for name, size in self.memory_layout():
+            out[name] = mem[i:i + size]
+            i += size
+        return out
+
+    # -- the law ----------------------------------------------------------------------------------
+    def step(self, t, x, ref, mem, p_nom, gains, h, params: QuadParams):
+        """One controller step as SX expressions.
+
+        Parameters
+        ----------
+        t, x : time and plant state.
+        ref : ``(r, ṙ, r̈)`` of ``[x_d, y_d, z_d, ψ_d]``.
+        mem : controller memory (:meth:`memory_layout`).
+        p_nom : nominal parameter vector (symbolic) the controller believes in.
+        gains : gain vector (symbolic), :attr:`gain_names` order.
+        h : step period (s).
+        params : supplies the actuator limits (numbers fixed at build time).
+
+        Returns
+        -------
+        U, mem_next, errors (6), signals (dict name → SX)
+        """
+        q = plant.unpack(p_nom)
+        k = {n: gains[i] for i, n in enumerate(self.gain_names)}
+        kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos")}
+        ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att")}
+        m = self._split_memory(mem)
+        r, rd, rdd = ref
+
+        # position loop (SPEC §2 step 1)
+        drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
+        bind_p = dict(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
+                      qdd_d=rdd[0:3], names=POSITION)
+        u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"))
+        ux, uy, uz = u_p[0], u_p[1], u_p[2]
+
+        # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
+        psi_d = r[3]
+        lim = params.limits
+        U1_raw = q["m"] * ca.sqrt(ux ** 2 + uy ** 2 + (uz + q["g"]) ** 2)
+        sin_max = math.sin(lim.tilt_max)
+        ratio = q["m"] * (ux * ca.sin(psi_d) - uy * ca.cos(psi_d)) / ca.fmax(U1_raw, 1e-9)
+        phi_d = ca.asin(ca.fmin(ca.fmax(ratio, -sin_max), sin_max))
+        theta_d = ca.atan2(ux * ca.cos(psi_d) + uy * ca.sin(psi_d), ca.fmax(uz + q["g"], G_FLOOR))
+        theta_d = ca.fmin(ca.fmax(theta_d, -lim.tilt_max), lim.tilt_max)
+
+        # command filter (SPEC §2 step 3), explicit Euler like the plant
+        cf = m["cmd_filter"]
+        wn, zeta = self.filter_wn, self.filter_zeta
+        cmd = ca.vertcat(phi_d, theta_d)
+        pos_f, vel_f = ca.vertcat(cf[0], cf[2]), ca.vertcat(cf[1], cf[3])
+        acc_f = wn ** 2 * (cmd - pos_f) - 2 * zeta * wn * vel_f
+        pos_n, vel_n = pos_f + h * vel_f, vel_f + h * acc_f
+        cf_next = ca.vertcat(pos_n[0], vel_n[0], pos_n[1], vel_n[1])
+
+        # attitude loop (SPEC §2 step 4)
+        eta_d = ca.vertcat(pos_f, psi_d)
+        deta_d = ca.vertcat(vel_f, rd[3])
+        ddeta_d = ca.vertcat(acc_f, rdd[3])
+        inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
+        bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
+                      f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
+                      names=ATTITUDE)
+        u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"))
+
+        # actuator limits (SPEC §1)
+        U1 = ca.fmin(ca.fmax(U1_raw, 0), params.U1_max)
+        tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
+        tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
+        U = ca.vertcat(U1, tau)
+        _, omega_r = plant.inverse_mixing(U, p_nom)
+
+        mem_next = [cf_next, omega_r]
+        for loop, design, upd in (("position", self.position, mem_p), ("attitude", self.attitude, mem_a)):
+            mem_next += [upd[name] for name, _, _ in design.memory(3)]
+        mem_next = ca.vertcat(*mem_next)
+        errors = ca.vertcat(bind_p["e"], bind_a["e"])
+        signals = {}
+        for ch, sig in ((POSITION, sig_p), (ATTITUDE, sig_a)):
+            for key, val in sig.items():
+                for i, c in enumerate(ch):
+                    signals[f"{key}_{c}"] = val[i]
+        signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
+                        "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
+        return U, mem_next, errors, signals
+
+
+def smc(kind="sign") -> CascadeController:
+    """Conventional SMC (SPEC §4.1): ``s = ė + λe``, ``ṡ_des = −k sign(s)`` (or ``sat(s/ε)``).
+
+    Default gains: the best of a 24-point grid (k_pos ∈ {0.8, 1.5, 2}, λ_pos ∈ {1, 2}, k_att ∈ {1, 4},
+    λ_att ∈ {8, 15}) by position IAE on S1, seed 1 — ``k`` above the disturbance bound of each loop
+    (1.34 m/s², 0.5 rad/s²) and attitude ``λ`` well above position ``λ`` (time-scale separation). The
+    sign law's chattering passes through the command filter's ``ω_n²`` term into the torques (they hit
+    their limits ~12 % of the time in S1): that is the conventional law's weakness, not a bug. The
+    ``sat`` variant keeps the same gains with ε = 0.05.
+    """
+    defaults = {"lam_pos": 2.0, "k_pos": 1.5, "lam_att": 15.0, "k_att": 4.0}
+    if kind != "sign":
+        defaults.update({"eps_pos": 0.05, "eps_att": 0.05})
+    name = "smc" if kind == "sign" else f"smc-{kind}"
+    return CascadeController(name=name, position=Design(LinearSurface(), ReachingLaw(kind)),
+                             attitude=Design(LinearSurface(), ReachingLaw(kind)), defaults=defaults,
+                             description=f"conventional SMC, {kind} switching (SPEC §4.1)")
+
+
+REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat")}
+
+
+def get(name: str) -> CascadeController:
+    """The controller registered under ``name``."""
+    try:
+        return REGISTRY[name]()
+    except KeyError:
+        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})") from None

@@ -1,0 +1,32 @@
+"""Gain declarations with domains (SPEC §4 "Domains"), shared by surfaces, reaching and adaptation laws."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .errors import ParameterError
+
+
+@dataclasses.dataclass(frozen=True)
+class GainSpec:
+    """A tunable gain: its name, domain ``(lower, upper)`` (open ends unless ``closed``) and meaning."""
+    name: str
+    lower: float = 0.0
+    upper: float = math.inf
+    closed_lower: bool = False
+    doc: str = ""
+
+    def check(self, value, label=None):
+        """``value`` as float if it lies in the domain; otherwise a ParameterError naming ``label``."""
+        label = label or self.name
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ParameterError(f"gain {label} must be a finite number, got {value!r}")
+        low_ok = value >= self.lower if self.closed_lower else value > self.lower
+        if not low_ok or not value < self.upper:
+            lo = "[" if self.closed_lower else "("
+            raise ParameterError(f"gain {label} = {value!r} is outside its domain {lo}{self.lower:g}, {self.upper:g})")
+        return float(value)
+
+
+POSITIVE = dict(lower=0.0)
+UNIT_OPEN = dict(lower=0.0, upper=1.0)

@@ -1,0 +1,120 @@
+"""Symbolic 6-DOF quadrotor plant (SPEC §1).
+
+State ``x = [x, y, z, φ, θ, ψ, ẋ, ẏ, ż, φ̇, θ̇, ψ̇]``, inputs ``U = [U1, U2, U3, U4]``, disturbances
+``d ∈ R^6`` entering as accelerations, parameters ``p`` in :data:`afotis_casadi.params.PARAM_NAMES` order.
+Everything here builds CasADi SX expressions, so the same graphs serve simulation, derivation, tuning and
+code generation.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from .params import PARAM_NAMES
+
+STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "dx", "dy", "dz", "dphi", "dtheta", "dpsi")
+INPUT_NAMES = ("U1", "U2", "U3", "U4")
+DIST_NAMES = ("dx", "dy", "dz", "dphi", "dtheta", "dpsi")
+N_STATE, N_INPUT, N_PARAM = 12, 4, len(PARAM_NAMES)
+
+# Keeps sqrt differentiable at zero rotor speed (value error below 1e-9 rad/s).
+_OMEGA_EPS = 1e-9
+
+
+def unpack(p):
+    """Map the parameter vector ``p`` to a dict ``{symbol: element}``."""
+    return {name: p[i] for i, name in enumerate(PARAM_NAMES)}
+
+
+def ground_effect(z, R, smooth: float | None = None):
+    """Cheeseman–Bennett thrust factor ``ρ(z) = 1 / (1 − (R/(4z))²)`` (SPEC §1).
+
+    Below ``z_c = R/2`` the factor is held at ``ρ(z_c) = 4/3`` (continuous). With ``smooth=k`` the floor
+    ``max(z, z_c)`` is replaced by ``z_c + softplus_k(z − z_c)`` for gradient-based tuning.
+    """
+    zc = R / 2
+    if smooth:
+        zz = zc + ca.log1p(ca.exp(-ca.fabs(smooth * (z - zc)))) / smooth + ca.fmax(z - zc, 0)
+    else:
+        zz = ca.fmax(z, zc)
+    return 1 / (1 - (R / (4 * zz)) ** 2)
+
+
+def mixing(omega_sq, p):
+    """Rotor mixing, plus layout: squared rotor speeds ``Ωi²`` → ``U`` (SPEC §1)."""
+    q = unpack(p)
+    w1, w2, w3, w4 = (omega_sq[i] for i in range(4))
+    return ca.vertcat(q["b"] * (w1 + w2 + w3 + w4),
+                      q["l"] * q["b"] * (w4 - w2),
+                      q["l"] * q["b"] * (w3 - w1),
+                      q["d"] * (w1 - w2 + w3 - w4))
+
+
+def inverse_mixing(U, p):
+    """Inverse mixing ``U → (Ωi² ≥ 0, Ω̄r)``; ``Ω̄r = Ω1 − Ω2 + Ω3 − Ω4`` with ``Ωi = √max(0, Ωi²)``."""
+    q = unpack(p)
+    A = U[0] / q["b"]
+    B = U[1] / (q["l"] * q["b"])
+    C = U[2] / (q["l"] * q["b"])
+    D = U[3] / q["d"]
+    w13, w24 = (A + D) / 2, (A - D) / 2
+    w = ca.vertcat((w13 - C) / 2, (w24 - B) / 2, (w13 + C) / 2, (w24 + B) / 2)
+    wpos = ca.fmax(w, 0)
+    omega = ca.sqrt(wpos + _OMEGA_EPS ** 2) - _OMEGA_EPS
+    return wpos, omega[0] - omega[1] + omega[2] - omega[3]
+
+
+def translational_direction(phi, theta, psi):
+    """The thrust direction terms of SPEC §1: ``(cφsθcψ + sφsψ, cφsθsψ − sφcψ, cφcθ)``."""
+    cphi, sphi, cth, sth, cpsi, spsi = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta), ca.cos(psi), ca.sin(psi)
+    return ca.vertcat(cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth)
+
+
+def rotational_drift(x, p, omega_r):
+    """Input-free part of the angular accelerations (SPEC §1): ``[f_φ, f_θ, f_ψ]``.
+
+    ``φ̈ = f_φ + U2/Ix`` etc.; drag is ``K φ̇|φ̇|`` so it always opposes motion (SPEC §1 choice).
+    """
+    q = unpack(p)
+    dphi, dth, dpsi = x[9], x[10], x[11]
+    f_phi = (dth * dpsi * (q["Iy"] - q["Iz"]) - q["Jr"] * dth * omega_r - q["K4"] * dphi * ca.fabs(dphi)) / q["Ix"]
+    f_th = (dphi * dpsi * (q["Iz"] - q["Ix"]) + q["Jr"] * dphi * omega_r - q["K5"] * dth * ca.fabs(dth)) / q["Iy"]
+    f_psi = (dphi * dth * (q["Ix"] - q["Iy"]) - q["K6"] * dpsi * ca.fabs(dpsi)) / q["Iz"]
+    return ca.vertcat(f_phi, f_th, f_psi)
+
+
+def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None):
+    """``ẋ = f(x, U, d, p)`` of SPEC §1 as an SX/MX expression.
+
+    Parameters
+    ----------
+    x, U, d, p : casadi expressions of sizes 12, 4, 6 and :data:`N_PARAM`.
+    ground : include the Cheeseman–Bennett ground effect ``ρ(z)``; otherwise ``ρ ≡ 1``.
+    smooth : softplus sharpness for a differentiable ground-effect floor (tuning); ``None`` = exact.
+    """
+    q = unpack(p)
+    rho = ground_effect(x[2], q["R"], smooth) if ground else 1
+    _, omega_r = inverse_mixing(U, p)
+    direction = translational_direction(x[3], x[4], x[5])
+    thrust = rho * U[0] / q["m"]
+    acc_lin = ca.vertcat(direction[0] * thrust - q["K1"] / q["m"] * x[6],
+                         direction[1] * thrust - q["K2"] / q["m"] * x[7],
+                         direction[2] * thrust - q["g"] - q["K3"] / q["m"] * x[8])
+    inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
+    acc_ang = rotational_drift(x, p, omega_r) + U[1:4] / inertia
+    return ca.vertcat(x[6:12], acc_lin + d[0:3], acc_ang + d[3:6])
+
+
+def plant_function(ground: bool = False, smooth: float | None = None) -> ca.Function:
+    """The plant as a CasADi Function ``f(x, U, d, p) → ẋ`` (SPEC §1)."""
+    x, U, d, p = (ca.SX.sym(n, k) for n, k in (("x", N_STATE), ("U", N_INPUT), ("d", 6), ("p", N_PARAM)))
+    return ca.Function("quad_plant", [x, U, d, p], [dynamics(x, U, d, p, ground, smooth)],
+                       ["x", "U", "d", "p"], ["xdot"])
+
+
+def mixing_function() -> ca.Function:
+    """``Ωi² → U`` and ``U → (Ωi², Ω̄r)`` as CasADi Functions (for inspection and tests)."""
+    w, U, p = ca.SX.sym("omega_sq", 4), ca.SX.sym("U", 4), ca.SX.sym("p", N_PARAM)
+    fwd = ca.Function("mixing", [w, p], [mixing(w, p)], ["omega_sq", "p"], ["U"])
+    wsq, om = inverse_mixing(U, p)
+    inv = ca.Function("inverse_mixing", [U, p], [wsq, om], ["U", "p"], ["omega_sq", "omega_r"])
+    return fwd, inv

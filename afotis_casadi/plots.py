@@ -1,0 +1,101 @@
+"""Figures of a closed-loop run: ``*_plot(result)`` draws, it never simulates (python-control style)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg", force=False)
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .controllers import ATTITUDE, POSITION  # noqa: E402
+
+_LABEL = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "phi": "φ [rad]", "theta": "θ [rad]", "psi": "ψ [rad]"}
+
+
+def _reference_of(result, ch):
+    return {"x": "x_d", "y": "y_d", "z": "z_d", "psi": "psi_d", "phi": "phi_ref", "theta": "theta_ref"}[ch]
+
+
+def states_plot(result, channels=POSITION + ("psi",), title=None):
+    """Each state of ``channels`` against its reference."""
+    fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(8, 1.9 * len(channels)))
+    for ax, ch in zip(np.atleast_1d(axes), channels):
+        ax.plot(result.t, result[_reference_of(result, ch)], "k--", lw=1, label="reference")
+        ax.plot(result.t, result[ch], lw=1.2, label=result.info.get("controller", ""))
+        ax.set_ylabel(_LABEL[ch])
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(loc="best", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.suptitle(title or f"{result.info.get('controller')} — {result.info.get('reference')}")
+    fig.tight_layout()
+    return fig
+
+
+def attitude_plot(result):
+    """Roll, pitch and yaw against the attitude loop's commanded references."""
+    return states_plot(result, ATTITUDE, title=f"attitude — {result.info.get('controller')}")
+
+
+def path3d_plot(result):
+    """3-D path against the reference path."""
+    fig = plt.figure(figsize=(6.5, 5.5))
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(result["x_d"], result["y_d"], result["z_d"], "k--", lw=1, label="reference")
+    ax.plot(result["x"], result["y"], result["z"], lw=1.2, label=result.info.get("controller", ""))
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def inputs_plot(result):
+    """The four control inputs U1..U4."""
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 7))
+    units = ["U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]"]
+    for j, ax in enumerate(axes):
+        ax.plot(result.t, result.U[:, j], lw=0.6)
+        ax.set_ylabel(units[j])
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"control inputs — {result.info.get('controller')}")
+    fig.tight_layout()
+    return fig
+
+
+def sliding_plot(result):
+    """Sliding variables ``s`` of every channel (and adaptive gains where the controller has them)."""
+    names = [n for n in result.names if n.startswith("s_")]
+    khat = [n for n in result.names if n.startswith("khat_")]
+    rows = 2 if khat else 1
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 3 * rows), squeeze=False)
+    for n in names:
+        axes[0, 0].plot(result.t, result[n], lw=0.7, label=n)
+    axes[0, 0].set_ylabel("s")
+    axes[0, 0].legend(fontsize=7, ncol=6)
+    for n in khat:
+        axes[1, 0].plot(result.t, result[n], lw=1, label=n)
+    if khat:
+        axes[1, 0].set_ylabel("k̂")
+        axes[1, 0].legend(fontsize=7, ncol=6)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.tight_layout()
+    return fig
+
+
+FIGURES = {"position": states_plot, "attitude": attitude_plot, "path3d": path3d_plot,
+           "inputs": inputs_plot, "sliding": sliding_plot}
+
+
+def save_figures(result, out_dir, dpi=110):
+    """Write every figure of :data:`FIGURES` as ``<name>.png`` into ``out_dir``; returns the paths."""
+    out_dir = Path(out_dir)
+    paths = []
+    for name, fn in FIGURES.items():
+        fig = fn(result)
+        path = out_dir / f"{name}.png"
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,58 @@
+"""Reaching laws: the desired ``ṡ`` outside the uncertainty (SPEC §4).
+
+``ṡ_des = −ks s − k·σ(s)`` with ``σ`` one of ``sign``, ``sat(s/ε)`` or ``tanh(s/ε)``; ``ks = 0`` unless the
+law has a linear term. The switching gain ``k`` may be replaced by an adaptive estimate (SPEC §4.4).
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from .gains import GainSpec, POSITIVE
+
+SWITCHES = ("sign", "sat", "tanh")
+
+
+def switch(kind, s, eps=None):
+    """``sign(s)``, ``sat(s/ε)`` or ``tanh(s/ε)``."""
+    if kind == "sign":
+        return ca.sign(s)
+    if kind == "sat":
+        return ca.fmin(ca.fmax(s / eps, -1), 1)
+    if kind == "tanh":
+        return ca.tanh(s / eps)
+    raise ValueError(f"unknown switching function {kind!r} (known: {', '.join(SWITCHES)})")
+
+
+class ReachingLaw:
+    """``ṡ_des = −ks s − k σ(s)``.
+
+    Parameters
+    ----------
+    kind : "sign", "sat" or "tanh".
+    linear : include the linear term ``−ks s`` (gain ``ks``).
+    """
+
+    def __init__(self, kind="sign", linear=False):
+        if kind not in SWITCHES:
+            from .errors import ParameterError
+            raise ParameterError(f"unknown switching function {kind!r} (known: {', '.join(SWITCHES)})")
+        self.kind, self.linear = kind, linear
+        g = [GainSpec("k", **POSITIVE, doc="switching gain")]
+        if kind != "sign":
+            g.append(GainSpec("eps", **POSITIVE, doc="boundary-layer width ε"))
+        if linear:
+            g.append(GainSpec("ks", **POSITIVE, doc="linear reaching gain"))
+        self.gains = tuple(g)
+
+    def rate(self, s, k, k_switch=None):
+        """The desired ``ṡ``; ``k_switch`` overrides the switching gain (adaptive laws)."""
+        ksw = k["k"] if k_switch is None else k_switch
+        out = -ksw * switch(self.kind, s, k.get("eps"))
+        if self.linear:
+            out = out - k["ks"] * s
+        return out
+
+    def latex(self):
+        sw = {"sign": r"\operatorname{sign}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
+              "tanh": r"\tanh(s/\varepsilon)"}[self.kind]
+        return (r"\dot s_{des} = " + (r"-k_s s " if self.linear else "") + r"- k\," + sw)

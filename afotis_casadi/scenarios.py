@@ -1,0 +1,49 @@
+"""Scenarios of SPEC §7: a reference, the disturbances acting and the plant configuration."""
+from __future__ import annotations
+
+import dataclasses
+
+from . import references
+from .disturbances import Disturbances, R155_WINDOWS
+from .errors import ParameterError
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A named test flight.
+
+    Attributes
+    ----------
+    name, description : identification.
+    reference : builtin reference name (R155, L80, LAND).
+    disturbances : :class:`Disturbances` with seed 0 (the run's seed replaces it).
+    ground_effect : plant includes ground effect.
+    """
+    name: str
+    description: str
+    reference: str
+    disturbances: Disturbances
+    ground_effect: bool = False
+
+    def with_seed(self, seed) -> Disturbances:
+        return dataclasses.replace(self.disturbances, seed=seed)
+
+
+_WIND = dict(wind_like=True, windows=R155_WINDOWS)
+
+SCENARIOS = {
+    "S1": Scenario("S1", "R155, wind-like gusts + drag variation (SPEC §7)", "R155",
+                   Disturbances(**_WIND, drag_variation=True)),
+    "S2": Scenario("S2", "R155, wind-like gusts + 30 % mass/inertia uncertainty (SPEC §7)", "R155",
+                   Disturbances(**_WIND, parametric=0.3)),
+    "S3": Scenario("S3", "LAND, wind-like disturbances, ground effect off (--ground-effect turns it on)", "LAND",
+                   Disturbances(wind_like=True)),
+    "L80": Scenario("L80", "Labbadi's 80 s path, no disturbance", "L80", Disturbances()),
+}
+
+
+def get(name: str) -> Scenario:
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ParameterError(f"unknown scenario {name!r} (known: {', '.join(SCENARIOS)})") from None

@@ -1,0 +1,296 @@
+"""Closed-loop simulation: plant + cascade controller + controller memory in one CasADi step function.
+
+The step ``(X, t, exo, p_true, p_nom, gains) → (X⁺, Y)`` is rolled out with ``mapaccum`` in chunks (no
+Python loop per step); between chunks the run is checked for divergence and progress is reported. ``X``
+stacks the plant state and the controller memory; ``exo`` carries the per-step disturbance samples
+(SPEC §6); ``Y`` is the per-step record (references, inputs, errors, internal signals).
+
+Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
+over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
+contact.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from . import plant
+from .controllers import CascadeController, CHANNELS
+from .disturbances import Disturbances
+from .errors import ParameterError, SimulationDiverged
+from .params import QuadParams, NOMINAL, PARAM_NAMES
+from .references import Reference, REF_NAMES
+
+N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)
+INTEGRATORS = ("euler", "rk4")
+_K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
+_TILT_LIMIT = math.pi / 2
+
+
+def record_names(controller: CascadeController, signal_names):
+    """Column names of the per-step record ``Y``."""
+    ref = [f"{n}{suffix}" for suffix in ("", "_dot", "_ddot") for n in REF_NAMES]
+    return ref + list(plant.INPUT_NAMES) + [f"e_{c}" for c in CHANNELS] + list(signal_names)
+
+
+def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
+               ground: bool = False, integrator: str = "euler", smooth: float | None = None):
+    """The closed-loop step function and the names of its record columns.
+
+    Returns
+    -------
+    step : casadi.Function ``(X, t, exo, p_true, p_nom, gains) → (X_next, Y)``
+    names : list of the ``Y`` row names
+    """
+    check_step(h)
+    if integrator not in INTEGRATORS:
+        raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
+    nm = controller.n_memory
+    X = ca.SX.sym("X", plant.N_STATE + nm)
+    t = ca.SX.sym("t")
+    exo = ca.SX.sym("exo", N_EXO)
+    p_true = ca.SX.sym("p_true", plant.N_PARAM)
+    p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
+    gains = ca.SX.sym("gains", len(controller.gain_names))
+    x, mem = X[:plant.N_STATE], X[plant.N_STATE:]
+
+    ref = reference.derivatives(t)
+    U, mem_next, errors, signals = controller.step(t, x, ref, mem, p_nom, gains, h, params)
+
+    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
+    scale = ca.SX.ones(plant.N_PARAM)
+    for j, idx in enumerate(_K_INDEX):
+        scale[idx] = exo[9 + j]
+    p_step = p_true * scale
+    m_true = p_true[PARAM_NAMES.index("m")]
+
+    def xdot(xx):
+        wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
+        d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
+        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth)
+
+    if integrator == "euler":
+        x_next = x + h * xdot(x)
+    else:
+        k1 = xdot(x)
+        k2 = xdot(x + h / 2 * k1)
+        k3 = xdot(x + h / 2 * k2)
+        k4 = xdot(x + h * k3)
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # ground contact (SPEC §1 choice)
+    z_next = ca.fmax(x_next[2], 0)
+    vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
+    x_next = ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
+
+    Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values())
+    step = ca.Function("closed_loop_step", [X, t, exo, p_true, p_nom, gains], [ca.densify(ca.vertcat(x_next, mem_next)), ca.densify(Y)],
+                       ["X", "t", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
+    return step, record_names(controller, signals.keys())
+
+
+def check_step(h):
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
+        raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """Time series of one closed-loop run (index k: time ``t[k]``, input held on ``[t[k], t[k+1])``).
+
+    Attributes
+    ----------
+    t : (N,) times.
+    x : (N, 12) plant states at ``t``; ``x_final`` the state after the last step.
+    record : (N, n) per-step record; columns by name with :meth:`__getitem__`.
+    names : record column names (references ``x_d…``, inputs ``U1…U4``, errors ``e_x…``, signals).
+    memory_final : controller memory after the last step.
+    info : run settings (controller, gains, scenario, seed, h, …).
+    """
+    t: np.ndarray
+    x: np.ndarray
+    x_final: np.ndarray
+    record: np.ndarray
+    names: list
+    memory_final: np.ndarray
+    info: dict
+
+    def __getitem__(self, name):
+        if name in plant.STATE_NAMES:
+            return self.x[:, plant.STATE_NAMES.index(name)]
+        try:
+            return self.record[:, self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no signal {name!r} (states: {', '.join(plant.STATE_NAMES)}; "
+                           f"record: {', '.join(self.names)})") from None
+
+    @property
+    def U(self):
+        return np.column_stack([self[n] for n in plant.INPUT_NAMES])
+
+    @property
+    def errors(self):
+        return np.column_stack([self[f"e_{c}"] for c in CHANNELS])
+
+    @property
+    def h(self):
+        return self.info["h"]
+
+    def save(self, path):
+        """Write all series to a compressed ``.npz`` (keys: t, x, record, names, info as JSON)."""
+        import json
+        np.savez_compressed(path, t=self.t, x=self.x, x_final=self.x_final, record=self.record,
+                            names=np.array(self.names), info=json.dumps(self.info, default=str))
+
+
+class Simulator:
+    """A compiled closed loop for one controller, reference and plant configuration.
+
+    Building the graph costs a few hundred ms; :meth:`run` can then be called for many gains, parameter
+    sets and disturbance draws without rebuilding.
+    """
+
+    def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
+                 params: QuadParams = NOMINAL, ground: bool = False, integrator: str = "euler",
+                 chunk: int = 5000, jit: bool = False):
+        t0 = time.perf_counter()
+        self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
+        self.ground, self.integrator = ground, integrator
+        self.step, self.names = build_step(controller, reference, h, params, ground, integrator)
+        if jit:
+            self.step = _jit(self.step)
+        self.chunk = int(chunk)
+        if self.chunk < 1:
+            raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
+        self._rollouts, self._buffers = {}, {}
+        self.build_time = time.perf_counter() - t0
+
+    def rollout(self, n):
+        """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached)."""
+        if n not in self._rollouts:
+            acc = self.step.mapaccum(f"mapaccum_{n}", n)
+            ins = [ca.MX.sym(self.step.name_in(i), self.step.size1_in(i), n if i in (1, 2) else 1)
+                   for i in range(self.step.n_in())]
+            self._rollouts[n] = ca.Function(f"rollout_{n}", ins, acc(*ins), self.step.name_in(), ["X_traj", "Y"])
+        return self._rollouts[n]
+
+    def _evaluate(self, n, args, results):
+        """Evaluate the n-step rollout from NumPy buffers into NumPy buffers (no DM conversion)."""
+        if n not in self._buffers:
+            self._buffers[n] = self.rollout(n).buffer()
+        buf, trigger = self._buffers[n]
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a.reshape(-1)))
+        for i, r in enumerate(results):
+            buf.set_res(i, memoryview(r.reshape(-1)))
+        trigger()
+
+    def run(self, duration=None, disturbances: Disturbances = Disturbances(), gains=None, x0=None,
+            true_params: QuadParams | None = None, progress=None, info=None) -> SimulationResult:
+        """Simulate ``duration`` seconds (default: the reference's).
+
+        Parameters
+        ----------
+        disturbances : what acts on the plant (seeded).
+        gains : dict of gain overrides (validated against the controller's domains).
+        x0 : initial plant state (default: the reference's).
+        true_params : plant parameters if different from the controller's (overrides parametric draws).
+        progress : callable ``progress(fraction)`` called after each chunk, or ``None``.
+
+        Raises
+        ------
+        SimulationDiverged
+            at the first step whose state is non-finite or whose roll/pitch exceeds π/2.
+        """
+        duration = self.reference.duration if duration is None else duration
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) \
+                or duration <= 0:
+            raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        n_steps = int(round(duration / self.h))
+        if n_steps < 1:
+            raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
+        gvec = self.controller.gain_vector(gains)
+        t = np.arange(n_steps) * self.h
+        d, v_wind, scale, drawn = disturbances.realise(t, self.params)
+        p_true = (true_params or drawn).vector()
+        exo = np.column_stack([d, v_wind, scale, np.full(n_steps, disturbances.dryden_cw)])
+        x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
+        if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
+            raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
+        X = np.concatenate([x0, self.controller.initial_memory()])
+        p_nom = self.params.vector()
+
+        xs = np.empty((n_steps + 1, X.size))
+        xs[0] = X
+        rec = np.empty((n_steps, len(self.names)))
+        t_row = np.ascontiguousarray(t)
+        exo = np.ascontiguousarray(exo)          # (N, 16) C-order = 16×N column-major
+        consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
+        for start in range(0, n_steps, self.chunk):
+            n = min(self.chunk, n_steps - start)
+            x_in = np.ascontiguousarray(xs[start])
+            # evaluate straight into the result arrays: CasADi is column-major, so an n×N output
+            # is the C-ordered (N, n) block of xs/rec
+            self._evaluate(n, [x_in, t_row[start:start + n], exo[start:start + n]] + consts,
+                           [xs[start + 1:start + 1 + n], rec[start:start + n]])
+            _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h)
+            if progress:
+                progress((start + n) / n_steps)
+        run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
+                    "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
+                    "gains": dict(zip(self.controller.gain_names, gvec.tolist())),
+                    "disturbances": dataclasses.asdict(disturbances),
+                    "true_params": dict(zip(PARAM_NAMES, p_true.tolist()))}
+        run_info.update(info or {})
+        return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
+                                record=rec, names=list(self.names),
+                                memory_final=xs[-1, plant.N_STATE:], info=run_info)
+
+
+def _check_divergence(Xs, t_after):
+    bad_finite = ~np.isfinite(Xs)
+    bad_tilt = np.zeros_like(bad_finite)
+    bad_tilt[:, 3:5] = np.abs(Xs[:, 3:5]) > _TILT_LIMIT
+    bad = bad_finite | bad_tilt
+    rows = np.nonzero(bad.any(axis=1))[0]
+    if rows.size:
+        k = rows[0]
+        j = int(np.nonzero(bad[k])[0][0])
+        name = plant.STATE_NAMES[j] if j < plant.N_STATE else f"controller memory[{j - plant.N_STATE}]"
+        raise SimulationDiverged(t_after[k], name, Xs[k, j])
+
+
+def _jit(step):
+    """Compile ``step`` to machine code with the system C compiler (CasADi's ``shell`` JIT)."""
+    import shutil
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
+    X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    return ca.Function(step.name(), X, step(*X), step.name_in(), step.name_out(),
+                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+
+
+def progress_printer(label, stream=None):
+    """A ``progress(fraction)`` callback printing a bar on a terminal, or 25 % steps otherwise."""
+    stream = stream or sys.stderr
+    tty = stream.isatty()
+    state = {"last": -1}
+
+    def report(frac):
+        if tty:
+            n = int(frac * 30)
+            stream.write(f"\r{label} [{'#' * n}{' ' * (30 - n)}] {frac * 100:5.1f}%")
+            if frac >= 1:
+                stream.write("\n")
+            stream.flush()
+        else:
+            q = int(frac * 4)
+            if q > state["last"]:
+                state["last"] = q
+                stream.write(f"{label}: {frac * 100:.0f}%\n")
+                stream.flush()
+    return report

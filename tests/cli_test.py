@@ -1,0 +1,94 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from afotis_casadi.cli import main
+
+
+def run_cli(capsys, *argv):
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse errors
+        code = exc.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture
+def bad_files(tmp_path):
+    files = {}
+    for name, text in {"neg_mass": "m = -0.74\n", "zero_inertia": "Ix = 0.0\n", "nan_field": "Iy = nan\n",
+                       "malformed": "m = [1,\n"}.items():
+        files[name] = tmp_path / f"{name}.toml"
+        files[name].write_text(text)
+    files["waypoints"] = tmp_path / "wp.toml"
+    files["waypoints"].write_text("[[waypoint]]\nt = 1\nx = 0\ny = 0\nz = 1\n[[waypoint]]\nt = 0.5\nx = 1\ny = 0\nz = 1\n")
+    return files
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--params", "{neg_mass}"], "m must be > 0, got -0.74"),
+    (["--params", "{zero_inertia}"], "Ix must be > 0, got 0.0"),
+    (["--params", "{nan_field}"], "Iy must be finite, got nan"),
+    (["--params", "{malformed}"], "malformed TOML"),
+    (["--reference", "{waypoints}"], "waypoint times must increase: waypoint 1 has t = 0.5 after t = 1"),
+    (["--scenario", "S9"], "unknown scenario 'S9'"),
+    (["--controller", "pid"], "unknown controller 'pid'"),
+    (["--h", "0"], "step size h must be a finite number > 0, got 0.0"),
+    (["--h", "-0.001"], "step size h must be a finite number > 0"),
+    (["--duration", "-3"], "must be a finite number > 0, got '-3'"),
+    (["--seed", "x"], "expected a non-negative integer, got 'x'"),
+    (["--gain", "lam_pos=-2"], "lam_pos = -2.0 is outside its domain"),
+    (["--gain", "zeta=1"], "has no gain 'zeta'"),
+])
+def test_bad_input_gives_one_line_error(capsys, bad_files, tmp_path, args, needle):
+    args = [a.format(**bad_files) for a in args]
+    code, out, err = run_cli(capsys, "simulate", "--duration", "0.1", "--quiet", "--out", str(tmp_path / "o"), *args)
+    assert code != 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert needle in lines[0]
+    assert not (tmp_path / "o").exists()  # nothing written on failure
+
+
+def test_subprocess_error_has_no_traceback(tmp_path, bad_files):
+    p = subprocess.run([sys.executable, "-m", "afotis_casadi", "simulate", "--params", str(bad_files["neg_mass"])],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr and p.stderr.strip() == "afotis: error: parameter m must be > 0, got -0.74"
+
+
+def test_simulate_writes_consistent_outputs(capsys, tmp_path):
+    out = tmp_path / "run"
+    code, stdout, _ = run_cli(capsys, "simulate", "--scenario", "S1", "--controller", "smc-sat", "--duration", "3",
+                              "--seed", "2", "--out", str(out), "--json", "--quiet", "--csv")
+    assert code == 0
+    printed = json.loads(stdout)
+    saved = json.loads((out / "metrics.json").read_text())
+    assert printed["IAE"] == saved["IAE"]
+    # recompute IAE from the saved series: two independent paths to the same number
+    series = np.load(out / "timeseries.npz")
+    names = list(series["names"])
+    e_x = series["record"][:, names.index("e_x")]
+    assert np.isclose(np.abs(e_x).sum() * 1e-3, saved["IAE"]["x"], rtol=1e-12)
+    assert series["t"].size == 3000
+    csv = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert csv.shape[0] == 3000 and np.allclose(csv[:, 0], series["t"])
+    for fig in ("position", "attitude", "path3d", "inputs", "sliding"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000
+
+
+def test_dryden_option_changes_the_flight(capsys):
+    _, a, _ = run_cli(capsys, "simulate", "--scenario", "L80", "--controller", "smc-sat", "--duration", "4", "--json",
+                      "--quiet")
+    _, b, _ = run_cli(capsys, "simulate", "--scenario", "L80", "--controller", "smc-sat", "--duration", "4", "--json",
+                      "--quiet", "--wind", "dryden", "--wind-speed", "15")
+    assert json.loads(a)["IAE"]["x"] != json.loads(b)["IAE"]["x"]
+
+
+def test_list_names_every_controller(capsys):
+    code, out, _ = run_cli(capsys, "list")
+    assert code == 0 and "smc-sat" in out and "S3" in out

@@ -1,0 +1,103 @@
+import casadi as ca
+import numpy as np
+import pytest
+
+from afotis_casadi import plant
+from afotis_casadi.params import NOMINAL
+
+P = NOMINAL.vector()
+F = plant.plant_function()
+FG = plant.plant_function(ground=True)
+MIX, INV = plant.mixing_function()
+
+
+def xdot(x, U, d=np.zeros(6), f=F, p=P):
+    return np.array(f(x, U, d, p)).ravel()
+
+
+def test_hover_gives_zero_acceleration():
+    x = np.zeros(12)
+    x[2] = 3.0
+    acc = xdot(x, [NOMINAL.m * NOMINAL.g, 0, 0, 0])[6:]
+    assert np.allclose(acc, 0, atol=1e-14)
+
+
+def test_pure_roll_torque():
+    x = np.zeros(12)
+    x[2] = 3.0
+    U2 = 0.02
+    acc = xdot(x, [NOMINAL.m * NOMINAL.g, U2, 0, 0])[6:]
+    assert np.isclose(acc[3], U2 / NOMINAL.Ix, rtol=1e-14)
+    assert np.allclose(acc[[0, 1, 2, 4, 5]], 0, atol=1e-14)
+
+
+def test_mixing_inverse_is_identity_on_feasible_inputs():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        w = rng.uniform(1e4, 1e6, 4)  # squared rotor speeds
+        U = np.array(MIX(w, P)).ravel()
+        wsq, omega_r = INV(U, P)
+        assert np.allclose(np.array(wsq).ravel(), w, rtol=1e-10)
+        om = np.sqrt(w)
+        assert np.isclose(float(omega_r), om[0] - om[1] + om[2] - om[3], rtol=1e-8, atol=1e-6)
+
+
+def test_inverse_mixing_clamps_negative_speeds():
+    wsq, _ = INV([0.0, 0.1, 0, 0], P)  # zero thrust, positive roll torque: one rotor would need Ω² < 0
+    assert np.all(np.array(wsq) >= 0)
+
+
+@pytest.mark.parametrize("z, expected", [(0.2, 64 / 63), (0.1, 16 / 15), (0.05, 4 / 3), (0.01, 4 / 3), (0.0, 4 / 3)])
+def test_ground_effect_values(z, expected):
+    # R = 0.1: z = 2R → 1/(1 − 1/64), z = R → 1/(1 − 1/16), below z_c = R/2 → 4/3
+    rho = float(ca.evalf(plant.ground_effect(ca.DM(z), 0.1)))
+    assert np.isclose(rho, expected, rtol=1e-14)
+
+
+def test_ground_effect_scales_thrust_in_plant():
+    x = np.zeros(12)
+    x[2] = 0.2
+    acc = xdot(x, [NOMINAL.m * NOMINAL.g, 0, 0, 0], f=FG)[8]
+    assert np.isclose(acc, NOMINAL.g * (64 / 63 - 1), rtol=1e-12)
+
+
+def test_smooth_ground_effect_approaches_exact_away_from_floor():
+    for z in (0.2, 0.5, 1.0):
+        exact = float(ca.evalf(plant.ground_effect(ca.DM(z), 0.1)))
+        smooth = float(ca.evalf(plant.ground_effect(ca.DM(z), 0.1, smooth=200.0)))
+        assert abs(smooth - exact) < 1e-3
+
+
+@pytest.mark.parametrize("idx", [6, 7, 8, 9, 10, 11])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_drag_opposes_motion(idx, sign):
+    x = np.zeros(12)
+    x[2] = 3.0
+    x[idx] = 2.0 * sign
+    hover = [NOMINAL.m * NOMINAL.g, 0, 0, 0]
+    acc = xdot(x, hover)[idx]
+    assert acc * sign < 0
+    # the rest of the acceleration is exactly the drag term (a single non-zero rate has no coupling)
+    K = [NOMINAL.K1, NOMINAL.K2, NOMINAL.K3, NOMINAL.K4, NOMINAL.K5, NOMINAL.K6][idx - 6]
+    scale = [NOMINAL.m] * 3 + [NOMINAL.Ix, NOMINAL.Iy, NOMINAL.Iz]
+    expected = -K * x[idx] / scale[idx - 6] if idx < 9 else -K * x[idx] * abs(x[idx]) / scale[idx - 6]
+    assert np.isclose(acc, expected, rtol=1e-12)
+
+
+def test_gyroscopic_term_present():
+    # rotor imbalance Ω̄r ≠ 0 with pitch rate gives a roll acceleration −Jr θ̇ Ω̄r / Ix
+    x = np.zeros(12)
+    x[2], x[10] = 3.0, 1.0
+    U = np.array([NOMINAL.m * NOMINAL.g, 0, 0, 0.01])
+    _, omega_r = INV(U, P)
+    acc = xdot(x, U)[9]
+    assert abs(float(omega_r)) > 10
+    assert np.isclose(acc, -NOMINAL.Jr * 1.0 * float(omega_r) / NOMINAL.Ix, rtol=1e-10)
+
+
+def test_disturbance_enters_as_acceleration():
+    x = np.zeros(12)
+    x[2] = 3.0
+    d = np.arange(1, 7) * 0.1
+    acc = xdot(x, [NOMINAL.m * NOMINAL.g, 0, 0, 0], d=d)[6:]
+    assert np.allclose(acc, d, atol=1e-14)
