@@ -162,10 +162,52 @@ def cmd_list(args):
     return 0
 
 
+def _add_fracop(sub):
+    p = sub.add_parser("fracop", help="frequency-response error of a fractional operator against (jω)^r",
+                       description="Error table (max and RMS, full band and inner decade) of a realisation "
+                                   "of D^r against the ideal (jω)^r (SPEC §3).")
+    p.add_argument("--order", type=float, required=True, help="order r (negative = integral)")
+    p.add_argument("--method", default="refined", help="gl, oustaloup or refined (default refined)")
+    p.add_argument("--N", type=int, default=2, help="Oustaloup order N (2N+1 pairs; default 2)")
+    p.add_argument("--band", type=float, nargs=2, default=[0.02, 50.0], metavar=("WB", "WH"),
+                   help="design band in rad/s (default 0.02 50)")
+    p.add_argument("--judge", type=float, nargs=2, metavar=("WB", "WH"), help="band to judge on (default: design)")
+    p.add_argument("--memory", type=int, default=1000, help="GL memory L in samples (default 1000)")
+    p.add_argument("--h", type=float, help="analyse the discrete realisation at step H (GL: default 0.001)")
+    p.add_argument("--discretisation", choices=["tustin", "zoh"], default="tustin")
+    p.add_argument("--correction", action="store_true", help="refined: remove the (d/b)^r mid-band bias")
+    p.add_argument("--plot", help="write a Bode plot against the ideal to this PNG file")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.set_defaults(func=cmd_fracop)
+
+
+def cmd_fracop(args):
+    from . import fractional, frequency
+
+    h = args.h if args.h is not None else 1e-3
+    op = fractional.operator(args.order, args.method, h=h, N=args.N, band=tuple(args.band), memory=args.memory,
+                             discretisation=args.discretisation, correction=args.correction)
+    discrete = args.h is not None or args.method == "gl"
+    judge = tuple(args.judge) if args.judge else tuple(args.band)
+    table = frequency.error_table(op, judge, discrete=discrete)
+    if args.plot:
+        import matplotlib.pyplot as plt
+        fig = frequency.bode_plot(op, judge, discrete=discrete)
+        fig.savefig(args.plot, dpi=110)
+        plt.close(fig)
+    if args.json:
+        print(json.dumps({"operator": op.describe(), "discrete": discrete, "errors": table}, indent=2))
+    else:
+        print(frequency.format_table(op, table))
+        print("(discrete realisation)" if discrete else "(continuous realisation; --h H for the discrete one)")
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_simulate(sub)
+    _add_fracop(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser

@@ -92,3 +92,33 @@ def test_dryden_option_changes_the_flight(capsys):
 def test_list_names_every_controller(capsys):
     code, out, _ = run_cli(capsys, "list")
     assert code == 0 and "smc-sat" in out and "S3" in out
+
+
+def test_fracop_json_reproduces_spec_target(capsys):
+    code, out, _ = run_cli(capsys, "fracop", "--order", "0.5", "--method", "oustaloup", "--N", "2", "--band", "0.02",
+                           "50", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert abs(data["errors"]["full"]["mag_db"]["max"] - 1.31) < 0.01
+    assert abs(data["errors"]["inner"]["phase_deg"]["max"] - 2.55) < 0.02
+    assert data["discrete"] is False
+
+
+def test_fracop_table_and_plot(capsys, tmp_path):
+    code, out, _ = run_cli(capsys, "fracop", "--order", "-0.5", "--method", "refined", "--h", "0.001", "--plot",
+                           str(tmp_path / "b.png"))
+    assert code == 0 and "1 exact integrator" in out and "inner [0.2, 5]" in out
+    assert (tmp_path / "b.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--order", "nan"], "finite real number, got nan"),
+    (["--order", "0.5", "--band", "50", "0.02"], "0 < ωb < ωh"),
+    (["--order", "0.5", "--N", "0"], "N must be an integer >= 1, got 0"),
+    (["--order", "0.5", "--method", "gl", "--memory", "0"], "memory L must be an integer >= 1, got 0"),
+    (["--order", "0.5", "--h", "-1"], "step size h must be a finite number > 0, got -1.0"),
+    (["--order", "0.5", "--method", "fft"], "unknown fractional method 'fft'"),
+])
+def test_fracop_bad_input(capsys, args, needle):
+    code, _, err = run_cli(capsys, "fracop", *args)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err

@@ -1,0 +1,455 @@
+"""Fractional-order operators as stateful CasADi step functions (SPEC §3).
+
+Definitions (0 < α < 1): RL integral ``I^β f = 1/Γ(β) ∫₀ᵗ (t−τ)^{β−1} f(τ) dτ``, RL derivative
+``D^α f = d/dt I^{1−α} f``. Realisations, each with explicit state, its initial state, a step
+``(state, u) → (state⁺, y)`` and the time-derivative rule used by the derivation engine:
+
+* :class:`GrunwaldLetnikov` — finite memory ``L``: ``D^r f(t_k) ≈ h^{−r} Σ_{j=0..L} w_j f(t_{k−j})``,
+  ``w_0 = 1``, ``w_j = w_{j−1}(1 − (r+1)/j)``; state = the last L samples. Derivative rule
+  ``d/dt GL_r[u] = GL_{r+1}[u]`` (same memory). At h = 1 ms, L = 1000 is only 1 s of memory; the memory
+  error of a derivative of a bounded f is ≤ M (Lh)^{−r}/|Γ(1−r)|.
+* :class:`SectionOperator` — Oustaloup (FOMCON convention, 2N+1 pairs on [ωb, ωh]) or refined Oustaloup
+  (Xue et al., b = 10, d = 9), realised as a cascade of first-order sections ``(s+z)/(s+p)``
+  (``ẋ = −p x + u``, ``y = (z − p) x + u``), each discretised by Tustin or exact ZOH — never one polynomial
+  (SPEC §3 item 5). Orders outside (0, 1) split ``r = n + f``: ``n < 0`` exact integrators *first*, the
+  approximation of ``s^f`` next, ``n > 0`` exact (backward-difference) differentiators last. An integral
+  ``I^β`` is thus ``s^{1−β}·(1/s)`` and its output derivative ``ẏ = C(Aξ + Bu)`` needs no ``u̇``.
+  Integer orders are exact operators (no approximation).
+
+Use :func:`operator` to build one and :func:`apply` to run one over a sampled NumPy signal.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from numbers import Integral, Real
+
+import casadi as ca
+import numpy as np
+import scipy.signal
+from scipy.special import gamma
+
+from .errors import ParameterError
+
+METHODS = ("gl", "oustaloup", "refined")
+DISCRETISATIONS = ("tustin", "zoh")
+_INT_TOL = 1e-12
+
+
+# -- validation ---------------------------------------------------------------------------------------
+def _check_order(r):
+    if isinstance(r, bool) or not isinstance(r, Real) or not math.isfinite(r):
+        raise ParameterError(f"fractional order must be a finite real number, got {r!r}")
+    return float(r)
+
+
+def _check_band(band):
+    try:
+        wb, wh = (float(v) for v in band)
+    except (TypeError, ValueError):
+        raise ParameterError(f"band must be two numbers (ωb, ωh), got {band!r}") from None
+    if not (math.isfinite(wb) and math.isfinite(wh) and 0 < wb < wh):
+        raise ParameterError(f"band must satisfy 0 < ωb < ωh (finite), got ωb = {wb!r}, ωh = {wh!r}")
+    return wb, wh
+
+
+def _check_N(N):
+    if isinstance(N, bool) or not isinstance(N, Integral) or N < 1:
+        raise ParameterError(f"Oustaloup order N must be an integer >= 1, got {N!r}")
+    return int(N)
+
+
+def _check_h(h):
+    if isinstance(h, bool) or not isinstance(h, Real) or not math.isfinite(h) or h <= 0:
+        raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
+    return float(h)
+
+
+def _check_memory(L):
+    if isinstance(L, bool) or not isinstance(L, Integral) or L < 1:
+        raise ParameterError(f"GL memory L must be an integer >= 1, got {L!r}")
+    return int(L)
+
+
+def split_order(r):
+    """``r = n + f`` with integer ``n`` and ``f ∈ [0, 1)``; ``f`` snapped to 0 within 1e-12."""
+    r = _check_order(r)
+    n = math.floor(r)
+    f = r - n
+    if f < _INT_TOL:
+        f = 0.0
+    elif 1 - f < _INT_TOL:
+        n, f = n + 1, 0.0
+    return n, f
+
+
+# -- formulas -----------------------------------------------------------------------------------------
+def grunwald_letnikov_weights(r, L):
+    """``w_0 = 1``, ``w_j = w_{j−1}(1 − (r+1)/j)``, j = 1..L (SPEC §3 item 1)."""
+    r = _check_order(r)
+    j = np.arange(1, int(L) + 1)
+    return np.concatenate([[1.0], np.cumprod(1 - (r + 1) / j)])
+
+
+def oustaloup(r, N=2, band=(0.02, 50.0)):
+    """Oustaloup approximation of ``s^r`` (FOMCON convention, SPEC §3 item 2).
+
+    ``s^r ≈ ωh^r Π_{k=−N..N} (s + ω'_k)/(s + ω_k)``, ``ω'_k = ωb μ^{(k+N+(1−r)/2)/(2N+1)}``,
+    ``ω_k = ωb μ^{(k+N+(1+r)/2)/(2N+1)}``, ``μ = ωh/ωb``. DC gain ``ωb^r``.
+
+    Returns ``(gain, zeros, poles)`` of the sections ``(s + zeros_i)/(s + poles_i)``.
+    """
+    r = _check_order(r)
+    N = _check_N(N)
+    wb, wh = _check_band(band)
+    mu = wh / wb
+    k = np.arange(-N, N + 1)
+    zeros = wb * mu ** ((k + N + (1 - r) / 2) / (2 * N + 1))
+    poles = wb * mu ** ((k + N + (1 + r) / 2) / (2 * N + 1))
+    return wh ** r, zeros, poles
+
+
+def refined_oustaloup(r, N=2, band=(0.02, 50.0), b=10.0, d=9.0, correction=False):
+    """Refined (modified) Oustaloup approximation of ``s^r`` (Xue et al.; FOMCON ``new_fod``; SPEC §3 item 3).
+
+    ``(d ωh/b)^r (d s² + b ωh s)/(d(1−r) s² + b ωh s + d r) · Π (s + ω'_k)/(s + ω_k)``. Mid-band it equals
+    ``(d/b)^r s^r`` (−0.46 dB at r = 0.5); ``correction=True`` multiplies by ``(b/d)^r`` to remove that bias.
+    Only valid for 0 < r < 1 (for r < 0 a pole moves to the right half-plane).
+
+    Returns ``(gain, zeros, poles)`` of first-order sections (the quadratic factor split into two).
+    """
+    r = _check_order(r)
+    if not 0 < r < 1:
+        raise ParameterError(f"refined Oustaloup approximates s^r only for 0 < r < 1, got r = {r!r} "
+                             "(operator() splits other orders into an exact integer part and a fraction)")
+    _, zeros, poles = oustaloup(r, N, band)
+    wb, wh = _check_band(band)
+    # d(1−r)s² + bωh s + dr = d(1−r)(s + q1)(s + q2); numerator d s (s + bωh/d)
+    a2, a1, a0 = d * (1 - r), b * wh, d * r
+    disc = math.sqrt(a1 ** 2 - 4 * a2 * a0)
+    q = np.array([(a1 - disc) / (2 * a2), (a1 + disc) / (2 * a2)])
+    gain = (d * wh / b) ** r * d / a2
+    if correction:
+        gain *= (b / d) ** r
+    return gain, np.concatenate([zeros, [0.0, b * wh / d]]), np.concatenate([poles, q])
+
+
+# -- operators ----------------------------------------------------------------------------------------
+class Operator:
+    """A stateful realisation of ``D^r`` at step ``h``.
+
+    Attributes ``order``, ``h``, ``method``, ``n_state`` (states per channel). Methods work elementwise on
+    ``n`` channels: a state of ``n_state·n`` entries (channel-major) and an input of ``n`` entries.
+    """
+    order: float
+    h: float
+    method: str
+    n_state: int
+
+    def initial_state(self, n=1):
+        return np.zeros(self.n_state * n)
+
+    def _rows(self, x, u):
+        n = u.numel()
+        return ca.reshape(x, self.n_state, n) if self.n_state else ca.SX(0, n), ca.reshape(u, 1, n)
+
+    def step(self, x, u):
+        """``(x⁺, y)`` for state ``x`` and input ``u`` (CasADi expressions)."""
+        raise NotImplementedError
+
+    def derivative(self, x, u, udot=None):
+        """Time derivative of the output at ``(x, u)`` (SPEC §3 derivation rule)."""
+        raise NotImplementedError
+
+    @property
+    def needs_udot(self):
+        """Whether :meth:`derivative` needs the input derivative ``u̇``."""
+        raise NotImplementedError
+
+    def function(self, n=1):
+        """The step as a CasADi Function ``(x, u) → (x_next, y)``."""
+        x, u = ca.SX.sym("x", self.n_state * n), ca.SX.sym("u", n)
+        x_next, y = self.step(x, u)
+        return ca.Function(f"fracop_{self.method}", [x, u], [ca.densify(x_next), ca.densify(y)],
+                           ["x", "u"], ["x_next", "y"])
+
+    def frequency_response(self, omega):
+        """Complex response of the discrete realisation at ``omega`` rad/s (``z = e^{jωh}``)."""
+        raise NotImplementedError
+
+    def apply(self, signal):
+        """Run over a sampled signal (zero history before the first sample); same length out."""
+        raise NotImplementedError
+
+    def describe(self):
+        return f"{self.method} realisation of D^{self.order:g}"
+
+
+@dataclasses.dataclass
+class GrunwaldLetnikov(Operator):
+    """Grünwald–Letnikov with finite memory ``L`` (SPEC §3 item 1); state = the last L inputs."""
+    order: float
+    h: float
+    memory: int = 1000
+    method: str = "gl"
+
+    def __post_init__(self):
+        self.order, self.h, self.memory = _check_order(self.order), _check_h(self.h), _check_memory(self.memory)
+        self.weights = grunwald_letnikov_weights(self.order, self.memory)
+        self.weights_next = grunwald_letnikov_weights(self.order + 1, self.memory)
+        self.n_state = self.memory
+
+    def _sum(self, w, X, U):
+        return self.h ** (-self._order_of(w)) * (w[0] * U + ca.mtimes(ca.DM(w[1:]).T, X))
+
+    def _order_of(self, w):
+        return self.order if w is self.weights else self.order + 1
+
+    def step(self, x, u):
+        X, U = self._rows(x, u)
+        y = self._sum(self.weights, X, U)
+        X_next = ca.vertcat(U, X[:-1, :])
+        return ca.vec(X_next), y.T
+
+    def derivative(self, x, u, udot=None):
+        X, U = self._rows(x, u)
+        return self._sum(self.weights_next, X, U).T
+
+    @property
+    def needs_udot(self):
+        return False
+
+    def frequency_response(self, omega):
+        omega = np.asarray(omega, dtype=float)
+        z = np.exp(-1j * np.outer(omega, np.arange(self.memory + 1)) * self.h)
+        return self.h ** (-self.order) * z @ self.weights
+
+    def apply(self, signal):
+        return _gl_apply(self.order, signal, self.h, self.memory)
+
+    def describe(self):
+        return (f"Grünwald–Letnikov D^{self.order:g}, memory L = {self.memory} samples "
+                f"({self.memory * self.h:g} s at h = {self.h:g} s)")
+
+    def memory_error_bound(self, M=1.0):
+        """Bound on the truncation error of a derivative of ``|f| ≤ M``: ``M (Lh)^{−r}/|Γ(1−r)|``."""
+        return M * (self.memory * self.h) ** (-self.order) / abs(gamma(1 - self.order))
+
+
+def _gl_apply(order, signal, h, memory=None):
+    f = np.asarray(signal, dtype=float)
+    n = f.size
+    L = n - 1 if memory is None else min(_check_memory(memory), n - 1)
+    w = grunwald_letnikov_weights(order, max(L, 0))
+    y = scipy.signal.oaconvolve(f, w)[:n] if n > 64 else np.convolve(f, w)[:n]
+    return h ** (-order) * y
+
+
+@dataclasses.dataclass
+class _Block:
+    """One first-order block in discrete form, with the map back to its continuous state.
+
+    Discrete: ``y = cd x + dd v``, ``x⁺ = ad x + bd v``; continuous state ``ξ = m x + n v`` with
+    ``ξ̇ = a ξ + b v``, ``y = c ξ + d v``. ``kind`` is "section", "integrator" or "difference".
+    """
+    kind: str
+    a: float
+    b: float
+    c: float
+    d: float
+    ad: float
+    bd: float
+    cd: float
+    dd: float
+    m: float
+    n: float
+
+
+def _discretise(a, b, c, d, h, method, kind):
+    import control
+    sysd = control.c2d(control.ss([[a]], [[b]], [[c]], [[d]]), h, method=method)
+    ad, bd, cd, dd = (float(np.asarray(M).ravel()[0]) for M in (sysd.A, sysd.B, sysd.C, sysd.D))
+    if method == "zoh":
+        m, n = 1.0, 0.0
+    else:  # bilinear: cd = c/(1 − a h/2), dd = d + (h/2) c b/(1 − a h/2)  ⇒  ξ = x/(1 − ah/2) + (h/2) b v/(1 − ah/2)
+        m, n = 1.0 / (1 - a * h / 2), (h / 2) * b / (1 - a * h / 2)
+    return _Block(kind, a, b, c, d, ad, bd, cd, dd, m, n)
+
+
+@dataclasses.dataclass
+class SectionOperator(Operator):
+    """``D^r`` as exact integrators, a cascade of first-order sections, and exact differentiators.
+
+    Parameters
+    ----------
+    order : r (any real).
+    h : step (s).
+    method : "oustaloup" or "refined" (the approximation of the fractional part).
+    N, band : Oustaloup order and band [ωb, ωh] (rad/s).
+    discretisation : "tustin" or "zoh" (per block).
+    correction : refined only — remove the (d/b)^r mid-band bias.
+    """
+    order: float
+    h: float
+    method: str = "refined"
+    N: int = 2
+    band: tuple = (0.02, 50.0)
+    discretisation: str = "tustin"
+    correction: bool = False
+
+    def __post_init__(self):
+        self.order, self.h = _check_order(self.order), _check_h(self.h)
+        if self.method not in ("oustaloup", "refined"):
+            raise ParameterError(f"unknown approximation {self.method!r} (known: oustaloup, refined)")
+        if self.discretisation not in DISCRETISATIONS:
+            raise ParameterError(f"unknown discretisation {self.discretisation!r} (known: tustin, zoh)")
+        self.N, self.band = _check_N(self.N), _check_band(self.band)
+        self.n_int_part, self.fraction = split_order(self.order)
+        if self.fraction > 0:
+            approx = oustaloup if self.method == "oustaloup" else refined_oustaloup
+            kw = dict(correction=self.correction) if self.method == "refined" else {}
+            self.gain, self.zeros, self.poles = approx(self.fraction, self.N, self.band, **kw)
+        else:
+            self.gain, self.zeros, self.poles = 1.0, np.zeros(0), np.zeros(0)
+        n_integrators = max(-self.n_int_part, 0)
+        self.n_differences = max(self.n_int_part, 0)
+        self.blocks = [_discretise(0.0, 1.0, 1.0, 0.0, self.h, self.discretisation, "integrator")
+                       for _ in range(n_integrators)]
+        self.blocks += [_discretise(-p, 1.0, z - p, 1.0, self.h, self.discretisation, "section")
+                        for z, p in zip(self.zeros, self.poles)]
+        self.n_state = len(self.blocks) + self.n_differences
+
+    @property
+    def exact(self):
+        """True for integer orders: no approximation involved."""
+        return self.fraction == 0
+
+    def describe(self):
+        parts = []
+        if self.n_int_part < 0:
+            parts.append(f"{-self.n_int_part} exact integrator(s)")
+        if self.fraction:
+            parts.append(f"{self.method} s^{self.fraction:g}, N = {self.N} ({len(self.zeros)} sections) on "
+                         f"[{self.band[0]:g}, {self.band[1]:g}] rad/s")
+        if self.n_differences:
+            parts.append(f"{self.n_differences} exact differentiator(s) (backward difference)")
+        return f"D^{self.order:g} = " + (" → ".join(parts) if parts else "identity") + \
+            f", {self.discretisation} at h = {self.h:g} s"
+
+    def step(self, x, u):
+        X, v = self._rows(x, u)
+        rows = []
+        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        for i, blk in enumerate(self.blocks):
+            if i == n_int:
+                v = self.gain * v
+            xi = X[i, :]
+            y = blk.cd * xi + blk.dd * v
+            rows.append(blk.ad * xi + blk.bd * v)
+            v = y
+        if n_int == len(self.blocks):
+            v = self.gain * v
+        for j in range(self.n_differences):
+            mem = X[len(self.blocks) + j, :]
+            rows.append(v)
+            v = (v - mem) / self.h
+        x_next = ca.vec(ca.vertcat(*rows)) if rows else ca.SX(0, 1)
+        return x_next, v.T
+
+    @property
+    def needs_udot(self):
+        return not any(b.kind == "integrator" for b in self.blocks) and self.n_differences == 0 and \
+            bool(self.blocks)
+
+    def derivative(self, x, u, udot=None):
+        """``ẏ`` by the chain rule through the blocks: integrator ``ξ̇ = v``; section
+        ``ξ̇ = −p ξ + v``, ``ẏ = (z − p) ξ̇ + v̇`` — with ``ξ`` the continuous state of each discrete block."""
+        if self.n_differences:
+            raise ParameterError(f"the derivative rule of D^{self.order:g} would need higher input "
+                                 "derivatives; orders > 1 are not supported by the derivation engine")
+        X, v = self._rows(x, u)
+        if not self.blocks:
+            if udot is None:
+                raise ParameterError("the identity operator's derivative needs u̇")
+            return self.gain * udot
+        dv = None if udot is None else ca.reshape(udot, 1, v.numel())
+        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        for i, blk in enumerate(self.blocks):
+            if i == n_int:
+                v = self.gain * v
+                dv = None if dv is None else self.gain * dv
+            xi_disc = X[i, :]
+            xi = blk.m * xi_disc + blk.n * v
+            xi_dot = blk.a * xi + blk.b * v
+            if blk.d == 0:
+                dy = blk.c * xi_dot
+            else:
+                if dv is None:
+                    raise ParameterError(f"the derivative of {self.describe()} needs u̇ (it is biproper)")
+                dy = blk.c * xi_dot + blk.d * dv
+            v, dv = blk.cd * xi_disc + blk.dd * v, dy
+        if n_int == len(self.blocks):
+            dv = self.gain * dv
+        return dv.T
+
+    def continuous_response(self, omega):
+        """Response of the continuous realisation (before discretisation), exact integer parts included."""
+        s = 1j * np.asarray(omega, dtype=float)
+        H = self.gain * np.ones_like(s)
+        for z, p in zip(self.zeros, self.poles):
+            H = H * (s + z) / (s + p)
+        return H * s ** self.n_int_part
+
+    def frequency_response(self, omega):
+        zinv = np.exp(-1j * np.asarray(omega, dtype=float) * self.h)
+        H = self.gain * np.ones_like(zinv)
+        for blk in self.blocks:
+            H = H * (blk.dd + blk.cd * blk.bd * zinv / (1 - blk.ad * zinv))
+        return H * ((1 - zinv) / self.h) ** self.n_differences
+
+    def apply(self, signal):
+        v = np.asarray(signal, dtype=float)
+        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        for i, blk in enumerate(self.blocks):
+            if i == n_int:
+                v = self.gain * v
+            v = scipy.signal.lfilter([blk.dd, blk.cd * blk.bd - blk.dd * blk.ad], [1.0, -blk.ad], v)
+        if n_int == len(self.blocks):
+            v = self.gain * v
+        for _ in range(self.n_differences):
+            v = np.diff(v, prepend=0.0) / self.h
+        return v
+
+
+def operator(order, method="refined", h=1e-3, N=2, band=(0.02, 50.0), memory=1000, discretisation="tustin",
+             correction=False) -> Operator:
+    """Build a realisation of ``D^order`` (negative orders are integrals).
+
+    ``method`` is "gl" (Grünwald–Letnikov, finite ``memory``), "oustaloup" or "refined" (paper preset:
+    refined, N = 2, [0.02, 50] rad/s). Integer orders give exact operators for every method.
+    """
+    order = _check_order(order)
+    if method not in METHODS:
+        raise ParameterError(f"unknown fractional method {method!r} (known: {', '.join(METHODS)})")
+    if method == "gl":
+        _, f = split_order(order)
+        if f == 0:  # integer order: exact, no truncated memory
+            return SectionOperator(order, h, "oustaloup", N, band, discretisation)
+        return GrunwaldLetnikov(order, h, memory)
+    return SectionOperator(order, h, method, N, band, discretisation, correction)
+
+
+def apply(order, signal, h, method="gl", memory=None, N=2, band=(0.02, 50.0), discretisation="tustin",
+          correction=False):
+    """Apply ``D^order`` to a sampled signal (zero history before the first sample).
+
+    ``memory=None`` means full memory for GL (every sample back to t = 0), so the result is correct at
+    every point, not only after L samples. Returns an array of the same length as ``signal``.
+    """
+    order, h = _check_order(order), _check_h(h)
+    signal = np.asarray(signal, dtype=float)
+    if signal.ndim != 1 or not np.all(np.isfinite(signal)):
+        raise ParameterError("signal must be a 1-D array of finite numbers")
+    if method == "gl" and split_order(order)[1] != 0:
+        return _gl_apply(order, signal, h, memory)
+    return operator(order, method, h, N, band, memory or 1, discretisation, correction).apply(signal)
