@@ -35,6 +35,7 @@ class ChannelContext:
     g: ca.SX
     qdd_d: ca.SX
     names: tuple
+    h: float = 1e-3
     signals: list = dataclasses.field(default_factory=list)
 
     @property
@@ -46,19 +47,32 @@ class ChannelContext:
         """``ë`` along the nominal channel dynamics (the unknown Δ is what switching handles)."""
         return self.f + self.g * self.u - self.qdd_d
 
-    def add_signal(self, symbol, derivative, name):
-        """Register an internal signal ``y`` with its time derivative ``ẏ`` (SPEC §3 derivation rule)."""
-        self.signals.append((name, symbol, derivative))
+    def add_signal(self, name, symbol, derivative, value):
+        """Register an internal signal: a symbol, its time derivative and the value it stands for.
+
+        During derivation the signal is the independent symbol ``y`` with ``ẏ = derivative`` (an operator's
+        derivation rule, SPEC §3; zero for a constant such as FOGSMC's σ(0)); when the law is assembled
+        ``y`` is replaced by ``value`` (the realised operator output, the captured σ(0), …). Values may refer
+        to signals registered earlier.
+        """
+        self.signals.append((name, symbol, derivative, value))
 
     def time_derivative_rules(self):
         """Pairs ``(symbol, d/dt symbol)`` for the chain rule: e, ė, t and every registered signal."""
         rules = [(self.e, self.edot), (self.edot, self.eddot), (self.t, ca.SX(1))]
-        return rules + [(sym, der) for _, sym, der in self.signals]
+        return rules + [(sym, der) for _, sym, der, _ in self.signals]
+
+    def bind_signals(self, exprs):
+        """Replace every signal symbol in ``exprs`` by its value (latest first, so values may nest)."""
+        exprs = list(exprs)
+        for _, sym, _, value in reversed(self.signals):
+            exprs = ca.substitute(exprs, [sym], [ca.densify(ca.SX(value))])
+        return exprs
 
     @classmethod
-    def symbolic(cls, names, prefix=""):
-        """A context of fresh symbols (for inspection and for checking the engine)."""
+    def symbolic(cls, names, prefix="", h=1e-3):
+        """A context of fresh symbols (for inspection and for checking the engine); ``h`` is the control period."""
         n = len(names)
         mk = lambda s: ca.SX.sym(f"{prefix}{s}", n)
         return cls(e=mk("e"), edot=mk("edot"), t=ca.SX.sym("t"), u=mk("u"), f=mk("f"), g=mk("g"),
-                   qdd_d=mk("qdd_d"), names=tuple(names))
+                   qdd_d=mk("qdd_d"), names=tuple(names), h=h)

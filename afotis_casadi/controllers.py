@@ -5,8 +5,12 @@ loop with common gains. A :class:`CascadeController` pairs a position design and
 derivation engine (:mod:`afotis_casadi.derive`) turns each into a law. The cascade itself (SPEC §2):
 
 1. position loop: virtual controls ``u = (ux, uy, uz)`` for ``q̈ = f + u``, ``f = −(K/m) q̇``;
-2. ``U1 = m√(ux² + uy² + (uz + g)²)``, ``φd = asin(clip(m(ux sψd − uy cψd)/U1, ±sin φmax))``,
-   ``θd = atan2(ux cψd + uy sψd, max(uz + g, g_floor))`` clipped to ``±θmax``;
+2. ``U1 = m√(ux² + uy² + max(uz + g, g_floor)²)``, ``φd = asin(clip(m(ux sψd − uy cψd)/U1, ±sin φmax))``,
+   ``θd = atan2(ux cψd + uy sψd, max(uz + g, g_floor))`` clipped to ``±θmax`` — two deviations from the
+   letter of SPEC §2, both documented in ``derivations/01``: the floor applies to U1 too (unfloored, a demand
+   beyond free fall gives upward thrust), and ``(ux, uy)`` is first scaled so the thrust tilt stays within
+   ``θmax`` (vertical priority; clipping the tilt after forming U1 turns a large horizontal demand into a
+   climb);
 3. a second-order command filter (ω_n = 40 rad/s, ζ = 1) gives ``φd, φ̇d, φ̈d, θd, θ̇d, θ̈d``;
 4. attitude loop: ``η̈ = f_η + U/I`` with the gyroscopic term evaluated at the previous step's ``Ω̄r``
    (the current one depends on the torques being solved for — a one-step delay, documented choice);
@@ -25,8 +29,10 @@ from .channel import ChannelContext
 from .derive import derive
 from .errors import ParameterError
 from .params import QuadParams
+from .adaptation import AdaptiveGain
+from .fractional import OperatorSettings
 from .reaching import ReachingLaw
-from .surfaces import LinearSurface, Surface
+from .surfaces import FractionalGlobalSurface, FractionalTerminalIntegralSurface, LinearSurface, Surface
 
 POSITION = ("x", "y", "z")
 ATTITUDE = ("phi", "theta", "psi")
@@ -37,45 +43,60 @@ G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
 
 @dataclasses.dataclass
 class Design:
-    """Declaration of one loop's law: a surface and a reaching law (adaptation: later blocks)."""
+    """Declaration of one loop's law: a surface, a reaching law and optionally an adaptive switching gain.
+
+    The law is derived once per build by :func:`afotis_casadi.derive.derive`; a declaration the engine
+    cannot turn into a law (e.g. a surface without ``ė``) is refused when the Design is created.
+    """
     surface: Surface
     reaching: ReachingLaw
+    adaptation: AdaptiveGain | None = None
+
+    def __post_init__(self):
+        if (self.adaptation is not None) != self.reaching.adaptive:
+            raise ParameterError("an adaptive gain needs ReachingLaw(adaptive=True), and vice versa")
+        self.symbolic_law(("c",))  # refuse non-derivable declarations before any simulation
 
     def gain_specs(self):
-        return tuple(self.surface.gains) + tuple(self.reaching.gains)
+        specs = tuple(self.surface.gains) + tuple(self.reaching.gains)
+        return specs + (tuple(self.adaptation.gains) if self.adaptation else ())
 
     def memory(self, n):
-        return self.surface.memory(n)
+        return self.surface.memory(n) + (self.adaptation.memory(n) if self.adaptation else [])
 
-    def symbolic_law(self, names, gains=None):
+    def symbolic_law(self, names, gains=None, h=1e-3):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
 
         Returns ``(law, ctx, memory symbols, memory updates, signals)``; ``gains`` maps gain names to
-        expressions (fresh symbols named after the gains by default).
+        expressions (fresh symbols named after the gains by default). Operator outputs and other context
+        signals are still symbols in ``law`` (see :meth:`ChannelContext.bind_signals`).
         """
-        ctx = ChannelContext.symbolic(names)
+        ctx = ChannelContext.symbolic(names, h=h)
         k = gains if gains is not None else {g.name: ca.SX.sym(g.name) for g in self.gain_specs()}
         mem = {name: ca.SX.sym(name, size) for name, size, _ in self.memory(ctx.n)}
         s, updates = self.surface.expression(ctx, k, mem)
-        law = derive(ctx, s, self.reaching.rate(s, k))
-        return law, ctx, mem, updates, {"s": s}
+        khat = mem["khat"] if self.adaptation else None
+        law = derive(ctx, s, self.reaching.rate(s, k, khat))
+        signals = {"s": s}
+        if self.adaptation:
+            updates["khat"] = khat + h * self.adaptation.rate(s, k, khat)
+            signals["khat"] = khat
+        return law, ctx, mem, updates, signals
 
-    def law(self, bind, k, mem):
+    def law(self, bind, k, mem, h):
         """The law with the cascade's expressions bound to the symbols.
 
         ``bind`` maps ``e, edot, t, f, g, qdd_d`` to expressions; ``mem`` maps memory names to the
         controller-memory slices. Returns ``(u, memory updates, signals)``.
         """
-        names = bind["names"]
-        law, ctx, mem_sym, updates, signals = self.symbolic_law(names, k)
+        law, ctx, mem_sym, updates, signals = self.symbolic_law(bind["names"], k, h)
+        exprs = ctx.bind_signals([law.u] + [updates[n] for n in mem_sym] + list(signals.values()))
         src = [ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d] + [mem_sym[n] for n in mem_sym]
         dst = [ca.densify(ca.SX(bind[n])) for n in ("e", "edot", "t", "f", "g", "qdd_d")] + [mem[n] for n in mem_sym]
-        exprs = [law.u] + [updates[n] for n in mem_sym] + list(signals.values())
         out = ca.substitute(exprs, src, dst)
-        u = out[0]
         upd = dict(zip(mem_sym, out[1:1 + len(mem_sym)]))
         sig = dict(zip(signals, out[1 + len(mem_sym):]))
-        return u, upd, sig
+        return out[0], upd, sig
 
 
 @dataclasses.dataclass
@@ -181,17 +202,24 @@ class CascadeController:
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
         bind_p = dict(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
                       qdd_d=rdd[0:3], names=POSITION)
-        u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"))
+        u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
 
         # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
         psi_d = r[3]
         lim = params.limits
-        U1_raw = q["m"] * ca.sqrt(ux ** 2 + uy ** 2 + (uz + q["g"]) ** 2)
+        # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
+        # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
+        # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
+        uzg = ca.fmax(uz + q["g"], G_FLOOR)
+        uh = ca.sqrt(ux ** 2 + uy ** 2 + 1e-12)
+        scale_h = ca.fmin(1, uzg * math.tan(lim.tilt_max) / uh)
+        ux, uy = ux * scale_h, uy * scale_h
+        U1_raw = q["m"] * ca.sqrt(ux ** 2 + uy ** 2 + uzg ** 2)
         sin_max = math.sin(lim.tilt_max)
-        ratio = q["m"] * (ux * ca.sin(psi_d) - uy * ca.cos(psi_d)) / ca.fmax(U1_raw, 1e-9)
+        ratio = q["m"] * (ux * ca.sin(psi_d) - uy * ca.cos(psi_d)) / U1_raw
         phi_d = ca.asin(ca.fmin(ca.fmax(ratio, -sin_max), sin_max))
-        theta_d = ca.atan2(ux * ca.cos(psi_d) + uy * ca.sin(psi_d), ca.fmax(uz + q["g"], G_FLOOR))
+        theta_d = ca.atan2(ux * ca.cos(psi_d) + uy * ca.sin(psi_d), uzg)
         theta_d = ca.fmin(ca.fmax(theta_d, -lim.tilt_max), lim.tilt_max)
 
         # command filter (SPEC §2 step 3), explicit Euler like the plant
@@ -211,7 +239,7 @@ class CascadeController:
         bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
                       f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
                       names=ATTITUDE)
-        u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"))
+        u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
         # actuator limits (SPEC §1)
         U1 = ca.fmin(ca.fmax(U1_raw, 0), params.U1_max)
@@ -254,12 +282,71 @@ def smc(kind="sign") -> CascadeController:
                              description=f"conventional SMC, {kind} switching (SPEC §4.1)")
 
 
-REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat")}
+def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
+    """FOGSMC (SPEC §4.2, Labbadi et al. 2021 reconstructed): global fractional surface, sign switching.
+
+    ``S = ė + λ D^α e − σ(0) e^{−βt}``, ``ṡ_des = −ks S − k sign(S)`` (SPEC's ``k1 = ks``, ``k2 = k``), so
+    ``u = g⁻¹[ẍd − f − λ d/dt(D^α e) − β σ(0) e^{−βt} − ks S − k sign(S)]``.
+
+    Defaults: the best of a 16-point scan on S1, seed 1 (α_pos {0.1, 0.3} × β_pos {1, 5} × λ_pos {2, 4} ×
+    α_att {0.1, 0.5}). Small α is needed because the refined operator has a zero at s = 0: for a constant
+    error ``D^α e → 0`` (the true RL operator only decays like ``t^{−α}``), so at α = 0.5 the surface has
+    almost no proportional action and position errors linger (S1 x IAE 75 vs 0.95 at α = 0.1).
+    """
+    design = lambda: Design(FractionalGlobalSurface(settings), ReachingLaw("sign", linear=True))
+    defaults = {"lam_pos": 4.0, "alpha_pos": 0.1, "beta_pos": 5.0, "k_pos": 1.5, "ks_pos": 1.0,
+                "lam_att": 15.0, "alpha_att": 0.1, "beta_att": 5.0, "k_att": 4.0, "ks_att": 5.0}
+    return CascadeController("fogsmc", design(), design(), defaults,
+                             description=f"fractional global SMC (SPEC §4.2); {settings.describe()}")
 
 
-def get(name: str) -> CascadeController:
-    """The controller registered under ``name``."""
-    try:
+def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
+    """FOTISMC (SPEC §4.3): fractional terminal integral surface with a known switching gain.
+
+    ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``, ``ṡ_des = −ks s − k sat(s/ε)``, ``k ≥ ρ + η``.
+    """
+    design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True))
+    defaults = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "k_pos": 1.5,
+                "eps_pos": 0.05, "ks_pos": 1.0,
+                "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5, "k_att": 1.0,
+                "eps_att": 0.05, "ks_att": 5.0}
+    return CascadeController("fotismc", design(), design(), defaults,
+                             description=f"fractional terminal integral SMC, known bound (SPEC §4.3); "
+                                         f"{settings.describe()}")
+
+
+def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, leakage=0.0,
+             k0=0.0) -> CascadeController:
+    """AFOTISMC (SPEC §4.4): the FOTISMC surface with an adaptive switching gain ``k̂``.
+
+    ``k̂̇ = γa |s|`` (dead zone, leakage optional), ``k̂(0) = k0``; 12 tunable gains
+    ``{λ1, λ2, α, γ, ks, γa} × {position, attitude}`` (ε is a fixed setting).
+
+    Defaults: dead zone = ε = 0.05 (no adaptation inside the boundary layer), no leakage (k̂ is
+    non-decreasing), γa = 1.0 / 0.5 (position / attitude) — the best of a 16-point scan on S1, seed 1, over
+    dead zone {0, 0.05} × leakage {0, 0.1} × γa_pos {0.2, 1} × γa_att {0.5, 5}. Without the dead zone, or
+    with γa_att = 5, k̂ winds up while the torques saturate (to k̂ > 100, where k̂h/ε > 2 makes the
+    discrete boundary layer unstable).
+    """
+    design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True, adaptive=True),
+                            AdaptiveGain(dead_zone, leakage, k0))
+    defaults = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "eps_pos": 0.05,
+                "ks_pos": 1.0, "gamma_a_pos": 1.0,
+                "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5, "eps_att": 0.05,
+                "ks_att": 5.0, "gamma_a_att": 0.5}
+    return CascadeController("afotismc", design(), design(), defaults,
+                             description=f"adaptive fractional terminal integral SMC (SPEC §4.4); "
+                                         f"{settings.describe()}")
+
+
+REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc": fogsmc, "fotismc": fotismc,
+            "afotismc": afotismc}
+
+
+def get(name: str, settings: OperatorSettings | None = None) -> CascadeController:
+    """The controller registered under ``name`` (fractional ones with operator ``settings``)."""
+    if name not in REGISTRY:
+        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
+    if settings is not None and name.startswith(("smc",)):
         return REGISTRY[name]()
-    except KeyError:
-        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})") from None
+    return REGISTRY[name](settings) if settings is not None else REGISTRY[name]()

@@ -37,7 +37,13 @@ _INT_TOL = 1e-12
 
 
 # -- validation ---------------------------------------------------------------------------------------
+def _is_symbolic(v):
+    return isinstance(v, (ca.SX, ca.MX))
+
+
 def _check_order(r):
+    if _is_symbolic(r):
+        return r
     if isinstance(r, bool) or not isinstance(r, Real) or not math.isfinite(r):
         raise ParameterError(f"fractional order must be a finite real number, got {r!r}")
     return float(r)
@@ -87,6 +93,11 @@ def split_order(r):
 def grunwald_letnikov_weights(r, L):
     """``w_0 = 1``, ``w_j = w_{j−1}(1 − (r+1)/j)``, j = 1..L (SPEC §3 item 1)."""
     r = _check_order(r)
+    if _is_symbolic(r):
+        w = [ca.SX(1.0)]
+        for j in range(1, int(L) + 1):
+            w.append(w[-1] * (1 - (r + 1) / j))
+        return ca.vertcat(*w)
     j = np.arange(1, int(L) + 1)
     return np.concatenate([[1.0], np.cumprod(1 - (r + 1) / j)])
 
@@ -103,6 +114,10 @@ def oustaloup(r, N=2, band=(0.02, 50.0)):
     N = _check_N(N)
     wb, wh = _check_band(band)
     mu = wh / wb
+    if _is_symbolic(r):  # same formulas, kept as CasADi expressions of the order (tunable α)
+        zeros = [wb * mu ** ((k + N + (1 - r) / 2) / (2 * N + 1)) for k in range(-N, N + 1)]
+        poles = [wb * mu ** ((k + N + (1 + r) / 2) / (2 * N + 1)) for k in range(-N, N + 1)]
+        return wh ** r, zeros, poles
     k = np.arange(-N, N + 1)
     zeros = wb * mu ** ((k + N + (1 - r) / 2) / (2 * N + 1))
     poles = wb * mu ** ((k + N + (1 + r) / 2) / (2 * N + 1))
@@ -119,18 +134,20 @@ def refined_oustaloup(r, N=2, band=(0.02, 50.0), b=10.0, d=9.0, correction=False
     Returns ``(gain, zeros, poles)`` of first-order sections (the quadratic factor split into two).
     """
     r = _check_order(r)
-    if not 0 < r < 1:
+    if not _is_symbolic(r) and not 0 < r < 1:
         raise ParameterError(f"refined Oustaloup approximates s^r only for 0 < r < 1, got r = {r!r} "
                              "(operator() splits other orders into an exact integer part and a fraction)")
     _, zeros, poles = oustaloup(r, N, band)
     wb, wh = _check_band(band)
     # d(1−r)s² + bωh s + dr = d(1−r)(s + q1)(s + q2); numerator d s (s + bωh/d)
     a2, a1, a0 = d * (1 - r), b * wh, d * r
-    disc = math.sqrt(a1 ** 2 - 4 * a2 * a0)
-    q = np.array([(a1 - disc) / (2 * a2), (a1 + disc) / (2 * a2)])
+    disc = ca.sqrt(a1 ** 2 - 4 * a2 * a0)
+    q = [(a1 - disc) / (2 * a2), (a1 + disc) / (2 * a2)]
     gain = (d * wh / b) ** r * d / a2
     if correction:
-        gain *= (b / d) ** r
+        gain = gain * (b / d) ** r
+    if _is_symbolic(r):
+        return gain, list(zeros) + [0.0, b * wh / d], list(poles) + q
     return gain, np.concatenate([zeros, [0.0, b * wh / d]]), np.concatenate([poles, q])
 
 
@@ -200,7 +217,8 @@ class GrunwaldLetnikov(Operator):
         self.n_state = self.memory
 
     def _sum(self, w, X, U):
-        return self.h ** (-self._order_of(w)) * (w[0] * U + ca.mtimes(ca.DM(w[1:]).T, X))
+        wv = w if _is_symbolic(w) else ca.DM(w)
+        return self.h ** (-self._order_of(w)) * (wv[0] * U + ca.mtimes(wv[1:].T, X))
 
     def _order_of(self, w):
         return self.order if w is self.weights else self.order + 1
@@ -266,14 +284,20 @@ class _Block:
 
 
 def _discretise(a, b, c, d, h, method, kind):
-    import control
-    sysd = control.c2d(control.ss([[a]], [[b]], [[c]], [[d]]), h, method=method)
-    ad, bd, cd, dd = (float(np.asarray(M).ravel()[0]) for M in (sysd.A, sysd.B, sysd.C, sysd.D))
+    """Closed-form discretisation of the scalar block ``ξ̇ = aξ + bv``, ``y = cξ + dv``.
+
+    Written out (not ``control.c2d``) so the coefficients stay CasADi expressions when the order is a
+    symbol; the tests check them against python-control's ``c2d``. Tustin is scipy's bilinear form
+    (``ad = (1 + ah/2)/(1 − ah/2)``, ``bd = hb/(1 − ah/2)``, ``cd = c/(1 − ah/2)``,
+    ``dd = d + (h/2) c b/(1 − ah/2)``); ZOH is exact (``ad = e^{ah}``, ``bd = b(e^{ah} − 1)/a``).
+    """
     if method == "zoh":
-        m, n = 1.0, 0.0
-    else:  # bilinear: cd = c/(1 − a h/2), dd = d + (h/2) c b/(1 − a h/2)  ⇒  ξ = x/(1 − ah/2) + (h/2) b v/(1 − ah/2)
-        m, n = 1.0 / (1 - a * h / 2), (h / 2) * b / (1 - a * h / 2)
-    return _Block(kind, a, b, c, d, ad, bd, cd, dd, m, n)
+        ead = ca.exp(a * h)
+        bd = b * h if (not _is_symbolic(a) and a == 0) else b * (ead - 1) / a
+        return _Block(kind, a, b, c, d, ead, bd, c, d, 1.0, 0.0)
+    den = 1 - a * h / 2
+    return _Block(kind, a, b, c, d, (1 + a * h / 2) / den, h * b / den, c / den, d + (h / 2) * c * b / den,
+                  1.0 / den, (h / 2) * b / den)
 
 
 @dataclasses.dataclass
@@ -288,6 +312,8 @@ class SectionOperator(Operator):
     N, band : Oustaloup order and band [ωb, ωh] (rad/s).
     discretisation : "tustin" or "zoh" (per block).
     correction : refined only — remove the (d/b)^r mid-band bias.
+    integer_part : required when ``order`` is a CasADi symbol (e.g. a tunable α): the integer part ``n``
+        of the split, the fraction ``order − n`` being assumed in (0, 1) (its gain domain guarantees it).
     """
     order: float
     h: float
@@ -296,6 +322,7 @@ class SectionOperator(Operator):
     band: tuple = (0.02, 50.0)
     discretisation: str = "tustin"
     correction: bool = False
+    integer_part: int | None = None
 
     def __post_init__(self):
         self.order, self.h = _check_order(self.order), _check_h(self.h)
@@ -304,8 +331,14 @@ class SectionOperator(Operator):
         if self.discretisation not in DISCRETISATIONS:
             raise ParameterError(f"unknown discretisation {self.discretisation!r} (known: tustin, zoh)")
         self.N, self.band = _check_N(self.N), _check_band(self.band)
-        self.n_int_part, self.fraction = split_order(self.order)
-        if self.fraction > 0:
+        if _is_symbolic(self.order):
+            if self.integer_part is None:
+                raise ParameterError("a symbolic order needs its integer_part")
+            self.n_int_part, self.fraction = int(self.integer_part), self.order - int(self.integer_part)
+        else:
+            self.n_int_part, self.fraction = split_order(self.order)
+        self.symbolic = _is_symbolic(self.fraction)
+        if self.symbolic or self.fraction > 0:
             approx = oustaloup if self.method == "oustaloup" else refined_oustaloup
             kw = dict(correction=self.correction) if self.method == "refined" else {}
             self.gain, self.zeros, self.poles = approx(self.fraction, self.N, self.band, **kw)
@@ -322,18 +355,23 @@ class SectionOperator(Operator):
     @property
     def exact(self):
         """True for integer orders: no approximation involved."""
-        return self.fraction == 0
+        return not self.symbolic and self.fraction == 0
+
+    def _numeric(self, what):
+        if self.symbolic:
+            raise ParameterError(f"{what} needs a numeric order; this operator's order is symbolic")
 
     def describe(self):
+        fmt = (lambda v: str(v)) if self.symbolic else (lambda v: f"{v:g}")
         parts = []
         if self.n_int_part < 0:
             parts.append(f"{-self.n_int_part} exact integrator(s)")
-        if self.fraction:
-            parts.append(f"{self.method} s^{self.fraction:g}, N = {self.N} ({len(self.zeros)} sections) on "
+        if self.symbolic or self.fraction:
+            parts.append(f"{self.method} s^{fmt(self.fraction)}, N = {self.N} ({len(self.zeros)} sections) on "
                          f"[{self.band[0]:g}, {self.band[1]:g}] rad/s")
         if self.n_differences:
             parts.append(f"{self.n_differences} exact differentiator(s) (backward difference)")
-        return f"D^{self.order:g} = " + (" → ".join(parts) if parts else "identity") + \
+        return f"D^{fmt(self.order)} = " + (" → ".join(parts) if parts else "identity") + \
             f", {self.discretisation} at h = {self.h:g} s"
 
     def step(self, x, u):
@@ -394,6 +432,7 @@ class SectionOperator(Operator):
 
     def continuous_response(self, omega):
         """Response of the continuous realisation (before discretisation), exact integer parts included."""
+        self._numeric("continuous_response")
         s = 1j * np.asarray(omega, dtype=float)
         H = self.gain * np.ones_like(s)
         for z, p in zip(self.zeros, self.poles):
@@ -401,6 +440,7 @@ class SectionOperator(Operator):
         return H * s ** self.n_int_part
 
     def frequency_response(self, omega):
+        self._numeric("frequency_response")
         zinv = np.exp(-1j * np.asarray(omega, dtype=float) * self.h)
         H = self.gain * np.ones_like(zinv)
         for blk in self.blocks:
@@ -408,6 +448,7 @@ class SectionOperator(Operator):
         return H * ((1 - zinv) / self.h) ** self.n_differences
 
     def apply(self, signal):
+        self._numeric("apply")
         v = np.asarray(signal, dtype=float)
         n_int = sum(b.kind == "integrator" for b in self.blocks)
         for i, blk in enumerate(self.blocks):
@@ -453,3 +494,43 @@ def apply(order, signal, h, method="gl", memory=None, N=2, band=(0.02, 50.0), di
     if method == "gl" and split_order(order)[1] != 0:
         return _gl_apply(order, signal, h, memory)
     return operator(order, method, h, N, band, memory or 1, discretisation, correction).apply(signal)
+
+
+@dataclasses.dataclass(frozen=True)
+class OperatorSettings:
+    """How a controller realises its fractional operators (default: the paper preset, SPEC §3).
+
+    Attributes: ``method`` (refined | oustaloup | gl), ``N``, ``band``, ``memory`` (GL samples),
+    ``discretisation`` (tustin | zoh), ``correction`` (refined gain correction).
+    """
+    method: str = "refined"
+    N: int = 2
+    band: tuple = (0.02, 50.0)
+    memory: int = 1000
+    discretisation: str = "tustin"
+    correction: bool = False
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ParameterError(f"unknown fractional method {self.method!r} (known: {', '.join(METHODS)})")
+        if self.discretisation not in DISCRETISATIONS:
+            raise ParameterError(f"unknown discretisation {self.discretisation!r} (known: tustin, zoh)")
+        object.__setattr__(self, "band", _check_band(self.band))
+        _check_N(self.N), _check_memory(self.memory)
+
+    def build(self, order, h, integer_part):
+        """The operator of (possibly symbolic) ``order`` whose integer part is ``integer_part``."""
+        if self.method == "gl":
+            return GrunwaldLetnikov(order, h, self.memory)
+        return SectionOperator(order, h, self.method, self.N, self.band, self.discretisation, self.correction,
+                               integer_part=integer_part)
+
+    def n_state(self, integer_part):
+        """States per channel of the operator with this integer part (independent of the order's value)."""
+        return self.build(ca.SX.sym("r") + integer_part, 1e-3, integer_part).n_state
+
+    def describe(self):
+        if self.method == "gl":
+            return f"Grünwald–Letnikov, memory L = {self.memory}"
+        return (f"{self.method} Oustaloup, N = {self.N}, band [{self.band[0]:g}, {self.band[1]:g}] rad/s, "
+                f"{self.discretisation}" + (", (b/d)^r corrected" if self.correction else ""))

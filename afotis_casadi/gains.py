@@ -14,6 +14,7 @@ class GainSpec:
     lower: float = 0.0
     upper: float = math.inf
     closed_lower: bool = False
+    tunable: bool = True
     doc: str = ""
 
     def check(self, value, label=None):

@@ -32,14 +32,14 @@ class ReachingLaw:
     linear : include the linear term ``−ks s`` (gain ``ks``).
     """
 
-    def __init__(self, kind="sign", linear=False):
+    def __init__(self, kind="sign", linear=False, adaptive=False):
         if kind not in SWITCHES:
             from .errors import ParameterError
             raise ParameterError(f"unknown switching function {kind!r} (known: {', '.join(SWITCHES)})")
-        self.kind, self.linear = kind, linear
-        g = [GainSpec("k", **POSITIVE, doc="switching gain")]
+        self.kind, self.linear, self.adaptive = kind, linear, adaptive
+        g = [] if adaptive else [GainSpec("k", **POSITIVE, doc="switching gain")]
         if kind != "sign":
-            g.append(GainSpec("eps", **POSITIVE, doc="boundary-layer width ε"))
+            g.append(GainSpec("eps", **POSITIVE, tunable=False, doc="boundary-layer width ε"))
         if linear:
             g.append(GainSpec("ks", **POSITIVE, doc="linear reaching gain"))
         self.gains = tuple(g)
@@ -55,4 +55,5 @@ class ReachingLaw:
     def latex(self):
         sw = {"sign": r"\operatorname{sign}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
               "tanh": r"\tanh(s/\varepsilon)"}[self.kind]
-        return (r"\dot s_{des} = " + (r"-k_s s " if self.linear else "") + r"- k\," + sw)
+        k = r"\hat k" if self.adaptive else "k"
+        return (r"\dot s_{des} = " + (r"-k_s s " if self.linear else "") + rf"- {k}\," + sw)

@@ -1,14 +1,22 @@
 """Sliding surfaces (SPEC §4), written in the symbols of a :class:`~afotis_casadi.channel.ChannelContext`.
 
-A surface declares its gains (with domains) and returns ``s`` as an expression; the derivation engine
-derives ``ṡ``. Surfaces with memory (fractional operators, SPEC §4.2–4.4) also return their memory
-updates.
+A surface declares its gains (with domains) and its memory, and returns ``s`` as an expression plus its
+memory updates; the derivation engine derives ``ṡ``. Fractional operators enter as context signals: a
+fresh symbol ``y`` whose derivative is the operator's derivation rule (SPEC §3), bound to the realised
+operator output when the law is assembled.
 """
 from __future__ import annotations
 
 import casadi as ca
 
-from .gains import GainSpec, POSITIVE
+from .fractional import OperatorSettings
+from .gains import GainSpec, POSITIVE, UNIT_OPEN
+
+
+def sig(e, gamma):
+    """``sig^γ(e) = |e|^γ sign(e)``, with ``|e|`` floored at 1e-300 inside the power so AD never meets
+    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0)."""
+    return ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
 
 
 class Surface:
@@ -17,12 +25,16 @@ class Surface:
     name = "surface"
 
     def memory(self, n):
-        """Names and initial values of the memory this surface keeps per loop of ``n`` channels."""
+        """``[(name, size, initial value)]`` of the memory this surface keeps for ``n`` channels."""
         return []
 
     def expression(self, ctx, k, mem):
         """``(s, memory_updates)`` for context ``ctx``, gains ``k`` (dict of SX) and memory ``mem``."""
         raise NotImplementedError
+
+    def operators(self):
+        """Human-readable list of the fractional operators this surface uses."""
+        return []
 
     def latex(self):
         return ""
@@ -38,3 +50,71 @@ class LinearSurface(Surface):
 
     def latex(self):
         return r"s = \dot e + \lambda e"
+
+
+class FractionalGlobalSurface(Surface):
+    """FOGSMC global surface (SPEC §4.2): ``σ = ė + λ D^α e``, ``S = σ − σ(0) e^{−βt}``.
+
+    ``σ(0)`` is captured at the controller's first step (so ``S(0) = 0``: no reaching phase) and is a
+    constant for the derivation; ``D^α e`` is the realised operator, whose derivative rule gives the
+    ``λ D^α ė`` term of the law.
+    """
+    name = "fractional-global"
+    gains = (GainSpec("lam", **POSITIVE, doc="λ"), GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
+             GainSpec("beta", **POSITIVE, doc="β, decay rate of the global term"))
+
+    def __init__(self, settings: OperatorSettings = OperatorSettings()):
+        self.settings = settings
+
+    def memory(self, n):
+        return [("op", self.settings.n_state(0) * n, 0.0), ("sigma0", n, 0.0), ("fresh", 1, 1.0)]
+
+    def operators(self):
+        return [f"D^α e: {self.settings.describe()}"]
+
+    def expression(self, ctx, k, mem):
+        n = ctx.n
+        op = self.settings.build(k["alpha"], ctx.h, integer_part=0)
+        x_next, y_val = op.step(mem["op"], ctx.e)
+        y = ca.SX.sym("Dalpha_e", n)
+        ctx.add_signal("Dalpha_e", y, op.derivative(mem["op"], ctx.e, ctx.edot), y_val)
+        sigma = ctx.edot + k["lam"] * y
+        s0 = ca.SX.sym("sigma0", n)
+        ctx.add_signal("sigma0", s0, ca.SX.zeros(n), ca.if_else(mem["fresh"][0] > 0.5, sigma, mem["sigma0"]))
+        S = sigma - s0 * ca.exp(-k["beta"] * ctx.t)
+        return S, {"op": x_next, "sigma0": s0, "fresh": ca.SX.zeros(1)}
+
+    def latex(self):
+        return r"S = \dot e + \lambda D^{\alpha} e - \sigma(0) e^{-\beta t}"
+
+
+class FractionalTerminalIntegralSurface(Surface):
+    """FOTISMC / AFOTISMC surface (SPEC §4.3): ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``.
+
+    ``D^{α−1} = I^{1−α}`` is realised integrator-first (SPEC §3 item 4), so its derivative rule
+    ``ẏ = C(Aξ + B sig^γ(e))`` needs no derivative of ``sig^γ(e)`` — the surface is nonsingular.
+    """
+    name = "fractional-terminal-integral"
+    gains = (GainSpec("lam1", **POSITIVE, doc="λ1"), GainSpec("lam2", **POSITIVE, doc="λ2"),
+             GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
+             GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"))
+
+    def __init__(self, settings: OperatorSettings = OperatorSettings()):
+        self.settings = settings
+
+    def memory(self, n):
+        return [("op", self.settings.n_state(-1) * n, 0.0)]
+
+    def operators(self):
+        return [f"D^(α−1) sig^γ(e) = I^(1−α): exact integrator, then {self.settings.describe()}"]
+
+    def expression(self, ctx, k, mem):
+        op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
+        u = sig(ctx.e, k["gamma"])
+        x_next, y_val = op.step(mem["op"], u)
+        y = ca.SX.sym("Ifrac_sig_e", ctx.n)
+        ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)
+        return ctx.edot + k["lam1"] * ctx.e + k["lam2"] * y, {"op": x_next}
+
+    def latex(self):
+        return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}(e)\right]"

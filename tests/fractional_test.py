@@ -241,3 +241,41 @@ def test_bad_input(call, needle):
     with pytest.raises(ParameterError) as exc:
         call()
     assert needle in str(exc.value)
+
+
+@pytest.mark.parametrize("disc", ["tustin", "zoh"])
+@pytest.mark.parametrize("a, b, c, d", [(-3.0, 1.0, -2.5, 1.0), (-120.0, 1.0, 40.0, 1.0), (0.0, 1.0, 1.0, 0.0)])
+def test_closed_form_discretisation_matches_python_control(disc, a, b, c, d):
+    import control
+    blk = F._discretise(a, b, c, d, H, disc, "section")
+    ref = control.c2d(control.ss([[a]], [[b]], [[c]], [[d]]), H, method=disc)
+    for got, want in ((blk.ad, ref.A), (blk.bd, ref.B), (blk.cd, ref.C), (blk.dd, ref.D)):
+        assert np.isclose(got, float(np.ravel(want)[0]), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("method, integer_part, alpha", [("refined", 0, 0.6), ("oustaloup", -1, 0.4),
+                                                         ("refined", -1, 0.7)])
+def test_symbolic_order_equals_numeric(method, integer_part, alpha):
+    a = ca.SX.sym("alpha")
+    sym = F.SectionOperator(a + integer_part, H, method, integer_part=integer_part)
+    num = F.SectionOperator(alpha + integer_part, H, method)
+    assert sym.n_state == num.n_state
+    x, u, ud = ca.SX.sym("x", sym.n_state), ca.SX.sym("u"), ca.SX.sym("ud")
+    outs_sym = list(sym.step(x, u)) + [sym.derivative(x, u, ud if sym.needs_udot else None)]
+    outs_num = list(num.step(x, u)) + [num.derivative(x, u, ud if num.needs_udot else None)]
+    fs = ca.Function("fs", [x, u, ud, a], outs_sym)
+    fn = ca.Function("fn", [x, u, ud], outs_num)
+    rng = np.random.default_rng(2)
+    xv, uv, udv = rng.normal(size=sym.n_state), 0.7, -0.3
+    for s_out, n_out in zip(fs(xv, uv, udv, alpha), fn(xv, uv, udv)):
+        assert np.allclose(np.array(s_out), np.array(n_out), rtol=1e-12, atol=1e-12)
+    # the order is differentiable: exact gradient of the output w.r.t. α matches a central difference
+    g = ca.Function("g", [x, u, a], [ca.jacobian(outs_sym[1], a)])
+    fd = (np.array(fs(xv, uv, udv, alpha + 1e-6)[1]) - np.array(fs(xv, uv, udv, alpha - 1e-6)[1])) / 2e-6
+    assert np.allclose(np.array(g(xv, uv, alpha)), fd, rtol=1e-5, atol=1e-8)
+
+
+def test_symbolic_gl_weights():
+    a = ca.SX.sym("a")
+    w = ca.Function("w", [a], [F.grunwald_letnikov_weights(a, 20)])
+    assert np.allclose(np.array(w(0.37)).ravel(), F.grunwald_letnikov_weights(0.37, 20), rtol=1e-13)
