@@ -36,7 +36,9 @@ class ChannelContext:
     qdd_d: ca.SX
     names: tuple
     h: float = 1e-3
+    opaque: bool = False
     signals: list = dataclasses.field(default_factory=list)
+    rules: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n(self):
@@ -53,8 +55,13 @@ class ChannelContext:
         During derivation the signal is the independent symbol ``y`` with ``ẏ = derivative`` (an operator's
         derivation rule, SPEC §3; zero for a constant such as FOGSMC's σ(0)); when the law is assembled
         ``y`` is replaced by ``value`` (the realised operator output, the captured σ(0), …). Values may refer
-        to signals registered earlier.
+        to signals registered earlier. In an ``opaque`` context (for display) the derivative is a fresh
+        symbol ``d_<name>`` and the rule is kept in :attr:`rules`.
         """
+        if self.opaque and not ca.SX(derivative).is_constant():
+            d_sym = ca.SX.sym(f"d_{name}", symbol.numel())
+            self.rules[name] = (d_sym, derivative)
+            derivative = d_sym
         self.signals.append((name, symbol, derivative, value))
 
     def time_derivative_rules(self):
@@ -70,9 +77,10 @@ class ChannelContext:
         return exprs
 
     @classmethod
-    def symbolic(cls, names, prefix="", h=1e-3):
-        """A context of fresh symbols (for inspection and for checking the engine); ``h`` is the control period."""
+    def symbolic(cls, names, prefix="", h=1e-3, opaque=False):
+        """A context of fresh symbols; ``h`` is the control period; ``opaque`` keeps operator derivative
+        rules as named symbols (for display)."""
         n = len(names)
         mk = lambda s: ca.SX.sym(f"{prefix}{s}", n)
         return cls(e=mk("e"), edot=mk("edot"), t=ca.SX.sym("t"), u=mk("u"), f=mk("f"), g=mk("g"),
-                   qdd_d=mk("qdd_d"), names=tuple(names), h=h)
+                   qdd_d=mk("qdd_d"), names=tuple(names), h=h, opaque=opaque)

@@ -203,11 +203,33 @@ def cmd_fracop(args):
     return 0
 
 
+def _add_derive(sub):
+    p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
+                       description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
+                                   "them (SPEC §4), the operators involved and operation counts.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
+    p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
+    p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
+    p.set_defaults(func=cmd_derive)
+
+
+def cmd_derive(args):
+    from . import controllers, inspection
+    rep = inspection.law_report(controllers.get(args.controller), args.channel)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(inspection.format_report(rep, latex=args.latex))
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_simulate(sub)
     _add_fracop(sub)
+    _add_derive(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser

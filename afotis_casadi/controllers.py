@@ -64,20 +64,21 @@ class Design:
     def memory(self, n):
         return self.surface.memory(n) + (self.adaptation.memory(n) if self.adaptation else [])
 
-    def symbolic_law(self, names, gains=None, h=1e-3):
+    def symbolic_law(self, names, gains=None, h=1e-3, opaque=False):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
 
         Returns ``(law, ctx, memory symbols, memory updates, signals)``; ``gains`` maps gain names to
         expressions (fresh symbols named after the gains by default). Operator outputs and other context
         signals are still symbols in ``law`` (see :meth:`ChannelContext.bind_signals`).
         """
-        ctx = ChannelContext.symbolic(names, h=h)
+        ctx = ChannelContext.symbolic(names, h=h, opaque=opaque)
         k = gains if gains is not None else {g.name: ca.SX.sym(g.name) for g in self.gain_specs()}
         mem = {name: ca.SX.sym(name, size) for name, size, _ in self.memory(ctx.n)}
         s, updates = self.surface.expression(ctx, k, mem)
         khat = mem["khat"] if self.adaptation else None
         law = derive(ctx, s, self.reaching.rate(s, k, khat))
         signals = {"s": s}
+        signals.update({name: sym for name, sym, _, _ in ctx.signals})  # operator outputs, σ(0)
         if self.adaptation:
             updates["khat"] = khat + h * self.adaptation.rate(s, k, khat)
             signals["khat"] = khat
@@ -291,7 +292,8 @@ def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController
     Defaults: the best of a 16-point scan on S1, seed 1 (α_pos {0.1, 0.3} × β_pos {1, 5} × λ_pos {2, 4} ×
     α_att {0.1, 0.5}). Small α is needed because the refined operator has a zero at s = 0: for a constant
     error ``D^α e → 0`` (the true RL operator only decays like ``t^{−α}``), so at α = 0.5 the surface has
-    almost no proportional action and position errors linger (S1 x IAE 75 vs 0.95 at α = 0.1).
+    almost no proportional action and position errors linger (S1 seed 1: x IAE 7.5, z 26 at α_pos = 0.5
+    vs 0.97 and 1.07 at α_pos = 0.1).
     """
     design = lambda: Design(FractionalGlobalSurface(settings), ReachingLaw("sign", linear=True))
     defaults = {"lam_pos": 4.0, "alpha_pos": 0.1, "beta_pos": 5.0, "k_pos": 1.5, "ks_pos": 1.0,

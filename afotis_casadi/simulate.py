@@ -217,7 +217,10 @@ class Simulator:
         t = np.arange(n_steps) * self.h
         d, v_wind, scale, drawn = disturbances.realise(t, self.params)
         p_true = (true_params or drawn).vector()
-        exo = np.column_stack([d, v_wind, scale, np.full(n_steps, disturbances.dryden_cw)])
+        # the wind-drag c_w (v_wind − v) exists only with Dryden turbulence on; otherwise it would add
+        # a linear drag the controllers do not model
+        c_w = disturbances.dryden_cw if disturbances.dryden_w20 is not None else 0.0
+        exo = np.column_stack([d, v_wind, scale, np.full(n_steps, c_w)])
         x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
         if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
             raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")

@@ -122,3 +122,11 @@ def test_result_lookup_errors(sat_l80):
     r = sat_l80.run(duration=0.01)
     with pytest.raises(KeyError, match="no signal 'nope'"):
         r["nope"]
+
+
+def test_no_wind_drag_without_dryden():
+    # a vertical descent with no disturbance: the plant's z̈ is exactly U1/m − g − (K3/m) ż
+    r = simulate.Simulator(controllers.get("fotismc"), references.land()).run(duration=8.0)
+    zdd = np.diff(r["dz"]) / 1e-3
+    model = r["U1"][:-1] / NOMINAL.m - NOMINAL.g - NOMINAL.K3 / NOMINAL.m * r["dz"][:-1]
+    assert np.max(np.abs(zdd - model)) < 1e-9

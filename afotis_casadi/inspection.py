@@ -1,0 +1,89 @@
+"""Inspect a derived control law: surface, ṡ, equivalent control and law of one channel (``afotis derive``).
+
+Laws are shown in the channel symbols of SPEC §4 (``e, ė, f, g, q̈_d``, the gains, operator outputs and —
+as named symbols ``d_<name>`` — their time derivatives), followed by what those symbols stand for in the
+cascade: ``f`` and ``g`` from the plant of SPEC §1, each operator's realisation and derivation rule.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from . import plant, render
+from .controllers import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION, CascadeController
+from .errors import ParameterError
+from .params import PARAM_NAMES
+
+
+def channel_model(channel):
+    """``(f, g)`` of one channel as SX in named scalar state/parameter symbols (SPEC §1, §2)."""
+    x = ca.vertcat(*[ca.SX.sym(n) for n in plant.STATE_NAMES])
+    p = ca.vertcat(*[ca.SX.sym(n) for n in PARAM_NAMES])
+    q = plant.unpack(p)
+    if channel in POSITION:
+        i = POSITION.index(channel)
+        return -q[f"K{i + 1}"] / q["m"] * x[6 + i], ca.SX(1)
+    j = ATTITUDE.index(channel)
+    drift = plant.rotational_drift(x, p, ca.SX.sym("Omega_r"))
+    return drift[j], 1 / q[("Ix", "Iy", "Iz")[j]]
+
+
+def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> dict:
+    """Everything ``afotis derive`` prints, as a dict of strings and numbers."""
+    if channel not in CHANNELS:
+        raise ParameterError(f"unknown channel {channel!r} (known: {', '.join(CHANNELS)})")
+    loop = "position" if channel in POSITION else "attitude"
+    design = controller.position if loop == "position" else controller.attitude
+    law, ctx, mem, updates, _ = design.symbolic_law((channel,), h=h, opaque=True)
+    f, g = channel_model(channel)
+
+    def both(expr):
+        return {"text": render.text(expr), "latex": render.latex(expr)}
+
+    operators = []
+    for name, sym, deriv, value in ctx.signals:
+        rule = ctx.rules.get(name)
+        entry = {"symbol": name, "value_ops": ca.Function("v", [ca.vertcat(*ca.symvar(ca.SX(value)))],
+                                                          [value]).n_instructions() if ca.symvar(ca.SX(value)) else 0}
+        if rule is not None:
+            entry["derivative_symbol"] = str(rule[0])
+            entry["derivative_rule_ops"] = ca.Function("r", [ca.vertcat(*ca.symvar(rule[1]))], [rule[1]]).n_instructions()
+        operators.append(entry)
+    for desc, entry in zip(design.surface.operators(), [o for o in operators if "derivative_symbol" in o]):
+        entry["realisation"] = desc
+    # operation counts of the law as evaluated (operators realised, bound in the loop's 3 channels)
+    full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), h=h)
+    bound = full_ctx.bind_signals([full.u])[0]
+    counts = {k: ca.Function(k, [ca.vertcat(*ca.symvar(v))], [v]).n_instructions()
+              for k, v in (("s", law.s), ("sdot", law.sdot), ("u_eq", law.u_eq), ("u", law.u))}
+    counts["u_realised_loop_of_3"] = ca.Function("u", [ca.vertcat(*ca.symvar(bound))], [bound]).n_instructions()
+    report = {
+        "controller": controller.name, "description": controller.description, "channel": channel, "loop": loop,
+        "gains": [f"{gs.name}_{LOOP_SUFFIX[loop]}" for gs in design.gain_specs()],
+        "surface": both(law.s), "sdot": both(law.sdot), "dsdot_du": both(law.b), "u_eq": both(law.u_eq),
+        "u": both(law.u), "f": both(f), "g": both(g), "operators": operators, "operation_counts": counts,
+        "reaching_law": design.reaching.latex(),
+    }
+    if design.adaptation:
+        report["adaptation"] = design.adaptation.latex()
+    return report
+
+
+def format_report(rep, latex=False):
+    key = "latex" if latex else "text"
+    lines = [f"{rep['controller']} — channel {rep['channel']} ({rep['loop']} loop; common gains "
+             f"{', '.join(rep['gains'])})", rep["description"], ""]
+    for label, k in (("s", "surface"), ("ṡ", "sdot"), ("∂ṡ/∂u", "dsdot_du"), ("u_eq", "u_eq"), ("u", "u")):
+        lines.append(f"{label:<6} = {rep[k][key]}")
+    lines += ["", f"reaching law: {rep['reaching_law']}"]
+    if "adaptation" in rep:
+        lines.append(f"adaptation:   {rep['adaptation']}")
+    lines += ["", "where", f"  f = {rep['f'][key]}", f"  g = {rep['g'][key]}"]
+    for op in rep["operators"]:
+        if "derivative_symbol" in op:
+            lines.append(f"  {op['symbol']}: {op.get('realisation', '')}; {op['derivative_symbol']} = its "
+                         f"derivation rule (SPEC §3), {op['derivative_rule_ops']} operations")
+        else:
+            lines.append(f"  {op['symbol']}: captured at the first step, constant ({op['value_ops']} operations)")
+    c = rep["operation_counts"]
+    lines += ["", "operation counts: " + ", ".join(f"{k} {v}" for k, v in c.items())]
+    return "\n".join(lines)

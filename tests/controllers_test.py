@@ -1,0 +1,309 @@
+"""The four controllers (SPEC §4): derived laws against typed forms, closed-loop properties, bad input."""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from afotis_casadi import controllers, metrics, plant, references, scenarios, simulate
+from afotis_casadi.controllers import Design
+from afotis_casadi.errors import ParameterError
+from afotis_casadi.fractional import OperatorSettings
+from afotis_casadi.params import NOMINAL
+from afotis_casadi.reaching import ReachingLaw
+from afotis_casadi.surfaces import Surface, sig
+
+H = 1e-3
+GL = OperatorSettings(method="gl", memory=40)
+
+
+def _sat(v):
+    return ca.fmin(ca.fmax(v, -1), 1)
+
+
+def hand_written(name, design, ctx, k, mem, h):
+    """SPEC §4 laws typed by hand (u_eq, u); operator outputs and their derivatives from the operator."""
+    e, ed, t, f, g, qdd = ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d
+    settings = getattr(design.surface, "settings", None)
+    if name.startswith("smc"):
+        s = ed + k["lam"] * e
+        sw = ca.sign(s) if name == "smc" else _sat(s / k["eps"])
+        u_eq = (qdd - f - k["lam"] * ed) / g
+        return u_eq, u_eq - k["k"] * sw / g
+    if name == "fogsmc":
+        op = settings.build(k["alpha"], h, 0)
+        _, y = op.step(mem["op"], e)
+        ydot = op.derivative(mem["op"], e, ed)
+        sigma = ed + k["lam"] * y
+        s0 = ca.if_else(mem["fresh"][0] > 0.5, sigma, mem["sigma0"])
+        S = sigma - s0 * ca.exp(-k["beta"] * t)
+        u_eq = (qdd - f - k["lam"] * ydot - k["beta"] * s0 * ca.exp(-k["beta"] * t)) / g
+        return u_eq, u_eq + (-k["ks"] * S - k["k"] * ca.sign(S)) / g
+    op = settings.build(k["alpha"] - 1, h, -1)
+    _, y = op.step(mem["op"], sig(e, k["gamma"]))
+    ydot = op.derivative(mem["op"], sig(e, k["gamma"]))
+    s = ed + k["lam1"] * e + k["lam2"] * y
+    u_eq = (qdd - f - k["lam1"] * ed - k["lam2"] * ydot) / g
+    ksw = mem["khat"] if name == "afotismc" else k["k"]
+    return u_eq, u_eq - (k["ks"] * s + ksw * _sat(s / k["eps"])) / g
+
+
+CASES = [(n, loop, st) for n in controllers.REGISTRY for loop in ("position", "attitude")
+         for st in ([None, GL] if n in ("fogsmc", "afotismc") else [None])]
+
+
+@pytest.mark.parametrize("name, loop, settings", CASES,
+                         ids=[f"{n}-{lp}-{'gl' if s else 'refined'}" for n, lp, s in CASES])
+def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
+    c = controllers.get(name, settings)
+    design = getattr(c, loop)
+    k = {gs.name: ca.SX.sym(gs.name) for gs in design.gain_specs()}
+    law, ctx, mem, _, _ = design.symbolic_law(("a", "b", "c"), gains=k, h=H)
+    derived = ctx.bind_signals([law.u_eq, law.u])
+    hand = hand_written(name, design, ctx, k, mem, H)
+    syms = [ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d] + list(mem.values()) + list(k.values())
+    F = ca.Function("F", syms, derived + list(hand))
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(1000):
+        args = [rng.normal(size=3) * 0.5, rng.normal(size=3), rng.uniform(0, 20), rng.normal(size=3) * 5,
+                rng.uniform(1, 300, 3), rng.normal(size=3)]
+        for mname, msym in mem.items():
+            v = rng.normal(size=msym.numel()) * 0.3
+            if mname == "fresh":
+                v = rng.integers(0, 2, size=1).astype(float)
+            if mname == "khat":
+                v = rng.uniform(0, 10, 3)
+            args.append(v)
+        for gname in k:
+            args.append(rng.uniform(0.05, 0.95) if gname in ("alpha", "gamma") else rng.uniform(0.1, 20))
+        ue, u, ue_h, u_h = (np.array(v).ravel() for v in F(*args))
+        for a, b in ((ue, ue_h), (u, u_h)):
+            worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3))))
+    assert worst <= 1e-12
+
+
+def _run(name, ref, duration, ground=False):
+    c = controllers.get(name)
+    return c, simulate.Simulator(c, ref, ground=ground).run(duration=duration)
+
+
+def _reaching_residual(c, r, ch):
+    """FD of s along the run minus the reaching law's value, and the bound derived from h.
+
+    With explicit Euler, e_{k+1} = e_k + h ė_k − (h²/2) r̈ and ė_{k+1} = ė_k + h ë_k − (h²/2) r⃛, and the law
+    makes ë + (∂s/∂e) ė + (∂s/∂y) ẏ = ṡ_des exactly; so (s_{k+1} − s_k)/h − ṡ_des,k is bounded by
+    (h/2)(|r⃛| + λ|r̈|) [analytic references; zero for the command-filtered φ, θ, which are Euler-exact]
+    + c_y (h/2)(|ÿ| + p_max |ẏ|) [operator output vs its derivation rule; p_max the fastest section pole,
+    the O(p_max h) per-section discretisation error of derivations/02] + (h/2) β²|σ(0)| [FOGSMC's e^{−βt}]
+    + the one-step-delayed gyroscopic term Jr |θ̇ ΔΩ̄r| / I [attitude].
+    """
+    loop = "pos" if ch in controllers.POSITION else "att"
+    g = c.gains()
+    gk = lambda n: g.get(f"{n}_{loop}", 0.0)
+    s = r[f"s_{ch}"]
+    if c.name.startswith("smc") or c.name == "fogsmc":
+        lam, lam_y = gk("lam"), gk("lam")
+    else:
+        lam, lam_y = gk("lam1"), gk("lam2")
+    if c.name == "afotismc":
+        ksw = r[f"khat_{ch}"]
+    else:
+        ksw = gk("k")
+    kind = c.attitude.reaching.kind
+    sw = np.sign(s) if kind == "sign" else np.clip(s / max(gk("eps"), 1e-300), -1, 1)
+    des = -gk("ks") * s - ksw * sw
+    fd = np.diff(s) / H
+    resid = np.abs(fd - des[:-1])
+    bound = np.zeros_like(resid)
+    refname = {"z": "z_d", "psi": "psi_d"}.get(ch)
+    if refname:
+        rdd = r[f"{refname}_ddot"]
+        rddd = np.abs(np.gradient(rdd, H))
+        bound += H / 2 * (rddd[:-1] + lam * np.abs(rdd[:-1]))
+    yname = next((n for n in r.names if n.endswith(f"_{ch}") and n.split("_")[0] in ("Dalpha", "Ifrac")), None)
+    if yname:
+        y = r[yname]
+        ydd = np.abs(np.diff(y, 2)) / H ** 2
+        ydd = np.r_[ydd[0], ydd]  # centred at k, length N − 1
+        wide = np.max([np.roll(ydd, j) for j in range(-3, 4)], axis=0)  # |ÿ| over ±3 steps
+        # per-section discretisation: O(p_max h) relative to ẏ (derivations/02), p_max the fastest pole
+        loop_design = c.position if ch in controllers.POSITION else c.attitude
+        alpha = gk("alpha")
+        order = alpha if c.name == "fogsmc" else alpha - 1
+        op = loop_design.surface.settings.build(order, H, 0 if c.name == "fogsmc" else -1)
+        p_max = float(np.max(op.poles))
+        ydot = np.abs(np.diff(y)) / H
+        ydot_w = np.max([np.roll(ydot, j) for j in range(-3, 4)], axis=0)
+        bound += lam_y * H / 2 * (wide + p_max * ydot_w)
+    if c.name == "fogsmc":
+        s0 = np.abs(r[f"sigma0_{ch}"])
+        bound += H / 2 * gk("beta") ** 2 * s0[:-1] * np.exp(-gk("beta") * r.t[:-1])
+    if ch in ("phi", "theta"):
+        _, inv = plant.mixing_function()
+        om = np.array(inv.map(r.t.size)(r.U.T, NOMINAL.vector())[1]).ravel()
+        rate = r["dtheta"] if ch == "phi" else r["dphi"]
+        inertia = NOMINAL.Ix if ch == "phi" else NOMINAL.Iy
+        d_om = np.abs(np.diff(om, prepend=0.0))  # Ω̄r used at step k is from step k−1
+        bound += (NOMINAL.Jr * np.abs(rate) * d_om / inertia)[:-1]
+    return resid, bound, des
+
+
+def _away_from_corners(r, ref, width=0.01):
+    """Steps away from the reference's breakpoints, where its derivatives jump (SPEC §5)."""
+    ok = np.ones(r.t.size - 1, dtype=bool)
+    for b in ref.breaks:
+        ok &= np.abs(r.t[:-1] - b) > width
+    return ok
+
+
+def _unsaturated(c, r, ch):
+    if ch in controllers.POSITION:
+        ok = (r["U1"] > 0) & (r["U1"] < NOMINAL.U1_max) & (np.abs(r["phi_cmd"]) < 0.5) & (np.abs(r["theta_cmd"]) < 0.5)
+    else:
+        j = controllers.ATTITUDE.index(ch)
+        ok = np.abs(r.U[:, 1 + j]) < NOMINAL.u_max()[1 + j]
+    return ok[:-1] & ok[1:]
+
+
+@pytest.mark.parametrize("name", list(controllers.REGISTRY))
+def test_closed_loop_satisfies_reaching_law(name):
+    """Nominal plant, no disturbance, steps without saturation: FD ṡ = ṡ_des within the bound of
+    :func:`_reaching_residual` (attitude channels on L80, z on LAND)."""
+    cases = [(references.l80(), ("phi", "theta", "psi")), (references.land(), ("z",))]
+    for ref, chans in cases:
+        c, r = _run(name, ref, 15.0)
+        for ch in chans:
+            resid, bound, des = _reaching_residual(c, r, ch)
+            keep = _unsaturated(c, r, ch) & _away_from_corners(r, ref)
+            keep[:200] = False  # the first 0.2 s: take-off transient with saturation switching on and off
+            assert keep.mean() > 0.5, (name, ch, keep.mean())
+            excess = resid[keep] - 3 * bound[keep]
+            assert np.all(excess <= 1e-9), (name, ch, float(excess.max()))
+
+
+@pytest.mark.parametrize("name", list(controllers.REGISTRY))
+def test_reaching_law_mismatch_is_first_order_in_h(name):
+    """Halving h halves the mismatch in z (a wrong or missing term in the law would not vanish)."""
+    ref = references.land()
+    med = []
+    for h in (1e-3, 5e-4):
+        c = controllers.get(name)
+        r = simulate.Simulator(c, ref, h=h).run(duration=15.0)
+        resid, _, _ = _residual_at(c, r, "z", h)
+        keep = _away_from_corners(r, ref)
+        keep[:int(0.2 / h)] = False
+        med.append(np.median(resid[keep]))
+    assert med[0] / med[1] > 1.6, med
+
+
+def _residual_at(c, r, ch, h):
+    global H
+    saved, H = H, h
+    try:
+        return _reaching_residual(c, r, ch)
+    finally:
+        H = saved
+
+
+@pytest.fixture(scope="module")
+def afotis_runs():
+    c = controllers.get("afotismc")
+    sim = simulate.Simulator(c, references.r155())
+    return [sim.run(disturbances=scenarios.get("S1").with_seed(1)),
+            sim.run(disturbances=scenarios.get("S2").with_seed(3))]
+
+
+def test_khat_nondecreasing_and_bounded(afotis_runs):
+    eps = controllers.get("afotismc").gains()["eps_pos"]
+    for r in afotis_runs:
+        for ch in controllers.CHANNELS:
+            kh = r[f"khat_{ch}"]
+            assert np.all(np.diff(kh) >= 0) and kh[0] == 0.0
+            assert kh.max() < 2 * eps / H  # below the discrete boundary layer's stability limit k̂h/ε < 2
+        assert max(r[f"khat_{ch}"].max() for ch in controllers.CHANNELS) > 0.1  # it does adapt
+
+
+def test_fogsmc_global_surface_starts_at_zero():
+    c = controllers.get("fogsmc")
+    sim = simulate.Simulator(c, references.r155())
+    for scen in ("S1", "S2"):
+        r = sim.run(duration=1.0, disturbances=scenarios.get(scen).with_seed(0))
+        for ch in controllers.CHANNELS:
+            assert r[f"s_{ch}"][0] == 0.0
+            assert r[f"sigma0_{ch}"][5] == r[f"sigma0_{ch}"][500]  # σ(0) is held after the first step
+        # at t = 0 the vehicle is on the ground 1 m below z_d: σ(0) is not zero, S is
+        assert r["sigma0_z"][1] != 0
+
+
+@pytest.mark.parametrize("name", list(controllers.REGISTRY))
+def test_flies_s1_s2_s3_without_diverging(name):
+    c = controllers.get(name)
+    r155 = simulate.Simulator(c, references.r155())
+    runs = [r155.run(disturbances=scenarios.get("S1").with_seed(1))]
+    runs += [r155.run(disturbances=scenarios.get("S2").with_seed(s)) for s in range(10)]
+    for ge in (False, True):
+        runs.append(simulate.Simulator(c, references.land(), ground=ge).run(disturbances=scenarios.get("S3").with_seed(1)))
+    for r in runs:
+        assert np.all(np.isfinite(r.x)) and np.abs(r.x[:, 3:5]).max() < 0.6
+        # no fly-away (conventional SMC with k < 0.3 g may sag under S2's +30 % mass, by design)
+        assert np.max(np.abs(r.errors[r.t > 10, :3])) < 4.0
+
+
+@pytest.mark.parametrize("gains, needle", [
+    ({"alpha_pos": 1.2}, "alpha_pos = 1.2 is outside its domain (0, 1)"),
+    ({"alpha_att": 0.0}, "alpha_att = 0.0 is outside its domain (0, 1)"),
+    ({"gamma_pos": 1.0}, "gamma_pos = 1.0 is outside its domain (0, 1)"),
+    ({"lam1_att": -3.0}, "lam1_att = -3.0 is outside its domain"),
+    ({"gamma_a_pos": 0.0}, "gamma_a_pos = 0.0 is outside its domain"),
+    ({"k_pos": 1.0}, "has no gain 'k_pos'"),
+])
+def test_bad_gains_refused_before_simulation(gains, needle):
+    c = controllers.get("afotismc")
+    with pytest.raises(ParameterError) as exc:
+        c.gains(gains)
+    assert needle in str(exc.value)
+    sim = simulate.Simulator(c, references.l80())
+    with pytest.raises(ParameterError):
+        sim.run(duration=1.0, gains=gains)
+
+
+def test_surface_without_edot_refused_at_declaration():
+    class NoEdot(Surface):
+        def expression(self, ctx, k, mem):
+            return ctx.e, {}
+
+    with pytest.raises(ParameterError, match="never sees the input u"):
+        Design(NoEdot(), ReachingLaw("sat"))
+
+
+def test_adaptive_gain_needs_adaptive_reaching():
+    from afotis_casadi.adaptation import AdaptiveGain
+    from afotis_casadi.surfaces import LinearSurface
+    with pytest.raises(ParameterError, match="adaptive"):
+        Design(LinearSurface(), ReachingLaw("sat"), AdaptiveGain())
+    with pytest.raises(ParameterError, match="dead_zone must be a finite number >= 0"):
+        AdaptiveGain(dead_zone=-1)
+
+
+def test_memory_is_exposed_by_name():
+    c = controllers.get("afotismc")
+    layout = dict(c.memory_layout())
+    n_op = 1 + 7  # integrator + 7 refined sections (N = 2) per channel
+    assert layout == {"cmd_filter": 4, "omega_r": 1, "op_pos": 3 * n_op, "khat_pos": 3, "op_att": 3 * n_op,
+                      "khat_att": 3}
+    fog = dict(controllers.get("fogsmc", GL).memory_layout())
+    assert fog["op_pos"] == 3 * 40 and fog["fresh_att"] == 1 and fog["sigma0_pos"] == 3
+
+
+def test_twelve_tunable_gains_for_afotismc():
+    c = controllers.get("afotismc")
+    tunable = [n for n, gs in c.gain_specs() if gs.tunable]
+    assert sorted(tunable) == sorted(f"{g}_{l}" for g in ("lam1", "lam2", "alpha", "gamma", "ks", "gamma_a")
+                                     for l in ("pos", "att"))
+
+
+def test_gl_operator_choice_flies():
+    c = controllers.get("afotismc", OperatorSettings(method="gl", memory=200))
+    r = simulate.Simulator(c, references.l80()).run(duration=10.0)
+    assert metrics.iae(r)["x"] < 0.5 and np.all(np.isfinite(r.x))
