@@ -267,16 +267,18 @@ class CascadeController:
 def smc(kind="sign") -> CascadeController:
     """Conventional SMC (SPEC §4.1): ``s = ė + λe``, ``ṡ_des = −k sign(s)`` (or ``sat(s/ε)``).
 
-    Default gains: the best of a 24-point grid (k_pos ∈ {0.8, 1.5, 2}, λ_pos ∈ {1, 2}, k_att ∈ {1, 4},
-    λ_att ∈ {8, 15}) by position IAE on S1, seed 1 — ``k`` above the disturbance bound of each loop
-    (1.34 m/s², 0.5 rad/s²) and attitude ``λ`` well above position ``λ`` (time-scale separation). The
-    sign law's chattering passes through the command filter's ``ω_n²`` term into the torques (they hit
-    their limits ~12 % of the time in S1): that is the conventional law's weakness, not a bug. The
-    ``sat`` variant keeps the same gains with ε = 0.05.
+    Default gains: ``k_pos = 5`` satisfies SPEC §4's ``k ≥ ρ + η`` for S2, whose ±30 % mass gives a
+    z-offset g(m_nom/m_true − 1) ∈ [−2.3, 4.2] m/s² plus 0.5 m/s² of wind (with k_pos = 1.5 a light seed
+    climbs away: the law has no linear or integral term). The rest is the best of small scans on S1
+    (seed 1) with the worst S2 error over 10 seeds as a check: sign — λ_pos ∈ {1, 2}, k_att ∈ {4, 8, 15},
+    λ_att ∈ {15, 25}; sat — λ_pos ∈ {1, 2}, ε_pos ∈ {0.2, 0.5, 1}. The sign law's chattering (±k in the
+    virtual control every step) passes through the command filter's ``ω_n²`` term into the torques, so its
+    attitude loop needs a large ``k_att``: that is the conventional law's weakness, not a bug.
     """
-    defaults = {"lam_pos": 2.0, "k_pos": 1.5, "lam_att": 15.0, "k_att": 4.0}
-    if kind != "sign":
-        defaults.update({"eps_pos": 0.05, "eps_att": 0.05})
+    if kind == "sign":
+        defaults = {"lam_pos": 1.0, "k_pos": 5.0, "lam_att": 25.0, "k_att": 15.0}
+    else:
+        defaults = {"lam_pos": 2.0, "k_pos": 5.0, "eps_pos": 0.5, "lam_att": 15.0, "k_att": 4.0, "eps_att": 0.05}
     name = "smc" if kind == "sign" else f"smc-{kind}"
     return CascadeController(name=name, position=Design(LinearSurface(), ReachingLaw(kind)),
                              attitude=Design(LinearSurface(), ReachingLaw(kind)), defaults=defaults,

@@ -81,4 +81,4 @@ def test_vector_channel_with_coupled_inputs():
 def test_smc_registry_gains_and_domains():
     c = smc("sat")
     assert c.gain_names == ("lam_pos", "k_pos", "eps_pos", "lam_att", "k_att", "eps_att")
-    assert c.gains()["eps_att"] == 0.05
+    assert c.gains()["eps_att"] == 0.05 and c.gains()["k_pos"] == 5.0
