@@ -1,9 +1,11 @@
 """Closed-loop simulation: plant + cascade controller + controller memory in one CasADi step function.
 
-The step ``(X, t, exo, p_true, p_nom, gains) → (X⁺, Y)`` is rolled out with ``mapaccum`` in chunks (no
-Python loop per step); between chunks the run is checked for divergence and progress is reported. ``X``
-stacks the plant state and the controller memory; ``exo`` carries the per-step disturbance samples
-(SPEC §6); ``Y`` is the per-step record (references, inputs, errors, internal signals).
+The step ``(X, t, ref, exo, p_true, p_nom, gains) → (X⁺, Y)`` is rolled out with ``mapaccum`` in chunks
+(no Python loop per step); between chunks the run is checked for divergence and progress is reported.
+``X`` stacks the plant state and the controller memory; ``ref`` is the reference sample
+``[r, ṙ, r̈]`` of ``[x_d, y_d, z_d, ψ_d]`` (evaluated from the symbolic reference once per time grid);
+``exo`` carries the per-step disturbance samples (SPEC §6); ``Y`` is the per-step record (references,
+inputs, errors, internal signals).
 
 Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
 over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
@@ -44,7 +46,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
 
     Returns
     -------
-    step : casadi.Function ``(X, t, exo, p_true, p_nom, gains) → (X_next, Y)``
+    step : casadi.Function ``(X, t, ref, exo, p_true, p_nom, gains) → (X_next, Y)``
     names : list of the ``Y`` row names
     """
     check_step(h)
@@ -53,13 +55,14 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     nm = controller.n_memory
     X = ca.SX.sym("X", plant.N_STATE + nm)
     t = ca.SX.sym("t")
+    ref_in = ca.SX.sym("ref", 12)
     exo = ca.SX.sym("exo", N_EXO)
     p_true = ca.SX.sym("p_true", plant.N_PARAM)
     p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
     gains = ca.SX.sym("gains", len(controller.gain_names))
     x, mem = X[:plant.N_STATE], X[plant.N_STATE:]
 
-    ref = reference.derivatives(t)
+    ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
     U, mem_next, errors, signals = controller.step(t, x, ref, mem, p_nom, gains, h, params)
 
     # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
@@ -88,9 +91,26 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     x_next = ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
 
     Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values())
-    step = ca.Function("closed_loop_step", [X, t, exo, p_true, p_nom, gains], [ca.densify(ca.vertcat(x_next, mem_next)), ca.densify(Y)],
-                       ["X", "t", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
+    step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
+                       [ca.densify(ca.vertcat(x_next, mem_next)), ca.densify(Y)],
+                       ["X", "t", "ref", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
     return step, record_names(controller, signals.keys())
+
+
+def hoist_parameters(step):
+    """Split ``step(X, t, ref, exo, p_true, p_nom, gains)`` into ``step_h(…, θ)`` and
+    ``θ = Θ(p_true, p_nom, gains)`` with CasADi's ``extract_parametric``: the sub-graphs that depend
+    only on parameters and gains are computed once per rollout instead of once per step."""
+    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    outs = step(*ins)
+    par = ca.vertcat(*ins[4:])
+    outs_h, syms, parametric = ca.extract_parametric(outs, par)
+    theta = ca.vertcat(*syms) if syms else ca.SX(0, 1)
+    theta_expr = ca.vertcat(*parametric) if parametric else ca.SX(0, 1)
+    step_h = ca.Function("closed_loop_step_hoisted", ins + [theta], outs_h, step.name_in() + ["theta"],
+                         step.name_out())
+    theta_fn = ca.Function("theta", ins[4:], [theta_expr], step.name_in()[4:], ["theta"])
+    return step_h, theta_fn
 
 
 def check_step(h):
@@ -161,22 +181,36 @@ class Simulator:
         self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
         self.ground, self.integrator = ground, integrator
         self.step, self.names = build_step(controller, reference, h, params, ground, integrator)
+        self._step_hoisted, self._theta = hoist_parameters(self.step)
         if jit:
-            self.step = _jit(self.step)
+            self._step_hoisted = _jit(self._step_hoisted)
         self.chunk = int(chunk)
         if self.chunk < 1:
             raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
-        self._rollouts, self._buffers = {}, {}
+        self._rollouts, self._buffers, self._refs = {}, {}, {}
         self.build_time = time.perf_counter() - t0
 
     def rollout(self, n):
-        """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached)."""
+        """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached).
+
+        The purely parametric part of the step (e.g. Oustaloup coefficients as functions of a tunable α)
+        is evaluated once per call, not once per step.
+        """
         if n not in self._rollouts:
-            acc = self.step.mapaccum(f"mapaccum_{n}", n)
-            ins = [ca.MX.sym(self.step.name_in(i), self.step.size1_in(i), n if i in (1, 2) else 1)
+            acc = self._step_hoisted.mapaccum(f"mapaccum_{n}", n)
+            ins = [ca.MX.sym(self.step.name_in(i), self.step.size1_in(i), n if i in (1, 2, 3) else 1)
                    for i in range(self.step.n_in())]
-            self._rollouts[n] = ca.Function(f"rollout_{n}", ins, acc(*ins), self.step.name_in(), ["X_traj", "Y"])
+            theta = self._theta(*ins[4:])
+            self._rollouts[n] = ca.Function(f"rollout_{n}", ins, acc(*ins, theta),
+                                            self.step.name_in(), ["X_traj", "Y"])
         return self._rollouts[n]
+
+    def reference_samples(self, n_steps):
+        """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
+        if n_steps not in self._refs:
+            r, rd, rdd = self.reference.evaluate(np.arange(n_steps) * self.h)
+            self._refs[n_steps] = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
+        return self._refs[n_steps]
 
     def _evaluate(self, n, args, results):
         """Evaluate the n-step rollout from NumPy buffers into NumPy buffers (no DM conversion)."""
@@ -232,13 +266,14 @@ class Simulator:
         rec = np.empty((n_steps, len(self.names)))
         t_row = np.ascontiguousarray(t)
         exo = np.ascontiguousarray(exo)          # (N, 16) C-order = 16×N column-major
+        refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
         for start in range(0, n_steps, self.chunk):
             n = min(self.chunk, n_steps - start)
             x_in = np.ascontiguousarray(xs[start])
             # evaluate straight into the result arrays: CasADi is column-major, so an n×N output
             # is the C-ordered (N, n) block of xs/rec
-            self._evaluate(n, [x_in, t_row[start:start + n], exo[start:start + n]] + consts,
+            self._evaluate(n, [x_in, t_row[start:start + n], refs[start:start + n], exo[start:start + n]] + consts,
                            [xs[start + 1:start + 1 + n], rec[start:start + n]])
             _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h)
             if progress:

@@ -122,3 +122,37 @@ def test_fracop_table_and_plot(capsys, tmp_path):
 def test_fracop_bad_input(capsys, args, needle):
     code, _, err = run_cli(capsys, "fracop", *args)
     assert code == 2 and len(err.strip().splitlines()) == 1 and needle in err
+
+
+@pytest.mark.parametrize("controller", ["smc", "smc-sat", "fogsmc", "fotismc", "afotismc"])
+def test_derive_prints_law(capsys, controller):
+    code, out, _ = run_cli(capsys, "derive", "--controller", controller, "--channel", "theta")
+    assert code == 0 and "u_eq" in out and "operation counts" in out and "g = 1/Iy" in out
+
+
+def test_derive_json_and_latex(capsys):
+    code, out, _ = run_cli(capsys, "derive", "--controller", "afotismc", "--channel", "z", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["loop"] == "position" and "lam1_pos" in data["gains"]
+    code, out, _ = run_cli(capsys, "derive", "--controller", "fogsmc", "--channel", "x", "--latex")
+    assert code == 0 and r"\sigma(0)" in out
+
+
+@pytest.mark.parametrize("args, needle", [(["--controller", "afotismc", "--channel", "w"], "unknown channel 'w'"),
+                                          (["--controller", "lqr", "--channel", "x"], "unknown controller 'lqr'")])
+def test_derive_bad_input(capsys, args, needle):
+    code, _, err = run_cli(capsys, "derive", *args)
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("controller", ["fogsmc", "fotismc", "afotismc"])
+def test_simulate_every_controller_writes_sliding_and_khat(capsys, tmp_path, controller):
+    out = tmp_path / controller
+    code, _, _ = run_cli(capsys, "simulate", "--scenario", "S3", "--ground-effect", "--controller", controller,
+                         "--duration", "2", "--out", str(out), "--quiet")
+    assert code == 0
+    series = np.load(out / "timeseries.npz")
+    names = list(series["names"])
+    assert "s_z" in names and (("khat_z" in names) == (controller == "afotismc"))
+    assert (out / "sliding.png").stat().st_size > 10_000
+    assert json.loads((out / "metrics.json").read_text())["info"]["ground_effect"] is True

@@ -1,0 +1,72 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 03 — Deriving the control laws
+#
+# A controller is a *declaration* — surface + reaching law (+ adaptation) — that the derivation engine turns
+# into a law (SPEC §4). Here: the four paper controllers as declarations, their derived laws, a controller of
+# our own, and a flight of each.
+
+# %%
+import os
+
+import matplotlib.pyplot as plt
+import numpy as np
+from IPython.display import Math, display
+
+from afotis_casadi import controllers, inspection, metrics, plots, references, render, scenarios, simulate
+from afotis_casadi.controllers import CascadeController, Design
+from afotis_casadi.reaching import ReachingLaw
+from afotis_casadi.surfaces import FractionalTerminalIntegralSurface
+
+QUICK = os.environ.get("AFOTIS_QUICK") == "1"
+
+# %% [markdown]
+# ## The derived laws, in the symbols of SPEC §4
+
+# %%
+for name in ("smc", "fogsmc", "fotismc", "afotismc"):
+    rep = inspection.law_report(controllers.get(name), "phi")
+    print(name)
+    display(Math(r"u = " + rep["u"]["latex"]))
+
+# %%
+print(inspection.format_report(inspection.law_report(controllers.get("afotismc"), "z")))
+
+# %% [markdown]
+# ## A declaration of our own: the FOTISMC surface with a tanh reaching law
+# No law is typed: the engine differentiates the surface (operator derivation rule included) and solves
+# for `u`.
+
+# %%
+mine = CascadeController(
+    "fotismc-tanh",
+    position=Design(FractionalTerminalIntegralSurface(), ReachingLaw("tanh", linear=True)),
+    attitude=Design(FractionalTerminalIntegralSurface(), ReachingLaw("tanh", linear=True)),
+    defaults=controllers.get("fotismc").defaults)
+law, *_ = mine.attitude.symbolic_law(("phi",), opaque=True)
+display(Math(r"u = " + render.latex(law.u)))
+
+# %% [markdown]
+# ## Fly them through S1
+
+# %%
+duration = 20.0 if QUICK else None
+results = {}
+for c in [controllers.get(n) for n in ("smc", "fogsmc", "fotismc", "afotismc")] + [mine]:
+    sim = simulate.Simulator(c, references.r155())
+    results[c.name] = sim.run(duration=duration, disturbances=scenarios.get("S1").with_seed(1))
+print(f"{'controller':<14}" + "".join(f"{ch:>9}" for ch in ("x", "y", "z", "phi", "theta", "psi")))
+for name, r in results.items():
+    print(f"{name:<14}" + "".join(f"{v:9.3f}" for v in metrics.iae(r).values()))
+
+# %%
+plots.sliding_plot(results["afotismc"]);

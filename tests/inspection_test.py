@@ -1,0 +1,93 @@
+import casadi as ca
+import numpy as np
+import pytest
+import sympy as sp
+
+from afotis_casadi import controllers, inspection, render
+
+
+@pytest.mark.parametrize("name", list(controllers.REGISTRY))
+@pytest.mark.parametrize("channel", ["x", "phi"])
+def test_printed_law_is_the_derived_law(name, channel):
+    # the text `afotis derive` prints, parsed back by sympy, evaluates to the engine's law
+    c = controllers.get(name)
+    rep = inspection.law_report(c, channel)
+    design = c.position if channel == "x" else c.attitude
+    law, ctx, *_ = design.symbolic_law((channel,), opaque=True)
+    syms = ca.symvar(ca.vertcat(law.u, law.u_eq))
+    F = ca.Function("F", syms, [law.u_eq, law.u])
+    names = [str(s) for s in syms]
+    parsed = [sp.sympify(rep[k]["text"], locals={n: sp.Symbol(n, real=True) for n in names}) for k in ("u_eq", "u")]
+    lam = sp.lambdify([sp.Symbol(n, real=True) for n in names], parsed, modules=["numpy"])
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        v = rng.uniform(0.1, 2.0, len(names)) * rng.choice([-1, 1], len(names))
+        a = np.array([float(x) for x in F(*v)])
+        b = np.array(lam(*v), dtype=float)
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def test_report_names_operators_and_counts():
+    rep = inspection.law_report(controllers.get("afotismc"), "theta")
+    op = rep["operators"][0]
+    assert op["symbol"] == "Ifrac_sig_e" and "exact integrator" in op["realisation"]
+    assert op["derivative_rule_ops"] > 0
+    assert rep["dsdot_du"]["text"] == "g"
+    assert rep["g"]["text"] == "1/Iy"
+    assert "khat" in rep["u"]["text"] and "gamma_a" in rep["adaptation"]
+    assert rep["operation_counts"]["u_realised_loop_of_3"] > rep["operation_counts"]["u"]
+
+
+def test_channel_models_match_the_plant():
+    # f + g u of each channel against the plant's acceleration, at random states
+    from afotis_casadi import plant
+    from afotis_casadi.params import NOMINAL, PARAM_NAMES
+    rng = np.random.default_rng(2)
+    F = plant.plant_function()
+    for ch, idx in (("x", 6), ("z", 8), ("phi", 9), ("psi", 11)):
+        f, g = inspection.channel_model(ch)
+        syms = ca.symvar(ca.vertcat(f, g))
+        fg = ca.Function("fg", syms, [f, g])
+        x = rng.normal(size=12)
+        U = np.array([NOMINAL.m * NOMINAL.g, 0.01, -0.02, 0.003])
+        _, om = plant.mixing_function()[1](U, NOMINAL.vector())
+        values = {**dict(zip(plant.STATE_NAMES, x)), **dict(zip(PARAM_NAMES, NOMINAL.vector())), "Omega_r": float(om)}
+        fv, gv = (float(v) for v in fg(*[values[str(s)] for s in syms]))
+        acc = float(np.array(F(x, U, np.zeros(6), NOMINAL.vector())).ravel()[idx])
+        if ch in ("x", "z"):  # position channels: f is the drag part; thrust is the virtual control
+            thrust = acc - fv + (NOMINAL.g if ch == "z" else 0.0)
+            assert np.isclose(fv, -NOMINAL.K1 / NOMINAL.m * x[idx] if ch == "x" else -NOMINAL.K3 / NOMINAL.m * x[idx])
+            assert gv == 1.0 and np.isfinite(thrust)
+        else:
+            assert np.isclose(fv + gv * U[1 + ("phi", "theta", "psi").index(ch)], acc, rtol=1e-12)
+
+
+def test_latex_uses_maths_names():
+    rep = inspection.law_report(controllers.get("fotismc"), "z")
+    assert r"\lambda_{1}" in rep["u_eq"]["latex"] or r"\lambda_1" in rep["u_eq"]["latex"]
+    assert r"\dot e" in rep["u_eq"]["latex"]
+
+
+DOCS = {"03_smc.md": "smc", "04_fogsmc.md": "fogsmc", "05_fotismc.md": "fotismc", "06_afotismc.md": "afotismc"}
+
+
+@pytest.mark.parametrize("doc, name", list(DOCS.items()))
+def test_generated_blocks_in_derivations_match_the_engine(doc, name):
+    """The expressions quoted in derivations/ are what the engine derives today (equal as sympy
+    expressions, so printing order does not matter)."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).parent.parent / "derivations" / doc).read_text()
+    block = re.search(r"<!-- generated: afotis derive --controller (\S+) --channel (\S+) -->\n```\n(.*?)```",
+                      text, re.S)
+    assert block and block.group(1) == name
+    rep = inspection.law_report(controllers.get(name), block.group(2))
+    quoted = {k.strip(): v for k, v in (line.split("=", 1) for line in block.group(3).strip().splitlines())}
+    funcs = {"Min", "Max", "sign", "exp", "Abs", "sqrt", "tanh"}
+
+    def parse(expr):
+        names = set(re.findall(r"[A-Za-z_]\w*", expr)) - funcs
+        return sp.sympify(expr, locals={n: sp.Symbol(n) for n in names})
+
+    for key in ("u_eq", "u"):
+        assert sp.simplify(parse(quoted[key].strip()) - parse(rep[key]["text"])) == 0, key
