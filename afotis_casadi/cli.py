@@ -54,6 +54,7 @@ def _add_simulate(sub):
                    help="wind model (default: the scenario's); dryden = MIL-F-8785C turbulence")
     p.add_argument("--wind-speed", type=float, default=7.72,
                    help="Dryden W20, wind speed at 20 ft in m/s (default 7.72 = 15 kt, light turbulence)")
+    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
     p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
@@ -97,7 +98,7 @@ def simulate_from_args(args):
         if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
             raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
-    gains = _parse_gains(args.gain)
+    gains = {**(load_gains_file(args.gains) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
                              integrator=args.integrator, jit=args.jit)
@@ -224,12 +225,60 @@ def cmd_derive(args):
     return 0
 
 
+def _add_codegen(sub):
+    p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
+                       description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
+                                   "struct, no heap), main.c demo, fuzz driver and Makefile.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
+    p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
+    p.add_argument("--h", type=float, default=1e-3, help="step period baked in (default 0.001 s)")
+    p.add_argument("--params", help="TOML file of nominal parameters the controller is built for")
+    p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
+    p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
+    p.set_defaults(func=cmd_codegen)
+
+
+def load_gains_file(path):
+    """Gains from JSON: a mapping name → value, or a mapping with a "gains" entry of that form."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ParameterError(f"cannot read gains file {str(path)!r}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ParameterError(f"malformed JSON in gains file {str(path)!r}: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("gains"), dict):
+        data = data["gains"]
+    if not isinstance(data, dict):
+        raise ParameterError(f"gains file {str(path)!r} must hold a JSON object of gains")
+    return data
+
+
+def cmd_codegen(args):
+    from . import codegen, controllers
+    from .params import NOMINAL, QuadParams
+    ctrl = controllers.get(args.controller)
+    gains = {**(load_gains_file(args.gains) if args.gains else {}), **_parse_gains(args.gain)}
+    ctrl.gains(gains)
+    params = QuadParams.from_toml(args.params) if args.params else NOMINAL
+    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=args.h, params=params)
+    if args.build:
+        codegen.build(out, "all")
+    meta = json.loads((out / "controller.json").read_text())
+    print(f"wrote {out}/: {ctrl.name} ({args.real}), {len(meta['initial_memory'])} memory reals, "
+          f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
+    print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_simulate(sub)
     _add_fracop(sub)
     _add_derive(sub)
+    _add_codegen(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser

@@ -40,6 +40,55 @@ def record_names(controller: CascadeController, signal_names):
     return ref + list(plant.INPUT_NAMES) + [f"e_{c}" for c in CHANNELS] + list(signal_names)
 
 
+def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None):
+    """One plant step with the input held: drag scaling, Dryden wind force, Euler/RK4, ground contact.
+
+    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6).
+    """
+    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
+    scale = ca.SX.ones(plant.N_PARAM)
+    for j, idx in enumerate(_K_INDEX):
+        scale[idx] = exo[9 + j]
+    p_step = p_true * scale
+    m_true = p_true[PARAM_NAMES.index("m")]
+
+    def xdot(xx):
+        wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
+        d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
+        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth)
+
+    if integrator == "euler":
+        x_next = x + h * xdot(x)
+    else:
+        k1 = xdot(x)
+        k2 = xdot(x + h / 2 * k1)
+        k3 = xdot(x + h / 2 * k2)
+        k4 = xdot(x + h * k3)
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # ground contact (SPEC §1 choice)
+    z_next = ca.fmax(x_next[2], 0)
+    vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
+    return ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
+
+
+def plant_step_function(h, ground=False, integrator="euler"):
+    """:func:`plant_step` as a CasADi Function ``(x, U, exo, p_true) → x_next``."""
+    check_step(h)
+    x, U = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT)
+    exo, p = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM)
+    return ca.Function("plant_step", [x, U, exo, p], [ca.densify(plant_step(x, U, exo, p, h, ground, integrator))],
+                       ["x", "U", "exo", "p_true"], ["x_next"])
+
+
+def exogenous(disturbances: Disturbances, t, params: QuadParams):
+    """Per-step exogenous samples ``(exo (N, 16), true parameters)`` for the step times ``t``."""
+    d, v_wind, scale, drawn = disturbances.realise(t, params)
+    # the wind-drag c_w (v_wind − v) exists only with Dryden turbulence on; otherwise it would add
+    # a linear drag the controllers do not model
+    c_w = disturbances.dryden_cw if disturbances.dryden_w20 is not None else 0.0
+    return np.ascontiguousarray(np.column_stack([d, v_wind, scale, np.full(t.size, c_w)])), drawn
+
+
 def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
                ground: bool = False, integrator: str = "euler", smooth: float | None = None):
     """The closed-loop step function and the names of its record columns.
@@ -65,31 +114,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
     U, mem_next, errors, signals = controller.step(t, x, ref, mem, p_nom, gains, h, params)
 
-    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
-    scale = ca.SX.ones(plant.N_PARAM)
-    for j, idx in enumerate(_K_INDEX):
-        scale[idx] = exo[9 + j]
-    p_step = p_true * scale
-    m_true = p_true[PARAM_NAMES.index("m")]
-
-    def xdot(xx):
-        wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
-        d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
-        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth)
-
-    if integrator == "euler":
-        x_next = x + h * xdot(x)
-    else:
-        k1 = xdot(x)
-        k2 = xdot(x + h / 2 * k1)
-        k3 = xdot(x + h / 2 * k2)
-        k4 = xdot(x + h * k3)
-        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # ground contact (SPEC §1 choice)
-    z_next = ca.fmax(x_next[2], 0)
-    vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
-    x_next = ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
-
+    x_next = plant_step(x, U, exo, p_true, h, ground, integrator, smooth)
     Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values())
     step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
                        [ca.densify(ca.vertcat(x_next, mem_next)), ca.densify(Y)],
@@ -249,12 +274,8 @@ class Simulator:
             raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
         gvec = self.controller.gain_vector(gains)
         t = np.arange(n_steps) * self.h
-        d, v_wind, scale, drawn = disturbances.realise(t, self.params)
+        exo, drawn = exogenous(disturbances, t, self.params)
         p_true = (true_params or drawn).vector()
-        # the wind-drag c_w (v_wind − v) exists only with Dryden turbulence on; otherwise it would add
-        # a linear drag the controllers do not model
-        c_w = disturbances.dryden_cw if disturbances.dryden_w20 is not None else 0.0
-        exo = np.column_stack([d, v_wind, scale, np.full(n_steps, c_w)])
         x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
         if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
             raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
@@ -265,7 +286,6 @@ class Simulator:
         xs[0] = X
         rec = np.empty((n_steps, len(self.names)))
         t_row = np.ascontiguousarray(t)
-        exo = np.ascontiguousarray(exo)          # (N, 16) C-order = 16×N column-major
         refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
         for start in range(0, n_steps, self.chunk):
