@@ -304,16 +304,19 @@ def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController
                              description=f"fractional global SMC (SPEC §4.2); {settings.describe()}")
 
 
+# Surface and reaching-law defaults shared by FOTISMC and AFOTISMC (same surface, SPEC §4.3–4.4).
+_FTIS_DEFAULTS = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "eps_pos": 0.05,
+                  "ks_pos": 1.0, "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5,
+                  "eps_att": 0.05, "ks_att": 5.0}
+
+
 def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
     """FOTISMC (SPEC §4.3): fractional terminal integral surface with a known switching gain.
 
     ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``, ``ṡ_des = −ks s − k sat(s/ε)``, ``k ≥ ρ + η``.
     """
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True))
-    defaults = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "k_pos": 1.5,
-                "eps_pos": 0.05, "ks_pos": 1.0,
-                "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5, "k_att": 1.0,
-                "eps_att": 0.05, "ks_att": 5.0}
+    defaults = {**_FTIS_DEFAULTS, "k_pos": 1.5, "k_att": 1.0}
     return CascadeController("fotismc", design(), design(), defaults,
                              description=f"fractional terminal integral SMC, known bound (SPEC §4.3); "
                                          f"{settings.describe()}")
@@ -334,10 +337,7 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
     """
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True, adaptive=True),
                             AdaptiveGain(dead_zone, leakage, k0))
-    defaults = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "eps_pos": 0.05,
-                "ks_pos": 1.0, "gamma_a_pos": 1.0,
-                "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5, "eps_att": 0.05,
-                "ks_att": 5.0, "gamma_a_att": 0.5}
+    defaults = {**_FTIS_DEFAULTS, "gamma_a_pos": 1.0, "gamma_a_att": 0.5}
     return CascadeController("afotismc", design(), design(), defaults,
                              description=f"adaptive fractional terminal integral SMC (SPEC §4.4); "
                                          f"{settings.describe()}")

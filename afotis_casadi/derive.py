@@ -38,10 +38,6 @@ class DerivedLaw:
     u_eq: ca.SX
     u: ca.SX             # u_eq plus the reaching term
 
-    def operation_counts(self, inputs):
-        return {name: ca.Function(name, inputs, [getattr(self, name)]).n_instructions()
-                for name in ("s", "sdot", "u_eq", "u")}
-
 
 def _solve(b, rhs):
     if b.sparsity().is_diag() or b.numel() == 1:
