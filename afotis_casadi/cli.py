@@ -8,6 +8,8 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from .errors import AfotisError, ParameterError
 
 
@@ -272,6 +274,85 @@ def cmd_codegen(args):
     return 0
 
 
+def _add_lyapunov(sub):
+    p = sub.add_parser("lyapunov", help="check the reaching condition along a flight and as a worst case",
+                       description="Along a simulated flight: fraction of time s ṡ ≤ −η|s| holds outside the "
+                                   "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
+                                   "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
+                                   "bisects the smallest violation-free switching gain.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--scenario", default="S2", help="S1, S2, S3 or L80 (default S2)")
+    p.add_argument("--channel", help="one channel (default: all six)")
+    p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
+    p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
+    p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--starts", type=int, default=8, help="multi-start count of the worst-case NLP")
+    p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
+    p.add_argument("--out", help="output folder for lyapunov.json and the plots")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_lyapunov)
+
+
+def cmd_lyapunov(args):
+    from . import controllers, lyapunov, references, scenarios, simulate
+    ctrl = controllers.get(args.controller)
+    channels = [args.channel] if args.channel else list(controllers.CHANNELS)
+    for ch in channels:
+        lyapunov._check_channel(ch)
+    box, rho_file, eta_file = lyapunov.load_box(args.box) if args.box else ({}, None, None)
+    eta = args.eta if args.eta is not None else (eta_file if eta_file is not None else 0.1)
+    rho_given = args.rho if args.rho is not None else rho_file
+    lyapunov.check_box(box, rho_given if rho_given is not None else 0.0)
+    if args.starts < 1:
+        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    scen = scenarios.get(args.scenario)
+    sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect)
+    progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
+    result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
+    along = lyapunov.along_trajectory(result, ctrl, eta, channels)
+    report = {"controller": ctrl.name, "scenario": scen.name, "seed": args.seed, "eta": eta, "channels": {}}
+    for ch in channels:
+        entry = {k: v for k, v in along[ch].items() if k not in ("V", "Vdot")}
+        rho = rho_given if rho_given is not None else entry["rho_measured_p99"]
+        cond = lyapunov.channel_conditions(ctrl, ch, eta)
+        loop = "pos" if ch in controllers.POSITION else "att"
+        g = ctrl.gains()
+        k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0))
+        wc = lyapunov.worst_case(cond, k_now, rho, box, starts=args.starts, seed=args.seed)
+        k_min = lyapunov.smallest_gain(cond, rho, box, starts=max(2, args.starts // 2), seed=args.seed)
+        entry["worst_case"] = {"rho": rho, "k": k_now, "max_R": wc.value, "violation": wc.value > 0,
+                               "maximiser": {n: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist())
+                                             for n, v in wc.maximiser.items()},
+                               "k_min_numeric": k_min, "k_analytic_rho_plus_eta": rho + eta}
+        report["channels"][ch] = entry
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "lyapunov.json").write_text(json.dumps(report, indent=2, default=float))
+        import matplotlib.pyplot as plt
+        for ch in channels:
+            fig = lyapunov.lyapunov_plot(result, along, ch)
+            fig.savefig(out / f"lyapunov_{ch}.png", dpi=100)
+            plt.close(fig)
+    if args.json:
+        print(json.dumps(report, indent=2, default=float))
+    else:
+        print(f"{ctrl.name} on {scen.name} (seed {args.seed}), η = {eta:g}")
+        print(f"{'ch':<6} {'holds':>7} {'worst R':>9} {'at t':>8} {'t_reach':>8} {'bound':>8} {'ρ p99':>7} "
+              f"{'k':>7} {'max R box':>10} {'k_min':>7} {'ρ+η':>7}")
+        for ch, e in report["channels"].items():
+            w = e["worst_case"]
+            print(f"{ch:<6} {e['holds_fraction'] * 100:6.1f}% {e['worst_violation']:9.3g} "
+                  f"{(e['worst_time'] if e['worst_time'] is not None else float('nan')):8.3f} "
+                  f"{e['reaching_time']:8.3f} {e['reaching_bound']:8.3g} {e['rho_measured_p99']:7.3f} {w['k']:7.3f} "
+                  f"{w['max_R']:10.3g} {w['k_min_numeric']:7.3f} {w['k_analytic_rho_plus_eta']:7.3f}")
+        if args.out:
+            print(f"wrote {args.out}/lyapunov.json and lyapunov_<channel>.png")
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
@@ -279,6 +360,7 @@ def build_parser():
     _add_fracop(sub)
     _add_derive(sub)
     _add_codegen(sub)
+    _add_lyapunov(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser
