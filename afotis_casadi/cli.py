@@ -244,12 +244,8 @@ def _add_codegen(sub):
 
 def load_gains_file(path):
     """Gains from JSON: a mapping name → value, or a mapping with a "gains" entry of that form."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ParameterError(f"cannot read gains file {str(path)!r}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ParameterError(f"malformed JSON in gains file {str(path)!r}: {exc}") from None
+    from .files import read_json
+    data = read_json(path, "gains")
     if isinstance(data, dict) and isinstance(data.get("gains"), dict):
         data = data["gains"]
     if not isinstance(data, dict):

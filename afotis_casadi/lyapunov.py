@@ -282,14 +282,8 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
 
 def load_box(path):
     """A box file (TOML): entries ``e, edot, mem, f, qdd_d, khat = [lo, hi]`` and optional ``rho``, ``eta``."""
-    import tomllib
-    from pathlib import Path
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ParameterError(f"cannot read box file {str(path)!r}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"malformed TOML in box file {str(path)!r}: {exc}") from None
+    from .files import read_toml
+    data = read_toml(path, "box")
     rho, eta = data.pop("rho", None), data.pop("eta", None)
     return data, rho, eta
 

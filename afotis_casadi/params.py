@@ -8,9 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
-from pathlib import Path
-
 import numpy as np
 
 from .errors import ParameterError
@@ -127,16 +124,8 @@ class QuadParams:
     @classmethod
     def from_toml(cls, path) -> "QuadParams":
         """Load from a TOML file whose keys are the SPEC symbols (see :meth:`from_dict`)."""
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ParameterError(f"cannot read parameter file {str(path)!r}: {exc.strerror}") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError(f"malformed TOML in {str(path)!r}: {exc}") from None
-        return cls.from_dict(data)
+        from .files import read_toml
+        return cls.from_dict(read_toml(path, "parameter"))
 
     @classmethod
     def from_vector(cls, p, limits: Limits | None = None) -> "QuadParams":

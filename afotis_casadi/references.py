@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import casadi as ca
@@ -185,13 +184,9 @@ def waypoints(points, name="waypoints") -> Reference:
 
 def from_toml(path) -> Reference:
     """Load a waypoint reference: an array of ``[[waypoint]]`` tables with ``t, x, y, z, psi``."""
+    from .files import read_toml
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ReferenceError_(f"cannot read reference file {str(path)!r}: {exc.strerror}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ReferenceError_(f"malformed TOML in {str(path)!r}: {exc}") from None
+    data = read_toml(path, "reference", ReferenceError_)
     extra = sorted(set(data) - {"waypoint"})
     if extra:
         raise ReferenceError_(f"{str(path)!r}: unknown top-level key {extra[0]!r} (expected [[waypoint]] tables)")

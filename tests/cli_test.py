@@ -156,3 +156,16 @@ def test_simulate_every_controller_writes_sliding_and_khat(capsys, tmp_path, con
     assert "s_z" in names and (("khat_z" in names) == (controller == "afotismc"))
     assert (out / "sliding.png").stat().st_size > 10_000
     assert json.loads((out / "metrics.json").read_text())["info"]["ground_effect"] is True
+
+
+def test_gains_file_is_applied_and_validated(capsys, tmp_path):
+    good = tmp_path / "g.json"
+    good.write_text(json.dumps({"gains": {"lam_pos": 3.0, "k_att": 2.5}}))
+    code, out, _ = run_cli(capsys, "simulate", "--controller", "smc-sat", "--scenario", "L80", "--duration", "0.5",
+                           "--gains", str(good), "--json", "--quiet")
+    info = json.loads(out)["info"]
+    assert code == 0 and info["gains"]["lam_pos"] == 3.0 and info["gains"]["k_att"] == 2.5
+    bad = tmp_path / "b.json"
+    bad.write_text("{lam_pos: 3")
+    code, _, err = run_cli(capsys, "simulate", "--gains", str(bad), "--duration", "0.5", "--quiet")
+    assert code == 2 and "malformed JSON in gains file" in err and len(err.strip().splitlines()) == 1
