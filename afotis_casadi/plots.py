@@ -14,7 +14,7 @@ from .controllers import ATTITUDE, POSITION  # noqa: E402
 _LABEL = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "phi": "φ [rad]", "theta": "θ [rad]", "psi": "ψ [rad]"}
 
 
-def _reference_of(result, ch):
+def _reference_of(ch):
     return {"x": "x_d", "y": "y_d", "z": "z_d", "psi": "psi_d", "phi": "phi_ref", "theta": "theta_ref"}[ch]
 
 
@@ -22,7 +22,7 @@ def states_plot(result, channels=POSITION + ("psi",), title=None):
     """Each state of ``channels`` against its reference."""
     fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(8, 1.9 * len(channels)))
     for ax, ch in zip(np.atleast_1d(axes), channels):
-        ax.plot(result.t, result[_reference_of(result, ch)], "k--", lw=1, label="reference")
+        ax.plot(result.t, result[_reference_of(ch)], "k--", lw=1, label="reference")
         ax.plot(result.t, result[ch], lw=1.2, label=result.info.get("controller", ""))
         ax.set_ylabel(_LABEL[ch])
         ax.grid(alpha=0.3)
