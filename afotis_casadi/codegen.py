@@ -16,7 +16,6 @@ and float math (``sinf``, ``sqrtf``, …) — checked by compiling with ``-Wdoub
 from __future__ import annotations
 
 import json
-import math
 import re
 import shutil
 import subprocess

@@ -30,8 +30,7 @@ def to_control(op, discrete=True):
         raise ParameterError(f"cannot analyse {op!r}")
     dt = op.h if discrete else 0
     systems = []
-    n_int = sum(b.kind == "integrator" for b in op.blocks)
-    for i, blk in enumerate(op.blocks):
+    for blk in op.blocks:
         if discrete:
             systems.append(control.ss(blk.ad, blk.bd, blk.cd, blk.dd, dt))
         else:

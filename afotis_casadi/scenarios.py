@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import dataclasses
 
-from . import references
 from .disturbances import Disturbances, R155_WINDOWS
 from .errors import ParameterError
 

@@ -13,7 +13,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 from afotis_casadi import codegen, controllers, references, scenarios, simulate
 

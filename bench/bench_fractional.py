@@ -32,7 +32,7 @@ def main():
     a = ap.parse_args()
     cases = [(f"oustaloup N={N}", F.operator(0.5, "oustaloup", 1e-3, N=N)) for N in (1, 2, 4, 6)]
     cases += [(f"refined N={N}", F.operator(0.5, "refined", 1e-3, N=N)) for N in (1, 2, 4, 6)]
-    cases += [(f"refined I^0.5 N=2", F.operator(-0.5, "refined", 1e-3, N=2))]
+    cases += [("refined I^0.5 N=2", F.operator(-0.5, "refined", 1e-3, N=2))]
     cases += [(f"GL L={L}", F.operator(0.5, "gl", 1e-3, memory=L)) for L in (10, 100, 1000, 5000)]
     rows = [(name, op.n_state) + per_step(op, a.steps) for name, op in cases]
     base = min(r[2] for r in rows)

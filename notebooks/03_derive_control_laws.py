@@ -18,8 +18,6 @@
 # %%
 import os
 
-import matplotlib.pyplot as plt
-import numpy as np
 from IPython.display import Math, display
 
 from afotis_casadi import controllers, inspection, metrics, plots, references, render, scenarios, simulate

@@ -1,6 +1,4 @@
 """The four controllers (SPEC §4): derived laws against typed forms, closed-loop properties, bad input."""
-import math
-
 import casadi as ca
 import numpy as np
 import pytest

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from afotis_casadi import controllers, inspection, render
+from afotis_casadi import controllers, inspection
 
 
 @pytest.mark.parametrize("name", list(controllers.REGISTRY))

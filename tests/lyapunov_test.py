@@ -1,7 +1,6 @@
 """Lyapunov checks (SPEC §4): worst case vs the analytic condition, replay of the maximiser, trajectories."""
 import json
 
-import casadi as ca
 import numpy as np
 import pytest
 

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 
 from afotis_casadi import controllers, metrics, references, scenarios, simulate
-from afotis_casadi.disturbances import Disturbances
 from afotis_casadi.errors import ParameterError, SimulationDiverged
 from afotis_casadi.params import NOMINAL
 
