@@ -22,21 +22,26 @@ def _nonneg(name, v):
 class AdaptiveGain:
     """``k̂̇ = γa |s| · 1[|s| > ε_dz] − σk k̂`` with ``k̂(0) = k0``.
 
-    ``gamma_a`` is a gain (tunable); ``dead_zone``, ``leakage`` and ``k0`` are fixed settings.
+    ``gamma_a`` is a gain (tunable); ``dead_zone``, ``leakage`` and ``k0`` are fixed settings. ``smooth``
+    (tuning only) replaces the dead-zone indicator by ``(1 + tanh((|s| − ε_dz)/smooth))/2``.
     Without leakage ``k̂`` is non-decreasing.
     """
     gains = (GainSpec("gamma_a", **POSITIVE, doc="adaptation rate γa"),)
 
-    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0):
+    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, smooth=None):
         self.dead_zone, self.leakage, self.k0 = (_nonneg(n, v) for n, v in
                                                  (("dead_zone", dead_zone), ("leakage", leakage), ("k0", k0)))
+        self.smooth = smooth
 
     def memory(self, n):
         return [("khat", n, self.k0)]
 
     def rate(self, s, k, khat):
         grow = k["gamma_a"] * ca.fabs(s)
-        if self.dead_zone > 0:
+        if self.dead_zone > 0 and self.smooth:
+            # tuning form (SPEC §9): the indicator becomes a logistic step of width ε
+            grow = grow * 0.5 * (1 + ca.tanh((ca.fabs(s) - self.dead_zone) / self.smooth))
+        elif self.dead_zone > 0:
             grow = ca.if_else(ca.fabs(s) > self.dead_zone, grow, 0)
         return grow - self.leakage * khat
 

@@ -100,7 +100,7 @@ def simulate_from_args(args):
         if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
             raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
-    gains = {**(load_gains_file(args.gains) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
                              integrator=args.integrator, jit=args.jit)
@@ -242,11 +242,15 @@ def _add_codegen(sub):
     p.set_defaults(func=cmd_codegen)
 
 
-def load_gains_file(path):
-    """Gains from JSON: a mapping name → value, or a mapping with a "gains" entry of that form."""
+def load_gains_file(path, controller=None):
+    """Gains from JSON: a mapping name → value, or a mapping with a "gains" entry of that form (as written
+    by ``afotis tune``, whose "controller" entry must then match ``controller``)."""
     from .files import read_json
     data = read_json(path, "gains")
     if isinstance(data, dict) and isinstance(data.get("gains"), dict):
+        owner = data.get("controller")
+        if controller is not None and owner is not None and owner != controller:
+            raise ParameterError(f"gains file {str(path)!r} holds gains of {owner!r}, not of {controller!r}")
         data = data["gains"]
     if not isinstance(data, dict):
         raise ParameterError(f"gains file {str(path)!r} must hold a JSON object of gains")
@@ -349,6 +353,107 @@ def cmd_lyapunov(args):
     return 0
 
 
+def _add_tune(sub):
+    p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, or a GA",
+                       description="Tune a controller's tunable gains for Σ IAE + w·effort over a scenario "
+                                   "(SPEC §9). nlp: IPOPT (limited-memory Hessian) on the smoothed cost with "
+                                   "exact gradients; ga: pymoo genetic algorithm on the true cost (paper "
+                                   "budget: population 50, 25 generations). Writes gains.json (accepted by "
+                                   "`afotis simulate --gains`), result.json, history.csv and history.png.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--scenario", default="S1", help="scenario, or a comma-separated list (default S1)")
+    p.add_argument("--method", choices=["nlp", "ga"], default="nlp")
+    p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")
+    p.add_argument("--budget", type=float,
+                   help="closed-loop evaluations (gradients at their measured cost); default nlp 125, ga 1250")
+    p.add_argument("--seed", type=_nonneg_int, default=0,
+                   help="seed of the tuner (GA operators, random starts) and of the disturbances (default 0)")
+    p.add_argument("--seeds", help="comma-separated disturbance seeds to sum the cost over (default: --seed)")
+    p.add_argument("--starts", type=int, default=1, help="nlp: number of starts (first = the defaults)")
+    p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
+    p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
+    p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
+    p.add_argument("--tune", help="comma-separated gains to tune (default: every tunable gain)")
+    p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
+    p.add_argument("--workers", type=int, default=1, help="local worker processes for true-cost runs (default 1)")
+    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT for true-cost runs")
+    p.add_argument("--no-jit", action="store_true", help="evaluate with CasADi's VM instead of compiled C")
+    p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_tune)
+
+
+def _parse_bounds(items):
+    out = {}
+    for item in items:
+        name, sep, rng = item.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        if not sep or not sep2:
+            raise ParameterError(f"--bound expects NAME=LO:HI, got {item!r}")
+        try:
+            out[name.strip()] = (float(lo), float(hi))
+        except ValueError:
+            raise ParameterError(f"--bound {name}: expected two numbers LO:HI, got {rng!r}") from None
+    return out
+
+
+def _csv_list(text, what, convert=str):
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise ParameterError(f"{what} must not be empty")
+    try:
+        return [convert(t) for t in items]
+    except ValueError:
+        raise ParameterError(f"{what}: cannot read {text!r}") from None
+
+
+def cmd_tune(args):
+    from . import batch, controllers, tuning
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
+    if any(s < 0 for s in seeds):
+        raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
+    budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
+    tuning._check_budget(budget)
+    ctrl = controllers.get(args.controller)
+    start = load_gains_file(args.gains, ctrl.name) if args.gains else {}
+    problem = tuning.TuningProblem(ctrl.name, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
+                                   seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
+                                   names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
+                                   bounds=_parse_bounds(args.bound), jit=not args.no_jit)
+    if args.method == "ga" and (args.pop_size < 2 or budget < args.pop_size):
+        raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
+    if args.method == "nlp" and args.starts < 1:
+        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    progress = None if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        if args.method == "nlp":
+            result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
+                                     progress=progress)
+        else:
+            result = tuning.tune_ga(problem, budget=int(budget), pop_size=args.pop_size, seed=args.seed,
+                                    evaluator=ev, progress=progress)
+    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv)}
+    result.write(out)
+    if args.json:
+        print(result.to_json())
+    else:
+        print(f"{args.method} tuning of {ctrl.name} on {', '.join(problem.scenarios)} (seeds {seeds}), "
+              f"horizon {args.horizon or 'full'}: cost {result.cost_default:.6g} (start) -> {result.cost:.6g}, "
+              f"{result.evaluations:.1f} evaluations, {result.wall:.1f} s")
+        defaults = ctrl.gains(start)
+        for n in problem.box.names:
+            lo, hi = problem.box.as_dict()[n]
+            print(f"  {n:<12} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
+        print(f"wrote {out}/gains.json, result.json, history.csv, history.png "
+              f"(use: afotis simulate --controller {ctrl.name} --gains {out}/gains.json)")
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
@@ -357,6 +462,7 @@ def build_parser():
     _add_derive(sub)
     _add_codegen(sub)
     _add_lyapunov(sub)
+    _add_tune(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser
@@ -365,6 +471,7 @@ def build_parser():
 def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -99,3 +99,31 @@ def save_figures(result, out_dir, dpi=110):
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def tuning_history_plot(results, path=None, dpi=110):
+    """Cost against closed-loop evaluations and wall time for one or more tuning results (NLP, GA).
+
+    The NLP curve is its smoothed cost per iteration, the GA curve the best true cost per generation;
+    the marker at the end of each is the tuned gains' true cost.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for r in results:
+        ev = [h["evaluations"] for h in r.history]
+        wall = [h["wall"] for h in r.history]
+        cost = [h["cost"] for h in r.history]
+        for ax, xs in zip(axes, (ev, wall)):
+            line, = ax.semilogy(xs, cost, label=f"{r.method} ({'smoothed' if r.method == 'nlp' else 'true'})")
+            ax.plot([r.evaluations if xs is ev else r.wall], [r.cost], "o", color=line.get_color())
+    axes[0].set_xlabel("closed-loop evaluations (forward-run equivalents)")
+    axes[1].set_xlabel("wall time [s]")
+    axes[0].set_ylabel("cost Σ IAE + w_U·effort")
+    for ax in axes:
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.suptitle(f"tuning {results[0].problem['controller']}")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+    return fig

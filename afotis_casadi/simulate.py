@@ -127,7 +127,7 @@ def hoist_parameters(step):
     ``θ = Θ(p_true, p_nom, gains)`` with CasADi's ``extract_parametric``: the sub-graphs that depend
     only on parameters and gains are computed once per rollout instead of once per step."""
     ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    outs = step(*ins)
+    outs = step.call(ins)
     par = ca.vertcat(*ins[4:])
     outs_h, syms, parametric = ca.extract_parametric(outs, par)
     theta = ca.vertcat(*syms) if syms else ca.SX(0, 1)
@@ -204,7 +204,7 @@ class Simulator:
                  chunk: int = 5000, jit: bool = False):
         t0 = time.perf_counter()
         self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
-        self.ground, self.integrator = ground, integrator
+        self.ground, self.integrator, self.jit = ground, integrator, bool(jit)
         self.step, self.names = build_step(controller, reference, h, params, ground, integrator)
         self._step_hoisted, self._theta = hoist_parameters(self.step)
         if jit:
@@ -328,8 +328,9 @@ def _jit(step):
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
     X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    return ca.Function(step.name(), X, step(*X), step.name_in(), step.name_out(),
-                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
+    # derivative functions (reverse mode for tuning) are compiled too
+    return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(), {**opts, "der_options": opts})
 
 
 def progress_printer(label, stream=None):

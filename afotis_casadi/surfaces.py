@@ -13,9 +13,16 @@ from .fractional import OperatorSettings
 from .gains import GainSpec, POSITIVE, UNIT_OPEN
 
 
-def sig(e, gamma):
+def sig(e, gamma, smooth=None):
     """``sig^γ(e) = |e|^γ sign(e)``, with ``|e|`` floored at 1e-300 inside the power so AD never meets
-    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0)."""
+    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0).
+
+    ``smooth = ε`` gives the tuning form ``e (e² + ε²)^{(γ−1)/2}`` (SPEC §9 smoothing): equal to
+    ``sig^γ(e)`` for ``|e| ≫ ε``, with slope ``ε^{γ−1}`` instead of ``∞`` at 0, so gradients through a
+    rolled-out trajectory are not dominated by the sample nearest a zero crossing.
+    """
+    if smooth:
+        return e * (e ** 2 + smooth ** 2) ** ((gamma - 1) / 2)
     return ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
 
 
@@ -99,8 +106,8 @@ class FractionalTerminalIntegralSurface(Surface):
              GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
              GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"))
 
-    def __init__(self, settings: OperatorSettings = OperatorSettings()):
-        self.settings = settings
+    def __init__(self, settings: OperatorSettings = OperatorSettings(), smooth=None):
+        self.settings, self.smooth = settings, smooth
 
     def memory(self, n):
         return [("op", self.settings.n_state(-1) * n, 0.0)]
@@ -110,7 +117,7 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def expression(self, ctx, k, mem):
         op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
-        u = sig(ctx.e, k["gamma"])
+        u = sig(ctx.e, k["gamma"], self.smooth)
         x_next, y_val = op.step(mem["op"], u)
         y = ca.SX.sym("Ifrac_sig_e", ctx.n)
         ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)

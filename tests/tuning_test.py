@@ -1,15 +1,20 @@
-"""Rolled-out closed-loop cost: exact gradient against central finite differences (SPEC §9)."""
+"""Gain tuning (SPEC §9): rolled-out cost and gradient, search box, NLP and GA tuners."""
+import json
+
 import numpy as np
 import pytest
 
-from afotis_casadi import controllers, references, scenarios, simulate, tuning
+from afotis_casadi import batch, controllers, references, scenarios, simulate, surfaces, tuning
+from afotis_casadi.errors import ParameterError
 
 
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
 def test_rollout_gradient_matches_central_differences(name):
     c = tuning.smoothed(controllers.get(name))
     sim = simulate.Simulator(c, references.r155())
-    cost = tuning.RolloutCost(sim, horizon=0.5, disturbances=scenarios.get("S1").with_seed(1), effort=1e-4)
+    # block 128 < 500 steps: the nested rollout (3 blocks + a tail) is what is differentiated
+    cost = tuning.RolloutCost(sim, horizon=0.5, disturbances=scenarios.get("S1").with_seed(1), effort=1e-4,
+                              block=128)
     x = cost.x0_gains
     J, g = cost.value_and_gradient(x)
     assert np.isfinite(J) and np.all(np.isfinite(g)) and np.any(g != 0)
@@ -23,6 +28,17 @@ def test_rollout_gradient_matches_central_differences(name):
         assert abs(fd - g[i]) / scale <= 1e-5, (cost.names[i], fd, g[i])
 
 
+def test_blocked_rollout_equals_flat_rollout():
+    sim = simulate.Simulator(tuning.smoothed(controllers.get("afotismc")), references.r155())
+    dist = scenarios.get("S1").with_seed(3)
+    flat = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=10_000)
+    nested = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=64)
+    x = flat.x0_gains * 1.1
+    (J1, g1), (J2, g2) = flat.value_and_gradient(x), nested.value_and_gradient(x)
+    assert J1 == pytest.approx(J2, rel=1e-12)
+    np.testing.assert_allclose(g1, g2, rtol=1e-9, atol=1e-12 * np.abs(g1).max())
+
+
 def test_cost_equals_simulated_smoothed_iae():
     # the Function's value is the simulator's errors, smoothed: two independent paths to one number
     c = tuning.smoothed(controllers.get("fotismc"))
@@ -33,14 +49,111 @@ def test_cost_equals_simulated_smoothed_iae():
     assert np.isclose(cost(cost.x0_gains), np.sum(np.sqrt(r.errors ** 2 + 1e-6)) * 1e-3, rtol=1e-12)
 
 
-def test_smoothed_replaces_sign_only():
+def test_unsmoothed_rollout_cost_equals_batch_cost():
+    # the true controller (no smoothing) and ε → 0: the rolled-out cost is the batch (true) cost, effort included
+    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
+    cost = tuning.RolloutCost(sim, 2.0, scenarios.get("S1").with_seed(4), eps_abs=1e-12, effort=0.01)
+    ref = batch.run_job(batch.Job.make("fotismc", "S1", 4, duration=2.0, effort=0.01))
+    assert cost(cost.x0_gains) == pytest.approx(ref["cost"], rel=1e-9)
+
+
+def test_smoothed_forms():
     s = tuning.smoothed(controllers.get("smc"))
     assert s.position.reaching.kind == "tanh" and "eps_pos" in s.gains()
-    assert tuning.smoothed(controllers.get("fotismc")).attitude.reaching.kind == "sat"
+    a = tuning.smoothed(controllers.get("afotismc"), eps_sig=1e-3, eps_dead_zone=0.02)
+    assert a.attitude.reaching.kind == "sat"  # sat is kept
+    assert a.position.surface.smooth == 1e-3 and a.attitude.adaptation.smooth == 0.02
+    assert controllers.get("afotismc").position.surface.smooth is None  # the original is untouched
+    import casadi as ca
+    e = ca.SX.sym("e")
+    f = ca.Function("f", [e], [surfaces.sig(e, 0.4, 1e-3), ca.jacobian(surfaces.sig(e, 0.4, 1e-3), e)])
+    exact = ca.Function("g", [e], [surfaces.sig(e, 0.4)])
+    for v in (-0.5, 0.2, 3.0):  # |e| ≫ ε: the tuning form is sig^γ to O((ε/e)²)
+        assert float(f(v)[0]) == pytest.approx(float(exact(v)), rel=1e-5)
+    assert float(f(0.0)[1]) == pytest.approx(1e-3 ** (0.4 - 1), rel=1e-12)  # finite slope ε^{γ−1} at 0
 
 
-def test_unknown_gain_refused():
-    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
-    from afotis_casadi.errors import ParameterError
-    with pytest.raises(ParameterError, match="no gain 'zeta'"):
-        tuning.RolloutCost(sim, 0.1, names=["zeta"])
+def test_gain_box_defaults_and_map():
+    c = controllers.get("afotismc")
+    box = tuning.gain_box(c)
+    d = c.gains()
+    assert len(box.names) == 12  # the paper's 12 common gains
+    unit = {"alpha_pos", "gamma_pos", "alpha_att", "gamma_att"}  # domain (0, 1)
+    for n, lo, hi, lg in zip(box.names, box.lower, box.upper, box.log):
+        if n in unit:
+            assert (lo, hi, lg) == (0.05, 0.95, False)
+        else:
+            assert lo == pytest.approx(d[n] / 10) and hi == pytest.approx(d[n] * 10) and lg
+    z = np.random.default_rng(0).uniform(0, 1, 12)
+    np.testing.assert_allclose(box.to_unit(box.to_gains(z)), z, atol=1e-12)
+    np.testing.assert_allclose(box.to_gains(box.to_unit([d[n] for n in box.names])), [d[n] for n in box.names])
+    # chain-rule factor against a difference quotient
+    dz = 1e-7
+    fd = (box.to_gains(z + dz) - box.to_gains(z - dz)) / (2 * dz)
+    np.testing.assert_allclose(box.dgains_dz(z), fd, rtol=1e-6)
+
+
+@pytest.mark.parametrize("bounds, names, message", [
+    ({"lam1_pos": (5.0, 1.0)}, None, "inverted"),
+    ({"zeta": (1.0, 2.0)}, None, "no gain 'zeta'"),
+    ({"alpha_pos": (0.1, 1.5)}, None, "alpha_pos .upper bound. = 1.5 is outside"),
+    (None, ("eps_pos",), "not tunable"),
+    ({"lam1_pos": (1.0, float("inf"))}, None, "finite"),
+])
+def test_gain_box_refuses_bad_bounds(bounds, names, message):
+    with pytest.raises(ParameterError, match=message):
+        tuning.gain_box(controllers.get("afotismc"), names, bounds)
+
+
+def test_budget_must_be_positive():
+    p = tuning.TuningProblem("smc", horizon=0.1, jit=False)
+    for bad in (0, -5, float("nan")):
+        with pytest.raises(ParameterError, match="budget"):
+            tuning.tune_nlp(p, budget=bad)
+        with pytest.raises(ParameterError, match="budget"):
+            tuning.tune_ga(p, budget=bad)
+    with pytest.raises(ParameterError, match="smaller than one population"):
+        tuning.tune_ga(p, budget=10, pop_size=50)
+
+
+def test_nlp_lowers_the_true_cost_within_budget():
+    p = tuning.TuningProblem("afotismc", horizon=2.0, jit=False)
+    r = tuning.tune_nlp(p, budget=40)
+    assert r.cost < 0.97 * r.cost_default  # at least 3 % better on the true loop
+    true, _ = tuning.true_cost(p, r.gains)
+    assert r.cost == pytest.approx(true, rel=1e-12)
+    # stopped before the budget, give or take the last iteration's line search
+    assert r.evaluations <= 40 + 2 * (r.details["gradient_cost_in_forward_runs"] + 4)
+    assert [h["evaluations"] for h in r.history] == sorted(h["evaluations"] for h in r.history)
+    assert set(r.gains) == set(controllers.get("afotismc").gain_names)
+
+
+def test_ga_is_reproducible_elitist_and_parallel_equals_serial():
+    p = tuning.TuningProblem("smc", horizon=0.5, jit=False)
+    a = tuning.tune_ga(p, budget=18, pop_size=6, seed=7)
+    b = tuning.tune_ga(p, budget=18, pop_size=6, seed=7)
+    assert a.gains == b.gains and a.cost == b.cost and a.history == [
+        {**h, "wall": a.history[i]["wall"]} for i, h in enumerate(b.history)]
+    assert a.evaluations == 18
+    assert a.cost <= a.cost_default  # the defaults are in the first population, and the GA keeps its best
+    costs = [h["cost"] for h in a.history]
+    assert costs == sorted(costs, reverse=True)  # best-so-far never gets worse
+    with batch.Evaluator(workers=2) as ev:
+        c = tuning.tune_ga(p, budget=18, pop_size=6, seed=7, evaluator=ev)
+    assert c.gains == a.gains and c.cost == a.cost
+    d = tuning.tune_ga(p, budget=18, pop_size=6, seed=8)
+    assert d.gains != a.gains  # the seed matters
+
+
+def test_result_written_atomically_and_usable_by_simulate(tmp_path):
+    p = tuning.TuningProblem("smc", horizon=0.3, jit=False)
+    r = tuning.tune_ga(p, budget=8, pop_size=4, seed=1)
+    out = r.write(tmp_path / "tuned")
+    data = json.loads((out / "gains.json").read_text())
+    assert data["controller"] == "smc" and data["gains"] == r.gains and data["provenance"]["method"] == "ga"
+    assert sorted(f.name for f in out.iterdir()) == ["gains.json", "history.csv", "history.png", "result.json"]
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporary left
+    rows = (out / "history.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 2  # header + one line per generation
+    # the written gains reproduce the reported cost
+    assert tuning.true_cost(p, data["gains"])[0] == pytest.approx(r.cost, rel=1e-12)

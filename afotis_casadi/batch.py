@@ -1,0 +1,205 @@
+"""Batch evaluation of many closed-loop runs: serially, on local processes, or on a Dask cluster.
+
+A :class:`Job` is a plain, picklable description of one run (controller, scenario, seed, gains, …);
+:func:`run_job` flies it and returns its metrics (SPEC §8) and the tuning cost (SPEC §9). An
+:class:`Evaluator` maps jobs over a backend and returns results in job order, so serial, process and Dask
+evaluation give the same numbers for the same jobs (each job is deterministic given its seed).
+
+Processes are used rather than CasADi's ``map(…, "thread")``: the jobs of a Monte Carlo campaign differ in
+their disturbance data and may diverge individually, which a per-job Python driver handles cleanly; each
+worker builds (and JIT-compiles) a simulator once and reuses it for every job with the same structure.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .errors import ParameterError, SimulationDiverged
+
+#: Cost assigned to a run that diverged, plus a term that ranks later failures as better (SPEC §9 GA cost).
+DIVERGED_COST = 1e6
+
+
+@dataclasses.dataclass(frozen=True)
+class Job:
+    """One closed-loop run.
+
+    Attributes
+    ----------
+    controller : registered controller name.
+    scenario : scenario name (SPEC §7).
+    seed : seed of every random draw.
+    gains : ``((name, value), …)`` overrides of the controller's defaults.
+    duration : seconds (``None``: the scenario's path length).
+    ground_effect : ``None`` = the scenario's setting.
+    effort : weight ``w_U`` of the effort term of the cost (see :func:`cost`).
+    h, jit : step size and whether the step is compiled with the C compiler.
+    """
+    controller: str
+    scenario: str = "S1"
+    seed: int = 0
+    gains: tuple = ()
+    duration: float | None = None
+    ground_effect: bool | None = None
+    effort: float = 0.0
+    h: float = 1e-3
+    jit: bool = False
+
+    @staticmethod
+    def make(controller, scenario="S1", seed=0, gains=None, **kw) -> "Job":
+        return Job(controller, scenario, int(seed), tuple(sorted((gains or {}).items())), **kw)
+
+
+def effort_integral(U, h, hover_thrust) -> float:
+    """``∫ (U1 − m g)² + U2² + U3² + U4² dt``: ISI measured from hover (U1's ISI is dominated by
+    ``(m g)² T``, which no gain can change)."""
+    dev = np.array(U, dtype=float, copy=True)
+    dev[:, 0] -= hover_thrust
+    return float(np.sum(dev ** 2) * h)
+
+
+def cost(iae: dict, effort_value: float, weight: float) -> float:
+    """Tuning cost ``Σ_i IAE_i + w_U · effort`` (SPEC §9; the unsmoothed, true cost)."""
+    return float(sum(iae.values()) + weight * effort_value)
+
+
+_SIMULATORS: dict = {}
+
+
+def _simulator(job: Job):
+    from . import controllers, references, scenarios, simulate
+    scen = scenarios.get(job.scenario)
+    ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
+    key = (job.controller, scen.reference, ground, job.h, job.jit)
+    if key not in _SIMULATORS:
+        _SIMULATORS[key] = simulate.Simulator(controllers.get(job.controller), references.builtin(scen.reference),
+                                              h=job.h, ground=ground, jit=job.jit)
+    return _SIMULATORS[key], scen
+
+
+def run_job(job: Job) -> dict:
+    """Fly ``job`` and return ``{"IAE", "ISI", "TV", "effort", "cost", "diverged", "wall"}``.
+
+    A diverged run is not an error here (a GA explores unstable gains): ``diverged`` holds the message and
+    ``cost`` is ``DIVERGED_COST · (2 − t_div/T)``, so runs that fail later rank better.
+    """
+    from . import metrics
+    t0 = time.perf_counter()
+    sim, scen = _simulator(job)
+    T = job.duration or sim.reference.duration
+    try:
+        r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
+                    info={"scenario": scen.name, "seed": job.seed})
+    except SimulationDiverged as exc:
+        return {"IAE": None, "ISI": None, "TV": None, "effort": None, "diverged": str(exc),
+                "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
+    iae = metrics.iae(r)
+    eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
+    return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff,
+            "cost": cost(iae, eff, job.effort), "diverged": None, "wall": time.perf_counter() - t0}
+
+
+class Evaluator:
+    """Evaluate lists of :class:`Job` serially, on ``workers`` local processes, or on a Dask cluster.
+
+    Parameters
+    ----------
+    workers : number of local worker processes (1 = in this process).
+    dask : address of a Dask scheduler (``tcp://HOST:PORT``) or a ``distributed.Client``; overrides
+        ``workers``.
+    timeout : seconds to wait when connecting to the Dask scheduler.
+
+    Use as a context manager so worker processes and connections are closed.
+    """
+
+    def __init__(self, workers: int = 1, dask=None, timeout: float = 10.0):
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+        self.workers, self._pool, self._client, self._own_client = workers, None, None, False
+        if dask is not None:
+            self._client, self._own_client = _connect(dask, timeout), isinstance(dask, str)
+            self.backend = "dask"
+        elif workers > 1:
+            import concurrent.futures
+            import multiprocessing
+            # spawn: a fresh interpreter per worker, never a fork of a process holding CasADi or threads
+            self._pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            self.backend = "processes"
+        else:
+            self.backend = "serial"
+
+    def map(self, jobs, progress=None) -> list:
+        """Results of :func:`run_job` for ``jobs``, in order. ``progress(done, total)`` after each job."""
+        jobs = list(jobs)
+        n = len(jobs)
+        if self.backend == "serial":
+            out = []
+            for i, job in enumerate(jobs):
+                out.append(run_job(job))
+                if progress:
+                    progress(i + 1, n)
+            return out
+        if self.backend == "processes":
+            import concurrent.futures
+            futures = {self._pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+        else:
+            from distributed import as_completed
+            fl = self._client.map(run_job, jobs, pure=False)
+            futures = {f: i for i, f in enumerate(fl)}
+        out = [None] * n
+        done = 0
+        completed = (concurrent.futures.as_completed(futures) if self.backend == "processes"
+                     else as_completed(list(futures)))
+        for fut in completed:
+            out[futures[fut]] = fut.result()
+            done += 1
+            if progress:
+                progress(done, n)
+        return out
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+        if self._client is not None and self._own_client:
+            self._client.close()
+        self._client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _connect(address, timeout):
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ParameterError("--dask needs the 'distributed' package (pip install 'dask[distributed]')") from None
+    if isinstance(address, Client):
+        return address
+    if not isinstance(address, str) or "://" not in address:
+        raise ParameterError(f"Dask scheduler address must look like tcp://HOST:PORT, got {address!r}")
+    try:
+        return Client(address, timeout=f"{timeout}s")
+    except (OSError, TimeoutError) as exc:
+        raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
+
+
+def progress_counter(label, stream=None):
+    """A ``progress(done, total)`` callback printing ``label: done/total`` (throttled to ~10 lines)."""
+    import sys
+    stream = stream or sys.stderr
+    state = {"last": -1}
+
+    def report(done, total):
+        q = math.floor(10 * done / total)
+        if q > state["last"] or done == total:
+            state["last"] = q
+            stream.write(f"{label}: {done}/{total}\n")
+            stream.flush()
+    return report

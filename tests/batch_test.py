@@ -1,0 +1,68 @@
+"""Batch evaluation: the same numbers serially, on processes and on Dask; clear errors; costs."""
+import numpy as np
+import pytest
+
+from afotis_casadi import batch, metrics, references, scenarios, simulate, controllers
+from afotis_casadi.errors import ParameterError
+
+JOBS = [batch.Job.make("smc", "S1", seed, duration=0.5, effort=0.01) for seed in range(3)] + \
+       [batch.Job.make("fotismc", "S2", 5, {"lam1_pos": 3.0}, duration=0.5)]
+
+
+def test_job_metrics_equal_a_direct_simulation():
+    r = batch.run_job(JOBS[3])
+    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
+    direct = sim.run(duration=0.5, disturbances=scenarios.get("S2").with_seed(5), gains={"lam1_pos": 3.0})
+    assert r["IAE"] == metrics.iae(direct) and r["ISI"] == metrics.isi(direct)
+    assert r["cost"] == pytest.approx(sum(r["IAE"].values()), rel=1e-15)  # effort weight 0
+
+
+def test_effort_integral_analytic():
+    U = np.tile([2.0, 0.1, -0.2, 0.3], (100, 1))
+    # ((2 − 1.5)² + 0.01 + 0.04 + 0.09) · 100 · 0.01
+    assert batch.effort_integral(U, 0.01, 1.5) == pytest.approx(0.39, rel=1e-12)
+    assert batch.cost({"x": 1.0, "y": 2.0}, 0.39, 10.0) == pytest.approx(6.9)
+
+
+def test_processes_give_the_serial_numbers():
+    serial = batch.Evaluator().map(JOBS)
+    seen = []
+    with batch.Evaluator(workers=2) as ev:
+        assert ev.backend == "processes"
+        par = ev.map(JOBS, progress=lambda done, total: seen.append((done, total)))
+    assert [r["cost"] for r in par] == [r["cost"] for r in serial]
+    assert [r["IAE"] for r in par] == [r["IAE"] for r in serial]
+    assert seen[-1] == (4, 4) and len(seen) == 4
+
+
+def test_dask_local_cluster_gives_the_serial_numbers():
+    distributed = pytest.importorskip("distributed")
+    serial = batch.Evaluator().map(JOBS)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None,
+                                  processes=True) as cluster:
+        with batch.Evaluator(dask=cluster.scheduler_address) as ev:
+            assert ev.backend == "dask"
+            res = ev.map(JOBS)
+    assert [r["cost"] for r in res] == [r["cost"] for r in serial]
+
+
+def test_unreachable_dask_and_bad_workers_are_clear_errors():
+    with pytest.raises(ParameterError, match="cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"):
+        batch.Evaluator(dask="tcp://127.0.0.1:9", timeout=1)
+    with pytest.raises(ParameterError, match="tcp://HOST:PORT"):
+        batch.Evaluator(dask="localhost")
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ParameterError, match="workers"):
+            batch.Evaluator(workers=bad)
+
+
+def test_diverged_run_is_ranked_not_raised():
+    # near-zero attitude gains: the vehicle tips over within a second
+    job = batch.Job.make("smc", "S1", 0, {"lam_att": 0.01, "k_att": 0.01}, duration=5.0)
+    r = batch.run_job(job)
+    assert r["diverged"].startswith("simulation diverged at t = ") and "theta" in r["diverged"]
+    t_div = float(r["diverged"].split("t = ")[1].split(" s")[0])
+    assert r["cost"] == pytest.approx(batch.DIVERGED_COST * (2 - t_div / 5.0), rel=1e-3)
+    later = batch.run_job(batch.Job.make("smc", "S1", 0, {"lam_att": 0.1, "k_att": 0.1}, duration=5.0))
+    if later["diverged"]:
+        assert (later["cost"] < r["cost"]) == (float(later["diverged"].split("t = ")[1].split(" s")[0]) > t_div)
