@@ -38,7 +38,7 @@ DECADE = 10.0
 UNIT_BOX = (0.05, 0.95)
 
 
-def smoothed(controller: CascadeController, eps=0.05, eps_sig=1e-4, eps_dead_zone=1e-2) -> CascadeController:
+def smoothed(controller: CascadeController, eps=0.05, eps_sig=(1e-3, 1e-4), eps_dead_zone=1e-2) -> CascadeController:
     """A copy of ``controller`` in its tuning form (SPEC §9, derivations/08).
 
     * ``sign(s) → tanh(s/ε)``; the new boundary-layer gains ``eps_pos``/``eps_att`` default to ``eps`` and are
@@ -49,9 +49,10 @@ def smoothed(controller: CascadeController, eps=0.05, eps_sig=1e-4, eps_dead_zon
     * the adaptive dead-zone indicator → a logistic step of width ``eps_dead_zone``.
     """
     c = copy.deepcopy(controller)
-    for design in (c.position, c.attitude):
+    eps_sig = eps_sig if isinstance(eps_sig, (tuple, list)) else (eps_sig, eps_sig)
+    for design, es in zip((c.position, c.attitude), eps_sig):
         if hasattr(design.surface, "smooth"):
-            design.surface.smooth = eps_sig
+            design.surface.smooth = es
         if design.adaptation is not None:
             design.adaptation.smooth = eps_dead_zone
         r = design.reaching
@@ -305,7 +306,7 @@ class TuningProblem:
     bounds: dict | None = None
     eps_abs: float = 1e-4
     eps_sign: float = 0.05
-    eps_sig: float = 1e-4
+    eps_sig: tuple = (1e-3, 1e-4)
     h: float = 1e-3
     jit: bool = True
 
@@ -446,6 +447,7 @@ class _Objective:
         self.n_forward = self.n_gradient = 0
         self.t_forward = self.t_gradient = 0.0
         self._cache = None
+        self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
 
     @property
     def ratio(self):
@@ -481,6 +483,10 @@ class _Objective:
         for c in self.costs:
             Jc, dc = c.value_and_gradient(g)
             J, dJ = J + Jc, dJ + dc
+        if not np.all(np.isfinite(dJ)):
+            dJ[:] = np.nan  # IPOPT then stops with Invalid_Number_Detected and tune_nlp restarts
+        elif J < self.best_finite[0]:
+            self.best_finite = (J, z.copy())
         self.t_gradient += time.perf_counter() - t0
         self.n_gradient += 1
         self._cache = (z.copy(), J)
@@ -570,6 +576,11 @@ class _Iteration(ca.Callback):
         return [1 if self.on_iteration(np.array(arg[0]).ravel(), float(arg[1])) else 0]
 
 
+def _per_iteration(obj):
+    """Expected cost of one more IPOPT iteration in forward runs: a gradient and about one line-search value."""
+    return (obj.ratio if math.isfinite(obj.ratio) else 3.0) + 1.0
+
+
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
              ipopt_options=None) -> TuningResult:
     """Tune by IPOPT on the smoothed rolled-out cost, with exact gradients (SPEC §9).
@@ -610,9 +621,8 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
                 best.update(f=f, z=z.copy())
             if progress:
                 progress(f"nlp start {k + 1}/{starts} iter {len(history)}: smoothed cost {f:.6g}, "
-                         f"{used:.1f}/{budget} evaluations, {time.perf_counter() - t_start:.1f} s")
-            per_iter = (obj.ratio if math.isfinite(obj.ratio) else 3.0) + 1.0
-            return used + per_iter * len(problem.cases) > allowance
+                         f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
+            return used + _per_iteration(obj) * len(problem.cases) > allowance
 
         x = ca.MX.sym("z", n)
         value = _Value(obj, n)
@@ -621,7 +631,20 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
                 "ipopt": {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes",
                           "max_iter": 10000, "tol": 1e-8, **(ipopt_options or {})}}
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
-        solver(x0=z0, lbx=0.0, ubx=1.0)
+        restarts, z_run = 0, np.asarray(z0, dtype=float)
+        obj.best_finite = (math.inf, None)
+        while True:
+            solver(x0=z_run, lbx=0.0, ubx=1.0)
+            status = solver.stats()["return_status"]
+            # a gradient that overflowed (the tangent dynamics of a chattering loop grow exponentially):
+            # restart from the best point with a finite gradient while budget remains
+            room = obj.evaluations() + n_true + 2 * _per_iteration(obj) * len(problem.cases) <= allowance
+            z_next = obj.best_finite[1]
+            if status != "Invalid_Number_Detected" or not room or restarts >= 3 or z_next is None \
+                    or np.array_equal(z_next, z_run):
+                break
+            restarts += 1
+            z_run = z_next
         status = solver.stats()["return_status"]
         gains = problem.full_gains(best["z"])
         c_true, _ = true_cost(problem, gains, evaluator)
@@ -635,7 +658,8 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         if kept_start:
             gains, c_true = problem.full_gains(z0), c_start
         finals.append({"start": k, "z0": np.asarray(z0).tolist(), "smoothed_cost": best["f"], "cost": c_true,
-                       "start_cost": c_start, "kept_start": kept_start, "gains": gains, "ipopt_status": status})
+                       "start_cost": c_start, "kept_start": kept_start, "gains": gains, "ipopt_status": status,
+                       "restarts": restarts})
         spent_before = obj.evaluations() + n_true
     win = min(finals, key=lambda f: f["cost"])
     evaluations = obj.evaluations() + n_true
