@@ -56,8 +56,7 @@ def _add_simulate(sub):
                    help="wind model (default: the scenario's); dryden = MIL-F-8785C turbulence")
     p.add_argument("--wind-speed", type=float, default=7.72,
                    help="Dryden W20, wind speed at 20 ft in m/s (default 7.72 = 15 kt, light turbulence)")
-    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
-    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
+    _gain_options(p)
     p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
     p.add_argument("--jit", action="store_true", help="compile the step function with the C compiler")
@@ -67,6 +66,19 @@ def _add_simulate(sub):
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_simulate)
+
+
+def _gain_options(p):
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
+                   help="base gains: the shipped GA-tuned set (default), the NLP-tuned set, or the hand-set "
+                        "defaults; --gains/--gain override individual values")
+    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
+
+
+def _controller(args):
+    from . import controllers
+    return controllers.get(args.controller, tuned=False if args.gain_set == "hand" else args.gain_set)
 
 
 def _parse_gains(items):
@@ -88,7 +100,7 @@ def simulate_from_args(args):
     from .params import NOMINAL, QuadParams
 
     scen = scenarios.get(args.scenario)
-    ctrl = controllers.get(args.controller)
+    ctrl = _controller(args)
     params = QuadParams.from_toml(args.params) if args.params else NOMINAL
     ref = references.from_toml(args.reference) if args.reference else references.builtin(scen.reference)
     dist = scen.with_seed(args.seed)
@@ -106,7 +118,8 @@ def simulate_from_args(args):
                              integrator=args.integrator, jit=args.jit)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
-                   info={"scenario": scen.name, "seed": args.seed, "wind": args.wind})
+                   info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
+                         "gains_source": ctrl.provenance.get("source")})
 
 
 def _table(metrics):
@@ -232,8 +245,7 @@ def _add_codegen(sub):
                        description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
     p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
-    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
-    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
+    _gain_options(p)
     p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
     p.add_argument("--h", type=float, default=1e-3, help="step period baked in (default 0.001 s)")
     p.add_argument("--params", help="TOML file of nominal parameters the controller is built for")
@@ -258,9 +270,9 @@ def load_gains_file(path, controller=None):
 
 
 def cmd_codegen(args):
-    from . import codegen, controllers
+    from . import codegen
     from .params import NOMINAL, QuadParams
-    ctrl = controllers.get(args.controller)
+    ctrl = _controller(args)
     gains = {**(load_gains_file(args.gains) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
     params = QuadParams.from_toml(args.params) if args.params else NOMINAL
@@ -419,7 +431,7 @@ def cmd_tune(args):
         raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
     budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
     tuning._check_budget(budget)
-    ctrl = controllers.get(args.controller)
+    ctrl = controllers.get(args.controller, tuned=False)
     start = load_gains_file(args.gains, ctrl.name) if args.gains else {}
     problem = tuning.TuningProblem(ctrl.name, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
                                    seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
@@ -454,6 +466,74 @@ def cmd_tune(args):
     return 0
 
 
+def _add_reproduce(sub):
+    p = sub.add_parser("reproduce", help="rerun the paper's evaluation (S1–S4) and write report.md",
+                       description="Fly SMC, FOGSMC, FOTISMC and AFOTISMC with their shipped tuned gains "
+                                   "through S1, S2 (Monte Carlo), S3 (ground effect off/on) and S4 (α sweep); "
+                                   "write DIR/report.md with tables, the paper's claims and verdicts, "
+                                   "figures, results.json and the exact settings.")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
+    p.add_argument("--seeds", type=int, default=100, help="S2 Monte Carlo seeds (default 100)")
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
+                   help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args):
+    import time
+    from . import batch, reproduce
+
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    if args.seeds < 1:
+        raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
+    plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
+    say = (lambda text: None) if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        say(f"reproduce: {'quick' if args.quick else 'full'} campaign on {ev.backend} ({ev.workers} workers)")
+        results = reproduce.campaign(plan, ev, args.gain_set,
+                                     progress=None if args.quiet else batch.progress_counter("runs"))
+        extra = reproduce.gain_set_comparison(plan, ev, args.gain_set)
+    say("reproduce: time series for the figures")
+    ser = reproduce.series(plan, args.gain_set)
+    report, figs = reproduce.write_report(results, ser, out, plan, args.gain_set, wall=time.perf_counter() - t0,
+                                          extra=extra)
+    print(f"wrote {report} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _add_retune(sub):
+    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (GA and NLP, every compared controller)",
+                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on S1 (full path) with the GA at the "
+                                   "paper's budget and with the NLP route; write <name>.json / <name>.nlp.json.")
+    p.add_argument("--out", help="folder (default: the package's shipped gains)")
+    p.add_argument("--methods", default="ga,nlp", help="comma-separated: ga, nlp (default both)")
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--dask", metavar="ADDR")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_retune)
+
+
+def cmd_retune(args):
+    from . import batch, reproduce
+    methods = _csv_list(args.methods, "--methods")
+    for m in methods:
+        if m not in ("ga", "nlp"):
+            raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")
+    say = None if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
@@ -463,6 +543,8 @@ def build_parser():
     _add_codegen(sub)
     _add_lyapunov(sub)
     _add_tune(sub)
+    _add_reproduce(sub)
+    _add_retune(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser

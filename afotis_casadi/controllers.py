@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -118,6 +119,7 @@ class CascadeController:
     filter_wn: float = 40.0
     filter_zeta: float = 1.0
     description: str = ""
+    provenance: dict = dataclasses.field(default_factory=dict)
 
     # -- gains ------------------------------------------------------------------------------------
     def gain_specs(self):
@@ -347,10 +349,40 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
             "afotismc": afotismc}
 
 
-def get(name: str, settings: OperatorSettings | None = None) -> CascadeController:
-    """The controller registered under ``name`` (fractional ones with operator ``settings``)."""
+#: Tuned gains shipped with the package (issue 6): ``<name>.json`` (genetic algorithm, paper budget; the
+#: default) and ``<name>.nlp.json`` (IPOPT route), each with provenance. Regenerate: ``afotis retune``.
+TUNED_DIR = Path(__file__).parent / "data" / "tuned"
+TUNED_VARIANTS = ("ga", "nlp")
+
+
+def tuned_gains(name: str, variant: str = "ga") -> dict | None:
+    """The shipped tuned-gains record ``{"controller", "gains", "provenance"}`` of ``name``, or ``None``."""
+    if variant not in TUNED_VARIANTS:
+        raise ParameterError(f"unknown tuned-gains variant {variant!r} (known: {', '.join(TUNED_VARIANTS)})")
+    path = TUNED_DIR / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
+    if not path.exists():
+        return None
+    import json
+    return json.loads(path.read_text())
+
+
+def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str = True) -> CascadeController:
+    """The controller registered under ``name`` (fractional ones with operator ``settings``).
+
+    ``tuned``: start from the shipped tuned gains (``True`` or ``"ga"``: the genetic-algorithm set, the
+    default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False``).
+    ``controller.provenance`` says which.
+    """
     if name not in REGISTRY:
         raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
     if settings is not None and name.startswith(("smc",)):
-        return REGISTRY[name]()
-    return REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
+        c = REGISTRY[name]()
+    else:
+        c = REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
+    c.provenance = {"source": "hand-set defaults (see the controller's docstring)"}
+    if tuned:
+        rec = tuned_gains(name, "ga" if tuned is True else tuned)
+        if rec is not None:
+            c.defaults.update(rec["gains"])
+            c.provenance = {"source": f"tuned ({'ga' if tuned is True else tuned})", **rec.get("provenance", {})}
+    return c

@@ -312,7 +312,8 @@ class TuningProblem:
 
     def __post_init__(self):
         from . import controllers, scenarios
-        self._controller = controllers.get(self.controller)
+        # hand-set defaults, not the shipped tuned gains: re-tuning must not depend on a previous tuning
+        self._controller = controllers.get(self.controller, tuned=False)
         self._controller.defaults.update(self._controller.gains(self.start))
         self.scenarios = tuple(self.scenarios)
         self.seeds = tuple(int(s) for s in self.seeds)

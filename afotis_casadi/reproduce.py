@@ -1,0 +1,377 @@
+"""Reproduce the paper's evaluation (SPEC §7, §8, §10): campaign, claims, report.
+
+:func:`campaign` flies every controller through S1–S4 with its shipped tuned gains (batch evaluation:
+parallel on one machine or on Dask), :func:`series` flies the runs whose time series the figures need,
+:func:`claims` compares AFOTISMC's % changes with the paper's claims, and :func:`write_report` writes
+``report.md``, ``results.json`` and the figures. :func:`retune` regenerates the shipped gains.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import batch, controllers
+from .controllers import CHANNELS, POSITION
+from .plant import INPUT_NAMES
+
+#: The compared controllers (FOTISMC too: AFOTISMC without adaptation).
+COMPARED = ("smc", "fogsmc", "fotismc", "afotismc")
+ALPHAS = (0.1, 0.3, 0.5, 0.7, 0.9)
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """What a campaign flies. ``duration=None`` = the whole path."""
+    s1_duration: float | None = None
+    s2_seeds: tuple = tuple(range(100))
+    s2_duration: float | None = None
+    s3_duration: float | None = None
+    alphas: tuple = ALPHAS
+    seed: int = 0
+
+    @staticmethod
+    def full():
+        return Plan()
+
+    @staticmethod
+    def quick():
+        """For CI and the notebook: 20 s of R155, 4 Monte Carlo seeds, 15 s of landing, three α."""
+        return Plan(s1_duration=20.0, s2_seeds=(0, 1, 2, 3), s2_duration=20.0, s3_duration=15.0,
+                    alphas=(0.1, 0.5, 0.9))
+
+
+def gains_of(name, gain_set="ga") -> dict:
+    """The gains a campaign uses for ``name``: the shipped tuned set, or the hand-set defaults."""
+    return controllers.get(name, tuned=False if gain_set == "hand" else gain_set).gains()
+
+
+def _jobs(plan: Plan, gain_set="ga", jit=True):
+    jobs = {}
+    for c in COMPARED:
+        g = gains_of(c, gain_set)
+        jobs[("S1", c, plan.seed)] = batch.Job.make(c, "S1", plan.seed, g, duration=plan.s1_duration, jit=jit)
+        for s in plan.s2_seeds:
+            jobs[("S2", c, s)] = batch.Job.make(c, "S2", s, g, duration=plan.s2_duration, jit=jit)
+        for ge in (False, True):
+            jobs[("S3-GE" if ge else "S3", c, plan.seed)] = batch.Job.make(
+                c, "S3", plan.seed, g, duration=plan.s3_duration, ground_effect=ge, jit=jit)
+    g = gains_of("afotismc", gain_set)
+    for a in plan.alphas:
+        jobs[("S4", f"afotismc:alpha={a:g}", plan.seed)] = batch.Job.make(
+            "afotismc", "S3", plan.seed, {**g, "alpha_pos": a, "alpha_att": a}, duration=plan.s3_duration,
+            ground_effect=True, jit=jit)
+    return jobs
+
+
+def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) -> dict:
+    """Metrics of every run of the plan: ``{(scenario, controller, seed): run_job result}`` plus summaries.
+
+    Returns ``{"runs": [...], "S1": {c: metrics}, "S2": {c: {"median": …, "p95": …}}, "S3": {c: {"off", "on"}},
+    "S4": {α: metrics}}``.
+    """
+    jobs = _jobs(plan, gain_set)
+    keys = list(jobs)
+    own = evaluator is None
+    evaluator = evaluator or batch.Evaluator()
+    try:
+        results = evaluator.map([jobs[k] for k in keys], progress=progress)
+    finally:
+        if own:
+            evaluator.close()
+    runs = {k: r for k, r in zip(keys, results)}
+    for k, r in runs.items():
+        if r["diverged"]:
+            from .errors import SimulationDiverged  # noqa: F401  (a report with a hole is worse than an error)
+            raise RuntimeError(f"run {k} diverged: {r['diverged']}")
+    out = {"runs": [{"scenario": k[0], "controller": k[1], "seed": k[2], "job": dataclasses.asdict(jobs[k]), **r}
+                    for k, r in runs.items()]}
+    out["S1"] = {c: _metrics(runs[("S1", c, plan.seed)]) for c in COMPARED}
+    out["S2"] = {}
+    for c in COMPARED:
+        rs = [_metrics(runs[("S2", c, s)]) for s in plan.s2_seeds]
+        out["S2"][c] = {q: {kind: {n: float(np.percentile([r[kind][n] for r in rs], p)) for n in rs[0][kind]}
+                            for kind in ("IAE", "ISI")} for q, p in (("median", 50), ("p95", 95))}
+        out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]} for kind in ("IAE", "ISI")}
+    out["S3"] = {c: {"off": _metrics(runs[("S3", c, plan.seed)]), "on": _metrics(runs[("S3-GE", c, plan.seed)])}
+                 for c in COMPARED}
+    out["S4"] = {f"{a:g}": _metrics(runs[("S4", f"afotismc:alpha={a:g}", plan.seed)]) for a in plan.alphas}
+    return out
+
+
+def _metrics(r):
+    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "effort": r["effort"]}
+
+
+# -- claims ------------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """A claim of the paper (SPEC §10): AFOTISMC's % change against ``baseline`` on a ``quantity``."""
+    id: str
+    text: str
+    baseline: str
+    quantity: str        # "position", "yaw", "all-states", "ISI"
+    claimed: tuple       # claimed reduction in %, (low, high); a single figure has low == high
+
+
+CLAIMS = (
+    Claim("C1", "vs SMC: position IAE −53 % (abstract)", "smc", "position", (53.0, 53.0)),
+    Claim("C2", "vs SMC: yaw IAE −77 % (abstract)", "smc", "yaw", (77.0, 77.0)),
+    Claim("C3", "vs SMC: IAE −62…−84 % over all states (body text)", "smc", "all-states", (62.0, 84.0)),
+    Claim("C4", "vs FOGSMC: position IAE −12…−31 %", "fogsmc", "position", (12.0, 31.0)),
+    Claim("C5", "vs FOGSMC: yaw IAE up to −58 %", "fogsmc", "yaw", (0.0, 58.0)),
+    Claim("C6", "vs SMC: control energy ISI −20…−40 % in all channels", "smc", "ISI", (20.0, 40.0)),
+    Claim("C7", "vs FOGSMC: control energy ISI −20…−40 % in all channels", "fogsmc", "ISI", (20.0, 40.0)),
+)
+
+
+def reduction(new, old):
+    """% reduction of ``new`` against ``old`` (positive = AFOTISMC lower)."""
+    return 100.0 * (old - new) / old
+
+
+def _measured(m_new, m_old, quantity):
+    """Measured reductions: a list of ``(label, %)``."""
+    if quantity == "position":
+        return [("x+y+z", reduction(sum(m_new["IAE"][c] for c in POSITION), sum(m_old["IAE"][c] for c in POSITION)))]
+    if quantity == "yaw":
+        return [("ψ", reduction(m_new["IAE"]["psi"], m_old["IAE"]["psi"]))]
+    if quantity == "all-states":
+        return [(c, reduction(m_new["IAE"][c], m_old["IAE"][c])) for c in CHANNELS]
+    return [(u, reduction(m_new["ISI"][u], m_old["ISI"][u])) for u in INPUT_NAMES]
+
+
+def verdict(claim: Claim, measured):
+    """``holds`` when every measured reduction reaches the claim's low end; ``partly`` when every one is a
+    reduction, or some reach it; ``does not hold`` otherwise. Also the shortfall in percentage points."""
+    vals = [v for _, v in measured]
+    lo = claim.claimed[0]
+    if all(v >= lo for v in vals):
+        word = "holds"
+    elif all(v > 0 for v in vals) or any(v >= lo for v in vals):
+        word = "partly"
+    else:
+        word = "does not hold"
+    return word, float(min(vals) - lo)
+
+
+def claims(results, scenario="S1") -> list:
+    """Each claim against the campaign's ``scenario`` (``S1`` single run, ``S2`` medians)."""
+    def m(c):
+        return results["S1"][c] if scenario == "S1" else results["S2"][c]["median"]
+    rows = []
+    for cl in CLAIMS:
+        meas = _measured(m("afotismc"), m(cl.baseline), cl.quantity)
+        word, gap = verdict(cl, meas)
+        rows.append({"id": cl.id, "claim": cl.text, "claimed": cl.claimed, "measured": meas, "verdict": word,
+                     "gap_pp": gap, "scenario": scenario})
+    return rows
+
+
+# -- time series for the figures ---------------------------------------------------------------------------
+
+def series(plan: Plan, gain_set="ga"):
+    """The runs the figures need, with full time series: S1 per controller, S3 off/on per controller."""
+    from . import references, scenarios, simulate
+    out = {"S1": {}, "S3": {}}
+    s1 = scenarios.get("S1")
+    for c in COMPARED:
+        ctrl = controllers.get(c, tuned=False if gain_set == "hand" else gain_set)
+        sim = simulate.Simulator(ctrl, references.builtin(s1.reference))
+        out["S1"][c] = sim.run(duration=plan.s1_duration, disturbances=s1.with_seed(plan.seed))
+        s3 = scenarios.get("S3")
+        out["S3"][c] = {}
+        for ge in (False, True):
+            sim = simulate.Simulator(ctrl, references.builtin(s3.reference), ground=ge)
+            out["S3"][c]["on" if ge else "off"] = sim.run(duration=plan.s3_duration, disturbances=s3.with_seed(plan.seed))
+    return out
+
+
+# -- report ------------------------------------------------------------------------------------------------
+
+def _f(v):
+    return f"{v:.4g}"
+
+
+def _table(header, rows):
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _metric_table(by_controller):
+    header = ["controller"] + [f"IAE {c}" for c in CHANNELS] + [f"ISI {u}" for u in INPUT_NAMES]
+    rows = [[c] + [_f(m["IAE"][ch]) for ch in CHANNELS] + [_f(m["ISI"][u]) for u in INPUT_NAMES]
+            for c, m in by_controller.items()]
+    return _table(header, rows)
+
+
+def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=None):
+    """Write ``report.md``, ``results.json`` and ``figures/*.png`` into ``out``."""
+    from . import report_figures
+    out = Path(out)
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    figs = report_figures.all_figures(results, ser, figdir, plan)
+    (out / "results.json").write_text(json.dumps({"plan": dataclasses.asdict(plan), "gain_set": gain_set,
+                                                  **results}, indent=2, default=float))
+    c1, c2 = claims(results, "S1"), claims(results, "S2")
+    L = [f"# Reproduction of the paper's evaluation — {'QUICK (shortened) run' if plan != Plan.full() else 'full run'}",
+         "",
+         "Generated by `afotis reproduce`. Controllers: " + ", ".join(COMPARED) + ". Every number below is "
+         "what `afotis simulate --json` gives for the same controller, scenario and seed "
+         "(see *Settings* for the exact command).", ""]
+    if wall is not None:
+        L += [f"Wall time: {wall:.1f} s.", ""]
+    L += ["## Claims (SPEC §10) — AFOTISMC's % reduction", "",
+          "Positive = AFOTISMC lower. *holds*: every measured reduction reaches the claim's lower end; "
+          "*partly*: all are reductions but some fall short, or only some reach it; *does not hold*: "
+          "AFOTISMC is worse somewhere. Gap = smallest measured reduction minus the claim's lower end "
+          "(percentage points).", ""]
+    rows = []
+    for a, b in zip(c1, c2):
+        lo, hi = a["claimed"]
+        claimed = f"{lo:g} %" if lo == hi else f"{lo:g}…{hi:g} %"
+        rows.append([a["id"], a["claim"], claimed,
+                     ", ".join(f"{k} {v:+.1f} %" for k, v in a["measured"]), f"**{a['verdict']}** ({a['gap_pp']:+.1f} pp)",
+                     ", ".join(f"{k} {v:+.1f} %" for k, v in b["measured"]), f"**{b['verdict']}** ({b['gap_pp']:+.1f} pp)"])
+    L += [_table(["id", "claim", "paper", "S1 measured", "S1 verdict", "S2 median measured", "S2 verdict"], rows), ""]
+    ge = results["S3"]["afotismc"]
+    a_lo, a_hi = min(results["S4"], key=float), max(results["S4"], key=float)
+    s4 = results["S4"]
+    L += ["Scenario claims:", "",
+          f"- *Ground effect raises thrust demand near the ground; the adaptive law compensates* — AFOTISMC z IAE "
+          f"{_f(ge['off']['IAE']['z'])} without / {_f(ge['on']['IAE']['z'])} with ground effect, ISI U1 "
+          f"{_f(ge['off']['ISI']['U1'])} / {_f(ge['on']['ISI']['U1'])} (table S3, figure `s3_landing.png`).",
+          f"- *Larger α lowers energy and altitude error* — α {a_lo} → {a_hi}: z IAE {_f(s4[a_lo]['IAE']['z'])} → "
+          f"{_f(s4[a_hi]['IAE']['z'])}, ISI U1 {_f(s4[a_lo]['ISI']['U1'])} → {_f(s4[a_hi]['ISI']['U1'])}, "
+          f"effort {_f(s4[a_lo]['effort'])} → {_f(s4[a_hi]['effort'])}: "
+          + _trend_verdict(s4), ""]
+    L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
+          _metric_table(results["S1"]), "", "![positions](figures/s1_positions.png)", "",
+          "![angles](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
+          "", "![inputs](figures/s1_inputs.png)", "", "![adaptation](figures/s1_adaptation.png)", ""]
+    L += [f"## S2 — R155 with ±30 % mass/inertia uncertainty, Monte Carlo over {len(plan.s2_seeds)} seeds", "",
+          "Median:", "", _metric_table({c: v["median"] for c, v in results["S2"].items()}), "",
+          "95th percentile:", "", _metric_table({c: v["p95"] for c, v in results["S2"].items()}), "",
+          "![S2 distribution](figures/s2_distribution.png)", ""]
+    rows = [[c, _f(v["off"]["IAE"]["z"]), _f(v["on"]["IAE"]["z"]), _f(v["off"]["ISI"]["U1"]), _f(v["on"]["ISI"]["U1"])]
+            for c, v in results["S3"].items()]
+    L += ["## S3 — landing, wind-like disturbances, ground effect off / on", "",
+          _table(["controller", "IAE z (off)", "IAE z (on)", "ISI U1 (off)", "ISI U1 (on)"], rows), "",
+          "![landing](figures/s3_landing.png)", ""]
+    rows = [[a, _f(m["IAE"]["z"]), _f(m["ISI"]["U1"]), _f(m["effort"])] + [_f(m["IAE"][c]) for c in CHANNELS if c != "z"]
+            for a, m in s4.items()]
+    L += ["## S4 — landing with ground effect, AFOTISMC, α swept (both loops)", "",
+          _table(["α", "IAE z", "ISI U1", "effort ∫(U1−mg)²+ΣU²"] + [f"IAE {c}" for c in CHANNELS if c != "z"], rows), "",
+          "![alpha](figures/s4_alpha.png)", ""]
+    if extra:
+        L += extra
+    L += _settings_section(plan, gain_set)
+    (out / "report.md").write_text("\n".join(L) + "\n")
+    return out / "report.md", figs
+
+
+def _trend_verdict(s4):
+    a = sorted(s4, key=float)
+    z = [s4[k]["IAE"]["z"] for k in a]
+    e = [s4[k]["effort"] for k in a]
+    zdown = all(z[i + 1] <= z[i] for i in range(len(z) - 1))
+    edown = all(e[i + 1] <= e[i] for i in range(len(e) - 1))
+    if zdown and edown:
+        return "**holds** (both decrease monotonically)."
+    if (z[-1] < z[0]) and (e[-1] < e[0]):
+        return "**partly** (both lower at the largest α, not monotonically)."
+    if (z[-1] < z[0]) or (e[-1] < e[0]):
+        return "**partly** (" + ("altitude error" if z[-1] < z[0] else "energy") + " lower at the largest α only)."
+    return "**does not hold**."
+
+
+def _settings_section(plan, gain_set):
+    from .fractional import OperatorSettings
+    from .params import NOMINAL
+    import casadi
+    L = ["## Settings (to repeat this run)", "",
+         f"- Plan: S1/S2 duration {plan.s1_duration or 'full (155 s)'}, S2 seeds {plan.s2_seeds[0]}…{plan.s2_seeds[-1]} "
+         f"({len(plan.s2_seeds)}), S3/S4 duration {plan.s3_duration or 'full (40 s)'}, seed {plan.seed}, α {list(plan.alphas)}.",
+         "- Integration: explicit Euler, h = 1 ms (SPEC §7); runs JIT-compiled (bit-identical to the VM).",
+         f"- Fractional operators: {OperatorSettings().describe()}.",
+         f"- Parameters (SPEC §1): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
+                                                if isinstance(v, float)) + ".",
+         f"- Versions: Python {platform.python_version()}, CasADi {casadi.__version__}, {platform.machine()}.",
+         f"- Gain set: `{gain_set}`.", ""]
+    for c in COMPARED:
+        ctrl = controllers.get(c, tuned=False if gain_set == "hand" else gain_set)
+        prov = ctrl.provenance
+        L += [f"**{c}** — {prov.get('source')}" + (f"; {prov.get('method')} on {prov['problem']['scenarios']}, "
+                                                   f"seed {prov.get('seed', prov['problem'].get('seeds'))}, cost "
+                                                   f"{prov.get('cost'):.4g}, {prov.get('evaluations'):.0f} evaluations, "
+                                                   f"{prov.get('date')}, `{prov.get('command')}`"
+                                                   if "problem" in prov else ""), "",
+              "`" + ", ".join(f"{k}={v:.6g}" for k, v in ctrl.gains().items()) + "`", ""]
+    L += ["Reproduce one number: `afotis simulate --controller afotismc --scenario S2 --seed 7 --json` "
+          "(add `--duration T` for a quick run; S3 with `--ground-effect`; S4: `--scenario S3 --ground-effect "
+          "--gain alpha_pos=A --gain alpha_att=A`)."]
+    return L
+
+
+def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
+    """Report section: S1 with the other gain sets (hand-set defaults, the other tuner), to show how much of
+    each comparison is tuning."""
+    others = [g for g in ("hand", "ga", "nlp") if g != gain_set]
+    sets = {}
+    for g in others:
+        if g != "hand" and any(controllers.tuned_gains(c, g) is None for c in COMPARED):
+            continue
+        jobs = [batch.Job.make(c, "S1", plan.seed, gains_of(c, g), duration=plan.s1_duration, jit=True)
+                for c in COMPARED]
+        sets[g] = {c: _metrics(r) for c, r in zip(COMPARED, evaluator.map(jobs))}
+    if not sets:
+        return []
+    L = ["## S1 with the other gain sets", "",
+         "The same S1 flight with other gains, to separate tuning from the controller structure "
+         "(`--gain-set`).", ""]
+    for g, res in sets.items():
+        L += [f"Gain set `{g}`:", "", _metric_table(res), ""]
+        rows = [[cl.id, ", ".join(f"{k} {v:+.1f} %" for k, v in r["measured"]), r["verdict"]]
+                for cl, r in zip(CLAIMS, claims({"S1": res}, "S1"))]
+        L += [_table(["claim", "measured (S1)", "verdict"], rows), ""]
+    return L
+
+
+# -- the shipped gains -------------------------------------------------------------------------------------
+
+def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress=None, nlp_budget=125,
+           ga_budget=1250):
+    """Re-tune every compared controller on S1 (full path, seed ``seed``) with the GA (paper budget) and the
+    NLP route, writing ``<name>.json`` (GA) and ``<name>.nlp.json`` into ``out_dir`` (default: the package's
+    shipped set)."""
+    from . import tuning
+    out_dir = Path(out_dir or controllers.TUNED_DIR)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for c in COMPARED:
+        problem = tuning.TuningProblem(c, seeds=(seed,))
+        for m in methods:
+            t0 = time.perf_counter()
+            if m == "ga":
+                r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress)
+            else:
+                r = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, evaluator=evaluator, progress=progress)
+            prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
+                    "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
+                    "date": time.strftime("%Y-%m-%d", time.gmtime()),
+                    "command": f"afotis retune --methods {m} --seed {seed}"}
+            path = out_dir / (f"{c}.json" if m == "ga" else f"{c}.{m}.json")
+            path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
+                                       default=float) + "\n")
+            written.append(path)
+            if progress:
+                progress(f"{c} {m}: cost {r.cost_default:.4g} -> {r.cost:.4g} ({r.evaluations:.0f} evaluations, "
+                         f"{r.wall:.0f} s) -> {path}")
+    return written

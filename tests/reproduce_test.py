@@ -1,0 +1,77 @@
+"""`afotis reproduce --quick`: the report's numbers are what `afotis simulate --json` gives; verdict rules."""
+import json
+import re
+
+import pytest
+
+from afotis_casadi import reproduce
+from afotis_casadi.cli import main
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("repro")
+    assert main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    return out
+
+
+def _simulate(capsys, *args):
+    capsys.readouterr()
+    assert main(["simulate", "--json", "--quiet", "--jit", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.mark.parametrize("scenario, controller, seed, extra", [
+    ("S1", "afotismc", 0, ["--duration", "20"]),
+    ("S2", "smc", 3, ["--duration", "20"]),
+    ("S2", "fogsmc", 1, ["--duration", "20"]),
+    ("S3-GE", "fotismc", 0, ["--duration", "15", "--ground-effect"]),
+    ("S4", "afotismc:alpha=0.9", 0, ["--duration", "15", "--ground-effect", "--gain", "alpha_pos=0.9",
+                                     "--gain", "alpha_att=0.9"]),
+])
+def test_report_numbers_equal_simulate_json(quick_report, capsys, scenario, controller, seed, extra):
+    res = json.loads((quick_report / "results.json").read_text())
+    run = next(r for r in res["runs"] if r["scenario"] == scenario and r["controller"] == controller
+               and r["seed"] == seed)
+    scen = {"S3-GE": "S3", "S4": "S3"}.get(scenario, scenario)
+    sim = _simulate(capsys, "--scenario", scen, "--controller", controller.split(":")[0], "--seed", str(seed), *extra)
+    for k in sim["IAE"]:
+        assert sim["IAE"][k] == pytest.approx(run["IAE"][k], rel=1e-12)
+    for k in sim["ISI"]:
+        assert sim["ISI"][k] == pytest.approx(run["ISI"][k], rel=1e-12)
+
+
+def test_report_tables_show_the_campaign_numbers(quick_report, capsys):
+    text = (quick_report / "report.md").read_text()
+    res = json.loads((quick_report / "results.json").read_text())
+    # the S1 table row of AFOTISMC, as printed, against an independent `simulate` run
+    sim = _simulate(capsys, "--scenario", "S1", "--controller", "afotismc", "--duration", "20")
+    row = next(l for l in text.splitlines() if l.startswith("| afotismc |"))
+    cells = [c.strip() for c in row.strip("|").split("|")][1:]
+    expected = [f"{sim['IAE'][c]:.4g}" for c in ("x", "y", "z", "phi", "theta", "psi")] + \
+               [f"{sim['ISI'][u]:.4g}" for u in ("U1", "U2", "U3", "U4")]
+    assert cells == expected
+    # every figure the report links exists
+    for link in re.findall(r"\]\((figures/[^)]+)\)", text):
+        assert (quick_report / link).exists(), link
+    assert len(res["S2"]["afotismc"]["samples"]["IAE"]["x"]) == 4
+    for cl in reproduce.CLAIMS:
+        assert cl.id in text
+
+
+def test_median_and_p95_are_those_of_the_samples(quick_report):
+    import numpy as np
+    res = json.loads((quick_report / "results.json").read_text())
+    for c, v in res["S2"].items():
+        xs = v["samples"]["IAE"]["psi"]
+        assert v["median"]["IAE"]["psi"] == pytest.approx(float(np.median(xs)), rel=1e-12)
+        assert v["p95"]["IAE"]["psi"] == pytest.approx(float(np.percentile(xs, 95)), rel=1e-12)
+
+
+def test_verdict_rules():
+    cl = reproduce.Claim("X", "t", "smc", "position", (12.0, 31.0))
+    assert reproduce.verdict(cl, [("p", 40.0)]) == ("holds", 28.0)
+    assert reproduce.verdict(cl, [("p", 5.0)]) == ("partly", -7.0)
+    assert reproduce.verdict(cl, [("p", -5.0)]) == ("does not hold", -17.0)
+    assert reproduce.verdict(cl, [("a", 20.0), ("b", -1.0)])[0] == "partly"
+    assert reproduce.reduction(47.0, 100.0) == pytest.approx(53.0)
