@@ -96,7 +96,7 @@ def _parse_gains(items):
 
 def simulate_from_args(args):
     """Build and run the simulation an ``afotis simulate`` command line describes."""
-    from . import controllers, references, scenarios, simulate
+    from . import references, scenarios, simulate
     from .params import NOMINAL, QuadParams
 
     scen = scenarios.get(args.scenario)

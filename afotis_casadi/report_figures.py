@@ -130,22 +130,28 @@ def alpha_figure(s4, path):
     return _save(fig, path)
 
 
+def _finite(xs):
+    xs = np.asarray(xs, dtype=float)
+    return xs[np.isfinite(xs)]
+
+
 def distribution_figure(s2, path):
     names = list(s2)
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    pos = [np.sum([s2[c]["samples"]["IAE"][ch] for ch in POSITION], axis=0) for c in names]
+    pos = [_finite(np.sum([s2[c]["samples"]["IAE"][ch] for ch in POSITION], axis=0)) for c in names]
     axes[0].boxplot(pos, whis=(5, 95))
     axes[0].set_ylabel("IAE x + y + z")
-    axes[1].boxplot([s2[c]["samples"]["IAE"]["psi"] for c in names], whis=(5, 95))
+    axes[1].boxplot([_finite(s2[c]["samples"]["IAE"]["psi"]) for c in names], whis=(5, 95))
     axes[1].set_ylabel("IAE ψ")
-    axes[2].boxplot([np.sum([s2[c]["samples"]["ISI"][u] for u in INPUT_NAMES[1:]], axis=0) for c in names],
+    axes[2].boxplot([_finite(np.sum([s2[c]["samples"]["ISI"][u] for u in INPUT_NAMES[1:]], axis=0)) for c in names],
                     whis=(5, 95))
     axes[2].set_ylabel("ISI U2 + U3 + U4")
     for ax in axes:
         ax.set_xticks(range(1, len(names) + 1), names)
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    fig.suptitle(f"S2 Monte Carlo ({len(pos[0])} seeds; whiskers 5–95 %)")
+    n = len(s2[names[0]]["samples"]["IAE"]["x"])
+    fig.suptitle(f"S2 Monte Carlo ({n} seeds; whiskers 5–95 %; diverged runs left out)")
     return _save(fig, path)
 
 

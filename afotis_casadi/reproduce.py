@@ -84,10 +84,6 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
         if own:
             evaluator.close()
     runs = {k: r for k, r in zip(keys, results)}
-    for k, r in runs.items():
-        if r["diverged"]:
-            from .errors import SimulationDiverged  # noqa: F401  (a report with a hole is worse than an error)
-            raise RuntimeError(f"run {k} diverged: {r['diverged']}")
     out = {"runs": [{"scenario": k[0], "controller": k[1], "seed": k[2], "job": dataclasses.asdict(jobs[k]), **r}
                     for k, r in runs.items()]}
     out["S1"] = {c: _metrics(runs[("S1", c, plan.seed)]) for c in COMPARED}
@@ -97,6 +93,7 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
         out["S2"][c] = {q: {kind: {n: float(np.percentile([r[kind][n] for r in rs], p)) for n in rs[0][kind]}
                             for kind in ("IAE", "ISI")} for q, p in (("median", 50), ("p95", 95))}
         out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]} for kind in ("IAE", "ISI")}
+        out["S2"][c]["diverged"] = [s for s, r in zip(plan.s2_seeds, rs) if r["diverged"]]
     out["S3"] = {c: {"off": _metrics(runs[("S3", c, plan.seed)]), "on": _metrics(runs[("S3-GE", c, plan.seed)])}
                  for c in COMPARED}
     out["S4"] = {f"{a:g}": _metrics(runs[("S4", f"afotismc:alpha={a:g}", plan.seed)]) for a in plan.alphas}
@@ -104,7 +101,12 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
 
 
 def _metrics(r):
-    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "effort": r["effort"]}
+    """A run's metrics; a diverged run counts as infinite IAE/ISI (so a median tolerates a few, a p95 shows them)."""
+    if r["diverged"]:
+        inf = float("inf")
+        return {"IAE": {c: inf for c in CHANNELS}, "ISI": {u: inf for u in INPUT_NAMES},
+                "TV": {u: inf for u in INPUT_NAMES}, "effort": inf, "diverged": r["diverged"]}
+    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "effort": r["effort"], "diverged": None}
 
 
 # -- claims ------------------------------------------------------------------------------------------------
@@ -178,24 +180,33 @@ def claims(results, scenario="S1") -> list:
 def series(plan: Plan, gain_set="ga"):
     """The runs the figures need, with full time series: S1 per controller, S3 off/on per controller."""
     from . import references, scenarios, simulate
+    from .errors import SimulationDiverged
     out = {"S1": {}, "S3": {}}
     s1 = scenarios.get("S1")
     for c in COMPARED:
         ctrl = controllers.get(c, tuned=False if gain_set == "hand" else gain_set)
         sim = simulate.Simulator(ctrl, references.builtin(s1.reference))
-        out["S1"][c] = sim.run(duration=plan.s1_duration, disturbances=s1.with_seed(plan.seed))
+        try:  # a diverged flight is reported in the tables; the figures leave it out
+            out["S1"][c] = sim.run(duration=plan.s1_duration, disturbances=s1.with_seed(plan.seed))
+        except SimulationDiverged:
+            pass
         s3 = scenarios.get("S3")
-        out["S3"][c] = {}
+        runs = {}
         for ge in (False, True):
             sim = simulate.Simulator(ctrl, references.builtin(s3.reference), ground=ge)
-            out["S3"][c]["on" if ge else "off"] = sim.run(duration=plan.s3_duration, disturbances=s3.with_seed(plan.seed))
+            try:
+                runs["on" if ge else "off"] = sim.run(duration=plan.s3_duration, disturbances=s3.with_seed(plan.seed))
+            except SimulationDiverged:
+                pass
+        if len(runs) == 2:
+            out["S3"][c] = runs
     return out
 
 
 # -- report ------------------------------------------------------------------------------------------------
 
 def _f(v):
-    return f"{v:.4g}"
+    return "∞ (diverged)" if v == float("inf") else f"{v:.4g}"
 
 
 def _table(header, rows):
@@ -228,18 +239,16 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
          "(see *Settings* for the exact command).", ""]
     if wall is not None:
         L += [f"Wall time: {wall:.1f} s.", ""]
-    L += ["## Claims (SPEC §10) — AFOTISMC's % reduction", "",
-          "Positive = AFOTISMC lower. *holds*: every measured reduction reaches the claim's lower end; "
-          "*partly*: all are reductions but some fall short, or only some reach it; *does not hold*: "
-          "AFOTISMC is worse somewhere. Gap = smallest measured reduction minus the claim's lower end "
-          "(percentage points).", ""]
+    L += ["## Claims (SPEC §10) — AFOTISMC's % change against the baseline", "",
+          "Changes as the paper states them: negative = AFOTISMC lower. *holds*: every measured reduction "
+          "reaches the claim's smaller figure; *partly*: all are reductions but some fall short, or only some "
+          "reach it; *does not hold*: AFOTISMC is worse somewhere. Margin = smallest measured reduction minus "
+          "the claim's smaller figure, in percentage points (negative = short of the claim).", ""]
     rows = []
     for a, b in zip(c1, c2):
-        lo, hi = a["claimed"]
-        claimed = f"{lo:g} %" if lo == hi else f"{lo:g}…{hi:g} %"
-        rows.append([a["id"], a["claim"], claimed,
-                     ", ".join(f"{k} {v:+.1f} %" for k, v in a["measured"]), f"**{a['verdict']}** ({a['gap_pp']:+.1f} pp)",
-                     ", ".join(f"{k} {v:+.1f} %" for k, v in b["measured"]), f"**{b['verdict']}** ({b['gap_pp']:+.1f} pp)"])
+        rows.append([a["id"], a["claim"], _claimed(a["claimed"]), _changes(a["measured"]),
+                     f"**{a['verdict']}** ({a['gap_pp']:+.1f} pp)", _changes(b["measured"]),
+                     f"**{b['verdict']}** ({b['gap_pp']:+.1f} pp)"])
     L += [_table(["id", "claim", "paper", "S1 measured", "S1 verdict", "S2 median measured", "S2 verdict"], rows), ""]
     ge = results["S3"]["afotismc"]
     a_lo, a_hi = min(results["S4"], key=float), max(results["S4"], key=float)
@@ -256,7 +265,12 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
           _metric_table(results["S1"]), "", "![positions](figures/s1_positions.png)", "",
           "![angles](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
           "", "![inputs](figures/s1_inputs.png)", "", "![adaptation](figures/s1_adaptation.png)", ""]
+    div = {c: v["diverged"] for c, v in results["S2"].items() if v["diverged"]}
     L += [f"## S2 — R155 with ±30 % mass/inertia uncertainty, Monte Carlo over {len(plan.s2_seeds)} seeds", "",
+          ("Diverged runs (counted as ∞): " + "; ".join(f"{c}: {len(v)} of {len(plan.s2_seeds)} (seeds "
+                                                          f"{', '.join(map(str, v[:10]))}{'…' if len(v) > 10 else ''})"
+                                                          for c, v in div.items()) + "." if div else
+           "No run diverged."), "",
           "Median:", "", _metric_table({c: v["median"] for c, v in results["S2"].items()}), "",
           "95th percentile:", "", _metric_table({c: v["p95"] for c, v in results["S2"].items()}), "",
           "![S2 distribution](figures/s2_distribution.png)", ""]
@@ -275,6 +289,15 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     L += _settings_section(plan, gain_set)
     (out / "report.md").write_text("\n".join(L) + "\n")
     return out / "report.md", figs
+
+
+def _claimed(c):
+    lo, hi = c
+    return f"−{lo:g} %" if lo == hi else (f"up to −{hi:g} %" if lo == 0 else f"−{lo:g}…−{hi:g} %")
+
+
+def _changes(measured):
+    return ", ".join(f"{k} {-v:+.1f} %".replace("-", "−") for k, v in measured)
 
 
 def _trend_verdict(s4):
@@ -301,7 +324,7 @@ def _settings_section(plan, gain_set):
          f"({len(plan.s2_seeds)}), S3/S4 duration {plan.s3_duration or 'full (40 s)'}, seed {plan.seed}, α {list(plan.alphas)}.",
          "- Integration: explicit Euler, h = 1 ms (SPEC §7); runs JIT-compiled (bit-identical to the VM).",
          f"- Fractional operators: {OperatorSettings().describe()}.",
-         f"- Parameters (SPEC §1): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
+         "- Parameters (SPEC §1): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
                                                 if isinstance(v, float)) + ".",
          f"- Versions: Python {platform.python_version()}, CasADi {casadi.__version__}, {platform.machine()}.",
          f"- Gain set: `{gain_set}`.", ""]
@@ -338,9 +361,9 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
          "(`--gain-set`).", ""]
     for g, res in sets.items():
         L += [f"Gain set `{g}`:", "", _metric_table(res), ""]
-        rows = [[cl.id, ", ".join(f"{k} {v:+.1f} %" for k, v in r["measured"]), r["verdict"]]
+        rows = [[cl.id, _claimed(cl.claimed), _changes(r["measured"]), f"{r['verdict']} ({r['gap_pp']:+.1f} pp)"]
                 for cl, r in zip(CLAIMS, claims({"S1": res}, "S1"))]
-        L += [_table(["claim", "measured (S1)", "verdict"], rows), ""]
+        L += [_table(["claim", "paper", "measured change (S1)", "verdict"], rows), ""]
     return L
 
 
