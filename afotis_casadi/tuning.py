@@ -449,6 +449,7 @@ class _Objective:
         self.t_forward = self.t_gradient = 0.0
         self._cache = None
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
+        self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
 
     @property
     def ratio(self):
@@ -468,6 +469,8 @@ class _Objective:
         z = np.asarray(z, dtype=float).ravel()
         if self._cache is not None and np.array_equal(self._cache[0], z):
             return self._cache[1]
+        if self.evaluations() + len(self.costs) > self.limit:
+            return math.nan
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
         J = sum(c(g) for c in self.costs)
@@ -478,6 +481,9 @@ class _Objective:
 
     def value_and_gradient(self, z):
         z = np.asarray(z, dtype=float).ravel()
+        r = self.ratio if math.isfinite(self.ratio) else 3.0
+        if self.evaluations() + r * len(self.costs) > self.limit:
+            return math.nan, np.full(z.size, np.nan)
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
         J, dJ = 0.0, np.zeros(z.size)
@@ -634,6 +640,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
+        obj.limit = allowance - n_true - len(problem.cases) * (1 if k == 0 else 2)  # room for true re-evaluation
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
@@ -646,6 +653,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
                 break
             restarts += 1
             z_run = z_next
+        obj.limit = math.inf
         status = solver.stats()["return_status"]
         gains = problem.full_gains(best["z"])
         c_true, _ = true_cost(problem, gains, evaluator)

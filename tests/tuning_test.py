@@ -122,8 +122,8 @@ def test_nlp_lowers_the_true_cost_within_budget():
     assert r.cost < 0.97 * r.cost_default  # at least 3 % better on the true loop
     true, _ = tuning.true_cost(p, r.gains)
     assert r.cost == pytest.approx(true, rel=1e-12)
-    # stopped before the budget, give or take the last iteration's line search
-    assert r.evaluations <= 40 + 2 * (r.details["gradient_cost_in_forward_runs"] + 4)
+    # the budget is a hard cap (up to the drift of the measured gradient/forward cost ratio)
+    assert r.evaluations <= 40 * 1.1
     assert [h["evaluations"] for h in r.history] == sorted(h["evaluations"] for h in r.history)
     assert set(r.gains) == set(controllers.get("afotismc").gain_names)
 
