@@ -115,7 +115,7 @@ class Evaluator:
     Use as a context manager so worker processes and connections are closed.
     """
 
-    def __init__(self, workers: int = 1, dask=None, timeout: float = 10.0):
+    def __init__(self, workers: int = 1, dask=None, timeout: float = 5.0):
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
         self.workers, self._pool, self._client, self._own_client = workers, None, None, False

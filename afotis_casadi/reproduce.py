@@ -254,9 +254,10 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     a_lo, a_hi = min(results["S4"], key=float), max(results["S4"], key=float)
     s4 = results["S4"]
     L += ["Scenario claims:", "",
-          f"- *Ground effect raises thrust demand near the ground; the adaptive law compensates* — AFOTISMC z IAE "
+          f"- *Ground effect raises thrust near the ground; the adaptive law compensates* — AFOTISMC z IAE "
           f"{_f(ge['off']['IAE']['z'])} without / {_f(ge['on']['IAE']['z'])} with ground effect, ISI U1 "
-          f"{_f(ge['off']['ISI']['U1'])} / {_f(ge['on']['ISI']['U1'])} (table S3, figure `s3_landing.png`).",
+          f"{_f(ge['off']['ISI']['U1'])} / {_f(ge['on']['ISI']['U1'])} (the rotors give more thrust per command, "
+          f"so less U1 is commanded; table S3, figure `s3_landing.png`): " + _ground_verdict(results["S3"]),
           f"- *Larger α lowers energy and altitude error* — α {a_lo} → {a_hi}: z IAE {_f(s4[a_lo]['IAE']['z'])} → "
           f"{_f(s4[a_hi]['IAE']['z'])}, ISI U1 {_f(s4[a_lo]['ISI']['U1'])} → {_f(s4[a_hi]['ISI']['U1'])}, "
           f"effort {_f(s4[a_lo]['effort'])} → {_f(s4[a_hi]['effort'])}: "
@@ -289,6 +290,21 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     L += _settings_section(plan, gain_set)
     (out / "report.md").write_text("\n".join(L) + "\n")
     return out / "report.md", figs
+
+
+def ground_degradation(s3):
+    """``IAE_z(ground effect on) / IAE_z(off)`` per controller."""
+    return {c: v["on"]["IAE"]["z"] / v["off"]["IAE"]["z"] for c, v in s3.items()}
+
+
+def _ground_verdict(s3):
+    d = ground_degradation(s3)
+    others = ", ".join(f"{c} ×{r:.3g}" for c, r in d.items() if c != "afotismc")
+    best = min(d, key=d.get) == "afotismc"
+    word = ("**holds**" if best and d["afotismc"] <= 1.1 else "**partly**" if best or d["afotismc"] <= 1.1
+            else "**does not hold**")
+    return (f"{word} — ground effect multiplies AFOTISMC's z IAE by ×{d['afotismc']:.3g} ({others}); holds = "
+            f"the smallest factor of all and within 10 %.")
 
 
 def _claimed(c):

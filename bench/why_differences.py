@@ -7,9 +7,13 @@ E1 operator approximation: AFOTISMC and FOGSMC on S1 with the paper preset (refi
    [0.02, 50] rad/s) against Oustaloup N = 5 on [0.002, 500] rad/s (SPEC §3's accurate realisation).
 E2 what ISI measures: ISI U1 against the effort about hover ∫(U1 − mg)² dt, per controller (S1).
 E3 tuning: the same comparison with hand-set, GA-tuned and NLP-tuned gains (S1).
+E4 yaw reference steps: R155's ψ_d jumps at t = 80 s (0.5 → 1) and t = 90 s (1 → 0) (SPEC §5); yaw IAE with
+   and without the 3 s after each jump.
 All with the shipped gain sets, seed 0, JIT.
 """
 import argparse
+
+import numpy as np
 
 from afotis_casadi import controllers, metrics, references, scenarios, simulate
 from afotis_casadi.batch import effort_integral
@@ -21,7 +25,9 @@ def fly(name, gain_set="ga", settings=None, duration=None):
     c = controllers.get(name, settings, tuned=False if gain_set == "hand" else gain_set)
     sim = simulate.Simulator(c, references.r155(), jit=True)
     r = sim.run(duration=duration, disturbances=scenarios.get("S1").with_seed(0))
-    return {"IAE": metrics.iae(r), "ISI": metrics.isi(r), "effort": effort_integral(r.U, r.h, sim.params.m * sim.params.g),
+    quiet = ~(((r.t >= 80) & (r.t < 83)) | ((r.t >= 90) & (r.t < 93)))
+    return {"psi_quiet": float(np.abs(r["e_psi"][quiet]).sum() * r.h),
+            "psi_steps": float(np.abs(r["e_psi"][~quiet]).sum() * r.h),"IAE": metrics.iae(r), "ISI": metrics.isi(r), "effort": effort_integral(r.U, r.h, sim.params.m * sim.params.g),
             "dU1": float(((r.U[:, 0] - sim.params.m * sim.params.g) ** 2).sum() * r.h)}
 
 
@@ -64,6 +70,16 @@ def main():
         print(f"  {g:<5} vs SMC pos {-reduction(pos(a), pos(s)):+7.1f} % yaw {-reduction(a['IAE']['psi'], s['IAE']['psi']):+7.1f} %"
               f" | vs FOGSMC pos {-reduction(pos(a), pos(f)):+7.1f} % yaw {-reduction(a['IAE']['psi'], f['IAE']['psi']):+7.1f} %"
               f"   (pos IAE smc {pos(s):.3g}, fogsmc {pos(f):.3g}, afotismc {pos(a):.3g})")
+
+
+    print("\nE4 yaw IAE split at R155's ψ_d jumps (S1, GA gains): [80, 83) ∪ [90, 93) s vs the rest")
+    for c, m in base.items():
+        print(f"  {c:<10} total {m['IAE']['psi']:.4f} = steps {m['psi_steps']:.4f} + rest {m['psi_quiet']:.4f}")
+    a, s = base["afotismc"], base["smc"]
+    f = base["fogsmc"]
+    print(f"  AFOTISMC yaw change without the jump windows: vs SMC {-reduction(a['psi_quiet'], s['psi_quiet']):+.1f} %,"
+          f" vs FOGSMC {-reduction(a['psi_quiet'], f['psi_quiet']):+.1f} % (with them: "
+          f"{-reduction(a['IAE']['psi'], s['IAE']['psi']):+.1f} %, {-reduction(a['IAE']['psi'], f['IAE']['psi']):+.1f} %)")
 
 
 if __name__ == "__main__":

@@ -60,7 +60,8 @@ def test_diverged_run_is_ranked_not_raised():
     # near-zero attitude gains: the vehicle tips over within a second
     job = batch.Job.make("smc", "S1", 0, {"lam_att": 0.01, "k_att": 0.01}, duration=5.0)
     r = batch.run_job(job)
-    assert r["diverged"].startswith("simulation diverged at t = ") and "theta" in r["diverged"]
+    assert r["diverged"].startswith("simulation diverged at t = ")
+    assert "state phi" in r["diverged"] or "state theta" in r["diverged"]  # tipped over in roll or pitch
     t_div = float(r["diverged"].split("t = ")[1].split(" s")[0])
     assert r["cost"] == pytest.approx(batch.DIVERGED_COST * (2 - t_div / 5.0), rel=1e-3)
     later = batch.run_job(batch.Job.make("smc", "S1", 0, {"lam_att": 0.1, "k_att": 0.1}, duration=5.0))

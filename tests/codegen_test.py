@@ -87,12 +87,12 @@ def test_float_closed_loop_is_stable_and_close(built, s1, name):
     _, Xd, _, _ = codegen.closed_loop(codegen.CasadiController(controllers.get(name)), ref, dist)
     assert not st.any() and np.all(np.isfinite(Xf)) and np.abs(Xf[:, 3:5]).max() < 0.6
     rel = np.abs(_iae(t, Xf, ref) / _iae(t, Xd, ref) - 1)
-    if name in ("fotismc", "afotismc"):
+    if name != "smc":
         assert np.all(rel <= 0.01), rel
     else:
-        # sign-switching laws chatter: their IAE is sensitive at rounding level (two valid double builds
-        # differ by ~1.3 %); float32 changes x/y IAE by up to ~7 % — measured, not hidden
-        assert np.all(rel <= 0.10), rel
+        # the sign law's switching sequence is decided by s near 0, where float32 rounding flips steps:
+        # x/y IAE differ by 3.3 % / 2.7 % with the shipped gains — measured, not hidden (issue 7 note)
+        assert np.all(rel <= 0.05), rel
 
 
 def test_bad_input_returns_safe_command_and_keeps_memory(built):

@@ -82,7 +82,8 @@ def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
 
 
 def _run(name, ref, duration, ground=False):
-    c = controllers.get(name)
+    # hand-set gains: the unsaturated-step counts below assume them (the tuned sets saturate U4 more)
+    c = controllers.get(name, tuned=False)
     return c, simulate.Simulator(c, ref, ground=ground).run(duration=duration)
 
 
@@ -237,7 +238,8 @@ def test_fogsmc_global_surface_starts_at_zero():
 
 @pytest.mark.parametrize("name", list(controllers.REGISTRY))
 def test_flies_s1_s2_s3_without_diverging(name):
-    c = controllers.get(name)
+    # hand-set gains: chosen so that S2's ±30 % mass is within k ≥ ρ + η (no fly-away)
+    c = controllers.get(name, tuned=False)
     r155 = simulate.Simulator(c, references.r155())
     runs = [r155.run(disturbances=scenarios.get("S1").with_seed(1))]
     runs += [r155.run(disturbances=scenarios.get("S2").with_seed(s)) for s in range(10)]
@@ -247,6 +249,22 @@ def test_flies_s1_s2_s3_without_diverging(name):
         assert np.all(np.isfinite(r.x)) and np.abs(r.x[:, 3:5]).max() < 0.6
         # no fly-away (conventional SMC with k < 0.3 g may sag under S2's +30 % mass, by design)
         assert np.max(np.abs(r.errors[r.t > 10, :3])) < 4.0
+
+
+@pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
+def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
+    # the shipped sets were tuned on S1 seed 0: on another seed they must still fly, and do better
+    tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
+    assert tuned.provenance["source"] == "tuned (ga)" and tuned.gains() != hand.gains()
+    costs = []
+    for c in (tuned, hand):
+        r = simulate.Simulator(c, references.r155()).run(disturbances=scenarios.get("S1").with_seed(1))
+        assert np.all(np.isfinite(r.x)) and np.abs(r.x[:, 3:5]).max() < 0.6
+        costs.append(sum(metrics.iae(r).values()))
+    assert costs[0] < costs[1]
+    for ge in (False, True):
+        r = simulate.Simulator(tuned, references.land(), ground=ge).run(disturbances=scenarios.get("S3").with_seed(1))
+        assert np.all(np.isfinite(r.x)) and np.abs(r.x[:, 3:5]).max() < 0.6
 
 
 @pytest.mark.parametrize("gains, needle", [

@@ -13,7 +13,9 @@ RHO, ETA = 1.34, 0.1  # wind-like bound in x (SPEC §6: 0.8 + 0.4 + 0.08 + 0.056
 
 @pytest.fixture(scope="module")
 def fot_x():
-    return controllers.get("fotismc"), L.channel_conditions(controllers.get("fotismc"), "x", ETA)
+    # hand-set gains: the 5 % agreement with ρ + η below is a property of their small ks·ε slack
+    c = controllers.get("fotismc", tuned=False)
+    return c, L.channel_conditions(c, "x", ETA)
 
 
 def test_conditions_come_from_the_law(fot_x):
@@ -61,7 +63,7 @@ def test_smallest_gain_matches_analytic(fot_x):
 
 
 def test_adaptive_conditions_include_khat(fot_x):
-    c = controllers.get("afotismc")
+    c = controllers.get("afotismc", tuned=False)
     cond = L.channel_conditions(c, "phi", ETA, k_star=2.0)
     assert "khat" in cond.variables and cond.adaptive
     F = cond.function()
@@ -117,7 +119,9 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     assert code == 0
     rep = json.loads(capsys.readouterr().out)
     w = rep["channels"]["x"]["worst_case"]
-    assert w["rho"] == 1.34 and w["violation"] is False and abs(w["k_min_numeric"] / 1.44 - 1) < 0.05
+    g = controllers.get("fotismc").gains()  # the CLI uses the shipped tuned gains
+    assert w["rho"] == 1.34 and w["violation"] is False
+    assert abs(w["k_min_numeric"] - (1.34 + 0.1 - g["ks_pos"] * g["eps_pos"])) < 2e-3
     assert (tmp_path / "o" / "lyapunov_x.png").stat().st_size > 10_000
 
 
