@@ -90,9 +90,16 @@ def test_float_closed_loop_is_stable_and_close(built, s1, name):
     if name != "smc":
         assert np.all(rel <= 0.01), rel
     else:
-        # the sign law's switching sequence is decided by s near 0, where float32 rounding flips steps:
-        # x/y IAE differ by 3.3 % / 2.7 % with the shipped gains — measured, not hidden (issue 7 note)
-        assert np.all(rel <= 0.05), rel
+        # The sign law's IAE is not defined to 1 % even in double: moving x(0) by 1e-12 m changes it by
+        # ~5 % (its switching sequence is decided by s near 0). Float32 (3.3 % / 2.7 % in x / y) must stay
+        # within that noise floor, measured here in the same run.
+        sim = simulate.Simulator(controllers.get(name), ref, jit=True)
+        base, moved = sim.run(disturbances=dist), None
+        x0 = ref.x0.copy()
+        x0[0] += 1e-12
+        moved = sim.run(disturbances=dist, x0=x0)
+        floor = np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1).max()
+        assert floor > 0.01 and np.all(rel <= 1.5 * floor), (rel, floor)
 
 
 def test_bad_input_returns_safe_command_and_keeps_memory(built):
