@@ -37,6 +37,8 @@ class Job:
     ground_effect : ``None`` = the scenario's setting.
     effort : weight ``w_U`` of the effort term of the cost (see :func:`cost`).
     h, jit : step size and whether the step is compiled with the C compiler.
+    plant : ``((symbol, value), …)`` overrides of the *true* plant parameters (SPEC §1 symbols) for parameter
+        sweeps; the controller keeps the nominal ones. Replaces the scenario's parametric draw.
     """
     controller: str
     scenario: str = "S1"
@@ -47,10 +49,12 @@ class Job:
     effort: float = 0.0
     h: float = 1e-3
     jit: bool = False
+    plant: tuple = ()
 
     @staticmethod
-    def make(controller, scenario="S1", seed=0, gains=None, **kw) -> "Job":
-        return Job(controller, scenario, int(seed), tuple(sorted((gains or {}).items())), **kw)
+    def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
+        return Job(controller, scenario, int(seed), tuple(sorted((gains or {}).items())),
+                   plant=tuple(sorted((plant or {}).items())), **kw)
 
 
 def effort_integral(U, h, hover_thrust) -> float:
@@ -90,9 +94,14 @@ def run_job(job: Job) -> dict:
     t0 = time.perf_counter()
     sim, scen = _simulator(job)
     T = job.duration or sim.reference.duration
+    true_params = None
+    if job.plant:
+        from .params import QuadParams
+        true_params = QuadParams.from_dict({**{k: v for k, v in dataclasses.asdict(sim.params).items()
+                                               if k != "limits"}, **dict(job.plant)})
     try:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
-                    info={"scenario": scen.name, "seed": job.seed})
+                    true_params=true_params, info={"scenario": scen.name, "seed": job.seed})
     except SimulationDiverged as exc:
         return {"IAE": None, "ISI": None, "TV": None, "effort": None, "diverged": str(exc),
                 "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}

@@ -24,19 +24,31 @@ def _save(fig, path):
     return path
 
 
-def states_figure(runs, channels, path):
-    fig, axes = plt.subplots(len(channels), 1, figsize=(9, 2.0 * len(channels)), sharex=True)
+def _stacked(runs, signals, ylabels, path, references=None, ncol=5, lw=1.0):
+    """One panel per signal, every run overlaid; ``references[i]`` (a record name) drawn dashed."""
+    fig, axes = plt.subplots(len(signals), 1, figsize=(9, 2.0 * len(signals)), sharex=True)
     any_run = next(iter(runs.values()))
-    for ax, ch in zip(axes, channels):
-        ax.plot(any_run.t, any_run[_REF[ch]] if ch in ("x", "y", "z", "psi") else any_run[_REF[ch]], "k--", lw=1,
-                label="reference" if ch in ("x", "y", "z", "psi") else "command (AFOTISMC)")
+    for i, (ax, sig) in enumerate(zip(axes, signals)):
+        if references:
+            ref = references[i]
+            ax.plot(any_run.t, any_run[ref], "k--", lw=1, label="reference" if ref.endswith("_d") else
+                    f"command ({next(iter(runs))})")
         for name, r in runs.items():
-            ax.plot(r.t, r[ch], lw=1, label=name)
-        ax.set_ylabel(_LAB[ch])
+            ax.plot(r.t, r[sig], lw=lw, label=name)
+        ax.set_ylabel(ylabels[i])
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=5, fontsize=8)
+    axes[0].legend(ncol=ncol, fontsize=8)
     axes[-1].set_xlabel("t [s]")
     return _save(fig, path)
+
+
+def states_figure(runs, channels, path):
+    return _stacked(runs, channels, [_LAB[c] for c in channels], path, [_REF[c] for c in channels])
+
+
+def inputs_figure(runs, path):
+    return _stacked(runs, INPUT_NAMES, [f"{u} [{'N' if u == 'U1' else 'N·m'}]" for u in INPUT_NAMES], path,
+                    ncol=4, lw=0.7)
 
 
 def path2d_figure(runs, path):
@@ -64,18 +76,6 @@ def path3d_figure(runs, path):
     ax.set_ylabel("y")
     ax.set_zlabel("z")
     ax.legend(fontsize=8)
-    return _save(fig, path)
-
-
-def inputs_figure(runs, path):
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    for ax, u in zip(axes, INPUT_NAMES):
-        for name, r in runs.items():
-            ax.plot(r.t, r[u], lw=0.7, label=name)
-        ax.set_ylabel(f"{u} [{'N' if u == 'U1' else 'N·m'}]")
-        ax.grid(alpha=0.3)
-    axes[0].legend(ncol=4, fontsize=8)
-    axes[-1].set_xlabel("t [s]")
     return _save(fig, path)
 
 

@@ -67,3 +67,15 @@ def test_diverged_run_is_ranked_not_raised():
     later = batch.run_job(batch.Job.make("smc", "S1", 0, {"lam_att": 0.1, "k_att": 0.1}, duration=5.0))
     if later["diverged"]:
         assert (later["cost"] < r["cost"]) == (float(later["diverged"].split("t = ")[1].split(" s")[0]) > t_div)
+
+
+def test_plant_parameter_sweep():
+    # heavier true vehicle, same controller: hover needs more thrust, so ISI U1 grows with m (≈ m²)
+    jobs = [batch.Job.make("afotismc", "S1", 0, plant={"m": m}, duration=3.0) for m in (0.6, 0.74, 0.9)]
+    isi = [r["ISI"]["U1"] for r in batch.Evaluator().map(jobs)]
+    assert isi[0] < isi[1] < isi[2]
+    assert isi[2] / isi[0] == pytest.approx((0.9 / 0.6) ** 2, rel=0.1)
+    nominal = batch.run_job(batch.Job.make("afotismc", "S1", 0, duration=3.0))
+    assert isi[1] == pytest.approx(nominal["ISI"]["U1"], rel=1e-12)  # m = nominal reproduces the plain run
+    with pytest.raises(ParameterError, match="unknown parameter 'mass'"):
+        batch.run_job(batch.Job.make("smc", "S1", 0, plant={"mass": 1.0}, duration=0.1))
