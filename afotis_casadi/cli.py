@@ -171,7 +171,7 @@ def cmd_list(args):
     print("controllers:")
     for name in controllers.REGISTRY:
         c = controllers.get(name)
-        print(f"  {name:<10} {c.description}; gains: {', '.join(c.gain_names)}")
+        print(f"  {name:<10} {c.description}; gains: {', '.join(c.gain_names)} [{c.provenance.get('source')}]")
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():
         print(f"  {s.name:<10} {s.description}")

@@ -589,7 +589,7 @@ def _per_iteration(obj):
 
 
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
-             ipopt_options=None) -> TuningResult:
+             ipopt_options=None, candidates=5) -> TuningResult:
     """Tune by IPOPT on the smoothed rolled-out cost, with exact gradients (SPEC §9).
 
     Parameters
@@ -597,9 +597,9 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     budget : closed-loop evaluations (forward-run equivalents, gradients at their measured cost), shared
         by the starts; IPOPT is stopped when the next iteration would exceed it.
     starts : number of starts; the first is the controller's defaults, the others uniform in the unit cube
-        (seeded by ``seed``). Each start's best iterate (by smoothed cost) is re-evaluated on the true loop
-        and kept only if it beats the start point's true cost; the start with the lowest true cost wins, so
-        the result is never worse than the defaults.
+        (seeded by ``seed``). Each start's ``candidates`` best iterates (by smoothed cost) are re-evaluated on
+        the true loop (counted in the budget), the truly best is kept if it beats the start point's true
+        cost; the start with the lowest true cost wins, so the result is never worse than the defaults.
     evaluator : :class:`afotis_casadi.batch.Evaluator` for the true re-evaluations (default: serial).
     progress : ``progress(text)`` called once per iteration.
     """
@@ -621,9 +621,12 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         allowance = spent_before + (budget - spent_before) / (starts - k)
         best = {"f": math.inf, "z": np.array(z0)}
 
-        def on_iteration(z, f, k=k, best=best, allowance=allowance):
+        iterates = []
+
+        def on_iteration(z, f, k=k, best=best, allowance=allowance, iterates=iterates):
             used = obj.evaluations() + n_true
             history.append({"evaluations": used, "wall": time.perf_counter() - t_start, "cost": f, "start": k})
+            iterates.append((f, z.copy()))
             if f < best["f"]:
                 best.update(f=f, z=z.copy())
             if progress:
@@ -640,7 +643,8 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
-        obj.limit = allowance - n_true - len(problem.cases) * (1 if k == 0 else 2)  # room for true re-evaluation
+        # room for the true re-evaluation of the candidates (and of a random start point)
+        obj.limit = allowance - n_true - len(problem.cases) * (candidates + (0 if k == 0 else 1))
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
@@ -655,9 +659,16 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
             z_run = z_next
         obj.limit = math.inf
         status = solver.stats()["return_status"]
-        gains = problem.full_gains(best["z"])
-        c_true, _ = true_cost(problem, gains, evaluator)
-        n_true += len(problem.cases)
+        # the `candidates` best iterates by smoothed cost, flown on the true loop in one batch: near a
+        # chattering regime the smoothed ranking is not the true one (derivations/08)
+        ranked = sorted(iterates, key=lambda fz: fz[0])[:candidates] or [(best["f"], best["z"])]
+        jobs = [j for _, z in ranked for j in problem.jobs(problem.full_gains(z))]
+        res = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
+        nc = len(problem.cases)
+        true_costs = [sum(r["cost"] for r in res[i * nc:(i + 1) * nc]) for i in range(len(ranked))]
+        n_true += len(jobs)
+        i_best = int(np.argmin(true_costs))
+        gains, c_true = problem.full_gains(ranked[i_best][1]), true_costs[i_best]
         if k == 0:
             c_start = cost_default
         else:
@@ -666,7 +677,8 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         kept_start = c_start < c_true  # the smoothed optimum did not transfer: keep the start
         if kept_start:
             gains, c_true = problem.full_gains(z0), c_start
-        finals.append({"start": k, "z0": np.asarray(z0).tolist(), "smoothed_cost": best["f"], "cost": c_true,
+        finals.append({"start": k, "z0": np.asarray(z0).tolist(), "smoothed_cost": ranked[i_best][0], "cost": c_true,
+                       "candidates": [{"smoothed": f, "true": c} for (f, _), c in zip(ranked, true_costs)],
                        "start_cost": c_start, "kept_start": kept_start, "gains": gains, "ipopt_status": status,
                        "restarts": restarts})
         spent_before = obj.evaluations() + n_true

@@ -58,7 +58,7 @@ def _time(f):
     return time.perf_counter() - t0
 
 
-def head_to_head(nlp_budget=125, ga_budget=1250, workers=2, seed=0):
+def head_to_head(nlp_budget=90, ga_budget=1250, workers=2, seed=0):
     problem = tuning.TuningProblem("afotismc")  # full S1, seed 0, JIT
     print(f"\nhead-to-head: AFOTISMC on full S1 (155 s), cost Σ IAE + {problem.effort:g}·effort; "
           f"{workers} workers for the GA and the true re-evaluations")
@@ -70,7 +70,8 @@ def head_to_head(nlp_budget=125, ga_budget=1250, workers=2, seed=0):
         results["ga"] = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=ev, progress=print)
         results["ga"].wall += startup
     results["nlp"] = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, progress=print)
-    default_runs = batch.run_job(batch.Job.make("afotismc", "S1", 0, jit=True))
+    hand = controllers.get("afotismc", tuned=False).gains()  # the tuners' start, not the shipped tuned set
+    default_runs = batch.run_job(batch.Job.make("afotismc", "S1", 0, hand, jit=True))
     print(f"\n{'method':<6} {'true cost':>10} {'Σ IAE':>8} {'evaluations':>12} {'wall [s]':>9} {'wall/GA':>8}")
     out = {}
     for m, r in results.items():
@@ -92,7 +93,7 @@ def head_to_head(nlp_budget=125, ga_budget=1250, workers=2, seed=0):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--head-to-head", action="store_true")
-    ap.add_argument("--nlp-budget", type=float, default=125)
+    ap.add_argument("--nlp-budget", type=float, default=90)
     ap.add_argument("--ga-budget", type=int, default=1250)
     args = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
