@@ -380,9 +380,9 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     else:
         c = REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
     c.provenance = {"source": "hand-set defaults (see the controller's docstring)"}
-    if tuned:
-        rec = tuned_gains(name, "ga" if tuned is True else tuned)
-        if rec is not None:
-            c.defaults.update(rec["gains"])
-            c.provenance = {"source": f"tuned ({'ga' if tuned is True else tuned})", **rec.get("provenance", {})}
+    variant = "ga" if tuned is True else tuned
+    rec = tuned_gains(name, variant) if tuned else None
+    if rec is not None:
+        c.defaults.update(rec["gains"])
+        c.provenance = {"source": f"tuned ({variant})", **rec.get("provenance", {})}
     return c

@@ -328,9 +328,8 @@ def _jit(step):
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
     X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}}
-    # derivative functions (reverse mode for tuning) are compiled too
-    return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(), {**opts, "der_options": opts})
+    return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(),
+                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
 
 
 def progress_printer(label, stream=None):

@@ -21,15 +21,18 @@ import dataclasses
 import json
 import math
 import time
+import weakref
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from . import batch
-from .controllers import CascadeController
+from .controllers import CHANNELS, CascadeController
 from .disturbances import Disturbances
 from .errors import ParameterError
+from .params import PARAM_NAMES
+from .plant import INPUT_NAMES
 from .reaching import ReachingLaw
 
 #: Default box around a gain default ``d`` on (0, ∞): ``[d/DECADE, d·DECADE]``.
@@ -169,56 +172,27 @@ class RolloutCost:
 
     def __init__(self, simulator, horizon, disturbances: Disturbances = Disturbances(), eps_abs=1e-3, effort=0.0,
                  names=None, gains=None, jit=None, block=2000):
-        from .simulate import exogenous, hoist_parameters
+        from .simulate import exogenous
         ctrl = simulator.controller
         self.names = list(names) if names is not None else [n for n, gs in ctrl.gain_specs() if gs.tunable]
         unknown = sorted(set(self.names) - set(ctrl.gain_names))
         if unknown:
             raise ParameterError(f"controller {ctrl.name} has no gain {unknown[0]!r}")
-        h = simulator.h
-        n = int(round(horizon / h))
+        n = int(round(horizon / simulator.h))
         if n < 1:
             raise ParameterError(f"horizon {horizon!r} is shorter than one step")
-        step = simulator.step
-        ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-        X_next, Y = step.call(ins)
-        rows = simulator.names
-        e = Y[[rows.index(f"e_{c}") for c in ("x", "y", "z", "phi", "theta", "psi")]]
-        U = Y[[rows.index(u) for u in ("U1", "U2", "U3", "U4")]]
-        p_nom = ins[5]
-        hover = ca.vertcat(p_nom[0] * p_nom[1], 0, 0, 0)  # m g: PARAM_NAMES order starts m, g
-        J = ca.SX.sym("J")
-        J_next = J + h * (ca.sum1(ca.sqrt(e ** 2 + eps_abs ** 2)) + effort * ca.sumsqr(U - hover))
-        aug = ca.Function("cost_step", [ca.vertcat(ins[0], J)] + ins[1:], [ca.vertcat(X_next, J_next)],
-                          step.name_in(), ["X_next"])
-        aug_h, theta_fn = hoist_parameters(aug)
-        if simulator.jit if jit is None else jit:
-            from .simulate import _jit
-            aug_h = _jit(aug_h)
-        rollout = _blocked_rollout(aug_h, n, block)
-
-        # decision variables: the named gains; the rest of the gain vector is data
-        idx = [ctrl.gain_names.index(k) for k in self.names]
-        th = ca.MX.sym("gains", len(idx))
-        base = ca.MX.sym("base_gains", len(ctrl.gain_names))
-        full = ca.vertcat(*[th[idx.index(i)] if i in idx else base[i] for i in range(base.numel())])
-        x0 = ca.MX.sym("x0", aug.size1_in(0))
-        T, R, E = ca.MX.sym("t", 1, n), ca.MX.sym("ref", 12, n), ca.MX.sym("exo", aug.size1_in(3), n)
-        pt, pn = ca.MX.sym("p_true", aug.size1_in(4)), ca.MX.sym("p_nom", aug.size1_in(5))
-        Jf = rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full))[-1]
-        data_syms = [x0, T, R, E, pt, pn, base]
-        self.function = ca.Function("cost", [th] + data_syms, [Jf])
-        self.gradient = ca.Function("cost_grad", [th] + data_syms, [Jf, ca.gradient(Jf, th)])
-
+        jit = simulator.jit if jit is None else bool(jit)
+        self.function, self.gradient = _cost_functions(simulator, n, float(eps_abs), float(effort),
+                                                       tuple(self.names), jit, int(block))
         base_values = ctrl.gain_vector(gains)
-        t = np.arange(n) * h
+        t = np.arange(n) * simulator.h
         exo, drawn = exogenous(disturbances, t, simulator.params)
         refs = simulator.reference_samples(n)
         x0v = np.concatenate([simulator.reference.x0, ctrl.initial_memory(), [0.0]])
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
-        self.x0_gains = base_values[idx]
+        self.x0_gains = base_values[[ctrl.gain_names.index(k) for k in self.names]]
         self.n_steps = n
 
     def __call__(self, values):
@@ -227,6 +201,50 @@ class RolloutCost:
     def value_and_gradient(self, values):
         J, g = self._value_grad(values)
         return float(J[0]), g.copy()
+
+
+_COST_FUNCTIONS = weakref.WeakKeyDictionary()
+
+
+def _cost_functions(simulator, n, eps_abs, effort, names, jit, block):
+    """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop, built (and JIT-compiled)
+    once per simulator and settings: the disturbance realisation is data, so the runs of a multi-seed
+    problem share one graph."""
+    from .simulate import hoist_parameters
+    cache = _COST_FUNCTIONS.setdefault(simulator, {})
+    key = (n, eps_abs, effort, names, jit, block)
+    if key in cache:
+        return cache[key]
+    h, ctrl, step = simulator.h, simulator.controller, simulator.step
+    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    X_next, Y = step.call(ins)
+    rows = simulator.names
+    e = Y[[rows.index(f"e_{c}") for c in CHANNELS]]
+    U = Y[[rows.index(u) for u in INPUT_NAMES]]
+    p_nom = ins[5]
+    hover = ca.vertcat(p_nom[PARAM_NAMES.index("m")] * p_nom[PARAM_NAMES.index("g")], 0, 0, 0)
+    J = ca.SX.sym("J")
+    J_next = J + h * (ca.sum1(ca.sqrt(e ** 2 + eps_abs ** 2)) + effort * ca.sumsqr(U - hover))
+    aug = ca.Function("cost_step", [ca.vertcat(ins[0], J)] + ins[1:], [ca.vertcat(X_next, J_next)],
+                      step.name_in(), ["X_next"])
+    aug_h, theta_fn = hoist_parameters(aug)
+    if jit:
+        from .simulate import _jit
+        aug_h = _jit(aug_h)
+    rollout = _blocked_rollout(aug_h, n, block)
+    # decision variables: the named gains; the rest of the gain vector is data
+    idx = [ctrl.gain_names.index(k) for k in names]
+    th = ca.MX.sym("gains", len(idx))
+    base = ca.MX.sym("base_gains", len(ctrl.gain_names))
+    full = ca.vertcat(*[th[idx.index(i)] if i in idx else base[i] for i in range(base.numel())])
+    x0 = ca.MX.sym("x0", aug.size1_in(0))
+    T, R, E = ca.MX.sym("t", 1, n), ca.MX.sym("ref", 12, n), ca.MX.sym("exo", aug.size1_in(3), n)
+    pt, pn = ca.MX.sym("p_true", aug.size1_in(4)), ca.MX.sym("p_nom", aug.size1_in(5))
+    Jf = rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full))[-1]
+    data_syms = [x0, T, R, E, pt, pn, base]
+    cache[key] = (ca.Function("cost", [th] + data_syms, [Jf]),
+                  ca.Function("cost_grad", [th] + data_syms, [Jf, ca.gradient(Jf, th)]))
+    return cache[key]
 
 
 def _blocked_rollout(step, n, block):
@@ -331,6 +349,12 @@ class TuningProblem:
     def cases(self):
         return [(s, seed) for s in self.scenarios for seed in self.seeds]
 
+    @property
+    def z_start(self) -> np.ndarray:
+        """The start gains (hand-set defaults or ``start``) in unit-cube coordinates."""
+        g = self._controller.gains()
+        return self.box.to_unit([g[k] for k in self.box.names])
+
     def full_gains(self, z) -> dict:
         g = self._controller.gains()
         g.update(zip(self.box.names, self.box.to_gains(z).tolist()))
@@ -405,11 +429,17 @@ class TuningResult:
         return out
 
 
-def true_cost(problem: TuningProblem, gains: dict, evaluator=None, horizon="tuning") -> tuple:
-    """``(Σ cost, results)`` of ``gains`` on the problem's runs, on the true (unsmoothed) closed loop."""
-    jobs = problem.jobs(gains, horizon)
-    results = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
-    return float(sum(r["cost"] for r in results)), results
+def true_costs(problem: TuningProblem, gain_sets, evaluator=None, horizon="tuning") -> np.ndarray:
+    """True (unsmoothed) cost of each gain set, summed over the problem's runs, all runs in one batch."""
+    nc = len(problem.cases)
+    jobs = [j for g in gain_sets for j in problem.jobs(g, horizon)]
+    res = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
+    return np.array([sum(r["cost"] for r in res[i * nc:(i + 1) * nc]) for i in range(len(gain_sets))])
+
+
+def true_cost(problem: TuningProblem, gains: dict, evaluator=None, horizon="tuning") -> float:
+    """True (unsmoothed) cost of ``gains`` on the problem's runs."""
+    return float(true_costs(problem, [gains], evaluator, horizon)[0])
 
 
 def _check_budget(budget, minimum=1):
@@ -454,9 +484,7 @@ class _Objective:
     @property
     def ratio(self):
         """Measured cost of one gradient in forward runs (≥ 1)."""
-        if self.n_gradient == 0:
-            return float("nan")
-        if self.n_forward == 0:
+        if self.n_gradient == 0 or self.n_forward == 0:
             return float("nan")
         return (self.t_gradient / self.n_gradient) / (self.t_forward / self.n_forward)
 
@@ -611,24 +639,20 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     n = len(box.names)
     obj = _Objective(problem)
     rng = np.random.default_rng(seed)
-    z_default = box.to_unit([problem._controller.gains()[k] for k in box.names])
+    z_default = problem.z_start
     z_starts = [z_default] + [rng.uniform(0.0, 1.0, n) for _ in range(starts - 1)]
     history, finals = [], []
     spent_before = 0.0
-    cost_default, _ = true_cost(problem, problem.full_gains(z_default), evaluator)
+    cost_default = true_cost(problem, problem.full_gains(z_default), evaluator)
     n_true = len(problem.cases)
     for k, z0 in enumerate(z_starts):
         allowance = spent_before + (budget - spent_before) / (starts - k)
-        best = {"f": math.inf, "z": np.array(z0)}
-
         iterates = []
 
-        def on_iteration(z, f, k=k, best=best, allowance=allowance, iterates=iterates):
+        def on_iteration(z, f, k=k, allowance=allowance, iterates=iterates):
             used = obj.evaluations() + n_true
             history.append({"evaluations": used, "wall": time.perf_counter() - t_start, "cost": f, "start": k})
             iterates.append((f, z.copy()))
-            if f < best["f"]:
-                best.update(f=f, z=z.copy())
             if progress:
                 progress(f"nlp start {k + 1}/{starts} iter {len(history)}: smoothed cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
@@ -661,24 +685,21 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         status = solver.stats()["return_status"]
         # the `candidates` best iterates by smoothed cost, flown on the true loop in one batch: near a
         # chattering regime the smoothed ranking is not the true one (derivations/08)
-        ranked = sorted(iterates, key=lambda fz: fz[0])[:candidates] or [(best["f"], best["z"])]
-        jobs = [j for _, z in ranked for j in problem.jobs(problem.full_gains(z))]
-        res = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
-        nc = len(problem.cases)
-        true_costs = [sum(r["cost"] for r in res[i * nc:(i + 1) * nc]) for i in range(len(ranked))]
-        n_true += len(jobs)
-        i_best = int(np.argmin(true_costs))
-        gains, c_true = problem.full_gains(ranked[i_best][1]), true_costs[i_best]
+        ranked = sorted(iterates, key=lambda fz: fz[0])[:candidates] or [(math.inf, np.asarray(z0))]
+        costs = true_costs(problem, [problem.full_gains(z) for _, z in ranked], evaluator)
+        n_true += len(ranked) * len(problem.cases)
+        i_best = int(np.argmin(costs))
+        gains, c_true = problem.full_gains(ranked[i_best][1]), float(costs[i_best])
         if k == 0:
             c_start = cost_default
         else:
-            c_start, _ = true_cost(problem, problem.full_gains(z0), evaluator)
+            c_start = true_cost(problem, problem.full_gains(z0), evaluator)
             n_true += len(problem.cases)
         kept_start = c_start < c_true  # the smoothed optimum did not transfer: keep the start
         if kept_start:
             gains, c_true = problem.full_gains(z0), c_start
         finals.append({"start": k, "z0": np.asarray(z0).tolist(), "smoothed_cost": ranked[i_best][0], "cost": c_true,
-                       "candidates": [{"smoothed": f, "true": c} for (f, _), c in zip(ranked, true_costs)],
+                       "candidates": [{"smoothed": f, "true": float(c)} for (f, _), c in zip(ranked, costs)],
                        "start_cost": c_start, "kept_start": kept_start, "gains": gains, "ipopt_status": status,
                        "restarts": restarts})
         spent_before = obj.evaluations() + n_true
@@ -717,7 +738,7 @@ def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=
     n = len(box.names)
     own = evaluator is None
     evaluator = evaluator or batch.Evaluator()
-    z_default = box.to_unit([problem._controller.gains()[k] for k in box.names])
+    z_default = problem.z_start
     rng = np.random.default_rng(seed)
     initial = np.vstack([z_default, rng.uniform(0.0, 1.0, (pop_size - 1, n))])
     counter = {"runs": 0}
@@ -727,16 +748,8 @@ def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=
             super().__init__(n_var=n, n_obj=1, xl=0.0, xu=1.0)
 
         def _evaluate(self, Z, out, *args, **kwargs):
-            jobs, owners = [], []
-            for i, z in enumerate(Z):
-                js = problem.jobs(problem.full_gains(z))
-                jobs += js
-                owners += [i] * len(js)
-            res = evaluator.map(jobs)
-            counter["runs"] += len(jobs)
-            F = np.zeros(len(Z))
-            for i, r in zip(owners, res):
-                F[i] += r["cost"]
+            F = true_costs(problem, [problem.full_gains(z) for z in Z], evaluator)
+            counter["runs"] += len(Z) * len(problem.cases)
             counter.setdefault("default", F[0])  # the first population starts with the defaults
             out["F"] = F[:, None]
 

@@ -120,7 +120,7 @@ def test_nlp_lowers_the_true_cost_within_budget():
     p = tuning.TuningProblem("afotismc", horizon=2.0, jit=False)
     r = tuning.tune_nlp(p, budget=40)
     assert r.cost < 0.97 * r.cost_default  # at least 3 % better on the true loop
-    true, _ = tuning.true_cost(p, r.gains)
+    true = tuning.true_cost(p, r.gains)
     assert r.cost == pytest.approx(true, rel=1e-12)
     # the budget is a hard cap (up to the drift of the measured gradient/forward cost ratio)
     assert r.evaluations <= 40 * 1.1
@@ -156,4 +156,14 @@ def test_result_written_atomically_and_usable_by_simulate(tmp_path):
     rows = (out / "history.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 2  # header + one line per generation
     # the written gains reproduce the reported cost
-    assert tuning.true_cost(p, data["gains"])[0] == pytest.approx(r.cost, rel=1e-12)
+    assert tuning.true_cost(p, data["gains"]) == pytest.approx(r.cost, rel=1e-12)
+
+
+def test_runs_of_one_simulator_share_the_graph_but_not_the_data():
+    sim = simulate.Simulator(tuning.smoothed(controllers.get("fotismc", tuned=False)), references.r155())
+    a = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(1))
+    b = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(2))
+    assert a.gradient is b.gradient  # built (and compiled) once
+    assert a(a.x0_gains) != b(b.x0_gains)  # different gust draws, different costs
+    c = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(1), effort=0.5)
+    assert c.function is not a.function and c(c.x0_gains) > a(a.x0_gains)
