@@ -96,9 +96,11 @@ def run_job(job: Job) -> dict:
     T = job.duration or sim.reference.duration
     true_params = None
     if job.plant:
-        from .params import QuadParams
-        true_params = QuadParams.from_dict({**{k: v for k, v in dataclasses.asdict(sim.params).items()
-                                               if k != "limits"}, **dict(job.plant)})
+        from .params import PARAM_NAMES
+        unknown = sorted(set(dict(job.plant)) - set(PARAM_NAMES))
+        if unknown:
+            raise ParameterError(f"unknown parameter {unknown[0]!r} (known: {', '.join(PARAM_NAMES)})")
+        true_params = dataclasses.replace(sim.params, **dict(job.plant))  # validated by QuadParams
     try:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
                     true_params=true_params, info={"scenario": scen.name, "seed": job.seed})

@@ -78,7 +78,7 @@ def _gain_options(p):
 
 def _controller(args):
     from . import controllers
-    return controllers.get(args.controller, tuned=False if args.gain_set == "hand" else args.gain_set)
+    return controllers.get(args.controller, tuned=args.gain_set)
 
 
 def _parse_gains(items):

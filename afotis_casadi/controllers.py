@@ -370,8 +370,8 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     """The controller registered under ``name`` (fractional ones with operator ``settings``).
 
     ``tuned``: start from the shipped tuned gains (``True`` or ``"ga"``: the genetic-algorithm set, the
-    default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False``).
-    ``controller.provenance`` says which.
+    default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False`` or
+    ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which.
     """
     if name not in REGISTRY:
         raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
@@ -381,7 +381,7 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
         c = REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
     c.provenance = {"source": "hand-set defaults (see the controller's docstring)"}
     variant = "ga" if tuned is True else tuned
-    rec = tuned_gains(name, variant) if tuned else None
+    rec = tuned_gains(name, variant) if tuned and tuned != "hand" else None
     if rec is not None:
         c.defaults.update(rec["gains"])
         c.provenance = {"source": f"tuned ({variant})", **rec.get("provenance", {})}

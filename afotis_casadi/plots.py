@@ -18,32 +18,54 @@ def _reference_of(ch):
     return {"x": "x_d", "y": "y_d", "z": "z_d", "psi": "psi_d", "phi": "phi_ref", "theta": "theta_ref"}[ch]
 
 
+def _runs(result):
+    """``{label: result}`` from one result (labelled by its controller) or a mapping of them (overlaid)."""
+    if isinstance(result, dict):
+        return result
+    return {result.info.get("controller", ""): result}
+
+
+def _title(runs, what):
+    first = next(iter(runs.values()))
+    names = ", ".join(runs) if len(runs) > 1 else first.info.get("controller")
+    return f"{what} — {names}" if what else f"{names} — {first.info.get('reference')}"
+
+
 def states_plot(result, channels=POSITION + ("psi",), title=None):
-    """Each state of ``channels`` against its reference."""
-    fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(8, 1.9 * len(channels)))
+    """Each state of ``channels`` against its reference; ``result`` may be ``{label: result}`` to overlay
+    several runs (the dashed reference is the first run's: for φ, θ its command-filter output)."""
+    runs = _runs(result)
+    first = next(iter(runs.values()))
+    fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(9, 2.0 * len(channels)))
     for ax, ch in zip(np.atleast_1d(axes), channels):
-        ax.plot(result.t, result[_reference_of(ch)], "k--", lw=1, label="reference")
-        ax.plot(result.t, result[ch], lw=1.2, label=result.info.get("controller", ""))
+        ref = _reference_of(ch)
+        ax.plot(first.t, first[ref], "k--", lw=1, label="reference" if ref.endswith("_d") else
+                f"command ({next(iter(runs))})")
+        for label, r in runs.items():
+            ax.plot(r.t, r[ch], lw=1.0, label=label)
         ax.set_ylabel(_LABEL[ch])
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].legend(loc="best", fontsize=8)
+    np.atleast_1d(axes)[0].legend(loc="best", ncol=5, fontsize=8)
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
-    fig.suptitle(title or f"{result.info.get('controller')} — {result.info.get('reference')}")
+    fig.suptitle(title or _title(runs, ""))
     fig.tight_layout()
     return fig
 
 
 def attitude_plot(result):
     """Roll, pitch and yaw against the attitude loop's commanded references."""
-    return states_plot(result, ATTITUDE, title=f"attitude — {result.info.get('controller')}")
+    return states_plot(result, ATTITUDE, title=_title(_runs(result), "attitude"))
 
 
 def path3d_plot(result):
-    """3-D path against the reference path."""
+    """3-D path against the reference path (one run or ``{label: result}``)."""
+    runs = _runs(result)
+    first = next(iter(runs.values()))
     fig = plt.figure(figsize=(6.5, 5.5))
     ax = fig.add_subplot(projection="3d")
-    ax.plot(result["x_d"], result["y_d"], result["z_d"], "k--", lw=1, label="reference")
-    ax.plot(result["x"], result["y"], result["z"], lw=1.2, label=result.info.get("controller", ""))
+    ax.plot(first["x_d"], first["y_d"], first["z_d"], "k--", lw=1, label="reference")
+    for label, r in runs.items():
+        ax.plot(r["x"], r["y"], r["z"], lw=1.0, label=label)
     ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -51,15 +73,19 @@ def path3d_plot(result):
 
 
 def inputs_plot(result):
-    """The four control inputs U1..U4."""
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(8, 7))
+    """The four control inputs U1..U4 (one run or ``{label: result}``)."""
+    runs = _runs(result)
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 7.5))
     units = ["U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]"]
     for j, ax in enumerate(axes):
-        ax.plot(result.t, result.U[:, j], lw=0.6)
+        for label, r in runs.items():
+            ax.plot(r.t, r.U[:, j], lw=0.6, label=label)
         ax.set_ylabel(units[j])
         ax.grid(alpha=0.3)
+    if len(runs) > 1:
+        axes[0].legend(ncol=4, fontsize=8)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"control inputs — {result.info.get('controller')}")
+    fig.suptitle(_title(runs, "control inputs"))
     fig.tight_layout()
     return fig
 

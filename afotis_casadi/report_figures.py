@@ -1,4 +1,7 @@
-"""Figures of the reproduction report (paper-like): draw from campaign results and time series, never simulate."""
+"""Figures of the reproduction report (paper-like): draw from campaign results and time series, never simulate.
+
+Time-series overlays reuse :mod:`afotis_casadi.plots` (its ``*_plot`` functions take ``{label: result}``);
+this module adds the campaign-level figures (2-D path, k̂, landing, α sweep, Monte Carlo spread)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,12 +12,11 @@ matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from . import plots  # noqa: E402
 from .controllers import CHANNELS, POSITION  # noqa: E402
 from .params import NOMINAL  # noqa: E402
 from .plant import INPUT_NAMES  # noqa: E402
 
-_LAB = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "phi": "φ [rad]", "theta": "θ [rad]", "psi": "ψ [rad]"}
-_REF = {"x": "x_d", "y": "y_d", "z": "z_d", "psi": "psi_d", "phi": "phi_ref", "theta": "theta_ref"}
 
 
 def _save(fig, path):
@@ -22,33 +24,6 @@ def _save(fig, path):
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
-
-
-def _stacked(runs, signals, ylabels, path, references=None, ncol=5, lw=1.0):
-    """One panel per signal, every run overlaid; ``references[i]`` (a record name) drawn dashed."""
-    fig, axes = plt.subplots(len(signals), 1, figsize=(9, 2.0 * len(signals)), sharex=True)
-    any_run = next(iter(runs.values()))
-    for i, (ax, sig) in enumerate(zip(axes, signals)):
-        if references:
-            ref = references[i]
-            ax.plot(any_run.t, any_run[ref], "k--", lw=1, label="reference" if ref.endswith("_d") else
-                    f"command ({next(iter(runs))})")
-        for name, r in runs.items():
-            ax.plot(r.t, r[sig], lw=lw, label=name)
-        ax.set_ylabel(ylabels[i])
-        ax.grid(alpha=0.3)
-    axes[0].legend(ncol=ncol, fontsize=8)
-    axes[-1].set_xlabel("t [s]")
-    return _save(fig, path)
-
-
-def states_figure(runs, channels, path):
-    return _stacked(runs, channels, [_LAB[c] for c in channels], path, [_REF[c] for c in channels])
-
-
-def inputs_figure(runs, path):
-    return _stacked(runs, INPUT_NAMES, [f"{u} [{'N' if u == 'U1' else 'N·m'}]" for u in INPUT_NAMES], path,
-                    ncol=4, lw=0.7)
 
 
 def path2d_figure(runs, path):
@@ -61,20 +36,6 @@ def path2d_figure(runs, path):
     ax.set_ylabel("y [m]")
     ax.axis("equal")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
-
-
-def path3d_figure(runs, path):
-    fig = plt.figure(figsize=(6, 5))
-    ax = fig.add_subplot(projection="3d")
-    r0 = next(iter(runs.values()))
-    ax.plot(r0["x_d"], r0["y_d"], r0["z_d"], "k--", lw=1, label="reference")
-    for name, r in runs.items():
-        ax.plot(r["x"], r["y"], r["z"], lw=1, label=name)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
     ax.legend(fontsize=8)
     return _save(fig, path)
 
@@ -158,9 +119,10 @@ def distribution_figure(s2, path):
 def all_figures(results, ser, figdir, plan):
     figdir = Path(figdir)
     s1 = ser["S1"]
-    return [states_figure(s1, POSITION + ("psi",), figdir / "s1_positions.png"),
-            states_figure(s1, ("phi", "theta", "psi"), figdir / "s1_angles.png"),
-            path2d_figure(s1, figdir / "s1_path2d.png"), path3d_figure(s1, figdir / "s1_path3d.png"),
-            inputs_figure(s1, figdir / "s1_inputs.png"), adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png"),
+    return [_save(plots.states_plot(s1, title="S1 positions and yaw"), figdir / "s1_positions.png"),
+            _save(plots.attitude_plot(s1), figdir / "s1_angles.png"),
+            path2d_figure(s1, figdir / "s1_path2d.png"), _save(plots.path3d_plot(s1), figdir / "s1_path3d.png"),
+            _save(plots.inputs_plot(s1), figdir / "s1_inputs.png"),
+            adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png"),
             landing_figure(ser["S3"], figdir / "s3_landing.png"), alpha_figure(results["S4"], figdir / "s4_alpha.png"),
             distribution_figure(results["S2"], figdir / "s2_distribution.png")]

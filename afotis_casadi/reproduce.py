@@ -47,7 +47,7 @@ class Plan:
 
 def gains_of(name, gain_set="ga") -> dict:
     """The gains a campaign uses for ``name``: the shipped tuned set, or the hand-set defaults."""
-    return controllers.get(name, tuned=False if gain_set == "hand" else gain_set).gains()
+    return controllers.get(name, tuned=gain_set).gains()
 
 
 def _jobs(plan: Plan, gain_set="ga", jit=True):
@@ -178,28 +178,31 @@ def claims(results, scenario="S1") -> list:
 # -- time series for the figures ---------------------------------------------------------------------------
 
 def series(plan: Plan, gain_set="ga"):
-    """The runs the figures need, with full time series: S1 per controller, S3 off/on per controller."""
+    """The runs the figures need, with full time series: S1 per controller, S3 off/on per controller.
+
+    They are flown again here because batch jobs return metrics only (a 155 s series is ~70 MB to ship
+    back from a worker). A diverged flight is reported in the tables; the figures leave it out.
+    """
     from . import references, scenarios, simulate
     from .errors import SimulationDiverged
-    out = {"S1": {}, "S3": {}}
-    s1 = scenarios.get("S1")
-    for c in COMPARED:
-        ctrl = controllers.get(c, tuned=False if gain_set == "hand" else gain_set)
-        sim = simulate.Simulator(ctrl, references.builtin(s1.reference))
-        try:  # a diverged flight is reported in the tables; the figures leave it out
-            out["S1"][c] = sim.run(duration=plan.s1_duration, disturbances=s1.with_seed(plan.seed))
+
+    def fly(ctrl, name, duration, ground):
+        scen = scenarios.get(name)
+        try:
+            return simulate.Simulator(ctrl, references.builtin(scen.reference), ground=ground).run(
+                duration=duration, disturbances=scen.with_seed(plan.seed))
         except SimulationDiverged:
-            pass
-        s3 = scenarios.get("S3")
-        runs = {}
-        for ge in (False, True):
-            sim = simulate.Simulator(ctrl, references.builtin(s3.reference), ground=ge)
-            try:
-                runs["on" if ge else "off"] = sim.run(duration=plan.s3_duration, disturbances=s3.with_seed(plan.seed))
-            except SimulationDiverged:
-                pass
-        if len(runs) == 2:
-            out["S3"][c] = runs
+            return None
+
+    out = {"S1": {}, "S3": {}}
+    for c in COMPARED:
+        ctrl = controllers.get(c, tuned=gain_set)
+        r1 = fly(ctrl, "S1", plan.s1_duration, False)
+        r3 = {"off": fly(ctrl, "S3", plan.s3_duration, False), "on": fly(ctrl, "S3", plan.s3_duration, True)}
+        if r1 is not None:
+            out["S1"][c] = r1
+        if None not in r3.values():
+            out["S3"][c] = r3
     return out
 
 
@@ -345,7 +348,7 @@ def _settings_section(plan, gain_set):
          f"- Versions: Python {platform.python_version()}, CasADi {casadi.__version__}, {platform.machine()}.",
          f"- Gain set: `{gain_set}`.", ""]
     for c in COMPARED:
-        ctrl = controllers.get(c, tuned=False if gain_set == "hand" else gain_set)
+        ctrl = controllers.get(c, tuned=gain_set)
         prov = ctrl.provenance
         L += [f"**{c}** — {prov.get('source')}" + (f"; {prov.get('method')} on {prov['problem']['scenarios']}, "
                                                    f"seed {prov.get('seed', prov['problem'].get('seeds'))}, cost "

@@ -22,7 +22,7 @@ from afotis_casadi.reproduce import COMPARED, reduction
 
 
 def fly(name, gain_set="ga", settings=None, duration=None):
-    c = controllers.get(name, settings, tuned=False if gain_set == "hand" else gain_set)
+    c = controllers.get(name, settings, tuned=gain_set)
     sim = simulate.Simulator(c, references.r155(), jit=True)
     r = sim.run(duration=duration, disturbances=scenarios.get("S1").with_seed(0))
     quiet = ~(((r.t >= 80) & (r.t < 83)) | ((r.t >= 90) & (r.t < 93)))
