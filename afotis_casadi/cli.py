@@ -365,6 +365,20 @@ def cmd_lyapunov(args):
     return 0
 
 
+def _batch_options(p, workers):
+    """``--workers``, ``--dask`` and ``--quiet``, shared by the commands that run many simulations."""
+    p.add_argument("--workers", type=int, default=workers, help=f"local worker processes (default {workers})")
+    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT (replaces --workers)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def _say(args):
+    """A progress printer to stderr, or ``None`` with ``--quiet``."""
+    if args.quiet:
+        return None
+    return lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush())
+
+
 def _add_tune(sub):
     p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, or a GA",
                        description="Tune a controller's tunable gains for Σ IAE + w·effort over a scenario "
@@ -387,12 +401,10 @@ def _add_tune(sub):
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--tune", help="comma-separated gains to tune (default: every tunable gain)")
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
-    p.add_argument("--workers", type=int, default=1, help="local worker processes for true-cost runs (default 1)")
-    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT for true-cost runs")
+    _batch_options(p, workers=1)
     p.add_argument("--no-jit", action="store_true", help="evaluate with CasADi's VM instead of compiled C")
     p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_tune)
 
 
@@ -441,7 +453,7 @@ def cmd_tune(args):
         raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
     if args.method == "nlp" and args.starts < 1:
         raise ParameterError(f"--starts must be >= 1, got {args.starts}")
-    progress = None if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    progress = _say(args)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
         if args.method == "nlp":
             result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
@@ -477,9 +489,7 @@ def _add_reproduce(sub):
     p.add_argument("--seeds", type=int, default=100, help="S2 Monte Carlo seeds (default 100)")
     p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
                    help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
-    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT")
-    p.add_argument("--quiet", action="store_true")
+    _batch_options(p, workers=2)
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -494,7 +504,7 @@ def cmd_reproduce(args):
     if args.seeds < 1:
         raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
-    say = (lambda text: None) if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    say = _say(args) or (lambda text: None)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
         say(f"reproduce: {'quick' if args.quick else 'full'} campaign on {ev.backend} ({ev.workers} workers)")
         results = reproduce.campaign(plan, ev, args.gain_set,
@@ -515,9 +525,7 @@ def _add_retune(sub):
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
     p.add_argument("--methods", default="ga,nlp", help="comma-separated: ga, nlp (default both)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--dask", metavar="ADDR")
-    p.add_argument("--quiet", action="store_true")
+    _batch_options(p, workers=2)
     p.set_defaults(func=cmd_retune)
 
 
@@ -527,7 +535,7 @@ def cmd_retune(args):
     for m in methods:
         if m not in ("ga", "nlp"):
             raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")
-    say = None if args.quiet else (lambda text: (sys.stderr.write(text + "\n"), sys.stderr.flush()))
+    say = _say(args)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
         paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say)
     print("wrote " + ", ".join(str(p) for p in paths))
