@@ -39,6 +39,9 @@ class Job:
     h, jit : step size and whether the step is compiled with the C compiler.
     plant : ``((symbol, value), …)`` overrides of the *true* plant parameters (SPEC §1 symbols) for parameter
         sweeps; the controller keeps the nominal ones. Replaces the scenario's parametric draw.
+    vehicle : vehicle preset (SPEC §11); its shipped gain set is the base of ``gains``.
+    chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
+    gain_set : ``ga``, ``nlp`` or ``hand``: the base gains ``gains`` override.
     """
     controller: str
     scenario: str = "S1"
@@ -50,6 +53,10 @@ class Job:
     h: float = 1e-3
     jit: bool = False
     plant: tuple = ()
+    vehicle: str = "paper"
+    chatter: float = 0.0
+    saturation: float = 0.0
+    gain_set: str = "ga"
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
@@ -65,9 +72,13 @@ def effort_integral(U, h, hover_thrust) -> float:
     return float(np.sum(dev ** 2) * h)
 
 
-def cost(iae: dict, effort_value: float, weight: float) -> float:
-    """Tuning cost ``Σ_i IAE_i + w_U · effort`` (SPEC §9; the unsmoothed, true cost)."""
-    return float(sum(iae.values()) + weight * effort_value)
+def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0) -> float:
+    """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s Σ_j sat_j`` (SPEC §9 plus the chattering
+    terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is :func:`afotis_casadi.metrics.chattering`."""
+    c = sum(iae.values()) + weight * effort_value
+    if chatter is not None:
+        c += w_chatter * sum(chatter["index"].values()) + w_saturation * sum(chatter["saturation"].values())
+    return float(c)
 
 
 _SIMULATORS: dict = {}
@@ -77,10 +88,12 @@ def _simulator(job: Job):
     from . import controllers, references, scenarios, simulate
     scen = scenarios.get(job.scenario)
     ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
-    key = (job.controller, scen.reference, ground, job.h, job.jit)
+    key = (job.controller, scen.reference, ground, job.h, job.jit, job.vehicle, scen.loop, job.gain_set)
     if key not in _SIMULATORS:
-        _SIMULATORS[key] = simulate.Simulator(controllers.get(job.controller), references.builtin(scen.reference),
-                                              h=job.h, ground=ground, jit=job.jit)
+        from . import vehicles
+        _SIMULATORS[key] = simulate.Simulator(controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle),
+                                              references.builtin(scen.reference), h=job.h, ground=ground,
+                                              jit=job.jit, params=vehicles.params(job.vehicle), loop=scen.loop)
     return _SIMULATORS[key], scen
 
 
@@ -105,12 +118,16 @@ def run_job(job: Job) -> dict:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
                     true_params=true_params, info={"scenario": scen.name, "seed": job.seed})
     except SimulationDiverged as exc:
-        return {"IAE": None, "ISI": None, "TV": None, "effort": None, "diverged": str(exc),
-                "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
+        return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
+                "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
     iae = metrics.iae(r)
     eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
-    return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff,
-            "cost": cost(iae, eff, job.effort), "diverged": None, "wall": time.perf_counter() - t0}
+    ch = metrics.chattering(r)
+    khat = [n for n in r.names if n.startswith("khat_")]
+    return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,
+            "khat_max": float(max(r[n].max() for n in khat)) if khat else None,
+            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation), "diverged": None,
+            "wall": time.perf_counter() - t0}
 
 
 class Evaluator:

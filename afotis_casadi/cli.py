@@ -45,9 +45,9 @@ def _add_simulate(sub):
     p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
                        description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
                                    "timeseries.npz and PNG figures into --out.")
-    p.add_argument("--scenario", default="S1", help="S1, S2, S3 or L80 (default S1)")
+    p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
     p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`)")
-    p.add_argument("--params", help="TOML file of plant parameters (SPEC §1 symbols, [limits] table)")
+    _vehicle_options(p)
     p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
     p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every random draw (default 0)")
@@ -59,6 +59,12 @@ def _add_simulate(sub):
     _gain_options(p)
     p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
+    p.add_argument("--control-period", type=float, metavar="T_C",
+                   help="controller period, a whole multiple of --h, with zero-order hold (default: the "
+                        "scenario's; S5 0.002)")
+    p.add_argument("--delay", type=int, metavar="N_D", help="delay in control periods (default: the scenario's)")
+    p.add_argument("--noise", choices=["scenario", "none", "typical"], default="scenario",
+                   help="sensor noise: the scenario's (S5: typical), none, or typical mocap + IMU levels")
     p.add_argument("--jit", action="store_true", help="compile the step function with the C compiler")
     p.add_argument("--out", help="output folder (created; omitted = print only)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
@@ -66,6 +72,21 @@ def _add_simulate(sub):
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=cmd_simulate)
+
+
+def _vehicle_options(p):
+    from .vehicles import names
+    p.add_argument("--vehicle", default="paper",
+                   help=f"vehicle preset: {', '.join(names())} (default paper; SPEC §1, §11)")
+    p.add_argument("--params", help="TOML file of plant parameters applied on top of the vehicle preset "
+                                    "(SPEC §1 symbols, rotor fields, [limits] table)")
+
+
+def _vehicle_params(args):
+    from . import vehicles
+    if args.params is not None and not str(args.params).strip():
+        raise ParameterError("--params must name a file, got ''")
+    return vehicles.params(args.vehicle, args.params)
 
 
 def _gain_options(p):
@@ -77,8 +98,9 @@ def _gain_options(p):
 
 
 def _controller(args):
-    from . import controllers
-    return controllers.get(args.controller, tuned=args.gain_set)
+    from . import controllers, vehicles
+    vehicles.params(args.vehicle)  # an unknown vehicle is named before anything else
+    return controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
 
 
 def _parse_gains(items):
@@ -97,12 +119,19 @@ def _parse_gains(items):
 def simulate_from_args(args):
     """Build and run the simulation an ``afotis simulate`` command line describes."""
     from . import references, scenarios, simulate
-    from .params import NOMINAL, QuadParams
 
+    from .loop import TYPICAL
     scen = scenarios.get(args.scenario)
     ctrl = _controller(args)
-    params = QuadParams.from_toml(args.params) if args.params else NOMINAL
+    params = _vehicle_params(args)
     ref = references.from_toml(args.reference) if args.reference else references.builtin(scen.reference)
+    loop = scen.loop
+    if args.control_period is not None:
+        loop = dataclasses.replace(loop, control_period=args.control_period)
+    if args.delay is not None:
+        loop = dataclasses.replace(loop, delay=args.delay)
+    if args.noise != "scenario":
+        loop = dataclasses.replace(loop, noise=TYPICAL if args.noise == "typical" else None)
     dist = scen.with_seed(args.seed)
     if args.wind == "none":
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=None)
@@ -115,18 +144,21 @@ def simulate_from_args(args):
     gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
-                             integrator=args.integrator, jit=args.jit)
+                             integrator=args.integrator, jit=args.jit, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
                    info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
-                         "gains_source": ctrl.provenance.get("source")})
+                         "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle})
 
 
 def _table(metrics):
     lines = ["channel   IAE", "-------  --------"]
     lines += [f"{c:<7}  {v:8.4f}" for c, v in metrics["IAE"].items()]
-    lines += ["", "input     ISI          TV", "-----  ----------  ----------"]
-    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4f}  {metrics['TV'][n]:10.4f}" for n in metrics["ISI"]]
+    ch = metrics["chattering"]
+    lines += ["", "input     ISI          TV   chatter/s  at limit  >10 Hz",
+              "-----  ----------  ----------  ---------  --------  ------"]
+    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4f}  {metrics['TV'][n]:10.4f}  {ch['index'][n]:9.3f}  "
+              f"{ch['saturation'][n] * 100:7.2f}%  {ch['hf_power'][n] * 100:5.1f}%" for n in metrics["ISI"]]
     return "\n".join(lines)
 
 
@@ -154,7 +186,7 @@ def cmd_simulate(args):
         print(json.dumps(summary, indent=2, default=str))
     else:
         print(f"{result.info['controller']} on {result.info['scenario']} ({result.info['reference']}), "
-              f"{summary['duration']:.1f} s, seed {result.info['seed']}")
+              f"{summary['duration']:.1f} s, seed {result.info['seed']}, vehicle {result.info['vehicle']}")
         print(_table(summary))
         if args.out:
             print(f"wrote {args.out}/metrics.json, timeseries.npz" + ("" if args.no_plots else ", figures"))
@@ -175,6 +207,10 @@ def cmd_list(args):
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():
         print(f"  {s.name:<10} {s.description}")
+    from . import vehicles
+    print("vehicles:")
+    for v in vehicles.names():
+        print(f"  {v:<12} {vehicles.about(v).get('description', '')}")
     return 0
 
 
@@ -247,8 +283,9 @@ def _add_codegen(sub):
     p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
     _gain_options(p)
     p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
-    p.add_argument("--h", type=float, default=1e-3, help="step period baked in (default 0.001 s)")
-    p.add_argument("--params", help="TOML file of nominal parameters the controller is built for")
+    p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
+                                           "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
+    _vehicle_options(p)
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
     p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
     p.set_defaults(func=cmd_codegen)
@@ -271,16 +308,18 @@ def load_gains_file(path, controller=None):
 
 def cmd_codegen(args):
     from . import codegen
-    from .params import NOMINAL, QuadParams
+    from . import scenarios
     ctrl = _controller(args)
-    gains = {**(load_gains_file(args.gains) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
-    params = QuadParams.from_toml(args.params) if args.params else NOMINAL
-    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=args.h, params=params)
+    params = _vehicle_params(args)
+    h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
+                                           else scenarios.get("S5").loop.control_period)
+    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
-    print(f"wrote {out}/: {ctrl.name} ({args.real}), {len(meta['initial_memory'])} memory reals, "
+    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s), {len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
     print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")
     return 0
@@ -293,8 +332,10 @@ def _add_lyapunov(sub):
                                    "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
                                    "bisects the smallest violation-free switching gain.")
     p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
-    p.add_argument("--scenario", default="S2", help="S1, S2, S3 or L80 (default S2)")
+    p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
     p.add_argument("--channel", help="one channel (default: all six)")
+    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga", help="base gains (default ga)")
     p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
     p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
     p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
@@ -308,8 +349,9 @@ def _add_lyapunov(sub):
 
 
 def cmd_lyapunov(args):
-    from . import controllers, lyapunov, references, scenarios, simulate
-    ctrl = controllers.get(args.controller)
+    from . import controllers, lyapunov, references, scenarios, simulate, vehicles
+    params = vehicles.params(args.vehicle)
+    ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
     channels = [args.channel] if args.channel else list(controllers.CHANNELS)
     for ch in channels:
         lyapunov._check_channel(ch)
@@ -320,7 +362,8 @@ def cmd_lyapunov(args):
     if args.starts < 1:
         raise ParameterError(f"--starts must be >= 1, got {args.starts}")
     scen = scenarios.get(args.scenario)
-    sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect)
+    sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect, params=params,
+                             loop=scen.loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
     along = lyapunov.along_trajectory(result, ctrl, eta, channels)
@@ -328,7 +371,7 @@ def cmd_lyapunov(args):
     for ch in channels:
         entry = {k: v for k, v in along[ch].items() if k not in ("V", "Vdot")}
         rho = rho_given if rho_given is not None else entry["rho_measured_p99"]
-        cond = lyapunov.channel_conditions(ctrl, ch, eta)
+        cond = lyapunov.channel_conditions(ctrl, ch, eta, h=sim.h * scen.loop.ratio(sim.h), params=params)
         loop = "pos" if ch in controllers.POSITION else "att"
         g = ctrl.gains()
         k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0))
@@ -398,6 +441,11 @@ def _add_tune(sub):
     p.add_argument("--starts", type=int, default=1, help="nlp: number of starts (first = the defaults)")
     p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
+    p.add_argument("--chatter", type=float, default=0.0,
+                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default 0; ga only)")
+    p.add_argument("--saturation", type=float, default=0.0,
+                   help="weight of the summed fraction of time at the input limits (default 0; ga only)")
+    p.add_argument("--vehicle", default="paper", help="vehicle preset flown while tuning (default paper)")
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--tune", help="comma-separated gains to tune (default: every tunable gain)")
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
@@ -448,7 +496,8 @@ def cmd_tune(args):
     problem = tuning.TuningProblem(ctrl.name, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
                                    seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
                                    names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
-                                   bounds=_parse_bounds(args.bound), jit=not args.no_jit)
+                                   bounds=_parse_bounds(args.bound), jit=not args.no_jit, vehicle=args.vehicle,
+                                   chatter=args.chatter, saturation=args.saturation)
     if args.method == "ga" and (args.pop_size < 2 or budget < args.pop_size):
         raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
     if args.method == "nlp" and args.starts < 1:
@@ -523,21 +572,29 @@ def _add_retune(sub):
                        description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on S1 (full path) with the GA at the "
                                    "paper's budget and with the NLP route; write <name>.json / <name>.nlp.json.")
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
-    p.add_argument("--methods", default="ga,nlp", help="comma-separated: ga, nlp (default both)")
+    p.add_argument("--methods", help="comma-separated: ga, nlp (default both; ga for vehicles other than paper)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper); others tune on S5")
+    p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
     _batch_options(p, workers=2)
     p.set_defaults(func=cmd_retune)
 
 
 def cmd_retune(args):
-    from . import batch, reproduce
-    methods = _csv_list(args.methods, "--methods")
+    from . import batch, reproduce, vehicles
+    vehicles.params(args.vehicle)
+    methods = _csv_list(args.methods or ("ga,nlp" if args.vehicle == "paper" else "ga"), "--methods")
     for m in methods:
         if m not in ("ga", "nlp"):
             raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")
+    ctrls = _csv_list(args.controllers, "--controllers") if args.controllers else None
+    for c in ctrls or ():
+        if c not in reproduce.COMPARED:
+            raise ParameterError(f"--controllers: {c!r} is not a compared controller ({', '.join(reproduce.COMPARED)})")
     say = _say(args)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
-        paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say)
+        paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
+                                 controllers_=ctrls)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 

@@ -143,7 +143,7 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params):
             text = to_float(text)
         p.write_text(text)
     lit = lambda v: _literal(v, real)
-    lim = params.limits
+    lim = params.lim
     fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
                   n_mem=len(mem0), sz_w=int(f.sz_w()), sz_iw=int(f.sz_iw()), input_max_lit=lit(INPUT_MAX),
                   memory_layout=", ".join(f"{n}[{s}]" for n, s in layout),

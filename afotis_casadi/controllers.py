@@ -210,7 +210,7 @@ class CascadeController:
 
         # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
         psi_d = r[3]
-        lim = params.limits
+        lim = params.lim
         # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
         # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
         # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
@@ -249,7 +249,7 @@ class CascadeController:
         tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
         tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
         U = ca.vertcat(U1, tau)
-        _, omega_r = plant.inverse_mixing(U, p_nom)
+        _, omega_r = plant.inverse_mixing(U, p_nom, params.config)
 
         mem_next = [cf_next, omega_r]
         for loop, design, upd in (("position", self.position, mem_p), ("attitude", self.attitude, mem_a)):
@@ -351,27 +351,37 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
 
 #: Tuned gains shipped with the package (issue 6): ``<name>.json`` (genetic algorithm, paper budget; the
 #: default) and ``<name>.nlp.json`` (IPOPT route), each with provenance. Regenerate: ``afotis retune``.
+#: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
 TUNED_DIR = Path(__file__).parent / "data" / "tuned"
 TUNED_VARIANTS = ("ga", "nlp")
 
 
-def tuned_gains(name: str, variant: str = "ga") -> dict | None:
-    """The shipped tuned-gains record ``{"controller", "gains", "provenance"}`` of ``name``, or ``None``."""
+def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:
+    """Where the shipped ``variant`` gain set of ``name`` for ``vehicle`` lives."""
     if variant not in TUNED_VARIANTS:
         raise ParameterError(f"unknown tuned-gains variant {variant!r} (known: {', '.join(TUNED_VARIANTS)})")
-    path = TUNED_DIR / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
+    folder = TUNED_DIR if vehicle == "paper" else TUNED_DIR / vehicle
+    return folder / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
+
+
+def tuned_gains(name: str, variant: str = "ga", vehicle: str = "paper") -> dict | None:
+    """The shipped tuned-gains record ``{"controller", "gains", "provenance"}`` of ``name``, or ``None``."""
+    path = tuned_path(name, variant, vehicle)
     if not path.exists():
         return None
     import json
     return json.loads(path.read_text())
 
 
-def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str = True) -> CascadeController:
+def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str = True,
+        vehicle: str = "paper") -> CascadeController:
     """The controller registered under ``name`` (fractional ones with operator ``settings``).
 
     ``tuned``: start from the shipped tuned gains (``True`` or ``"ga"``: the genetic-algorithm set, the
     default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False`` or
-    ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which.
+    ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which. ``vehicle`` selects
+    the set tuned for that vehicle preset (:mod:`afotis_casadi.vehicles`); a vehicle without a shipped set
+    falls back to the hand-set defaults, and the provenance says so.
     """
     if name not in REGISTRY:
         raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
@@ -381,8 +391,11 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
         c = REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
     c.provenance = {"source": "hand-set defaults (see the controller's docstring)"}
     variant = "ga" if tuned is True else tuned
-    rec = tuned_gains(name, variant) if tuned and tuned != "hand" else None
+    rec = tuned_gains(name, variant, vehicle) if tuned and tuned != "hand" else None
     if rec is not None:
         c.defaults.update(rec["gains"])
-        c.provenance = {"source": f"tuned ({variant})", **rec.get("provenance", {})}
+        c.provenance = {"source": f"tuned ({variant})" + ("" if vehicle == "paper" else f" for {vehicle}"),
+                        **rec.get("provenance", {})}
+    elif tuned and tuned != "hand" and vehicle != "paper":
+        c.provenance = {"source": f"hand-set defaults (no {variant} set shipped for {vehicle})"}
     return c

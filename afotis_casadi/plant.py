@@ -18,6 +18,7 @@ N_STATE, N_INPUT, N_PARAM = 12, 4, len(PARAM_NAMES)
 
 # Keeps sqrt differentiable at zero rotor speed (value error below 1e-9 rad/s).
 _OMEGA_EPS = 1e-9
+_SQRT2 = 2 ** 0.5
 
 
 def unpack(p):
@@ -39,28 +40,55 @@ def ground_effect(z, R, smooth: float | None = None):
     return 1 / (1 - (R / (4 * zz)) ** 2)
 
 
-def mixing(omega_sq, p):
-    """Rotor mixing, plus layout: squared rotor speeds ``Ωi²`` → ``U`` (SPEC §1)."""
+def mixing(omega_sq, p, config="+"):
+    """Rotor mixing: squared rotor speeds ``Ωi²`` → ``U`` (SPEC §1 ``+``; SPEC §11 ``x``, arm ``a = l/√2``).
+
+    Rotor numbering and spins: :func:`afotis_casadi.params.rotor_geometry`.
+    """
     q = unpack(p)
     w1, w2, w3, w4 = (omega_sq[i] for i in range(4))
+    if config == "+":
+        return ca.vertcat(q["b"] * (w1 + w2 + w3 + w4),
+                          q["l"] * q["b"] * (w4 - w2),
+                          q["l"] * q["b"] * (w3 - w1),
+                          q["d"] * (w1 - w2 + w3 - w4))
+    ab = q["l"] / _SQRT2 * q["b"]
     return ca.vertcat(q["b"] * (w1 + w2 + w3 + w4),
-                      q["l"] * q["b"] * (w4 - w2),
-                      q["l"] * q["b"] * (w3 - w1),
+                      ab * (w1 - w2 - w3 + w4),
+                      ab * (-w1 - w2 + w3 + w4),
                       q["d"] * (w1 - w2 + w3 - w4))
 
 
-def inverse_mixing(U, p):
-    """Inverse mixing ``U → (Ωi² ≥ 0, Ω̄r)``; ``Ω̄r = Ω1 − Ω2 + Ω3 − Ω4`` with ``Ωi = √max(0, Ωi²)``."""
+def inverse_mixing_squared(U, p, config="+"):
+    """The unclipped squared rotor speeds that produce ``U`` (may be negative: not every U is realisable)."""
     q = unpack(p)
     A = U[0] / q["b"]
-    B = U[1] / (q["l"] * q["b"])
-    C = U[2] / (q["l"] * q["b"])
     D = U[3] / q["d"]
-    w13, w24 = (A + D) / 2, (A - D) / 2
-    w = ca.vertcat((w13 - C) / 2, (w24 - B) / 2, (w13 + C) / 2, (w24 + B) / 2)
-    wpos = ca.fmax(w, 0)
-    omega = ca.sqrt(wpos + _OMEGA_EPS ** 2) - _OMEGA_EPS
-    return wpos, omega[0] - omega[1] + omega[2] - omega[3]
+    if config == "+":
+        B = U[1] / (q["l"] * q["b"])
+        C = U[2] / (q["l"] * q["b"])
+        w13, w24 = (A + D) / 2, (A - D) / 2
+        return ca.vertcat((w13 - C) / 2, (w24 - B) / 2, (w13 + C) / 2, (w24 + B) / 2)
+    ab = q["l"] / _SQRT2 * q["b"]
+    B, C = U[1] / ab, U[2] / ab
+    return ca.vertcat(A + B - C + D, A - B - C - D, A - B + C + D, A + B + C - D) / 4
+
+
+def rotor_speeds(omega_sq):
+    """``Ωi = √max(0, Ωi²)`` (differentiable at zero up to 1e-9 rad/s)."""
+    wpos = ca.fmax(omega_sq, 0)
+    return wpos, ca.sqrt(wpos + _OMEGA_EPS ** 2) - _OMEGA_EPS
+
+
+def gyroscopic_speed(omega):
+    """``Ω̄r = Σ sᵢ Ωᵢ = Ω1 − Ω2 + Ω3 − Ω4`` (spins of :func:`afotis_casadi.params.rotor_geometry`)."""
+    return omega[0] - omega[1] + omega[2] - omega[3]
+
+
+def inverse_mixing(U, p, config="+"):
+    """Inverse mixing ``U → (Ωi² ≥ 0, Ω̄r)``; ``Ω̄r = Ω1 − Ω2 + Ω3 − Ω4`` with ``Ωi = √max(0, Ωi²)``."""
+    wpos, omega = rotor_speeds(inverse_mixing_squared(U, p, config))
+    return wpos, gyroscopic_speed(omega)
 
 
 def translational_direction(phi, theta, psi):
@@ -82,7 +110,7 @@ def rotational_drift(x, p, omega_r):
     return ca.vertcat(f_phi, f_th, f_psi)
 
 
-def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None):
+def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None, omega_r=None, config="+"):
     """``ẋ = f(x, U, d, p)`` of SPEC §1 as an SX/MX expression.
 
     Parameters
@@ -90,10 +118,13 @@ def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None):
     x, U, d, p : casadi expressions of sizes 12, 4, 6 and :data:`N_PARAM`.
     ground : include the Cheeseman–Bennett ground effect ``ρ(z)``; otherwise ``ρ ≡ 1``.
     smooth : softplus sharpness for a differentiable ground-effect floor (tuning); ``None`` = exact.
+    omega_r : ``Ω̄r`` of the actual rotor speeds (motor model, SPEC §11); ``None`` = from the inverse mixing
+        of ``U`` in configuration ``config`` (SPEC §1).
     """
     q = unpack(p)
     rho = ground_effect(x[2], q["R"], smooth) if ground else 1
-    _, omega_r = inverse_mixing(U, p)
+    if omega_r is None:
+        _, omega_r = inverse_mixing(U, p, config)
     direction = translational_direction(x[3], x[4], x[5])
     thrust = rho * U[0] / q["m"]
     acc_lin = ca.vertcat(direction[0] * thrust - q["K1"] / q["m"] * x[6],
@@ -111,10 +142,10 @@ def plant_function(ground: bool = False, smooth: float | None = None) -> ca.Func
                        ["x", "U", "d", "p"], ["xdot"])
 
 
-def mixing_function() -> ca.Function:
+def mixing_function(config="+") -> ca.Function:
     """``Ωi² → U`` and ``U → (Ωi², Ω̄r)`` as CasADi Functions (for inspection and tests)."""
     w, U, p = ca.SX.sym("omega_sq", 4), ca.SX.sym("U", 4), ca.SX.sym("p", N_PARAM)
-    fwd = ca.Function("mixing", [w, p], [mixing(w, p)], ["omega_sq", "p"], ["U"])
-    wsq, om = inverse_mixing(U, p)
+    fwd = ca.Function("mixing", [w, p], [mixing(w, p, config)], ["omega_sq", "p"], ["U"])
+    wsq, om = inverse_mixing(U, p, config)
     inv = ca.Function("inverse_mixing", [U, p], [wsq, om], ["U", "p"], ["omega_sq", "omega_r"])
     return fwd, inv

@@ -18,6 +18,7 @@ import numpy as np
 from . import batch, controllers
 from .controllers import CHANNELS, POSITION
 from .plant import INPUT_NAMES
+from .errors import ParameterError
 
 #: The compared controllers (FOTISMC too: AFOTISMC without adaptation).
 COMPARED = ("smc", "fogsmc", "fotismc", "afotismc")
@@ -388,27 +389,47 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
 
 # -- the shipped gains -------------------------------------------------------------------------------------
 
+#: Per-vehicle tuning (SPEC §11): on S5 (the vehicle's motors, 500 Hz, one period of delay, sensor noise),
+#: first 40 s of R155, with the chattering and saturation terms; GA at the paper budget (50 × 25).
+VEHICLE_TUNING = {"scenario": "S5", "horizon": 40.0, "chatter": 0.1, "saturation": 1.0, "ga_budget": 1250,
+                  "pop_size": 50}
+
+
 def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress=None, nlp_budget=125,
-           ga_budget=1250):
-    """Re-tune every compared controller on S1 (full path, seed ``seed``) with the GA (paper budget) and the
-    NLP route, writing ``<name>.json`` (GA) and ``<name>.nlp.json`` into ``out_dir`` (default: the package's
-    shipped set)."""
+           ga_budget=None, vehicle="paper", controllers_=None):
+    """Re-tune every compared controller and write ``<name>.json`` (GA) and ``<name>.nlp.json`` into
+    ``out_dir`` (default: the package's shipped set for ``vehicle``).
+
+    The paper's vehicle: S1 (full path, seed ``seed``), GA at the paper budget and the NLP route. Other
+    vehicles: :data:`VEHICLE_TUNING` (GA only: the NLP route does not take the chattering term yet).
+    """
     from . import tuning
-    out_dir = Path(out_dir or controllers.TUNED_DIR)
+    out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    for c in COMPARED:
-        problem = tuning.TuningProblem(c, seeds=(seed,))
+    vt = VEHICLE_TUNING if vehicle != "paper" else None
+    if vt and "nlp" in methods:
+        raise ParameterError("per-vehicle tuning uses the chattering term, which the NLP route does not take "
+                             "yet: use --methods ga")
+    ga_budget = ga_budget or (vt["ga_budget"] if vt else 1250)
+    for c in controllers_ or COMPARED:
+        if vt:
+            problem = tuning.TuningProblem(c, scenarios=(vt["scenario"],), seeds=(seed,), horizon=vt["horizon"],
+                                           vehicle=vehicle, chatter=vt["chatter"], saturation=vt["saturation"])
+        else:
+            problem = tuning.TuningProblem(c, seeds=(seed,))
         for m in methods:
             t0 = time.perf_counter()
             if m == "ga":
-                r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress)
+                r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress,
+                                   **({"pop_size": vt["pop_size"]} if vt else {}))
             else:
                 r = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, evaluator=evaluator, progress=progress)
             prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
                     "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
                     "date": time.strftime("%Y-%m-%d", time.gmtime()),
-                    "command": f"afotis retune --methods {m} --seed {seed}"}
+                    "command": f"afotis retune --methods {m} --seed {seed}"
+                               + (f" --vehicle {vehicle}" if vehicle != "paper" else "")}
             path = out_dir / (f"{c}.json" if m == "ga" else f"{c}.{m}.json")
             path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
                                        default=float) + "\n")

@@ -1,10 +1,12 @@
-"""Scenarios of SPEC §7: a reference, the disturbances acting and the plant configuration."""
+"""Scenarios of SPEC §7 (and S5, SPEC §11): a reference, the disturbances acting, the plant configuration
+and the flight controller's loop (sampling, delay, sensor noise)."""
 from __future__ import annotations
 
 import dataclasses
 
 from .disturbances import Disturbances, R155_WINDOWS
 from .errors import ParameterError
+from .loop import IDEAL, TYPICAL, LoopSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,12 +19,14 @@ class Scenario:
     reference : builtin reference name (R155, L80, LAND).
     disturbances : :class:`Disturbances` with seed 0 (the run's seed replaces it).
     ground_effect : plant includes ground effect.
+    loop : control period, delay and sensor noise (SPEC §11); the vehicle (``--vehicle``) brings its motors.
     """
     name: str
     description: str
     reference: str
     disturbances: Disturbances
     ground_effect: bool = False
+    loop: LoopSettings = IDEAL
 
     def with_seed(self, seed) -> Disturbances:
         return dataclasses.replace(self.disturbances, seed=seed)
@@ -38,6 +42,11 @@ SCENARIOS = {
     "S3": Scenario("S3", "LAND, wind-like disturbances, ground effect off (--ground-effect turns it on)", "LAND",
                    Disturbances(wind_like=True)),
     "L80": Scenario("L80", "Labbadi's 80 s path, no disturbance", "L80", Disturbances()),
+    # SPEC §11: what a flight controller sees. R155 (the paper's path) with its gusts and drag variation,
+    # flown with the vehicle's motors, 500 Hz control, one period of delay and typical mocap + IMU noise
+    "S5": Scenario("S5", "realistic: R155 + gusts + drag variation, vehicle motors, 500 Hz control, one period "
+                         "of delay, mocap + IMU noise (SPEC §11)", "R155",
+                   Disturbances(**_WIND, drag_variation=True), loop=LoopSettings(0.002, 1, TYPICAL)),
 }
 
 

@@ -10,6 +10,13 @@ inputs, errors, internal signals).
 Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
 over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
 contact.
+
+Real vehicles (SPEC §11), each part optional and in the same graph: rotor speeds become states when the
+vehicle has a motor model (:mod:`afotis_casadi.actuators`); :class:`~afotis_casadi.loop.LoopSettings` adds
+the control period with zero-order hold, a delay and sensor noise (:mod:`afotis_casadi.loop`). With all of
+it off the graph is exactly SPEC §1's loop. ``X = [plant state (12), controller memory, rotor speeds (4,
+motor model), held command (4) and delay line (4 n_d) (sampled loop)]``; ``exo`` gets a tick column
+(sampled loop) and 12 noise columns (noise on).
 """
 from __future__ import annotations
 
@@ -21,14 +28,15 @@ import time
 import casadi as ca
 import numpy as np
 
-from . import plant
+from . import actuators, plant
 from .controllers import CascadeController, CHANNELS
 from .disturbances import Disturbances
 from .errors import ParameterError, SimulationDiverged
+from .loop import IDEAL, LoopSettings
 from .params import QuadParams, NOMINAL, PARAM_NAMES
 from .references import Reference, REF_NAMES
 
-N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)
+N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
 _K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
 _TILT_LIMIT = math.pi / 2
@@ -40,10 +48,11 @@ def record_names(controller: CascadeController, signal_names):
     return ref + list(plant.INPUT_NAMES) + [f"e_{c}" for c in CHANNELS] + list(signal_names)
 
 
-def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None):
+def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None, omega_r=None, config="+"):
     """One plant step with the input held: drag scaling, Dryden wind force, Euler/RK4, ground contact.
 
-    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6).
+    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6). ``omega_r`` and
+    ``config``: see :func:`afotis_casadi.plant.dynamics`.
     """
     # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
     scale = ca.SX.ones(plant.N_PARAM)
@@ -55,7 +64,7 @@ def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=No
     def xdot(xx):
         wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
         d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
-        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth)
+        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth, omega_r=omega_r, config=config)
 
     if integrator == "euler":
         x_next = x + h * xdot(x)
@@ -71,13 +80,13 @@ def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=No
     return ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
 
 
-def plant_step_function(h, ground=False, integrator="euler"):
+def plant_step_function(h, ground=False, integrator="euler", config="+"):
     """:func:`plant_step` as a CasADi Function ``(x, U, exo, p_true) → x_next``."""
     check_step(h)
     x, U = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT)
     exo, p = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM)
-    return ca.Function("plant_step", [x, U, exo, p], [ca.densify(plant_step(x, U, exo, p, h, ground, integrator))],
-                       ["x", "U", "exo", "p_true"], ["x_next"])
+    x_next = plant_step(x, U, exo, p, h, ground, integrator, config=config)
+    return ca.Function("plant_step", [x, U, exo, p], [ca.densify(x_next)], ["x", "U", "exo", "p_true"], ["x_next"])
 
 
 def exogenous(disturbances: Disturbances, t, params: QuadParams):
@@ -89,37 +98,108 @@ def exogenous(disturbances: Disturbances, t, params: QuadParams):
     return np.ascontiguousarray(np.column_stack([d, v_wind, scale, np.full(t.size, c_w)])), drawn
 
 
+@dataclasses.dataclass(frozen=True)
+class LoopLayout:
+    """Where the parts of the closed-loop state ``X`` and of ``exo`` sit (SPEC §11 parts optional)."""
+    n_memory: int
+    motors: bool
+    sampled: bool
+    delay: int
+    noise: bool
+
+    @property
+    def i_omega(self):
+        return plant.N_STATE + self.n_memory
+
+    @property
+    def i_hold(self):
+        return self.i_omega + (4 if self.motors else 0)
+
+    @property
+    def n_x(self):
+        return self.i_hold + ((4 + 4 * self.delay) if self.sampled else 0)
+
+    @property
+    def n_exo(self):
+        return N_EXO + (1 if self.sampled else 0) + (12 if self.noise else 0)
+
+    def state_name(self, j):
+        if j < plant.N_STATE:
+            return plant.STATE_NAMES[j]
+        if j < self.i_omega:
+            return f"controller memory[{j - plant.N_STATE}]"
+        if j < self.i_hold:
+            return f"rotor speed Omega{j - self.i_omega + 1}"
+        return f"held command[{j - self.i_hold}]"
+
+
 def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
-               ground: bool = False, integrator: str = "euler", smooth: float | None = None):
+               ground: bool = False, integrator: str = "euler", smooth: float | None = None,
+               loop: LoopSettings = IDEAL):
     """The closed-loop step function and the names of its record columns.
 
     Returns
     -------
     step : casadi.Function ``(X, t, ref, exo, p_true, p_nom, gains) → (X_next, Y)``
     names : list of the ``Y`` row names
+    layout : :class:`LoopLayout` of ``X`` and ``exo``
     """
     check_step(h)
     if integrator not in INTEGRATORS:
         raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
+    n_ratio = loop.ratio(h)
+    lay = LoopLayout(controller.n_memory, params.motors, loop.sampled(h), loop.delay, loop.noise is not None)
+    Tc = h * n_ratio
     nm = controller.n_memory
-    X = ca.SX.sym("X", plant.N_STATE + nm)
+    X = ca.SX.sym("X", lay.n_x)
     t = ca.SX.sym("t")
     ref_in = ca.SX.sym("ref", 12)
-    exo = ca.SX.sym("exo", N_EXO)
+    exo = ca.SX.sym("exo", lay.n_exo)
     p_true = ca.SX.sym("p_true", plant.N_PARAM)
     p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
     gains = ca.SX.sym("gains", len(controller.gain_names))
-    x, mem = X[:plant.N_STATE], X[plant.N_STATE:]
+    x, mem = X[:plant.N_STATE], X[plant.N_STATE:plant.N_STATE + nm]
+    noise = exo[N_EXO + (1 if lay.sampled else 0):] if lay.noise else None
+    x_seen = x + noise if lay.noise else x
 
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
-    U, mem_next, errors, signals = controller.step(t, x, ref, mem, p_nom, gains, h, params)
+    U, mem_next, errors, signals = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    if lay.noise:
+        errors = errors - noise[0:6]  # the record's errors are the true ones (e is affine in x)
 
-    x_next = plant_step(x, U, exo, p_true, h, ground, integrator, smooth)
-    Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values())
+    extra_next, extra_rec, extra_names = [], [], []
+    if lay.sampled:
+        # zero-order hold and an n_d-period delay line, advanced only at control instants
+        tick = exo[N_EXO]
+        hold = X[lay.i_hold:lay.i_hold + 4]
+        line = X[lay.i_hold + 4:lay.n_x]
+        if lay.delay:
+            arriving, line_next = line[-4:], ca.vertcat(U, line[:-4])
+        else:
+            arriving, line_next = U, line
+        U = ca.if_else(tick, arriving, hold)
+        mem_next = ca.if_else(tick, mem_next, mem)
+        extra_hold = [U, ca.if_else(tick, line_next, line)] if lay.delay else [U]
+    if lay.motors:
+        omega = X[lay.i_omega:lay.i_omega + 4]
+        omega_cmd = actuators.motor_command(U, p_nom, params)
+        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
+        U_act = actuators.applied_wrench(omega_sq, p_true, params)
+        omega_r = plant.gyroscopic_speed(omega_mean)
+        extra_next.append(omega_next)
+        extra_rec += [U_act, omega]
+        extra_names += [f"{n}_act" for n in plant.INPUT_NAMES] + [f"Omega{i}" for i in range(1, 5)]
+    else:
+        U_act, omega_r = U, None
+    if lay.sampled:
+        extra_next += extra_hold
+
+    x_next = plant_step(x, U_act, exo[:N_EXO], p_true, h, ground, integrator, smooth, omega_r, params.config)
+    Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values(), *extra_rec)
     step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
-                       [ca.densify(ca.vertcat(x_next, mem_next)), ca.densify(Y)],
+                       [ca.densify(ca.vertcat(x_next, mem_next, *extra_next)), ca.densify(Y)],
                        ["X", "t", "ref", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
-    return step, record_names(controller, signals.keys())
+    return step, record_names(controller, signals.keys()) + extra_names, lay
 
 
 def hoist_parameters(step):
@@ -201,11 +281,12 @@ class Simulator:
 
     def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
                  params: QuadParams = NOMINAL, ground: bool = False, integrator: str = "euler",
-                 chunk: int = 5000, jit: bool = False):
+                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL):
         t0 = time.perf_counter()
         self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
-        self.ground, self.integrator, self.jit = ground, integrator, bool(jit)
-        self.step, self.names = build_step(controller, reference, h, params, ground, integrator)
+        self.ground, self.integrator, self.jit, self.loop = ground, integrator, bool(jit), loop
+        self.step, self.names, self.layout = build_step(controller, reference, h, params, ground, integrator,
+                                                        loop=loop)
         self._step_hoisted, self._theta = hoist_parameters(self.step)
         if jit:
             self._step_hoisted = _jit(self._step_hoisted)
@@ -229,6 +310,33 @@ class Simulator:
             self._rollouts[n] = ca.Function(f"rollout_{n}", ins, acc(*ins, theta),
                                             self.step.name_in(), ["X_traj", "Y"])
         return self._rollouts[n]
+
+    def exogenous(self, disturbances: Disturbances, t):
+        """Per-step exogenous samples of this loop ``(exo (N, n_exo), true parameters)``: the disturbances
+        (:func:`exogenous`), then the control-instant ticks and the sensor noise when the loop has them."""
+        exo, drawn = exogenous(disturbances, t, self.params)
+        lay = self.layout
+        cols = [exo]
+        if lay.sampled:
+            cols.append(self.loop.ticks(t.size, self.h)[:, None])
+        if lay.noise:
+            cols.append(self.loop.noise.realise(t.size, self.h, disturbances.seed))
+        return (np.ascontiguousarray(np.column_stack(cols)) if len(cols) > 1 else exo), drawn
+
+    def initial_state(self, x0=None):
+        """``X(0)``: the plant state (default: the reference's), the controller's initial memory, rotors at the
+        nominal hover speed, and the nominal hover command held and in the delay line."""
+        x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
+        if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
+            raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
+        parts = [x0, self.controller.initial_memory()]
+        lay = self.layout
+        if lay.motors:
+            parts.append(np.full(4, self.params.hover_speed()))
+        if lay.sampled:
+            hover = np.array([self.params.m * self.params.g, 0.0, 0.0, 0.0])
+            parts.append(np.tile(hover, 1 + lay.delay))
+        return np.concatenate(parts)
 
     def reference_samples(self, n_steps):
         """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
@@ -274,12 +382,9 @@ class Simulator:
             raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
         gvec = self.controller.gain_vector(gains)
         t = np.arange(n_steps) * self.h
-        exo, drawn = exogenous(disturbances, t, self.params)
+        exo, drawn = self.exogenous(disturbances, t)
         p_true = (true_params or drawn).vector()
-        x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
-        if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
-            raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
-        X = np.concatenate([x0, self.controller.initial_memory()])
+        X = self.initial_state(x0)
         p_nom = self.params.vector()
 
         xs = np.empty((n_steps + 1, X.size))
@@ -295,21 +400,27 @@ class Simulator:
             # is the C-ordered (N, n) block of xs/rec
             self._evaluate(n, [x_in, t_row[start:start + n], refs[start:start + n], exo[start:start + n]] + consts,
                            [xs[start + 1:start + 1 + n], rec[start:start + n]])
-            _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h)
+            _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h, self.layout)
             if progress:
                 progress((start + n) / n_steps)
         run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
                     "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
                     "gains": dict(zip(self.controller.gain_names, gvec.tolist())),
                     "disturbances": dataclasses.asdict(disturbances),
-                    "true_params": dict(zip(PARAM_NAMES, p_true.tolist()))}
+                    "true_params": dict(zip(PARAM_NAMES, p_true.tolist())),
+                    "limits": dataclasses.asdict(self.params.lim)}
+        if self.params.motors or self.params.config != "+":
+            run_info["rotors"] = {"config": self.params.config, "tau_m": self.params.tau_m,
+                                  "omega_min": self.params.omega_min, "omega_max": self.params.omega_max}
+        if self.loop != IDEAL:
+            run_info["loop"] = self.loop.describe()
         run_info.update(info or {})
         return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
                                 record=rec, names=list(self.names),
-                                memory_final=xs[-1, plant.N_STATE:], info=run_info)
+                                memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info)
 
 
-def _check_divergence(Xs, t_after):
+def _check_divergence(Xs, t_after, layout=None):
     bad_finite = ~np.isfinite(Xs)
     bad_tilt = np.zeros_like(bad_finite)
     bad_tilt[:, 3:5] = np.abs(Xs[:, 3:5]) > _TILT_LIMIT
@@ -318,7 +429,10 @@ def _check_divergence(Xs, t_after):
     if rows.size:
         k = rows[0]
         j = int(np.nonzero(bad[k])[0][0])
-        name = plant.STATE_NAMES[j] if j < plant.N_STATE else f"controller memory[{j - plant.N_STATE}]"
+        if layout is not None:
+            name = layout.state_name(j)
+        else:
+            name = plant.STATE_NAMES[j] if j < plant.N_STATE else f"controller memory[{j - plant.N_STATE}]"
         raise SimulationDiverged(t_after[k], name, Xs[k, j])
 
 

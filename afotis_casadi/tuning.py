@@ -172,7 +172,6 @@ class RolloutCost:
 
     def __init__(self, simulator, horizon, disturbances: Disturbances = Disturbances(), eps_abs=1e-3, effort=0.0,
                  names=None, gains=None, jit=None, block=2000):
-        from .simulate import exogenous
         ctrl = simulator.controller
         self.names = list(names) if names is not None else [n for n, gs in ctrl.gain_specs() if gs.tunable]
         unknown = sorted(set(self.names) - set(ctrl.gain_names))
@@ -186,9 +185,9 @@ class RolloutCost:
                                                        tuple(self.names), jit, int(block))
         base_values = ctrl.gain_vector(gains)
         t = np.arange(n) * simulator.h
-        exo, drawn = exogenous(disturbances, t, simulator.params)
+        exo, drawn = simulator.exogenous(disturbances, t)
         refs = simulator.reference_samples(n)
-        x0v = np.concatenate([simulator.reference.x0, ctrl.initial_memory(), [0.0]])
+        x0v = np.concatenate([simulator.initial_state(), [0.0]])
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
@@ -313,6 +312,9 @@ class TuningProblem:
     names, bounds : tuned gains (default: all tunable) and box overrides, see :func:`gain_box`.
     eps_abs, eps_sign, eps_sig : NLP smoothing of ``|e|``, ``sign`` and ``sig^γ`` (see :func:`smoothed`).
     jit : compile step functions with the C compiler (both tuners).
+    vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
+    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (GA only for now:
+        the NLP route refuses them).
     """
     controller: str
     start: dict | None = None
@@ -327,9 +329,16 @@ class TuningProblem:
     eps_sig: tuple = (1e-3, 1e-4)
     h: float = 1e-3
     jit: bool = True
+    vehicle: str = "paper"
+    chatter: float = 0.0
+    saturation: float = 0.0
 
     def __post_init__(self):
-        from . import controllers, scenarios
+        from . import controllers, scenarios, vehicles
+        vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
+        for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+                raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
         # hand-set defaults, not the shipped tuned gains: re-tuning must not depend on a previous tuning
         self._controller = controllers.get(self.controller, tuned=False)
         self._controller.defaults.update(self._controller.gains(self.start))
@@ -363,13 +372,14 @@ class TuningProblem:
     def jobs(self, gains: dict, horizon="tuning"):
         T = self.horizon if horizon == "tuning" else horizon
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
-                               jit=self.jit) for s, seed in self.cases]
+                               jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
+                               saturation=self.saturation) for s, seed in self.cases]
 
     def as_dict(self):
         return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
                 "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
-                "jit": self.jit}
+                "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation}
 
 
 @dataclasses.dataclass
@@ -459,17 +469,21 @@ class _Objective:
     """
 
     def __init__(self, problem: TuningProblem):
-        from . import references, scenarios, simulate
+        from . import references, scenarios, simulate, vehicles
         self.problem = problem
+        if problem.chatter or problem.saturation:
+            raise ParameterError("the NLP route does not take the chattering and saturation terms yet; "
+                                 "use --method ga, or weights 0")
+        params = vehicles.params(problem.vehicle)
         ctrl = smoothed(problem._controller, problem.eps_sign, problem.eps_sig)
         sims, self.costs = {}, []
         t0 = time.perf_counter()
         for s, seed in problem.cases:
             scen = scenarios.get(s)
-            key = (scen.reference, scen.ground_effect)
+            key = (scen.reference, scen.ground_effect, scen.loop)
             if key not in sims:
                 sims[key] = simulate.Simulator(ctrl, references.builtin(scen.reference), h=problem.h,
-                                               ground=scen.ground_effect)
+                                               ground=scen.ground_effect, params=params, loop=scen.loop)
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
             self.costs.append(RolloutCost(sim, T, scen.with_seed(seed), problem.eps_abs, problem.effort,
