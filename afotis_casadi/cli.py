@@ -538,6 +538,8 @@ def _add_reproduce(sub):
     p.add_argument("--seeds", type=int, default=100, help="S2 Monte Carlo seeds (default 100)")
     p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
                    help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
+    p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
+                                     "S1–S4 are the paper's vehicle")
     _batch_options(p, workers=2)
     p.set_defaults(func=cmd_reproduce)
 
@@ -552,13 +554,23 @@ def cmd_reproduce(args):
         raise ParameterError(f"--out {args.out!r} exists and is not a folder")
     if args.seeds < 1:
         raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
+    from . import vehicles
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
+    if args.vehicle is not None:
+        chosen = tuple(_csv_list(args.vehicle, "--vehicle"))
+        for v in chosen:
+            vehicles.params(v)
+        plan = dataclasses.replace(plan, s5_vehicles=chosen)
     say = _say(args) or (lambda text: None)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
         say(f"reproduce: {'quick' if args.quick else 'full'} campaign on {ev.backend} ({ev.workers} workers)")
         results = reproduce.campaign(plan, ev, args.gain_set,
                                      progress=None if args.quiet else batch.progress_counter("runs"))
         extra = reproduce.gain_set_comparison(plan, ev, args.gain_set)
+        say("reproduce: S5, real vehicles")
+        results["S5"] = reproduce.s5_campaign(plan, ev, args.gain_set,
+                                              progress=None if args.quiet else batch.progress_counter("S5 runs"))
+        extra += reproduce.s5_section(results["S5"], plan)
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
     report, figs = reproduce.write_report(results, ser, out, plan, args.gain_set, wall=time.perf_counter() - t0,

@@ -34,6 +34,9 @@ class Plan:
     s3_duration: float | None = None
     alphas: tuple = ALPHAS
     seed: int = 0
+    s5_seeds: tuple = tuple(range(10))
+    s5_duration: float | None = None
+    s5_vehicles: tuple = ("paper", "crazyflie", "hummingbird")
 
     @staticmethod
     def full():
@@ -41,9 +44,9 @@ class Plan:
 
     @staticmethod
     def quick():
-        """For CI and the notebook: 20 s of R155, 4 Monte Carlo seeds, 15 s of landing, three α."""
+        """For CI and the notebook: 20 s of R155, 4 Monte Carlo seeds, 15 s of landing, three α, S5 2 × 20 s."""
         return Plan(s1_duration=20.0, s2_seeds=(0, 1, 2, 3), s2_duration=20.0, s3_duration=15.0,
-                    alphas=(0.1, 0.5, 0.9))
+                    alphas=(0.1, 0.5, 0.9), s5_seeds=(0, 1), s5_duration=20.0)
 
 
 def gains_of(name, gain_set="ga") -> dict:
@@ -387,6 +390,69 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
     return L
 
 
+# -- S5: real vehicles ------------------------------------------------------------------------------------
+
+def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
+    """S5 (SPEC §11) for every vehicle × controller over ``plan.s5_seeds``, each vehicle with its own shipped
+    gains: ``{vehicle: {controller: {"median": …, "max": …, "diverged": [(seed, message)]}}}``."""
+    keys, jobs = [], []
+    for v in plan.s5_vehicles:
+        for c in COMPARED:
+            g = controllers.get(c, tuned=gain_set, vehicle=v).gains()
+            for s in plan.s5_seeds:
+                keys.append((v, c, s))
+                jobs.append(batch.Job.make(c, "S5", s, g, duration=plan.s5_duration, jit=True, vehicle=v,
+                                           gain_set=gain_set))
+    res = dict(zip(keys, evaluator.map(jobs, progress=progress)))
+    out = {}
+    for v in plan.s5_vehicles:
+        out[v] = {}
+        for c in COMPARED:
+            rs = [res[(v, c, s)] for s in plan.s5_seeds]
+            ok = [r for r in rs if not r["diverged"]]
+            summ = {"diverged": [[s, r["diverged"]] for s, r in zip(plan.s5_seeds, rs) if r["diverged"]],
+                    "gains_source": controllers.get(c, tuned=gain_set, vehicle=v).provenance.get("source")}
+            if ok:
+                q = {"IAE_pos": [sum(r["IAE"][ch] for ch in POSITION) for r in ok],
+                     "IAE_psi": [r["IAE"]["psi"] for r in ok],
+                     "chatter_torque": [max(r["chattering"]["index"][u] for u in ("U2", "U3", "U4")) for r in ok],
+                     "saturation_torque": [max(r["chattering"]["saturation"][u] for u in ("U2", "U3", "U4"))
+                                           for r in ok],
+                     "khat_max": [r["khat_max"] for r in ok if r["khat_max"] is not None]}
+                summ["median"] = {k: float(np.median(x)) for k, x in q.items() if x}
+                summ["max"] = {k: float(np.max(x)) for k, x in q.items() if x}
+            out[v][c] = summ
+    return out
+
+
+def s5_section(s5, plan: Plan):
+    """Report lines for :func:`s5_campaign`'s results."""
+    from . import scenarios
+    loop = scenarios.get("S5").loop
+    L = ["## S5 — real vehicles (SPEC §11)", "",
+         f"R155 with gusts and drag variation, each vehicle's motors, control every {loop.control_period * 1e3:g} ms "
+         f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "
+         f"{loop.noise.attitude:g} rad, {loop.noise.rates:g} rad/s (+ gyro bias walk {loop.noise.gyro_bias_rw:g} "
+         f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 155'} s. Each vehicle flies its own "
+         "shipped gains (tuned on S5 for that vehicle; the paper's vehicle: its S1 set). Medians over the seeds "
+         "that did not diverge; chattering = the largest torque chattering index (full-range swings per second); "
+         "at limit = the largest torque's fraction of time at its limit.", ""]
+    rows, div = [], []
+    for v, by_c in s5.items():
+        for c, m in by_c.items():
+            med = m.get("median", {})
+            cell = lambda k, fmt="{:.4g}": fmt.format(med[k]) if k in med else "—"
+            rows.append([v, c, cell("IAE_pos"), cell("IAE_psi"), cell("chatter_torque"),
+                         cell("saturation_torque", "{:.1%}") if "saturation_torque" in med else "—",
+                         _f(m["max"]["khat_max"]) if "khat_max" in m.get("max", {}) else "—",
+                         f"{len(m['diverged'])} / {len(plan.s5_seeds)}", m["gains_source"]])
+            div += [f"{v} {c} seed {s}: {msg}" for s, msg in m["diverged"]]
+    L += [_table(["vehicle", "controller", "Σ IAE x,y,z", "IAE ψ", "chattering /s", "at limit", "max k̂",
+                  "diverged", "gains"], rows), ""]
+    L += (["Diverged runs:", ""] + [f"- {d}" for d in div] + [""]) if div else ["No S5 run diverged.", ""]
+    return L
+
+
 # -- the shipped gains -------------------------------------------------------------------------------------
 
 #: Per-vehicle tuning (SPEC §11): on S5 (the vehicle's motors, 500 Hz, one period of delay, sensor noise),
@@ -404,13 +470,13 @@ def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress
     vehicles: :data:`VEHICLE_TUNING` (GA only: the NLP route does not take the chattering term yet).
     """
     from . import tuning
-    out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
     vt = VEHICLE_TUNING if vehicle != "paper" else None
     if vt and "nlp" in methods:
         raise ParameterError("per-vehicle tuning uses the chattering term, which the NLP route does not take "
                              "yet: use --methods ga")
+    out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
     ga_budget = ga_budget or (vt["ga_budget"] if vt else 1250)
     for c in controllers_ or COMPARED:
         if vt:
