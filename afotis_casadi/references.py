@@ -119,7 +119,28 @@ def land() -> Reference:
     return Reference("LAND", 40.0, expr, _at_rest(0.0, 0.0, 2.0), (5.0,))
 
 
-BUILTIN = {"R155": r155, "L80": l80, "LAND": land}
+def agile() -> Reference:
+    """AGILE, the path of scenario S5 (SPEC §11 choice: "a shorter agile path"), 28 s, starting in hover.
+
+    Hover at (0, 0, 1) until 2 s; a waypoint step to (1, 0.5, 1.5) until 8 s; a step back to (1, 0, 1) until
+    10 s; two laps of the circle ``(cos(t − 10), sin(t − 10), 1)`` (1 m at 1 rad/s: 1 m/s, 1 m/s²) until
+    10 + 4π s; then hover at (1, 0, 1) with a yaw step ψ_d 0 → 0.5 rad at 24 s. Steps and the circle's
+    start are deliberate jumps: what a flight controller gets from a waypoint planner.
+    """
+    tc = 10 + 4 * math.pi
+
+    def expr(t):
+        x = piecewise(t, (2, 8, 10, tc), [0.0, 1.0, 1.0, ca.cos(t - 10), 1.0])
+        y = piecewise(t, (2, 8, 10, tc), [0.0, 0.5, 0.0, ca.sin(t - 10), 0.0])
+        z = piecewise(t, (2, 8), [1.0, 1.5, 1.0])
+        psi = piecewise(t, (24,), [0.0, 0.5])
+        return ca.vertcat(x, y, z, psi)
+    x0 = np.zeros(12)
+    x0[2] = 1.0
+    return Reference("AGILE", 28.0, expr, x0, (2.0, 8.0, 10.0, tc, 24.0))
+
+
+BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile}
 
 
 def builtin(name: str) -> Reference:

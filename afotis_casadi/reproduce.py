@@ -44,9 +44,9 @@ class Plan:
 
     @staticmethod
     def quick():
-        """For CI and the notebook: 20 s of R155, 4 Monte Carlo seeds, 15 s of landing, three α, S5 2 × 20 s."""
+        """For CI and the notebook: 20 s of R155, 4 Monte Carlo seeds, 15 s of landing, three α, S5 2 × 12 s."""
         return Plan(s1_duration=20.0, s2_seeds=(0, 1, 2, 3), s2_duration=20.0, s3_duration=15.0,
-                    alphas=(0.1, 0.5, 0.9), s5_seeds=(0, 1), s5_duration=20.0)
+                    alphas=(0.1, 0.5, 0.9), s5_seeds=(0, 1), s5_duration=12.0)
 
 
 def gains_of(name, gain_set="ga") -> dict:
@@ -411,7 +411,9 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
             rs = [res[(v, c, s)] for s in plan.s5_seeds]
             ok = [r for r in rs if not r["diverged"]]
             summ = {"diverged": [[s, r["diverged"]] for s, r in zip(plan.s5_seeds, rs) if r["diverged"]],
-                    "gains_source": controllers.get(c, tuned=gain_set, vehicle=v).provenance.get("source")}
+                    "gains_source": controllers.get(c, tuned=gain_set, vehicle=v).provenance.get("source"),
+                    "runs": {str(s): {k: r[k] for k in ("IAE", "chattering", "khat_max", "diverged")}
+                             for s, r in zip(plan.s5_seeds, rs)}}
             if ok:
                 q = {"IAE_pos": [sum(r["IAE"][ch] for ch in POSITION) for r in ok],
                      "IAE_psi": [r["IAE"]["psi"] for r in ok],
@@ -430,10 +432,10 @@ def s5_section(s5, plan: Plan):
     from . import scenarios
     loop = scenarios.get("S5").loop
     L = ["## S5 — real vehicles (SPEC §11)", "",
-         f"R155 with gusts and drag variation, each vehicle's motors, control every {loop.control_period * 1e3:g} ms "
+         f"The AGILE path (a waypoint step, a 1 m/s circle, a yaw step; 28 s) with gusts and drag variation, each vehicle's motors, control every {loop.control_period * 1e3:g} ms "
          f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "
          f"{loop.noise.attitude:g} rad, {loop.noise.rates:g} rad/s (+ gyro bias walk {loop.noise.gyro_bias_rw:g} "
-         f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 155'} s. Each vehicle flies its own "
+         f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 28'} s. Each vehicle flies its own "
          "shipped gains (tuned on S5 for that vehicle; the paper's vehicle: its S1 set). Medians over the seeds "
          "that did not diverge; chattering = the largest torque chattering index (full-range swings per second); "
          "at limit = the largest torque's fraction of time at its limit.", ""]
@@ -455,9 +457,9 @@ def s5_section(s5, plan: Plan):
 
 # -- the shipped gains -------------------------------------------------------------------------------------
 
-#: Per-vehicle tuning (SPEC §11): on S5 (the vehicle's motors, 500 Hz, one period of delay, sensor noise),
-#: first 40 s of R155, with the chattering and saturation terms; GA at the paper budget (50 × 25).
-VEHICLE_TUNING = {"scenario": "S5", "horizon": 40.0, "chatter": 0.1, "saturation": 1.0, "ga_budget": 1250,
+#: Per-vehicle tuning (SPEC §11): on S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
+#: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
+VEHICLE_TUNING = {"scenario": "S5", "horizon": None, "chatter": 0.1, "saturation": 1.0, "ga_budget": 1250,
                   "pop_size": 50}
 
 

@@ -33,6 +33,8 @@ class Scenario:
 
 
 _WIND = dict(wind_like=True, windows=R155_WINDOWS)
+#: S5 gust windows on AGILE (choice): dx during the step and the circle's second lap, dy during the circle.
+AGILE_WINDOWS = {"x": ((4.0, 8.0), (16.0, 23.0)), "y": ((10.0, 20.0),)}
 
 SCENARIOS = {
     "S1": Scenario("S1", "R155, wind-like gusts + drag variation (SPEC §7)", "R155",
@@ -42,11 +44,13 @@ SCENARIOS = {
     "S3": Scenario("S3", "LAND, wind-like disturbances, ground effect off (--ground-effect turns it on)", "LAND",
                    Disturbances(wind_like=True)),
     "L80": Scenario("L80", "Labbadi's 80 s path, no disturbance", "L80", Disturbances()),
-    # SPEC §11: what a flight controller sees. R155 (the paper's path) with its gusts and drag variation,
-    # flown with the vehicle's motors, 500 Hz control, one period of delay and typical mocap + IMU noise
-    "S5": Scenario("S5", "realistic: R155 + gusts + drag variation, vehicle motors, 500 Hz control, one period "
-                         "of delay, mocap + IMU noise (SPEC §11)", "R155",
-                   Disturbances(**_WIND, drag_variation=True), loop=LoopSettings(0.002, 1, TYPICAL)),
+    # SPEC §11: what a flight controller sees. The agile path (steps, a 1 m/s circle, a yaw step) with gusts
+    # and drag variation, flown with the vehicle's motors, 500 Hz control, one period of delay and typical
+    # mocap + IMU noise
+    "S5": Scenario("S5", "realistic: AGILE (steps, circle, yaw step) + gusts + drag variation, vehicle motors, "
+                         "500 Hz control, one period of delay, mocap + IMU noise (SPEC §11)", "AGILE",
+                   Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
+                   loop=LoopSettings(0.002, 1, TYPICAL)),
 }
 
 

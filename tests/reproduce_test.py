@@ -75,3 +75,25 @@ def test_verdict_rules():
     assert reproduce.verdict(cl, [("p", -5.0)]) == ("does not hold", -17.0)
     assert reproduce.verdict(cl, [("a", 20.0), ("b", -1.0)])[0] == "partly"
     assert reproduce.reduction(47.0, 100.0) == pytest.approx(53.0)
+
+
+@pytest.mark.parametrize("vehicle, controller, seed", [("crazyflie", "fotismc", 1), ("hummingbird", "afotismc", 0),
+                                                       ("paper", "smc", 1)])
+def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, controller, seed):
+    import numpy as np
+    res = json.loads((quick_report / "results.json").read_text())
+    entry = res["S5"][vehicle][controller]
+    run = entry["runs"][str(seed)]
+    sim = _simulate(capsys, "--scenario", "S5", "--vehicle", vehicle, "--controller", controller, "--seed", str(seed),
+                    "--duration", "12")
+    for k in sim["IAE"]:
+        assert sim["IAE"][k] == pytest.approx(run["IAE"][k], rel=1e-12)
+    for u in ("U2", "U3", "U4"):
+        assert sim["chattering"]["index"][u] == pytest.approx(run["chattering"]["index"][u], rel=1e-12)
+    ok = [r for r in entry["runs"].values() if not r["diverged"]]
+    if ok:
+        pos = [sum(r["IAE"][c] for c in ("x", "y", "z")) for r in ok]
+        assert entry["median"]["IAE_pos"] == pytest.approx(float(np.median(pos)), rel=1e-12)
+    text = (quick_report / "report.md").read_text()
+    assert "## S5 — real vehicles" in text
+    assert any(l.startswith(f"| {vehicle} | {controller} |") for l in text.splitlines())

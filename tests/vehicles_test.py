@@ -221,3 +221,13 @@ def test_bad_noise_and_vehicle():
         SensorNoise(position=-1.0)
     with pytest.raises(ParameterError, match="unknown vehicle 'boeing'"):
         vehicles.params("boeing")
+
+
+def test_agile_path_values():
+    ref = references.builtin("AGILE")
+    t = np.array([1.0, 5.0, 9.0, 10 + math.pi / 2, 10 + math.pi, 23.0, 25.0])
+    r, rd, rdd = ref.evaluate(t)
+    expected = [[0, 0, 1, 0], [1, 0.5, 1.5, 0], [1, 0, 1, 0], [0, 1, 1, 0], [-1, 0, 1, 0], [1, 0, 1, 0], [1, 0, 1, 0.5]]
+    assert np.allclose(r, expected, atol=1e-12)
+    assert np.allclose(rd[3], [-1, 0, 0, 0], atol=1e-12) and np.allclose(rdd[4], [1, 0, 0, 0], atol=1e-12)
+    assert ref.duration == 28.0 and ref.x0[2] == 1.0
