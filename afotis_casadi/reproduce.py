@@ -459,7 +459,7 @@ def s5_section(s5, plan: Plan):
 
 #: Per-vehicle tuning (SPEC §11): on S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
 #: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
-VEHICLE_TUNING = {"scenario": "S5", "horizon": None, "chatter": 0.1, "saturation": 1.0, "ga_budget": 1250,
+VEHICLE_TUNING = {"scenario": "S5", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
                   "pop_size": 50}
 
 

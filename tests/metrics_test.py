@@ -33,3 +33,36 @@ def test_reaching_time_of_exponential():
     # e^{−t} ≤ 0.01 first at t = ln 100
     assert abs(metrics.reaching_times(r, tol=0.01)["x"] - math.log(100)) < 2e-3
     assert math.isnan(metrics.reaching_time(r.t, np.ones_like(r.t), 0.1))
+
+
+def test_chattering_index_of_hand_computed_sequences():
+    h = 1e-3
+    # a ±1 square wave at the sample rate against a limit of 2: each step swings 2 = one full limit (2)
+    # → N − 1 full swings in N h seconds
+    U = np.zeros((1000, 4))
+    U[:, 1] = np.where(np.arange(1000) % 2, 1.0, -1.0)
+    # a ramp 0 → 0.5 over the run against a limit 0.5: one full swing in total
+    U[:, 2] = np.linspace(0, 0.5, 1000)
+    # a sine of amplitude A at f Hz over whole periods: TV = 4 A f T → index 4 A f / U_max
+    t = np.arange(1000) * h
+    U[:, 3] = 0.02 * np.sin(2 * np.pi * 5 * t)
+    ci = metrics.chattering_index(U, h, [10.0, 2.0, 0.5, 0.05])
+    assert ci[0] == 0
+    assert ci[1] == (999 * 2.0 / 2.0) / 1.0
+    assert abs(ci[2] - 1.0) < 1e-12
+    assert abs(ci[3] - 4 * 0.02 * 5 / 0.05) < 0.02  # 200 samples a period miss the peaks by < 0.25 %
+
+
+def test_saturation_fraction_and_high_frequency_power():
+    h = 1e-3
+    U = np.zeros((2000, 4))
+    U[:, 0] = np.where(np.arange(2000) < 500, 0.0, 5.0)          # thrust at 0 a quarter of the time
+    U[:, 1] = np.where(np.arange(2000) % 4 == 0, 0.5, 0.1)       # at +limit a quarter of the time
+    U[:, 2] = -0.5                                               # at −limit always
+    sat = metrics.saturation_fraction(U, [10.0, 0.5, 0.5, 0.05])
+    assert list(sat) == [0.25, 0.25, 1.0, 0.0]
+    t = np.arange(2000) * h
+    V = np.column_stack([np.sin(2 * np.pi * 2 * t), np.sin(2 * np.pi * 50 * t),
+                         np.sin(2 * np.pi * 2 * t) + np.sin(2 * np.pi * 50 * t), np.ones(2000)])
+    hf = metrics.high_frequency_fraction(V, h, cutoff=10.0)
+    assert hf[0] < 1e-20 and abs(hf[1] - 1) < 1e-12 and abs(hf[2] - 0.5) < 1e-12 and hf[3] == 0

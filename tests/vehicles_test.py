@@ -231,3 +231,20 @@ def test_agile_path_values():
     assert np.allclose(r, expected, atol=1e-12)
     assert np.allclose(rd[3], [-1, 0, 0, 0], atol=1e-12) and np.allclose(rdd[4], [1, 0, 0, 0], atol=1e-12)
     assert ref.duration == 28.0 and ref.x0[2] == 1.0
+
+
+@pytest.mark.parametrize("vehicle", ["crazyflie", "hummingbird"])
+def test_shipped_vehicle_gains_fly_s5_on_a_seed_not_tuned_on(vehicle):
+    """Each vehicle's shipped sets were tuned on S5 seed 0 for that vehicle (provenance), and fly S5 seed 3
+    without diverging, with k̂ (AFOTISMC) finite."""
+    p = vehicles.params(vehicle)
+    s5 = scenarios.get("S5")
+    for name in ("smc", "fogsmc", "fotismc", "afotismc"):
+        ctrl = controllers.get(name, vehicle=vehicle)
+        prov = ctrl.provenance
+        assert prov["problem"]["vehicle"] == vehicle and prov["problem"]["scenarios"] == ["S5"], prov
+        r = simulate.Simulator(ctrl, references.builtin("AGILE"), params=p, loop=s5.loop).run(
+            disturbances=s5.with_seed(3))
+        assert np.all(np.isfinite(r.x)) and np.max(np.abs(r.x[:, 3:5])) < 1.0
+        if name == "afotismc":
+            assert np.all(np.isfinite(r["khat_phi"]))

@@ -1,0 +1,99 @@
+"""Search box of the tuned gains and the unit-cube map both tuners search (derivations/08)."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..controllers import CascadeController
+from ..errors import ParameterError
+
+
+#: Default box around a gain default ``d`` on (0, ∞): ``[d/DECADE, d·DECADE]``.
+DECADE = 10.0
+#: Default box for gains with domain (0, 1) (fractional orders α, terminal exponents γ).
+UNIT_BOX = (0.05, 0.95)
+
+
+# -- search box -------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class GainBox:
+    """Bounds of the tuned gains and the unit-cube map both tuners search in.
+
+    ``log[i]``: gain ``i`` is ``lower·(upper/lower)^z`` (gains on (0, ∞)); otherwise
+    ``lower + (upper − lower)·z``.
+    """
+    names: tuple
+    lower: np.ndarray
+    upper: np.ndarray
+    log: np.ndarray
+
+    def to_gains(self, z) -> np.ndarray:
+        z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
+        lg = self.lower * (self.upper / self.lower) ** z
+        return np.where(self.log, lg, self.lower + (self.upper - self.lower) * z)
+
+    def dgains_dz(self, z) -> np.ndarray:
+        z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
+        lg = self.lower * (self.upper / self.lower) ** z * np.log(self.upper / self.lower)
+        return np.where(self.log, lg, self.upper - self.lower)
+
+    def to_unit(self, values) -> np.ndarray:
+        v = np.clip(np.asarray(values, dtype=float), self.lower, self.upper)
+        zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
+        return np.where(self.log, zl, (v - self.lower) / (self.upper - self.lower))
+
+    def as_dict(self):
+        return {n: [float(lo), float(hi)] for n, lo, hi in zip(self.names, self.lower, self.upper)}
+
+
+def gain_box(controller: CascadeController, names=None, bounds=None) -> GainBox:
+    """The search box of ``controller``'s tunable gains (or ``names``), with ``bounds`` overrides.
+
+    Defaults: ``[d/10, 10·d]`` around the default ``d`` for gains on (0, ∞), ``[0.05, 0.95]`` for gains on
+    (0, 1). ``bounds`` maps a name to ``(lower, upper)``; inverted bounds, bounds outside the gain's domain,
+    unknown or non-tunable names are refused with a :class:`ParameterError` naming them.
+    """
+    specs = dict(controller.gain_specs())
+    tunable = [n for n, gs in controller.gain_specs() if gs.tunable]
+    names = list(names) if names is not None else tunable
+    bounds = dict(bounds or {})
+    for n in list(names) + list(bounds):
+        if n not in specs:
+            raise ParameterError(f"controller {controller.name} has no gain {n!r} (tunable: {', '.join(tunable)})")
+    for n in names:
+        if not specs[n].tunable:
+            raise ParameterError(f"gain {n} of {controller.name} is not tunable (a fixed setting such as a "
+                                 f"boundary-layer width); tunable: {', '.join(tunable)}")
+    for n in bounds:
+        if n not in names:
+            raise ParameterError(f"bounds given for {n!r}, which is not among the tuned gains ({', '.join(names)})")
+    if not names:
+        raise ParameterError("no gains to tune")
+    defaults = controller.gains()
+    lo, hi, log = [], [], []
+    for n in names:
+        gs = specs[n]
+        if n in bounds:
+            try:
+                a, b = (float(v) for v in bounds[n])
+            except (TypeError, ValueError):
+                raise ParameterError(f"bounds of {n} must be two numbers, got {bounds[n]!r}") from None
+            if not (math.isfinite(a) and math.isfinite(b)):
+                raise ParameterError(f"bounds of {n} must be finite, got [{a!r}, {b!r}]")
+            if not a < b:
+                raise ParameterError(f"bounds of {n} are inverted or empty: lower {a!r} >= upper {b!r}")
+            gs.check(a, f"{n} (lower bound)")
+            gs.check(b, f"{n} (upper bound)")
+        elif math.isfinite(gs.upper):
+            a, b = gs.lower + (gs.upper - gs.lower) * UNIT_BOX[0], gs.lower + (gs.upper - gs.lower) * UNIT_BOX[1]
+        else:
+            a, b = defaults[n] / DECADE, defaults[n] * DECADE
+        lo.append(a)
+        hi.append(b)
+        log.append(not math.isfinite(gs.upper) and a > 0)
+    return GainBox(tuple(names), np.array(lo), np.array(hi), np.array(log))
+
+

@@ -1,0 +1,179 @@
+"""A tuning problem (controller, runs, cost weights, box), its result, and true-cost evaluation."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import batch
+from ..errors import ParameterError
+from .box import gain_box
+
+
+# -- problem and result ------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class TuningProblem:
+    """What to tune: a controller's gains for the cost of a set of scenario runs.
+
+    Attributes
+    ----------
+    controller : registered name.
+    start : gains to start from (and centre the default box on) instead of the controller's defaults.
+    scenarios, seeds : every (scenario, seed) pair is one run of the cost.
+    horizon : seconds of each run (``None``: the full path).
+    effort : weight ``w_U`` of the effort term (default 0.01; AFOTISMC's S1 effort ≈ 17 gives 7 % of its
+        cost, so it regularises without dominating).
+    names, bounds : tuned gains (default: all tunable) and box overrides, see :func:`gain_box`.
+    eps_abs, eps_sign, eps_sig : NLP smoothing of ``|e|``, ``sign`` and ``sig^γ`` (see :func:`smoothed`).
+    jit : compile step functions with the C compiler (both tuners).
+    vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
+    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (GA only for now:
+        the NLP route refuses them).
+    """
+    controller: str
+    start: dict | None = None
+    scenarios: tuple = ("S1",)
+    seeds: tuple = (0,)
+    horizon: float | None = None
+    effort: float = 0.01
+    names: tuple | None = None
+    bounds: dict | None = None
+    eps_abs: float = 1e-4
+    eps_sign: float = 0.05
+    eps_sig: tuple = (1e-3, 1e-4)
+    h: float = 1e-3
+    jit: bool = True
+    vehicle: str = "paper"
+    chatter: float = 0.0
+    saturation: float = 0.0
+
+    def __post_init__(self):
+        from .. import controllers, scenarios, vehicles
+        vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
+        for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
+                raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
+        # hand-set defaults, not the shipped tuned gains: re-tuning must not depend on a previous tuning
+        self._controller = controllers.get(self.controller, tuned=False)
+        self._controller.defaults.update(self._controller.gains(self.start))
+        self.scenarios = tuple(self.scenarios)
+        self.seeds = tuple(int(s) for s in self.seeds)
+        for s in self.scenarios:
+            scenarios.get(s)
+        if not self.scenarios or not self.seeds:
+            raise ParameterError("a tuning problem needs at least one scenario and one seed")
+        if self.horizon is not None and (not math.isfinite(self.horizon) or self.horizon <= 0):
+            raise ParameterError(f"horizon must be a finite number > 0, got {self.horizon!r}")
+        if not (math.isfinite(self.effort) and self.effort >= 0):
+            raise ParameterError(f"effort weight must be a finite number >= 0, got {self.effort!r}")
+        self.box = gain_box(self._controller, self.names, self.bounds)
+
+    @property
+    def cases(self):
+        return [(s, seed) for s in self.scenarios for seed in self.seeds]
+
+    @property
+    def z_start(self) -> np.ndarray:
+        """The start gains (hand-set defaults or ``start``) in unit-cube coordinates."""
+        g = self._controller.gains()
+        return self.box.to_unit([g[k] for k in self.box.names])
+
+    def full_gains(self, z) -> dict:
+        g = self._controller.gains()
+        g.update(zip(self.box.names, self.box.to_gains(z).tolist()))
+        return g
+
+    def jobs(self, gains: dict, horizon="tuning"):
+        T = self.horizon if horizon == "tuning" else horizon
+        return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
+                               jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
+                               saturation=self.saturation) for s, seed in self.cases]
+
+    def as_dict(self):
+        return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
+                "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
+                "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
+                "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation}
+
+
+@dataclasses.dataclass
+class TuningResult:
+    """Outcome of a tuner.
+
+    Attributes
+    ----------
+    method : ``"nlp"`` or ``"ga"``.
+    gains : every gain of the controller (tuned ones replaced).
+    cost : true (unsmoothed) cost of ``gains`` on the problem's runs; ``cost_default`` that of the defaults.
+    evaluations : closed-loop evaluations used, in forward-run equivalents (a gradient counts as its
+        measured cost in forward runs).
+    wall : seconds, including graph building and JIT compilation.
+    history : ``[{"evaluations", "wall", "cost"}]`` (NLP: smoothed cost per iteration; GA: best true cost per
+        generation).
+    details : method-specific figures (IPOPT status, gradient/forward cost ratio, generations, …).
+    """
+    method: str
+    problem: dict
+    gains: dict
+    cost: float
+    cost_default: float
+    evaluations: float
+    wall: float
+    history: list
+    details: dict
+
+    def to_json(self):
+        return json.dumps(dataclasses.asdict(self), indent=2, default=float)
+
+    def write(self, out):
+        """Write ``gains.json`` (accepted by ``afotis simulate --gains``), ``result.json``, ``history.csv``
+        and ``history.png`` into ``out``. Files are written to a temporary folder first and moved in only
+        when all of them exist, so an error never leaves a half-written result."""
+        import os
+        import tempfile
+        out = Path(out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{out.name}.tmp") as tmp:
+            tmp = Path(tmp)
+            provenance = {"method": self.method, "cost": self.cost, "evaluations": self.evaluations,
+                          "wall_s": self.wall, "problem": self.problem,
+                          "date": time.strftime("%Y-%m-%d", time.gmtime()), **self.details.get("provenance", {})}
+            (tmp / "gains.json").write_text(json.dumps({"controller": self.problem["controller"],
+                                                        "gains": self.gains, "provenance": provenance},
+                                                       indent=2, default=float))
+            (tmp / "result.json").write_text(self.to_json())
+            lines = ["evaluations,wall_s,cost"] + [f"{h['evaluations']:.3f},{h['wall']:.3f},{h['cost']:.9g}"
+                                                  for h in self.history]
+            (tmp / "history.csv").write_text("\n".join(lines) + "\n")
+            from ..plots import tuning_history_plot
+            tuning_history_plot([self], tmp / "history.png")
+            out.mkdir(exist_ok=True)
+            for f in tmp.iterdir():
+                os.replace(f, out / f.name)
+        return out
+
+
+def true_costs(problem: TuningProblem, gain_sets, evaluator=None, horizon="tuning") -> np.ndarray:
+    """True (unsmoothed) cost of each gain set, summed over the problem's runs, all runs in one batch."""
+    nc = len(problem.cases)
+    jobs = [j for g in gain_sets for j in problem.jobs(g, horizon)]
+    res = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
+    return np.array([sum(r["cost"] for r in res[i * nc:(i + 1) * nc]) for i in range(len(gain_sets))])
+
+
+def true_cost(problem: TuningProblem, gains: dict, evaluator=None, horizon="tuning") -> float:
+    """True (unsmoothed) cost of ``gains`` on the problem's runs."""
+    return float(true_costs(problem, [gains], evaluator, horizon)[0])
+
+
+def _check_budget(budget, minimum=1):
+    if isinstance(budget, bool) or not isinstance(budget, (int, float)) or not math.isfinite(budget) \
+            or budget < minimum:
+        raise ParameterError(f"budget must be a number of evaluations >= {minimum}, got {budget!r}")
+
+
