@@ -1,7 +1,12 @@
 """Adaptation laws for the switching gain (SPEC §4.4).
 
-``k̂̇ = γa |s|`` outside a dead zone ``|s| ≤ ε_dz`` (0 inside), minus optional leakage ``σk k̂``;
-``k̂(0) = k0 ≥ 0``. Integrated by explicit Euler at the control period, like the rest of the controller.
+``k̂̇ = γa |s|`` outside a dead zone ``|s| ≤ ε_dz`` (0 inside), minus optional leakage ``σk (k̂ − k0)``
+(σ-modification towards the initial gain); ``k̂(0) = k0 ≥ 0``. Integrated by explicit Euler at the control
+period, like the rest of the controller, then projected onto ``[0, k̂_max]``:
+``k̂⁺ = min(max(k̂ + T_c k̂̇, 0), k̂_max)``. ``k_max="limits"`` takes ``k̂_max`` per channel from the
+actuator limits (the cascade supplies it: the largest acceleration the actuators can give that channel —
+``g tan θmax`` for x and y, ``U1_max/m − g`` for z, ``U_j,max/I_j`` for the angles), a number fixes it, and
+``None`` leaves ``k̂`` unbounded (SPEC §4.4 as written).
 """
 from __future__ import annotations
 
@@ -20,18 +25,33 @@ def _nonneg(name, v):
 
 
 class AdaptiveGain:
-    """``k̂̇ = γa |s| · 1[|s| > ε_dz] − σk k̂`` with ``k̂(0) = k0``.
+    """``k̂̇ = γa |s| · 1[|s| > ε_dz] − σk (k̂ − k0)`` with ``k̂(0) = k0``, projected onto ``[0, k̂_max]``.
 
-    ``gamma_a`` is a gain (tunable); ``dead_zone``, ``leakage`` and ``k0`` are fixed settings. ``smooth``
-    (tuning only) replaces the dead-zone indicator by ``(1 + tanh((|s| − ε_dz)/smooth))/2``.
+    ``gamma_a`` is a gain (tunable); ``dead_zone``, ``leakage``, ``k0`` and ``k_max`` are fixed settings.
+    ``smooth`` (tuning only) replaces the dead-zone indicator by ``(1 + tanh((|s| − ε_dz)/smooth))/2``.
     Without leakage ``k̂`` is non-decreasing.
     """
     gains = (GainSpec("gamma_a", **POSITIVE, doc="adaptation rate γa"),)
 
-    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, smooth=None):
+    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, smooth=None, k_max=None):
         self.dead_zone, self.leakage, self.k0 = (_nonneg(n, v) for n, v in
                                                  (("dead_zone", dead_zone), ("leakage", leakage), ("k0", k0)))
         self.smooth = smooth
+        if k_max is not None and k_max != "limits":
+            if isinstance(k_max, bool) or not isinstance(k_max, (int, float)) or not math.isfinite(k_max) \
+                    or k_max <= 0:
+                raise ParameterError(f"adaptation setting k_max must be a finite number > 0, 'limits' or None, "
+                                     f"got {k_max!r}")
+            if self.k0 > k_max:
+                raise ParameterError(f"adaptation setting k0 = {self.k0!r} exceeds k_max = {k_max!r}")
+            k_max = float(k_max)
+        self.k_max = k_max
+
+    def project(self, khat_next, limit_bound=None):
+        """``min(max(k̂⁺, 0), k̂_max)``; ``limit_bound`` is the cascade's per-channel bound for ``"limits"``."""
+        out = ca.fmax(khat_next, 0) if self.leakage else khat_next
+        bound = limit_bound if self.k_max == "limits" else self.k_max
+        return out if bound is None else ca.fmin(out, bound)
 
     def memory(self, n):
         return [("khat", n, self.k0)]
@@ -43,12 +63,14 @@ class AdaptiveGain:
             grow = grow * 0.5 * (1 + ca.tanh((ca.fabs(s) - self.dead_zone) / self.smooth))
         elif self.dead_zone > 0:
             grow = ca.if_else(ca.fabs(s) > self.dead_zone, grow, 0)
-        return grow - self.leakage * khat
+        return grow - self.leakage * (khat - self.k0)
 
     def latex(self):
         out = r"\dot{\hat k} = \gamma_a |s|"
         if self.dead_zone:
             out += rf"\ (|s| > {self.dead_zone:g})"
         if self.leakage:
-            out += rf" - {self.leakage:g}\,\hat k"
+            out += rf" - {self.leakage:g}\,(\hat k - {self.k0:g})"
+        if self.k_max is not None:
+            out += r",\ 0 \le \hat k \le \hat k_{max}"
         return out

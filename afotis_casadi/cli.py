@@ -442,7 +442,7 @@ def _add_tune(sub):
     p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
     p.add_argument("--chatter", type=float, default=0.0,
-                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default 0; ga only)")
+                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default 0)")
     p.add_argument("--saturation", type=float, default=0.0,
                    help="weight of the summed fraction of time at the input limits (default 0; ga only)")
     p.add_argument("--vehicle", default="paper", help="vehicle preset flown while tuning (default paper)")

@@ -65,7 +65,7 @@ class Design:
     def memory(self, n):
         return self.surface.memory(n) + (self.adaptation.memory(n) if self.adaptation else [])
 
-    def symbolic_law(self, names, gains=None, h=1e-3, opaque=False):
+    def symbolic_law(self, names, gains=None, h=1e-3, opaque=False, khat_max=None):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
 
         Returns ``(law, ctx, memory symbols, memory updates, signals)``; ``gains`` maps gain names to
@@ -81,7 +81,7 @@ class Design:
         signals = {"s": s}
         signals.update({name: sym for name, sym, _, _ in ctx.signals})  # operator outputs, σ(0)
         if self.adaptation:
-            updates["khat"] = khat + h * self.adaptation.rate(s, k, khat)
+            updates["khat"] = self.adaptation.project(khat + h * self.adaptation.rate(s, k, khat), khat_max)
             signals["khat"] = khat
         return law, ctx, mem, updates, signals
 
@@ -91,7 +91,7 @@ class Design:
         ``bind`` maps ``e, edot, t, f, g, qdd_d`` to expressions; ``mem`` maps memory names to the
         controller-memory slices. Returns ``(u, memory updates, signals)``.
         """
-        law, ctx, mem_sym, updates, signals = self.symbolic_law(bind["names"], k, h)
+        law, ctx, mem_sym, updates, signals = self.symbolic_law(bind["names"], k, h, khat_max=bind.get("khat_max"))
         exprs = ctx.bind_signals([law.u] + [updates[n] for n in mem_sym] + list(signals.values()))
         src = [ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d] + [mem_sym[n] for n in mem_sym]
         dst = [ca.densify(ca.SX(bind[n])) for n in ("e", "edot", "t", "f", "g", "qdd_d")] + [mem[n] for n in mem_sym]
@@ -203,14 +203,17 @@ class CascadeController:
 
         # position loop (SPEC §2 step 1)
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
+        lim = params.lim
+        # the largest acceleration the actuators give each channel: the bound of an adaptive gain "limits"
+        tilt_acc = q["g"] * math.tan(lim.tilt_max)
+        khat_max_p = ca.vertcat(tilt_acc, tilt_acc, lim.U1_max / q["m"] - q["g"])
         bind_p = dict(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
-                      qdd_d=rdd[0:3], names=POSITION)
+                      qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
         u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
 
         # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
         psi_d = r[3]
-        lim = params.lim
         # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
         # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
         # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
@@ -241,7 +244,7 @@ class CascadeController:
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
         bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
                       f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
-                      names=ATTITUDE)
+                      names=ATTITUDE, khat_max=ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max) / inertia)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
         # actuator limits (SPEC §1)
@@ -325,7 +328,7 @@ def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeControlle
 
 
 def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, leakage=0.0,
-             k0=0.0) -> CascadeController:
+             k0=0.0, k_max="limits") -> CascadeController:
     """AFOTISMC (SPEC §4.4): the FOTISMC surface with an adaptive switching gain ``k̂``.
 
     ``k̂̇ = γa |s|`` (dead zone, leakage optional), ``k̂(0) = k0``; 12 tunable gains
@@ -336,9 +339,14 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
     dead zone {0, 0.05} × leakage {0, 0.1} × γa_pos {0.2, 1} × γa_att {0.5, 5}. Without the dead zone, or
     with γa_att = 5, k̂ winds up while the torques saturate (to k̂ > 100, where k̂h/ε > 2 makes the
     discrete boundary layer unstable).
+
+    Bounded adaptation (beyond SPEC §4.4): ``k̂`` is projected onto ``[0, k̂_max]`` with ``k_max="limits"``
+    (default): per channel the largest acceleration the actuators can give it (``g tan θmax``, ``U1_max/m −
+    g``, ``U_j,max/I_j``) — a larger switching gain only saturates the actuator. Measured with the GA gains of
+    issue 6 on S1, k̂_ψ reached 12.1 (S2: 13.8) against the yaw bound 0.05/0.0084 = 5.95 rad/s².
     """
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True, adaptive=True),
-                            AdaptiveGain(dead_zone, leakage, k0))
+                            AdaptiveGain(dead_zone, leakage, k0, k_max=k_max))
     defaults = {**_FTIS_DEFAULTS, "gamma_a_pos": 1.0, "gamma_a_att": 0.5}
     return CascadeController("afotismc", design(), design(), defaults,
                              description=f"adaptive fractional terminal integral SMC (SPEC §4.4); "

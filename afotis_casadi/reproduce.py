@@ -474,8 +474,8 @@ def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress
     from . import tuning
     vt = VEHICLE_TUNING if vehicle != "paper" else None
     if vt and "nlp" in methods:
-        raise ParameterError("per-vehicle tuning uses the chattering term, which the NLP route does not take "
-                             "yet: use --methods ga")
+        raise ParameterError("per-vehicle tuning uses the time-at-saturation term, which the NLP route does not "
+                             "take: use --methods ga")
     out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []

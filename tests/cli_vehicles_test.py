@@ -32,8 +32,9 @@ def test_simulate_s5_on_a_vehicle_reports_the_loop_and_chattering(capsys):
     params = vehicles.params("hummingbird")
     ctrl = controllers.get("fotismc", vehicle="hummingbird")
     from afotis_casadi import references
-    sim = simulate.Simulator(ctrl, references.builtin("R155"), params=params, loop=scenarios.get("S5").loop)
-    r = sim.run(duration=2, disturbances=scenarios.get("S5").with_seed(0))
+    s5 = scenarios.get("S5")
+    sim = simulate.Simulator(ctrl, references.builtin(s5.reference), params=params, loop=s5.loop)
+    r = sim.run(duration=2, disturbances=s5.with_seed(0))
     U = r.U
     expected = np.sum(np.abs(np.diff(U[:, 1]))) / (2.0 * params.lim.U2_max)
     assert ci["U2"] == pytest.approx(expected, rel=1e-12)
@@ -88,8 +89,8 @@ def test_simulate_bad_vehicle_input(files, capsys, tmp_path, args, needle):
     (["retune", "--vehicle", "zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
     (["retune", "--vehicle", "crazyflie", "--methods", "nlp", "--out", "{out}"], "use --methods ga"),
     (["tune", "--controller", "smc", "--chatter", "-1", "--out", "{out}"], "chatter weight must be"),
-    (["tune", "--controller", "smc", "--method", "nlp", "--chatter", "0.1", "--budget", "5", "--out", "{out}"],
-     "does not take the chattering"),
+    (["tune", "--controller", "smc", "--method", "nlp", "--saturation", "0.1", "--budget", "5", "--out", "{out}"],
+     "does not take the time-at-saturation term"),
 ])
 def test_other_commands_refuse_bad_vehicle_input(tmp_path, capsys, argv, needle):
     out = tmp_path / "never"

@@ -9,23 +9,35 @@ from afotis_casadi.errors import ParameterError
 
 
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
-def test_rollout_gradient_matches_central_differences(name):
+@pytest.mark.parametrize("chatter", [0.0, 0.05])
+def test_rollout_gradient_matches_central_differences(name, chatter):
     c = tuning.smoothed(controllers.get(name))
     sim = simulate.Simulator(c, references.r155())
     # block 128 < 500 steps: the nested rollout (3 blocks + a tail) is what is differentiated
     cost = tuning.RolloutCost(sim, horizon=0.5, disturbances=scenarios.get("S1").with_seed(1), effort=1e-4,
-                              block=128)
+                              block=128, chatter=chatter)
     x = cost.x0_gains
     J, g = cost.value_and_gradient(x)
     assert np.isfinite(J) and np.all(np.isfinite(g)) and np.any(g != 0)
-    for i in range(len(x)):
-        step = 1e-5 * max(abs(x[i]), 1e-3)
+    def central(i, step):
         xp, xm = x.copy(), x.copy()
         xp[i] += step
         xm[i] -= step
-        fd = (cost(xp) - cost(xm)) / (2 * step)
+        return (cost(xp) - cost(xm)) / (2 * step)
+
+    for i in range(len(x)):
+        # Richardson-extrapolated central differences over shrinking steps: along some gains the cost is
+        # strongly curved (the chattering term's √(ΔU² + ε²); a yaw torque at its limit most of the time),
+        # so the truncation error of a single step alone can exceed 1e-5. A wrong gradient matches none.
         scale = max(abs(g[i]), 1e-3 * np.abs(g).max())
-        assert abs(fd - g[i]) / scale <= 1e-5, (cost.names[i], fd, g[i])
+        errors = []
+        for rel in (4e-5, 4e-6, 4e-7):
+            step = rel * max(abs(x[i]), 1e-3)
+            fd = (4 * central(i, step / 2) - central(i, step)) / 3
+            errors.append(abs(fd - g[i]) / scale)
+            if errors[-1] <= 1e-5:
+                break
+        assert min(errors) <= 1e-5, (cost.names[i], errors, g[i])
 
 
 def test_blocked_rollout_equals_flat_rollout():
@@ -47,6 +59,22 @@ def test_cost_equals_simulated_smoothed_iae():
     cost = tuning.RolloutCost(sim, horizon=1.0, disturbances=dist, eps_abs=1e-3)
     r = sim.run(duration=1.0, disturbances=dist)
     assert np.isclose(cost(cost.x0_gains), np.sum(np.sqrt(r.errors ** 2 + 1e-6)) * 1e-3, rtol=1e-12)
+
+
+def test_rolled_out_chattering_term_equals_its_definition():
+    """The in-graph chattering term is w_c/T Σ_k Σ_j √((U_k − U_{k−1})² + ε_j²)/U_j,max with U_{−1} = hover,
+    recomputed here from the simulated inputs."""
+    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
+    dist = scenarios.get("S1").with_seed(4)
+    base = tuning.RolloutCost(sim, 1.5, dist, eps_abs=1e-3)
+    with_tv = tuning.RolloutCost(sim, 1.5, dist, eps_abs=1e-3, chatter=0.7)
+    r = sim.run(duration=1.5, disturbances=dist)
+    from afotis_casadi.params import NOMINAL
+    u_max = NOMINAL.u_max()
+    U = np.vstack([[NOMINAL.m * NOMINAL.g, 0, 0, 0], r.U])
+    tv = np.sum(np.sqrt(np.diff(U, axis=0) ** 2 + (1e-4 * u_max) ** 2) / u_max) / 1.5
+    x = base.x0_gains
+    assert with_tv(x) - base(x) == pytest.approx(0.7 * tv, rel=1e-10)
 
 
 def test_unsmoothed_rollout_cost_equals_batch_cost():

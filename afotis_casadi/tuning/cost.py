@@ -46,8 +46,9 @@ def smoothed(controller: CascadeController, eps=0.05, eps_sig=(1e-3, 1e-4), eps_
 class RolloutCost:
     """Smoothed cost of a closed loop over ``horizon`` seconds with its exact gradient.
 
-    ``J(θ) = h Σ_k [Σ_i √(e_i,k² + ε²) + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)]``: the simulator's step
-    is augmented with the running cost as one more state, rolled out with ``mapaccum`` and differentiated
+    ``J(θ) = h Σ_k [Σ_i √(e_i,k² + ε²) + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)]
+    + w_c/T Σ_k Σ_j √((U_j,k − U_j,k−1)² + ε_j²)/U_j,max``: the simulator's step is augmented with the running
+    cost as one more state (and, with ``w_c > 0``, the previous input as four more, ``U_{−1}`` = hover), rolled out with ``mapaccum`` and differentiated
     in reverse mode (``ca.gradient``). Time series (references, disturbances) are inputs of the Function, not
     constants baked into its graph, so building is independent of the horizon.
 
@@ -58,13 +59,15 @@ class RolloutCost:
     disturbances : the (seeded) disturbance realisation the cost is evaluated under.
     eps_abs : smoothing of ``|e| → √(e² + ε²)``.
     effort : weight ``w_U``, so the optimum is not "gains at their upper bound".
+    chatter : weight ``w_c`` of the smoothed chattering index ``Σ_j TV_j/(T U_j,max)`` (SPEC §8), with
+        ``ε_j = 10⁻⁴ U_j,max`` per step (a bias below 0.1 /s per input at h = 1 ms).
     names : the gains that are decision variables (default: every tunable gain); ``gains`` fixes the others.
     jit : compile the cost step (and so its derivatives) with the C compiler (default: as the simulator).
     block : steps per inner ``mapaccum`` (see :func:`_blocked_rollout`).
     """
 
     def __init__(self, simulator, horizon, disturbances: Disturbances = Disturbances(), eps_abs=1e-3, effort=0.0,
-                 names=None, gains=None, jit=None, block=2000):
+                 names=None, gains=None, jit=None, block=2000, chatter=0.0):
         ctrl = simulator.controller
         self.names = list(names) if names is not None else [n for n, gs in ctrl.gain_specs() if gs.tunable]
         unknown = sorted(set(self.names) - set(ctrl.gain_names))
@@ -75,12 +78,13 @@ class RolloutCost:
             raise ParameterError(f"horizon {horizon!r} is shorter than one step")
         jit = simulator.jit if jit is None else bool(jit)
         self.function, self.gradient = _cost_functions(simulator, n, float(eps_abs), float(effort),
-                                                       tuple(self.names), jit, int(block))
+                                                       tuple(self.names), jit, int(block), float(chatter))
         base_values = ctrl.gain_vector(gains)
         t = np.arange(n) * simulator.h
         exo, drawn = simulator.exogenous(disturbances, t)
         refs = simulator.reference_samples(n)
-        x0v = np.concatenate([simulator.initial_state(), [0.0]])
+        p = simulator.params
+        x0v = np.concatenate([simulator.initial_state(), [0.0]] + ([[p.m * p.g, 0, 0, 0]] if chatter else []))
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
@@ -98,13 +102,13 @@ class RolloutCost:
 _COST_FUNCTIONS = weakref.WeakKeyDictionary()
 
 
-def _cost_functions(simulator, n, eps_abs, effort, names, jit, block):
+def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.0):
     """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop, built (and JIT-compiled)
     once per simulator and settings: the disturbance realisation is data, so the runs of a multi-seed
     problem share one graph."""
     from ..simulate import hoist_parameters
     cache = _COST_FUNCTIONS.setdefault(simulator, {})
-    key = (n, eps_abs, effort, names, jit, block)
+    key = (n, eps_abs, effort, names, jit, block, chatter)
     if key in cache:
         return cache[key]
     h, ctrl, step = simulator.h, simulator.controller, simulator.step
@@ -117,7 +121,15 @@ def _cost_functions(simulator, n, eps_abs, effort, names, jit, block):
     hover = ca.vertcat(p_nom[PARAM_NAMES.index("m")] * p_nom[PARAM_NAMES.index("g")], 0, 0, 0)
     J = ca.SX.sym("J")
     J_next = J + h * (ca.sum1(ca.sqrt(e ** 2 + eps_abs ** 2)) + effort * ca.sumsqr(U - hover))
-    aug = ca.Function("cost_step", [ca.vertcat(ins[0], J)] + ins[1:], [ca.vertcat(X_next, J_next)],
+    state, state_next = [ins[0], J], [X_next, J_next]
+    if chatter:
+        u_max = simulator.params.u_max()
+        U_prev = ca.SX.sym("U_prev", 4)
+        tv = ca.sqrt((U - U_prev) ** 2 + (1e-4 * u_max) ** 2) / u_max
+        state_next[1] = J_next + chatter / (n * h) * ca.sum1(tv)
+        state.append(U_prev)
+        state_next.append(U)
+    aug = ca.Function("cost_step", [ca.vertcat(*state)] + ins[1:], [ca.vertcat(*state_next)],
                       step.name_in(), ["X_next"])
     aug_h, theta_fn = hoist_parameters(aug)
     if jit:
@@ -132,7 +144,7 @@ def _cost_functions(simulator, n, eps_abs, effort, names, jit, block):
     x0 = ca.MX.sym("x0", aug.size1_in(0))
     T, R, E = ca.MX.sym("t", 1, n), ca.MX.sym("ref", 12, n), ca.MX.sym("exo", aug.size1_in(3), n)
     pt, pn = ca.MX.sym("p_true", aug.size1_in(4)), ca.MX.sym("p_nom", aug.size1_in(5))
-    Jf = rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full))[-1]
+    Jf = rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full))[step.size1_in(0)]
     data_syms = [x0, T, R, E, pt, pn, base]
     cache[key] = (ca.Function("cost", [th] + data_syms, [Jf]),
                   ca.Function("cost_grad", [th] + data_syms, [Jf, ca.gradient(Jf, th)]))

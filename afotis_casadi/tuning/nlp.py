@@ -25,9 +25,9 @@ class _Objective:
     def __init__(self, problem: TuningProblem):
         from .. import references, scenarios, simulate, vehicles
         self.problem = problem
-        if problem.chatter or problem.saturation:
-            raise ParameterError("the NLP route does not take the chattering and saturation terms yet; "
-                                 "use --method ga, or weights 0")
+        if problem.saturation:
+            raise ParameterError("the NLP route does not take the time-at-saturation term (it is not "
+                                 "differentiable): use --method ga, or --saturation 0")
         params = vehicles.params(problem.vehicle)
         ctrl = smoothed(problem._controller, problem.eps_sign, problem.eps_sig)
         sims, self.costs = {}, []
@@ -41,7 +41,7 @@ class _Objective:
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
             self.costs.append(RolloutCost(sim, T, scen.with_seed(seed), problem.eps_abs, problem.effort,
-                                          names=problem.box.names, jit=problem.jit))
+                                          names=problem.box.names, jit=problem.jit, chatter=problem.chatter))
         self.build_time = time.perf_counter() - t0
         self.n_forward = self.n_gradient = 0
         self.t_forward = self.t_gradient = 0.0
