@@ -438,6 +438,9 @@ def _add_tune(sub):
     p.add_argument("--seed", type=_nonneg_int, default=0,
                    help="seed of the tuner (GA operators, random starts) and of the disturbances (default 0)")
     p.add_argument("--seeds", help="comma-separated disturbance seeds to sum the cost over (default: --seed)")
+    p.add_argument("--aggregate", default="sum", choices=["sum", "mean", "max"],
+                   help="how the ensemble of runs (every scenario × seed) combines: sum (default), mean, or "
+                        "max = the worst case")
     p.add_argument("--starts", type=int, default=1, help="nlp: number of starts (first = the defaults)")
     p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
@@ -497,7 +500,7 @@ def cmd_tune(args):
                                    seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
                                    names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
                                    bounds=_parse_bounds(args.bound), jit=not args.no_jit, vehicle=args.vehicle,
-                                   chatter=args.chatter, saturation=args.saturation)
+                                   chatter=args.chatter, saturation=args.saturation, aggregate=args.aggregate)
     if args.method == "ga" and (args.pop_size < 2 or budget < args.pop_size):
         raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
     if args.method == "nlp" and args.starts < 1:

@@ -95,8 +95,10 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
     for c in COMPARED:
         rs = [_metrics(runs[("S2", c, s)]) for s in plan.s2_seeds]
         out["S2"][c] = {q: {kind: {n: float(np.percentile([r[kind][n] for r in rs], p)) for n in rs[0][kind]}
-                            for kind in ("IAE", "ISI")} for q, p in (("median", 50), ("p95", 95))}
-        out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]} for kind in ("IAE", "ISI")}
+                            for kind in ("IAE", "ISI", "CI", "SAT")} for q, p in (("median", 50), ("p95", 95))}
+        out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]}
+                                   for kind in ("IAE", "ISI", "CI", "SAT")}
+        out["S2"][c]["khat_max"] = max((r["khat_max"] for r in rs if r["khat_max"] is not None), default=None)
         out["S2"][c]["diverged"] = [s for s, r in zip(plan.s2_seeds, rs) if r["diverged"]]
     out["S3"] = {c: {"off": _metrics(runs[("S3", c, plan.seed)]), "on": _metrics(runs[("S3-GE", c, plan.seed)])}
                  for c in COMPARED}
@@ -109,8 +111,11 @@ def _metrics(r):
     if r["diverged"]:
         inf = float("inf")
         return {"IAE": {c: inf for c in CHANNELS}, "ISI": {u: inf for u in INPUT_NAMES},
-                "TV": {u: inf for u in INPUT_NAMES}, "effort": inf, "diverged": r["diverged"]}
-    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "effort": r["effort"], "diverged": None}
+                "TV": {u: inf for u in INPUT_NAMES}, "CI": {u: inf for u in INPUT_NAMES},
+                "SAT": {u: inf for u in INPUT_NAMES}, "effort": inf, "khat_max": None, "diverged": r["diverged"]}
+    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "CI": r["chattering"]["index"],
+            "SAT": r["chattering"]["saturation"], "effort": r["effort"], "khat_max": r.get("khat_max"),
+            "diverged": None}
 
 
 # -- claims ------------------------------------------------------------------------------------------------
@@ -268,7 +273,11 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
           f"- *Larger α lowers energy and altitude error* — α {a_lo} → {a_hi}: z IAE {_f(s4[a_lo]['IAE']['z'])} → "
           f"{_f(s4[a_hi]['IAE']['z'])}, ISI U1 {_f(s4[a_lo]['ISI']['U1'])} → {_f(s4[a_hi]['ISI']['U1'])}, "
           f"effort {_f(s4[a_lo]['effort'])} → {_f(s4[a_hi]['effort'])}: "
-          + _trend_verdict(s4), ""]
+          + _trend_verdict(s4)]
+    cw, cd = chattering_verdict(results)
+    L += [f"- *Eliminates chattering* (abstract) — AFOTISMC's largest torque chattering index S1 "
+          f"{cd['S1']['afotismc']:.3g} /s vs SMC {cd['S1']['smc']:.3g}, FOGSMC {cd['S1']['fogsmc']:.3g}; S2 median "
+          f"{cd['S2']['afotismc']:.3g} /s: **{cw}** (threshold {CHATTER_THRESHOLD:g} /s; section *Chattering*).", ""]
     L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
           _metric_table(results["S1"]), "", "![positions](figures/s1_positions.png)", "",
           "![angles](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
@@ -292,11 +301,65 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     L += ["## S4 — landing with ground effect, AFOTISMC, α swept (both loops)", "",
           _table(["α", "IAE z", "ISI U1", "effort ∫(U1−mg)²+ΣU²"] + [f"IAE {c}" for c in CHANNELS if c != "z"], rows), "",
           "![alpha](figures/s4_alpha.png)", ""]
+    L += chattering_section(results)
     if extra:
         L += extra
     L += _settings_section(plan, gain_set)
     (out / "report.md").write_text("\n".join(L) + "\n")
     return out / "report.md", figs
+
+
+#: SPEC §8: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second.
+CHATTER_THRESHOLD = 1.0
+TORQUES = ("U2", "U3", "U4")
+
+
+def chattering_verdict(results):
+    """"Eliminates chattering" (SPEC §10), judged with the §8 index on the torques U2..U4, on S1 and the S2
+    medians: *holds* — AFOTISMC's largest torque index is at most :data:`CHATTER_THRESHOLD` and below SMC's
+    and FOGSMC's; *partly* — below both baselines but above the threshold (or within it but not below
+    both); *does not hold* otherwise. Returns ``(word, details)``."""
+    def worst(m):
+        return max(m["CI"][u] for u in TORQUES)
+    rows = {}
+    for scen in ("S1", "S2"):
+        get = (lambda c: results["S1"][c]) if scen == "S1" else (lambda c: results["S2"][c]["median"])
+        a, smc, fog = worst(get("afotismc")), worst(get("smc")), worst(get("fogsmc"))
+        rows[scen] = {"afotismc": a, "smc": smc, "fogsmc": fog,
+                      "vs_smc_pct": reduction(a, smc), "vs_fogsmc_pct": reduction(a, fog)}
+    below = all(r["afotismc"] < r["smc"] and r["afotismc"] < r["fogsmc"] for r in rows.values())
+    absolute = all(r["afotismc"] <= CHATTER_THRESHOLD for r in rows.values())
+    word = "holds" if below and absolute else ("partly" if below or absolute else "does not hold")
+    return word, rows
+
+
+def chattering_section(results):
+    """Report lines: chattering index and time at the limit per controller × scenario, and the verdict."""
+    L = ["## Chattering (SPEC §8) — and the claim \"eliminates chattering\" (SPEC §10)", "",
+         "Chattering index = total variation per second in units of the input's limit (full-range swings per "
+         f"second); threshold for *flyable*: {CHATTER_THRESHOLD:g} /s (SPEC §8). At limit = fraction of time at "
+         "the limit. S2: medians over the seeds.", ""]
+    header = ["scenario", "controller"] + [f"index {u}" for u in INPUT_NAMES] + [f"at limit {u}" for u in TORQUES]
+    rows = []
+    for c in COMPARED:
+        for label, m in (("S1", results["S1"][c]), ("S2 median", results["S2"][c]["median"]),
+                         ("S3 (GE off)", results["S3"][c]["off"]), ("S3 (GE on)", results["S3"][c]["on"])):
+            rows.append([label, c] + [_f(m["CI"][u]) for u in INPUT_NAMES] +
+                        [("∞" if m["SAT"][u] == float("inf") else f"{m['SAT'][u]:.1%}") for u in TORQUES])
+    L += [_table(header, rows), ""]
+    word, det = chattering_verdict(results)
+    L += [f"**Eliminates chattering: {word}.** Largest torque index of AFOTISMC — S1 {det['S1']['afotismc']:.3g} /s "
+          f"(SMC {det['S1']['smc']:.3g}, FOGSMC {det['S1']['fogsmc']:.3g}; change {-det['S1']['vs_smc_pct']:+.1f} % vs "
+          f"SMC, {-det['S1']['vs_fogsmc_pct']:+.1f} % vs FOGSMC), S2 median {det['S2']['afotismc']:.3g} /s (SMC "
+          f"{det['S2']['smc']:.3g}, FOGSMC {det['S2']['fogsmc']:.3g}). Rule: *holds* = at most "
+          f"{CHATTER_THRESHOLD:g} /s on every torque and below both baselines, on S1 and the S2 medians; *partly* "
+          "= one of the two.", ""]
+    kh = results["S2"]["afotismc"].get("khat_max")
+    if kh is not None:
+        L += [f"AFOTISMC's adaptive gains stay bounded: the largest k̂ over S1–S2 is "
+              f"{max(kh, results['S1']['afotismc'].get('khat_max') or 0):.4g} (projection onto [0, k̂_max], "
+              "k̂_max from the actuator limits).", ""]
+    return L
 
 
 def ground_degradation(s3):

@@ -195,3 +195,23 @@ def test_runs_of_one_simulator_share_the_graph_but_not_the_data():
     assert a(a.x0_gains) != b(b.x0_gains)  # different gust draws, different costs
     c = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(1), effort=0.5)
     assert c.function is not a.function and c(c.x0_gains) > a(a.x0_gains)
+
+
+def test_ensemble_aggregates():
+    """mean and max of the runs' true costs; the NLP's smooth max bounds the max within τ log n."""
+    from afotis_casadi.tuning.nlp import _Objective
+    from afotis_casadi.tuning.problem import LSE_TEMPERATURE
+    kw = dict(scenarios=("S1", "S2"), seeds=(0, 1), horizon=0.5, jit=False)
+    per_run = tuning.true_costs(tuning.TuningProblem("fotismc", aggregate="sum", **kw), [{}])
+    runs = [batch.run_job(j)["cost"] for j in tuning.TuningProblem("fotismc", **kw).jobs({})]
+    assert per_run[0] == pytest.approx(sum(runs), rel=1e-12)
+    assert tuning.true_costs(tuning.TuningProblem("fotismc", aggregate="mean", **kw), [{}])[0] == \
+        pytest.approx(np.mean(runs), rel=1e-12)
+    assert tuning.true_costs(tuning.TuningProblem("fotismc", aggregate="max", **kw), [{}])[0] == max(runs)
+    obj = _Objective(tuning.TuningProblem("fotismc", aggregate="max", **kw))
+    z = obj.problem.z_start
+    J, dJ = obj.value_and_gradient(z)
+    smooth = [c(obj.problem.box.to_gains(z)) for c in obj.costs]
+    assert max(smooth) <= J <= max(smooth) + LSE_TEMPERATURE * np.log(len(smooth)) + 1e-12
+    with pytest.raises(ParameterError, match="unknown aggregate 'median'"):
+        tuning.TuningProblem("fotismc", aggregate="median")

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import ParameterError
 from .cost import RolloutCost, smoothed
-from .problem import TuningProblem, TuningResult, _check_budget, true_cost, true_costs
+from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_cost, true_costs
 
 
 # -- NLP ---------------------------------------------------------------------------------------------------
@@ -49,6 +49,21 @@ class _Objective:
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
         self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
 
+    def _combine(self, values):
+        """Aggregate the runs' smoothed costs: ``(J, dJ/dJ_i weights)``; ``max`` becomes log-sum-exp."""
+        v = np.asarray(values, dtype=float)
+        agg = self.problem.aggregate
+        if agg == "sum":
+            return float(v.sum()), np.ones(v.size)
+        if agg == "mean":
+            return float(v.mean()), np.full(v.size, 1.0 / v.size)
+        if not np.all(np.isfinite(v)):
+            return float(np.max(v)), np.full(v.size, np.nan)
+        tau = LSE_TEMPERATURE
+        m = v.max()
+        e = np.exp((v - m) / tau)
+        return float(m + tau * np.log(e.sum())), e / e.sum()
+
     @property
     def ratio(self):
         """Measured cost of one gradient in forward runs (≥ 1)."""
@@ -69,7 +84,7 @@ class _Objective:
             return math.nan
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
-        J = sum(c(g) for c in self.costs)
+        J, _ = self._combine([c(g) for c in self.costs])
         self.t_forward += time.perf_counter() - t0
         self.n_forward += 1
         self._cache = (z.copy(), J)
@@ -82,10 +97,9 @@ class _Objective:
             return math.nan, np.full(z.size, np.nan)
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
-        J, dJ = 0.0, np.zeros(z.size)
-        for c in self.costs:
-            Jc, dc = c.value_and_gradient(g)
-            J, dJ = J + Jc, dJ + dc
+        parts = [c.value_and_gradient(g) for c in self.costs]
+        J, w = self._combine([p[0] for p in parts])
+        dJ = sum(wi * p[1] for wi, p in zip(w, parts))
         if not np.all(np.isfinite(dJ)):
             dJ[:] = np.nan  # IPOPT then stops with Invalid_Number_Detected and tune_nlp restarts
         elif J < self.best_finite[0]:

@@ -16,6 +16,11 @@ from .box import gain_box
 
 # -- problem and result ------------------------------------------------------------------------------------
 
+AGGREGATES = ("sum", "mean", "max")
+#: Temperature of the NLP's smooth maximum (cost units: IAE sums are O(1)).
+LSE_TEMPERATURE = 0.05
+
+
 @dataclasses.dataclass
 class TuningProblem:
     """What to tune: a controller's gains for the cost of a set of scenario runs.
@@ -32,8 +37,11 @@ class TuningProblem:
     eps_abs, eps_sign, eps_sig : NLP smoothing of ``|e|``, ``sign`` and ``sig^γ`` (see :func:`smoothed`).
     jit : compile step functions with the C compiler (both tuners).
     vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
-    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (GA only for now:
-        the NLP route refuses them).
+    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route takes
+        ``chatter`` through a smoothed total variation and refuses ``saturation``).
+    aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
+        case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
+        :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).
     """
     controller: str
     start: dict | None = None
@@ -51,10 +59,13 @@ class TuningProblem:
     vehicle: str = "paper"
     chatter: float = 0.0
     saturation: float = 0.0
+    aggregate: str = "sum"
 
     def __post_init__(self):
         from .. import controllers, scenarios, vehicles
         vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
+        if self.aggregate not in AGGREGATES:
+            raise ParameterError(f"unknown aggregate {self.aggregate!r} (known: {', '.join(AGGREGATES)})")
         for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
                 raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
@@ -98,7 +109,13 @@ class TuningProblem:
         return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
                 "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
-                "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation}
+                "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
+                "aggregate": self.aggregate}
+
+    def combine(self, costs) -> float:
+        """The problem's cost from its runs' costs (:attr:`aggregate`)."""
+        costs = np.asarray(costs, dtype=float)
+        return float({"sum": np.sum, "mean": np.mean, "max": np.max}[self.aggregate](costs))
 
 
 @dataclasses.dataclass
@@ -163,7 +180,7 @@ def true_costs(problem: TuningProblem, gain_sets, evaluator=None, horizon="tunin
     nc = len(problem.cases)
     jobs = [j for g in gain_sets for j in problem.jobs(g, horizon)]
     res = evaluator.map(jobs) if evaluator is not None else [batch.run_job(j) for j in jobs]
-    return np.array([sum(r["cost"] for r in res[i * nc:(i + 1) * nc]) for i in range(len(gain_sets))])
+    return np.array([problem.combine([r["cost"] for r in res[i * nc:(i + 1) * nc]]) for i in range(len(gain_sets))])
 
 
 def true_cost(problem: TuningProblem, gains: dict, evaluator=None, horizon="tuning") -> float:
