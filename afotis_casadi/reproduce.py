@@ -522,8 +522,25 @@ def s5_section(s5, plan: Plan):
 
 #: Per-vehicle tuning (SPEC §11): on S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
 #: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
-VEHICLE_TUNING = {"scenario": "S5", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
+#: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08).
+PAPER_TUNING = {"scenario": "S1", "chatter": 0.1}
+VEHICLE_TUNING = {"scenarios": ("S5", "S5-quiet"), "aggregate": "mean", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
                   "pop_size": 50}
+
+
+def _warm_start(name, out_dir, vehicle):
+    """Per-vehicle AFOTISMC starts from the vehicle's tuned FOTISMC (the same surface and reaching law; only
+    ``k → k̂`` differs): its shared gains centre the box and seed the first population. Measured: started from
+    the hand-set defaults the GA ended above FOTISMC's S5 cost on both vehicles (Crazyflie 4.60 vs 4.27) and
+    slower on rotorpy's step than SE3. Other controllers start from the hand-set defaults."""
+    if name != "afotismc":
+        return None
+    path = Path(out_dir) / "fotismc.json"
+    rec = json.loads(path.read_text()) if path.exists() else controllers.tuned_gains("fotismc", vehicle=vehicle)
+    if rec is None:
+        return None
+    names = set(controllers.get("afotismc", tuned=False).gain_names)
+    return {k: v for k, v in rec["gains"].items() if k in names}
 
 
 def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress=None, nlp_budget=125,
@@ -545,10 +562,13 @@ def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress
     ga_budget = ga_budget or (vt["ga_budget"] if vt else 1250)
     for c in controllers_ or COMPARED:
         if vt:
-            problem = tuning.TuningProblem(c, scenarios=(vt["scenario"],), seeds=(seed,), horizon=vt["horizon"],
-                                           vehicle=vehicle, chatter=vt["chatter"], saturation=vt["saturation"])
+            problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle), scenarios=vt["scenarios"],
+                                           seeds=(seed,), horizon=vt["horizon"], vehicle=vehicle,
+                                           chatter=vt["chatter"], saturation=vt["saturation"],
+                                           aggregate=vt["aggregate"])
         else:
-            problem = tuning.TuningProblem(c, seeds=(seed,))
+            problem = tuning.TuningProblem(c, scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
+                                           chatter=PAPER_TUNING["chatter"])
         for m in methods:
             t0 = time.perf_counter()
             if m == "ga":

@@ -51,6 +51,11 @@ SCENARIOS = {
                          "500 Hz control, one period of delay, mocap + IMU noise (SPEC §11)", "AGILE",
                    Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
                    loop=LoopSettings(0.002, 1, TYPICAL)),
+    # S5 without the sensor noise: what the vehicle's dynamics alone (motors, sampling, delay) make of the
+    # controller, so noise-driven and dynamic chattering can be told apart
+    "S5-quiet": Scenario("S5-quiet", "S5 without sensor noise (motors, 500 Hz control, one period of delay)",
+                         "AGILE", Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
+                         loop=LoopSettings(0.002, 1, None)),
 }
 
 
