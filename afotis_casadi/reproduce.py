@@ -524,7 +524,7 @@ def s5_section(s5, plan: Plan):
 #: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
 #: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08).
 PAPER_TUNING = {"scenario": "S1", "chatter": 0.1}
-VEHICLE_TUNING = {"scenarios": ("S5", "S5-quiet"), "aggregate": "mean", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
+VEHICLE_TUNING = {"scenarios": ("S5",), "aggregate": "sum", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
                   "pop_size": 50}
 
 

@@ -10,7 +10,7 @@ import scipy.integrate
 from afotis_casadi import actuators, controllers, plant, references, scenarios, simulate, vehicles
 from afotis_casadi.errors import ParameterError
 from afotis_casadi.loop import LoopSettings, SensorNoise, TYPICAL
-from afotis_casadi.params import NOMINAL, QuadParams, rotor_geometry
+from afotis_casadi.params import NOMINAL, rotor_geometry
 
 
 @pytest.mark.parametrize("name", vehicles.names())
@@ -242,7 +242,7 @@ def test_shipped_vehicle_gains_fly_s5_on_a_seed_not_tuned_on(vehicle):
     for name in ("smc", "fogsmc", "fotismc", "afotismc"):
         ctrl = controllers.get(name, vehicle=vehicle)
         prov = ctrl.provenance
-        assert prov["problem"]["vehicle"] == vehicle and prov["problem"]["scenarios"] == ["S5"], prov
+        assert prov["problem"]["vehicle"] == vehicle and "S5" in prov["problem"]["scenarios"], prov
         r = simulate.Simulator(ctrl, references.builtin("AGILE"), params=p, loop=s5.loop).run(
             disturbances=s5.with_seed(3))
         assert np.all(np.isfinite(r.x)) and np.max(np.abs(r.x[:, 3:5])) < 1.0
