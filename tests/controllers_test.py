@@ -253,14 +253,19 @@ def test_flies_s1_s2_s3_without_diverging(name):
 
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
 def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
-    # the shipped sets were tuned on S1 seed 0: on another seed they must still fly, and do better
+    # the shipped sets were tuned on S1 seed 0: on another seed they must still fly, and do better on the
+    # objective they were tuned for (its weights are in the provenance)
+    from afotis_casadi import batch
     tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
     assert tuned.provenance["source"] == "tuned (ga)" and tuned.gains() != hand.gains()
+    problem = tuned.provenance["problem"]
     costs = []
     for c in (tuned, hand):
         r = simulate.Simulator(c, references.r155()).run(disturbances=scenarios.get("S1").with_seed(1))
         assert np.all(np.isfinite(r.x)) and np.abs(r.x[:, 3:5]).max() < 0.6
-        costs.append(sum(metrics.iae(r).values()))
+        eff = batch.effort_integral(r.U, r.h, NOMINAL.m * NOMINAL.g)
+        costs.append(batch.cost(metrics.iae(r), eff, problem["effort"], metrics.chattering(r),
+                                problem.get("chatter", 0.0), problem.get("saturation", 0.0)))
     assert costs[0] < costs[1]
     for ge in (False, True):
         r = simulate.Simulator(tuned, references.land(), ground=ge).run(disturbances=scenarios.get("S3").with_seed(1))
