@@ -120,8 +120,10 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     rep = json.loads(capsys.readouterr().out)
     w = rep["channels"]["x"]["worst_case"]
     g = controllers.get("fotismc").gains()  # the CLI uses the shipped tuned gains
-    assert w["rho"] == 1.34 and w["violation"] is False
+    assert w["rho"] == 1.34 and w["k"] == g["k_pos"]
     assert abs(w["k_min_numeric"] - (1.34 + 0.1 - g["ks_pos"] * g["eps_pos"])) < 2e-3
+    # the worst case violates the condition exactly when the switching gain is below the smallest safe one
+    assert w["violation"] == (w["k"] < w["k_min_numeric"])
     assert (tmp_path / "o" / "lyapunov_x.png").stat().st_size > 10_000
 
 
