@@ -49,7 +49,3 @@ def motor_step(omega, omega_cmd, h: float, tau: float):
     mean_sq = omega_cmd ** 2 + 2 * phi1 * omega_cmd * a + phi2 * a ** 2
     return omega_next, mean, mean_sq
 
-
-def applied_wrench(mean_sq, p_true, params: QuadParams):
-    """``U_act = M(p_true) mean Ω²`` and ``Ω̄r`` … the latter from :func:`plant.gyroscopic_speed`."""
-    return plant.mixing(mean_sq, p_true, params.config)

@@ -119,8 +119,8 @@ def _parse_gains(items):
 def simulate_from_args(args):
     """Build and run the simulation an ``afotis simulate`` command line describes."""
     from . import references, scenarios, simulate
-
     from .loop import TYPICAL
+
     scen = scenarios.get(args.scenario)
     ctrl = _controller(args)
     params = _vehicle_params(args)
@@ -307,8 +307,7 @@ def load_gains_file(path, controller=None):
 
 
 def cmd_codegen(args):
-    from . import codegen
-    from . import scenarios
+    from . import codegen, scenarios
     ctrl = _controller(args)
     gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
@@ -319,7 +318,8 @@ def cmd_codegen(args):
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
-    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s), {len(meta['initial_memory'])} memory reals, "
+    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s), "
+          f"{len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
     print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")
     return 0

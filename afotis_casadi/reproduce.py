@@ -458,10 +458,11 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
 def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
     """S5 (SPEC §11) for every vehicle × controller over ``plan.s5_seeds``, each vehicle with its own shipped
     gains: ``{vehicle: {controller: {"median": …, "max": …, "diverged": [(seed, message)]}}}``."""
-    keys, jobs = [], []
+    keys, jobs, sources = [], [], {}
     for v in plan.s5_vehicles:
         for c in COMPARED:
-            g = controllers.get(c, tuned=gain_set, vehicle=v).gains()
+            ctrl = controllers.get(c, tuned=gain_set, vehicle=v)
+            g, sources[(v, c)] = ctrl.gains(), ctrl.provenance.get("source")
             for s in plan.s5_seeds:
                 keys.append((v, c, s))
                 jobs.append(batch.Job.make(c, "S5", s, g, duration=plan.s5_duration, jit=True, vehicle=v,
@@ -474,7 +475,7 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
             rs = [res[(v, c, s)] for s in plan.s5_seeds]
             ok = [r for r in rs if not r["diverged"]]
             summ = {"diverged": [[s, r["diverged"]] for s, r in zip(plan.s5_seeds, rs) if r["diverged"]],
-                    "gains_source": controllers.get(c, tuned=gain_set, vehicle=v).provenance.get("source"),
+                    "gains_source": sources[(v, c)],
                     "runs": {str(s): {k: r[k] for k in ("IAE", "chattering", "khat_max", "diverged")}
                              for s, r in zip(plan.s5_seeds, rs)}}
             if ok:
@@ -495,7 +496,8 @@ def s5_section(s5, plan: Plan):
     from . import scenarios
     loop = scenarios.get("S5").loop
     L = ["## S5 — real vehicles (SPEC §11)", "",
-         f"The AGILE path (a waypoint step, a 1 m/s circle, a yaw step; 28 s) with gusts and drag variation, each vehicle's motors, control every {loop.control_period * 1e3:g} ms "
+         "The AGILE path (a waypoint step, a 1 m/s circle, a yaw step; 28 s) with gusts and drag variation, each "
+         f"vehicle's motors, control every {loop.control_period * 1e3:g} ms "
          f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "
          f"{loop.noise.attitude:g} rad, {loop.noise.rates:g} rad/s (+ gyro bias walk {loop.noise.gyro_bias_rw:g} "
          f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 28'} s. Each vehicle flies its own "
@@ -520,12 +522,12 @@ def s5_section(s5, plan: Plan):
 
 # -- the shipped gains -------------------------------------------------------------------------------------
 
-#: Per-vehicle tuning (SPEC §11): on S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
-#: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
 #: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08).
 PAPER_TUNING = {"scenario": "S1", "chatter": 0.1}
-VEHICLE_TUNING = {"scenarios": ("S5",), "aggregate": "sum", "horizon": None, "chatter": 0.03, "saturation": 1.0, "ga_budget": 1250,
-                  "pop_size": 50}
+#: Per-vehicle tuning (SPEC §11): S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
+#: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
+VEHICLE_TUNING = {"scenarios": ("S5",), "aggregate": "sum", "horizon": None, "chatter": 0.03, "saturation": 1.0,
+                  "ga_budget": 1250, "pop_size": 50}
 
 
 def _warm_start(name, out_dir, vehicle):
@@ -549,7 +551,7 @@ def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress
     ``out_dir`` (default: the package's shipped set for ``vehicle``).
 
     The paper's vehicle: S1 (full path, seed ``seed``), GA at the paper budget and the NLP route. Other
-    vehicles: :data:`VEHICLE_TUNING` (GA only: the NLP route does not take the chattering term yet).
+    vehicles: :data:`VEHICLE_TUNING` (GA only: the NLP route does not take the saturation term).
     """
     from . import tuning
     vt = VEHICLE_TUNING if vehicle != "paper" else None

@@ -179,12 +179,12 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
             arriving, line_next = U, line
         U = ca.if_else(tick, arriving, hold)
         mem_next = ca.if_else(tick, mem_next, mem)
-        extra_hold = [U, ca.if_else(tick, line_next, line)] if lay.delay else [U]
+        hold_next = ca.vertcat(U, ca.if_else(tick, line_next, line))
     if lay.motors:
         omega = X[lay.i_omega:lay.i_omega + 4]
         omega_cmd = actuators.motor_command(U, p_nom, params)
         omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
-        U_act = actuators.applied_wrench(omega_sq, p_true, params)
+        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
         omega_r = plant.gyroscopic_speed(omega_mean)
         extra_next.append(omega_next)
         extra_rec += [U_act, omega]
@@ -192,7 +192,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     else:
         U_act, omega_r = U, None
     if lay.sampled:
-        extra_next += extra_hold
+        extra_next.append(hold_next)
 
     x_next = plant_step(x, U_act, exo[:N_EXO], p_true, h, ground, integrator, smooth, omega_r, params.config)
     Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values(), *extra_rec)
@@ -429,10 +429,8 @@ def _check_divergence(Xs, t_after, layout=None):
     if rows.size:
         k = rows[0]
         j = int(np.nonzero(bad[k])[0][0])
-        if layout is not None:
-            name = layout.state_name(j)
-        else:
-            name = plant.STATE_NAMES[j] if j < plant.N_STATE else f"controller memory[{j - plant.N_STATE}]"
+        layout = layout or LoopLayout(Xs.shape[1] - plant.N_STATE, False, False, 0, False)
+        name = layout.state_name(j)
         raise SimulationDiverged(t_after[k], name, Xs[k, j])
 
 

@@ -6,16 +6,7 @@ import numpy as np
 import pytest
 
 from afotis_casadi import codegen, controllers, scenarios, simulate, vehicles
-from afotis_casadi.cli import main
-
-
-def run_cli(capsys, *argv):
-    try:
-        code = main(list(argv))
-    except SystemExit as exc:
-        code = exc.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+from cli_test import run_cli  # the CLI runner shared by the CLI tests
 
 
 def test_simulate_s5_on_a_vehicle_reports_the_loop_and_chattering(capsys):
