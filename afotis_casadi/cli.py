@@ -286,6 +286,9 @@ def _add_codegen(sub):
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
                                            "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
     _vehicle_options(p)
+    p.add_argument("--moments", choices=["euler", "body"],
+                   help="what U2..U4 are: SPEC §1's Euler-axis torques (default for the paper's vehicle) or the "
+                        "body moments a rigid airframe needs (default for the real vehicles; SPEC §11)")
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
     p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
     p.set_defaults(func=cmd_codegen)
@@ -307,18 +310,19 @@ def load_gains_file(path, controller=None):
 
 
 def cmd_codegen(args):
-    from . import codegen, scenarios
+    from . import codegen, scenarios, vehicles
     ctrl = _controller(args)
     gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
     params = _vehicle_params(args)
     h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
                                            else scenarios.get("S5").loop.control_period)
-    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params)
+    moments = args.moments or vehicles.default_moments(args.vehicle)
+    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
-    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s), "
+    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
           f"{len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
     print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")

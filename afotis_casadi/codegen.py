@@ -28,6 +28,7 @@ from . import __version__
 from .controllers import CascadeController
 from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
+from .plant import body_moments
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "codegen" / "templates"
 REALS = ("double", "float")
@@ -41,19 +42,40 @@ class CodegenError(AfotisError):
     """Code generation or its compilation failed."""
 
 
-def controller_function(controller: CascadeController, gains=None, params: QuadParams = NOMINAL, h=1e-3):
+MOMENTS = ("euler", "body")
+_MOMENTS_DOC = {"euler": "Euler-axis torques of SPEC 1 (the simulator's plant)",
+                "body": "body-frame moments for a rigid airframe (plant.body_moments)"}
+
+
+def check_moments(moments):
+    if moments not in MOMENTS:
+        raise ParameterError(f"moments must be 'euler' (SPEC §1 Euler-axis torques) or 'body' (rigid-body "
+                             f"moments), got {moments!r}")
+    return moments
+
+
+def controller_function(controller: CascadeController, gains=None, params: QuadParams = NOMINAL, h=1e-3,
+                        moments="euler"):
     """The controller as ``(state, ref, mem) → (U, mem_next)`` with everything else baked in.
 
+    ``moments="body"`` maps the law's Euler-axis torques to the body moments a rigid airframe needs
+    (:func:`afotis_casadi.plant.body_moments`, SPEC §11), clipped to the same torque limits.
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
     from .simulate import check_step
     check_step(h)
+    check_moments(moments)
     gvec = controller.gain_vector(gains)
     nm = controller.n_memory
     state, ref, mem = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm + 1)
     k = mem[nm]
     U, mem_next, _, _ = controller.step(k * h, state, (ref[0:4], ref[4:8], ref[8:12]), mem[:nm],
                                         ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
+    if moments == "body":
+        lim = params.lim
+        tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
+        U = body_moments(state, U, ca.SX(params.vector()))
+        U = ca.vertcat(U[0], ca.fmin(ca.fmax(U[1:4], -tau_max), tau_max))
     k_next = ca.fmin(k + 1, 2.0 ** 24)  # exact in float32; t freezes at 4.6 h of 1 kHz steps
     f = ca.Function("afotis_ctrl_casadi", [state, ref, mem], [ca.densify(U), ca.densify(ca.vertcat(mem_next, k_next))],
                     ["state", "ref", "mem"], ["U", "mem_next"])
@@ -105,8 +127,12 @@ def silence_unused_parameters(source: str) -> str:
 
 
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
-             params: QuadParams = NOMINAL) -> Path:
-    """Write the C controller folder to ``out_dir`` (created; refused if it holds other files)."""
+             params: QuadParams = NOMINAL, moments="euler") -> Path:
+    """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
+
+    ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
+    rigid-body moments of :func:`afotis_casadi.plant.body_moments` (what a real airframe needs).
+    """
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")
     if not TEMPLATES.is_dir():
@@ -114,13 +140,13 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
-    f, mem0, layout = controller_function(controller, gains, params, h)
+    f, mem0, layout = controller_function(controller, gains, params, h, moments)
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     try:
-        _write(tmp, controller, f, mem0, layout, gains, real, h, params)
+        _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments)
         if out.exists():
             out.rmdir()
         tmp.rename(out)
@@ -130,7 +156,7 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     return out
 
 
-def _write(out, controller, f, mem0, layout, gains, real, h, params):
+def _write(out, controller, f, mem0, layout, gains, real, h, params, moments):
     cg = ca.CodeGenerator("afotis_ctrl_casadi.c", {"with_header": True, "casadi_real": "double"})
     cg.add(f)
     cg.generate(str(out) + "/")
@@ -150,11 +176,12 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params):
                   mem0=", ".join(lit(v) for v in mem0),
                   safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),
                   U1_max=repr(params.U1_max), U2_max=repr(lim.U2_max), U3_max=repr(lim.U3_max),
-                  U4_max=repr(lim.U4_max),
+                  U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments],
                   extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
     for tpl in TEMPLATES.glob("*.in"):
         (out / tpl.name[:-3]).write_text(tpl.read_text().format(**fields))
     meta = {"controller": controller.name, "description": controller.description, "real": real, "h": h,
+            "moments": moments,
             "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
@@ -229,8 +256,8 @@ class CasadiController:
     """The generated controller Function evaluated by CasADi in Python — the reference the C code is checked
     against (same graph, same constants); mirrors :class:`CompiledController`'s validation and memory commit."""
 
-    def __init__(self, controller, gains=None, params: QuadParams = NOMINAL, h=1e-3):
-        self.f, self.mem0, _ = controller_function(controller, gains, params, h)
+    def __init__(self, controller, gains=None, params: QuadParams = NOMINAL, h=1e-3, moments="euler"):
+        self.f, self.mem0, _ = controller_function(controller, gains, params, h, moments)
         self.safe = np.array([params.m * params.g, 0, 0, 0])
         self.dtype = np.float64
         self._buf, self._trigger = self.f.buffer()

@@ -110,6 +110,40 @@ def rotational_drift(x, p, omega_r):
     return ca.vertcat(f_phi, f_th, f_psi)
 
 
+def body_moments(x, U, p):
+    """Body moments that make a rigid body follow the SPEC §1 attitude model (deployment map, SPEC §11).
+
+    SPEC §1 treats ``U2..U4`` as torques about the Euler axes: ``η̈ = f(η̇) + U/I`` with the inertial
+    coupling ``f = [θ̇ψ̇(Iy−Iz)/Ix, φ̇ψ̇(Iz−Ix)/Iy, φ̇θ̇(Ix−Iy)/Iz]``. A real airframe obeys
+    ``I ω̇ + ω × I ω = τ`` with ``η̇ = W ω``, so the moments that realise the commanded ``η̈`` are
+
+        ``ω = W⁻¹ η̇``,   ``τ = I W⁻¹ (f(η̇) + U/I − Ẇ ω) + ω × I ω``,
+
+    ``Ẇ = φ̇ ∂W/∂φ + θ̇ ∂W/∂θ``. Gyroscopic and drag terms of the model are left out: they act on the real
+    vehicle too. Returns ``[U1, τx, τy, τz]``; at level attitude and rest it is the identity.
+    """
+    q = unpack(p)
+    phi, theta = x[3], x[4]
+    deta = x[9:12]
+    sp, cp, st, ct = ca.sin(phi), ca.cos(phi), ca.sin(theta), ca.cos(theta)
+    W_inv = ca.vertcat(ca.horzcat(1, 0, -st), ca.horzcat(0, cp, sp * ct), ca.horzcat(0, -sp, cp * ct))
+    dW_dphi = ca.vertcat(ca.horzcat(0, cp * st / ct, -sp * st / ct),
+                         ca.horzcat(0, -sp, -cp),
+                         ca.horzcat(0, cp / ct, -sp / ct))
+    dW_dth = ca.vertcat(ca.horzcat(0, sp / ct ** 2, cp / ct ** 2),
+                        ca.horzcat(0, 0, 0),
+                        ca.horzcat(0, sp * st / ct ** 2, cp * st / ct ** 2))
+    inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
+    omega = ca.mtimes(W_inv, deta)
+    f = ca.vertcat(deta[1] * deta[2] * (q["Iy"] - q["Iz"]) / q["Ix"],
+                   deta[0] * deta[2] * (q["Iz"] - q["Ix"]) / q["Iy"],
+                   deta[0] * deta[1] * (q["Ix"] - q["Iy"]) / q["Iz"])
+    W_dot_omega = ca.mtimes(deta[0] * dW_dphi + deta[1] * dW_dth, omega)
+    omega_dot = ca.mtimes(W_inv, f + U[1:4] / inertia - W_dot_omega)
+    tau = inertia * omega_dot + ca.cross(omega, inertia * omega)
+    return ca.vertcat(U[0], tau)
+
+
 def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None, omega_r=None, config="+"):
     """``ẋ = f(x, U, d, p)`` of SPEC §1 as an SX/MX expression.
 

@@ -28,6 +28,13 @@ def _path(name):
     return VEHICLE_DIR / f"{name}.toml"
 
 
+def default_moments(name: str) -> str:
+    """What generated C outputs by default for the preset: ``"euler"`` torques for the paper's vehicle (its
+    plant is SPEC §1's Euler model), rigid-body ``"body"`` moments for the real airframes (SPEC §11)."""
+    _path(name)
+    return "euler" if name == DEFAULT else "body"
+
+
 def about(name: str) -> dict:
     """The preset's ``[about]`` table (description, sources, notes)."""
     from .files import read_toml

@@ -14,11 +14,13 @@ the fraction of time each torque is at that limit.
 
 State mapping (rotorpy → afotis): position and world velocity as they are; the scalar-last quaternion →
 ZYX Euler angles ``(φ, θ, ψ)`` (the plant's ``R = Rz(ψ) Ry(θ) Rx(φ)``); body rates ω → Euler-angle rates
-``[φ̇, θ̇, ψ̇] = W(φ, θ) ω``, ``W = [[1, sφ tθ, cφ tθ], [0, cφ, −sφ], [0, sφ/cθ, cφ/cθ]]``. The controller's
-``U2, U3, U4`` are sent as the body moments (the Labbadi model treats them so).
+``[φ̇, θ̇, ψ̇] = W(φ, θ) ω``, ``W = [[1, sφ tθ, cφ tθ], [0, cφ, −sφ], [0, sφ/cθ, cφ/cθ]]``. The controllers are
+generated with ``moments="body"`` (the real vehicles' default): their ``U2, U3, U4`` are the rigid-body moments
+of ``plant.body_moments``, sent as rotorpy's ``cmd_moment``. ``--moments euler`` sends SPEC §1's Euler-axis
+torques as body moments instead (what the Labbadi model assumes, and what the first cross-check did).
 
 Run: ``python bench/peer_rotorpy.py [--vehicles crazyflie,hummingbird] [--controllers afotismc,fotismc]
-[--gain-set ga|hand] [--json F]`` (needs ``pip install -e '.[bench]'``).
+[--gain-set ga|hand] [--moments body|euler] [--json F]`` (needs ``pip install -e '.[bench]'``).
 """
 import argparse
 import json
@@ -112,6 +114,8 @@ def main(argv=None):
     ap.add_argument("--controllers", default="afotismc,fotismc")
     ap.add_argument("--cases", default="step,circle")
     ap.add_argument("--gain-set", default="ga", choices=["ga", "hand"])
+    ap.add_argument("--moments", default="body", choices=["body", "euler"],
+                    help="generate the controllers with rigid-body moments (default) or Euler-axis torques")
     ap.add_argument("--json", help="also write the table as JSON to this file")
     args = ap.parse_args(argv)
     try:
@@ -123,7 +127,7 @@ def main(argv=None):
     dt = scenarios.get("S5").loop.control_period
     rows = []
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}; "
-          f"control and rotorpy step {dt * 1e3:g} ms")
+          f"control and rotorpy step {dt * 1e3:g} ms; {args.moments} moments")
     with tempfile.TemporaryDirectory(prefix="afotis-peer-") as tmp:
         for vname in args.vehicles.split(","):
             params = vehicles.params(vname)
@@ -132,7 +136,8 @@ def main(argv=None):
             flyers = [("se3", None, "rotorpy SE3Control")]
             for cname in args.controllers.split(","):
                 ctrl = controllers.get(cname, tuned=args.gain_set, vehicle=vname)
-                folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), params=params, h=dt)
+                folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), params=params, h=dt,
+                                          moments=args.moments)
                 flyers.append((cname, codegen.CompiledController(folder), ctrl.provenance.get("source")))
             for case in args.cases.split(","):
                 for name, compiled, source in flyers:

@@ -93,26 +93,33 @@ def test_other_commands_refuse_bad_vehicle_input(tmp_path, capsys, argv, needle)
 
 @pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None, reason="needs gcc and make")
 def test_codegen_for_an_x_vehicle_matches_the_graph(tmp_path, capsys):
-    """The generated C for the Crazyflie (x mixing in the Ω̄r estimate, its limits, 500 Hz) gives the same
-    commands as the CasADi controller built for that vehicle, on the states of a flight."""
+    """The generated C for the Crazyflie (x mixing in the Ω̄r estimate, its limits, 500 Hz, body moments by
+    default) gives the same commands as the CasADi controller built for that vehicle, on the states of a
+    flight."""
     out = tmp_path / "cf"
     code, text, err = run_cli(capsys, "codegen", "--controller", "afotismc", "--vehicle", "crazyflie", "--out",
                               str(out))
     assert code == 0, err
     meta = json.loads((out / "controller.json").read_text())
-    assert meta["h"] == 0.002
+    assert meta["h"] == 0.002 and meta["moments"] == "body"
     params = vehicles.params("crazyflie")
     assert meta["safe_command"][0] == pytest.approx(params.m * params.g)
     ctrl = controllers.get("afotismc", vehicle="crazyflie")
     compiled = codegen.CompiledController(out)
-    ref_model = codegen.CasadiController(ctrl, params=params, h=0.002)
+    ref_model = codegen.CasadiController(ctrl, params=params, h=0.002, moments="body")
+    euler_model = codegen.CasadiController(ctrl, params=params, h=0.002)
     from afotis_casadi import references
     sim = simulate.Simulator(ctrl, references.builtin("R155"), params=params, loop=scenarios.get("S5").loop)
     r = sim.run(duration=3, disturbances=scenarios.get("S1").with_seed(0))
     refs = np.column_stack([r[n] for n in r.names[:12]])
+    moved = 0.0
     for k in range(0, r.t.size, 2):
         uc, st = compiled.step(r.x[k], refs[k])
         up, sp = ref_model.step(r.x[k], refs[k])
+        ue, _ = euler_model.step(r.x[k], refs[k])
         assert st == sp == 0
         assert np.max(np.abs(uc - up)) <= 1e-12 * max(1.0, np.max(np.abs(up)))
+        assert uc[0] == ue[0]
+        moved = max(moved, np.max(np.abs(uc[1:] - ue[1:]) / params.u_max()[1:]))
+    assert moved > 1e-3  # the map is not the identity along a flight
     assert np.all(np.abs(uc[1:]) <= params.u_max()[1:] * (1 + 1e-12))

@@ -8,6 +8,7 @@ import pytest
 
 from afotis_casadi import codegen, controllers, references, scenarios, simulate
 from afotis_casadi.cli import main
+from afotis_casadi.errors import ParameterError
 from afotis_casadi.params import NOMINAL
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
@@ -149,6 +150,13 @@ def test_metadata_describes_the_controller(built):
     assert [n for n, _ in meta["memory_layout"]][-1] == "step_counter"
     assert len(meta["initial_memory"]) == sum(s for _, s in meta["memory_layout"])
     assert meta["gains"] == controllers.get("afotismc").gains()
+    assert meta["moments"] == "euler"  # the paper's vehicle: SPEC §1 torques, as its plant takes them
+
+
+def test_unknown_moments_are_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ParameterError, match="moments must be 'euler' .* got 'world'"):
+        codegen.generate(controllers.get("smc"), tmp_path / "o", moments="world")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -101,3 +101,50 @@ def test_disturbance_enters_as_acceleration():
     d = np.arange(1, 7) * 0.1
     acc = xdot(x, [NOMINAL.m * NOMINAL.g, 0, 0, 0], d=d)[6:]
     assert np.allclose(acc, d, atol=1e-14)
+
+
+def _W(eta):
+    """ZYX Euler-rate matrix, η̇ = W ω (written independently of the package)."""
+    phi, th = eta[0], eta[1]
+    return np.array([[1, np.sin(phi) * np.tan(th), np.cos(phi) * np.tan(th)],
+                     [0, np.cos(phi), -np.sin(phi)],
+                     [0, np.sin(phi) / np.cos(th), np.cos(phi) / np.cos(th)]])
+
+
+def test_body_moments_make_a_rigid_body_follow_the_euler_model():
+    """Applying plant.body_moments to a Newton–Euler rigid body (I ω̇ + ω × Iω = τ, η̇ = Wω) gives the
+    angular accelerations SPEC §1's model assigns to U: η̈ = f(η̇) + U/I, at 1,000 random states; Ẇ by
+    central differences of W along η̇."""
+    rng = np.random.default_rng(3)
+    from afotis_casadi import vehicles
+    p = vehicles.params("crazyflie")
+    I = np.array([p.Ix, p.Iy, p.Iz])
+    x, U, pv = ca.SX.sym("x", 12), ca.SX.sym("U", 4), ca.SX.sym("p", plant.N_PARAM)
+    F = ca.Function("tau", [x, U, pv], [plant.body_moments(x, U, pv)])
+    worst = 0.0
+    for _ in range(1000):
+        xs = np.zeros(12)
+        xs[3:6] = rng.uniform(-1.0, 1.0, 3)
+        xs[9:12] = rng.uniform(-5, 5, 3)
+        Us = np.r_[0.3, rng.uniform(-1, 1, 3) * 1e-4]
+        tau = np.asarray(F(xs, Us, p.vector())).ravel()
+        assert tau[0] == Us[0]
+        eta, deta = xs[3:6], xs[9:12]
+        W = _W(eta)
+        omega = np.linalg.solve(W, deta)
+        omega_dot = (tau[1:] - np.cross(omega, I * omega)) / I
+        d = 1e-6
+        W_dot = (_W(eta + d * deta) - _W(eta - d * deta)) / (2 * d)
+        eta_dd = W_dot @ omega + W @ omega_dot
+        model = np.array([deta[1] * deta[2] * (I[1] - I[2]) / I[0], deta[0] * deta[2] * (I[2] - I[0]) / I[1],
+                          deta[0] * deta[1] * (I[0] - I[1]) / I[2]]) + Us[1:] / I
+        worst = max(worst, np.max(np.abs(eta_dd - model)) / max(1.0, np.max(np.abs(model))))
+    assert worst < 1e-7
+
+
+def test_body_moments_are_the_identity_at_level_rest():
+    x, U, pv = ca.SX.sym("x", 12), ca.SX.sym("U", 4), ca.SX.sym("p", plant.N_PARAM)
+    F = ca.Function("tau", [x, U, pv], [plant.body_moments(x, U, pv)])
+    Us = np.array([20.0, 0.3, -0.2, 0.1])
+    xs = np.r_[1.0, 2.0, 3.0, 0, 0, 0.7, 1.0, -1.0, 0.5, 0, 0, 0]  # position, yaw and velocity do not matter
+    assert np.array_equal(np.asarray(F(xs, Us, NOMINAL.vector())).ravel(), Us)
