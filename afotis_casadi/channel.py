@@ -10,8 +10,21 @@ All quantities may be vectors (the three channels of a loop); operations are ele
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import casadi as ca
+
+from .errors import ParameterError
+from .fractional import OperatorSettings
+
+
+def total_derivative(expr, rules):
+    """``d/dt expr = Σ ∂expr/∂σ · σ̇`` over the ``(σ, σ̇)`` pairs of ``rules``."""
+    out = ca.SX.zeros(expr.shape)
+    for sym, der in rules:
+        if ca.depends_on(expr, sym):
+            out += ca.mtimes(ca.jacobian(expr, sym), der)
+    return out
 
 
 @dataclasses.dataclass
@@ -39,6 +52,9 @@ class ChannelContext:
     opaque: bool = False
     signals: list = dataclasses.field(default_factory=list)
     rules: dict = dataclasses.field(default_factory=dict)
+    settings: OperatorSettings = OperatorSettings()
+    memory: list = dataclasses.field(default_factory=list)
+    realisations: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n(self):
@@ -64,6 +80,65 @@ class ChannelContext:
             derivative = d_sym
         self.signals.append((name, symbol, derivative, value))
 
+    def fractional(self, order, signal, name=None, integer_part=None):
+        """``y = D^order[signal]`` realised with the context's operator settings (SPEC §3), ready to use in a
+        surface: the operator's state becomes controller memory and its derivation rule is registered, so the
+        engine differentiates ``y`` without the surface knowing how the operator is realised.
+
+        Parameters
+        ----------
+        order : a number, or an expression of the gains (e.g. ``k["alpha"] - 1``); negative orders are
+            integrals, ``-1`` the exact integrator. Orders above 1 are refused (the rule would need ë).
+        signal : an expression of the context's symbols (``e``, ``ė``, ``t``, earlier signals), one entry per
+            channel.
+        name : the signal's name in records and the memory layout (default ``frac1``, ``frac2``, …).
+        integer_part : ``⌊order⌋``; inferred for a numeric order, required for a symbolic one (the
+            realisation differs between ``D^α``, ``0 < α < 1``, and ``I^β = D^{−β}``).
+
+        Returns
+        -------
+        SX : the operator output ``y`` (a context signal; bound to the realised output in the law).
+        """
+        index = len(self.memory) + 1
+        name = name or f"frac{index}"
+        if not isinstance(name, str) or not name.isidentifier():
+            raise ParameterError(f"ctx.fractional: name must be an identifier, got {name!r}")
+        if any(m[0] == name for m in self.memory) or any(sig[0] == name for sig in self.signals):
+            raise ParameterError(f"ctx.fractional: the name {name!r} is used twice")
+        symbolic = isinstance(order, (ca.SX, ca.MX)) and not ca.SX(order).is_constant()
+        if symbolic:
+            if integer_part is None:
+                raise ParameterError("ctx.fractional: a symbolic order (an expression of gains) needs "
+                                     "integer_part=⌊order⌋, e.g. integer_part=-1 for I^(1−α) = D^(α−1)")
+        else:
+            order = float(ca.DM(order)) if isinstance(order, (ca.SX, ca.MX, ca.DM)) else order
+            if isinstance(order, bool) or not isinstance(order, (int, float)) or not math.isfinite(order):
+                raise ParameterError(f"ctx.fractional: order must be a finite number or a gain expression, "
+                                     f"got {order!r}")
+            if not -1 <= order < 1:
+                raise ParameterError(f"ctx.fractional: order must lie in [-1, 1), got {order:g} (orders >= 1 "
+                                     "would need ë in the derivation rule; use ctx.edot for the first derivative)")
+            if integer_part is not None and integer_part != math.floor(order):
+                raise ParameterError(f"ctx.fractional: integer_part {integer_part!r} is not ⌊{order:g}⌋")
+            integer_part = math.floor(order)
+        if isinstance(integer_part, bool) or integer_part not in (-1, 0):
+            raise ParameterError(f"ctx.fractional: integer_part must be -1 or 0, got {integer_part!r}")
+        signal = ca.densify(ca.SX(signal))
+        if signal.shape != (self.n, 1):
+            raise ParameterError(f"ctx.fractional: the signal must have one entry per channel ({self.n}), "
+                                 f"got shape {signal.shape}")
+        op = self.settings.build(order, self.h, integer_part)
+        x = ca.SX.sym(f"{name}_state", op.n_state * self.n)
+        x_next, y_value = op.step(x, signal)
+        udot = total_derivative(signal, self.time_derivative_rules()) if op.needs_udot else None
+        y = ca.SX.sym(name, self.n)
+        self.add_signal(name, y, op.derivative(x, signal, udot), y_value)
+        self.memory.append((name, x, op.n_state, x_next))
+        exact = not symbolic and float(order).is_integer()
+        self.realisations[name] = (f"D^({order:g}) of {signal}: exact" if exact else
+                                   f"D^({order}) of {signal}: {self.settings.describe()}")
+        return y
+
     def time_derivative_rules(self):
         """Pairs ``(symbol, d/dt symbol)`` for the chain rule: e, ė, t and every registered signal."""
         rules = [(self.e, self.edot), (self.edot, self.eddot), (self.t, ca.SX(1))]
@@ -77,10 +152,10 @@ class ChannelContext:
         return exprs
 
     @classmethod
-    def symbolic(cls, names, prefix="", h=1e-3, opaque=False):
+    def symbolic(cls, names, prefix="", h=1e-3, opaque=False, settings: OperatorSettings = OperatorSettings()):
         """A context of fresh symbols; ``h`` is the control period; ``opaque`` keeps operator derivative
-        rules as named symbols (for display)."""
+        rules as named symbols (for display); ``settings`` realise :meth:`fractional`."""
         n = len(names)
         mk = lambda s: ca.SX.sym(f"{prefix}{s}", n)
         return cls(e=mk("e"), edot=mk("edot"), t=ca.SX.sym("t"), u=mk("u"), f=mk("f"), g=mk("g"),
-                   qdd_d=mk("qdd_d"), names=tuple(names), h=h, opaque=opaque)
+                   qdd_d=mk("qdd_d"), names=tuple(names), h=h, opaque=opaque, settings=settings)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import designs
 from .errors import AfotisError, ParameterError
 
 
@@ -46,7 +47,7 @@ def _add_simulate(sub):
                        description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
                                    "timeseries.npz and PNG figures into --out.")
     p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
-    p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`)")
+    p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`) or your design FILE.py:FACTORY")
     _vehicle_options(p)
     p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
     p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
@@ -141,14 +142,15 @@ def simulate_from_args(args):
         if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
             raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
-    gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
                              integrator=args.integrator, jit=args.jit, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
                    info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
-                         "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle})
+                         "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
+                         **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
 
 
 def _table(metrics):
@@ -259,7 +261,7 @@ def _add_derive(sub):
     p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
                        description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
                                    "them (SPEC §4), the operators involved and operation counts.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
     p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
     p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
     p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
@@ -268,7 +270,10 @@ def _add_derive(sub):
 
 def cmd_derive(args):
     from . import controllers, inspection
-    rep = inspection.law_report(controllers.get(args.controller), args.channel)
+    ctrl = controllers.get(args.controller)
+    rep = inspection.law_report(ctrl, args.channel)
+    if designs.record(ctrl):
+        rep["design"] = designs.record(ctrl)
     if args.json:
         print(json.dumps(rep, indent=2))
     else:
@@ -280,7 +285,7 @@ def _add_codegen(sub):
     p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
                        description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
     _gain_options(p)
     p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
@@ -296,13 +301,17 @@ def _add_codegen(sub):
 
 def load_gains_file(path, controller=None):
     """Gains from JSON: a mapping name → value, or a mapping with a "gains" entry of that form (as written
-    by ``afotis tune``, whose "controller" entry must then match ``controller``)."""
+    by ``afotis tune``, whose "controller" entry must then match ``controller``: a CascadeController — its
+    name or, for a user's design, its FILE.py:FACTORY — or a name)."""
     from .files import read_json
     data = read_json(path, "gains")
     if isinstance(data, dict) and isinstance(data.get("gains"), dict):
         owner = data.get("controller")
-        if controller is not None and owner is not None and owner != controller:
-            raise ParameterError(f"gains file {str(path)!r} holds gains of {owner!r}, not of {controller!r}")
+        accepted = {controller} if isinstance(controller, str) else \
+            {controller.name, controller.provenance.get("design")} if controller is not None else set()
+        if controller is not None and owner is not None and owner not in accepted:
+            label = controller if isinstance(controller, str) else controller.name
+            raise ParameterError(f"gains file {str(path)!r} holds gains of {owner!r}, not of {label!r}")
         data = data["gains"]
     if not isinstance(data, dict):
         raise ParameterError(f"gains file {str(path)!r} must hold a JSON object of gains")
@@ -312,7 +321,7 @@ def load_gains_file(path, controller=None):
 def cmd_codegen(args):
     from . import codegen, scenarios, vehicles
     ctrl = _controller(args)
-    gains = {**(load_gains_file(args.gains, ctrl.name) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
     params = _vehicle_params(args)
     h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
@@ -335,7 +344,7 @@ def _add_lyapunov(sub):
                                    "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
                                    "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
                                    "bisects the smallest violation-free switching gain.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
     p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
     p.add_argument("--channel", help="one channel (default: all six)")
     p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
@@ -371,7 +380,8 @@ def cmd_lyapunov(args):
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
     along = lyapunov.along_trajectory(result, ctrl, eta, channels)
-    report = {"controller": ctrl.name, "scenario": scen.name, "seed": args.seed, "eta": eta, "channels": {}}
+    report = {"controller": ctrl.name, "scenario": scen.name, "seed": args.seed, "eta": eta, "channels": {},
+              **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
     for ch in channels:
         entry = {k: v for k, v in along[ch].items() if k not in ("V", "Vdot")}
         rho = rho_given if rho_given is not None else entry["rho_measured_p99"]
@@ -433,7 +443,7 @@ def _add_tune(sub):
                                    "exact gradients; ga: pymoo genetic algorithm on the true cost (paper "
                                    "budget: population 50, 25 generations). Writes gains.json (accepted by "
                                    "`afotis simulate --gains`), result.json, history.csv and history.png.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`)")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
     p.add_argument("--scenario", default="S1", help="scenario, or a comma-separated list (default S1)")
     p.add_argument("--method", choices=["nlp", "ga"], default="nlp")
     p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")
@@ -499,8 +509,9 @@ def cmd_tune(args):
     budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
     tuning._check_budget(budget)
     ctrl = controllers.get(args.controller, tuned=False)
-    start = load_gains_file(args.gains, ctrl.name) if args.gains else {}
-    problem = tuning.TuningProblem(ctrl.name, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
+    start = load_gains_file(args.gains, ctrl) if args.gains else {}
+    key = ctrl.provenance.get("design", ctrl.name)  # a user's design is rebuilt from its file in every worker
+    problem = tuning.TuningProblem(key, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
                                    seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
                                    names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
                                    bounds=_parse_bounds(args.bound), jit=not args.no_jit, vehicle=args.vehicle,
@@ -517,7 +528,8 @@ def cmd_tune(args):
         else:
             result = tuning.tune_ga(problem, budget=int(budget), pop_size=args.pop_size, seed=args.seed,
                                     evaluator=ev, progress=progress)
-    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv)}
+    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv),
+                                    **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
     result.write(out)
     if args.json:
         print(result.to_json())
@@ -530,7 +542,7 @@ def cmd_tune(args):
             lo, hi = problem.box.as_dict()[n]
             print(f"  {n:<12} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
         print(f"wrote {out}/gains.json, result.json, history.csv, history.png "
-              f"(use: afotis simulate --controller {ctrl.name} --gains {out}/gains.json)")
+              f"(use: afotis simulate --controller {key} --gains {out}/gains.json)")
     return 0
 
 
@@ -620,6 +632,8 @@ def cmd_retune(args):
 
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
+    parser.add_argument("--traceback", action="store_true",
+                        help="on an error, also print the traceback (of your design's code, for a design error)")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     _add_simulate(sub)
     _add_fracop(sub)
@@ -644,6 +658,10 @@ def main(argv=None):
     try:
         return args.func(args)
     except AfotisError as exc:
+        if args.traceback:
+            import traceback
+            cause = exc.__cause__ if exc.__cause__ is not None else exc
+            traceback.print_exception(type(cause), cause, cause.__traceback__, file=sys.stderr)
         sys.stderr.write(f"afotis: error: {exc}\n")
         return 2
     except KeyboardInterrupt:

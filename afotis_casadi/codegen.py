@@ -185,6 +185,9 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments):
             "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
+    from .designs import record
+    if record(controller):
+        meta["design"] = record(controller)
     (out / "controller.json").write_text(json.dumps(meta, indent=2))
 
 

@@ -48,22 +48,40 @@ class Design:
 
     The law is derived once per build by :func:`afotis_casadi.derive.derive`; a declaration the engine
     cannot turn into a law (e.g. a surface without ``ė``) is refused when the Design is created.
+    ``settings`` realise the operators a surface asks for with ``ctx.fractional`` (the built-in surfaces
+    carry their own).
     """
     surface: Surface
     reaching: ReachingLaw
     adaptation: AdaptiveGain | None = None
+    settings: OperatorSettings = OperatorSettings()
 
     def __post_init__(self):
+        if not isinstance(self.surface, Surface):
+            raise ParameterError(f"Design: surface must be a Surface, got {type(self.surface).__name__}")
+        if not isinstance(self.reaching, ReachingLaw):
+            raise ParameterError(f"Design: reaching must be a ReachingLaw, got {type(self.reaching).__name__}")
+        if self.adaptation is not None and not isinstance(self.adaptation, AdaptiveGain):
+            raise ParameterError(f"Design: adaptation must be an AdaptiveGain or None, got "
+                                 f"{type(self.adaptation).__name__}")
         if (self.adaptation is not None) != self.reaching.adaptive:
             raise ParameterError("an adaptive gain needs ReachingLaw(adaptive=True), and vice versa")
-        self.symbolic_law(("c",))  # refuse non-derivable declarations before any simulation
+        names = [g.name for g in self.gain_specs()]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ParameterError(f"Design: gain {dup[0]!r} is declared twice (surface, reaching law, adaptation)")
+        self._ctx_memory = []
+        # refuse non-derivable declarations before any simulation, and learn the memory ctx.fractional needs
+        _, ctx, _, _, _ = self.symbolic_law(("c",))
+        self._ctx_memory = [(name, n_state) for name, _, n_state, _ in ctx.memory]
 
     def gain_specs(self):
         specs = tuple(self.surface.gains) + tuple(self.reaching.gains)
         return specs + (tuple(self.adaptation.gains) if self.adaptation else ())
 
     def memory(self, n):
-        return self.surface.memory(n) + (self.adaptation.memory(n) if self.adaptation else [])
+        auto = [(name, n_state * n, 0.0) for name, n_state in getattr(self, "_ctx_memory", [])]
+        return self.surface.memory(n) + auto + (self.adaptation.memory(n) if self.adaptation else [])
 
     def symbolic_law(self, names, gains=None, h=1e-3, opaque=False, khat_max=None):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
@@ -72,10 +90,15 @@ class Design:
         expressions (fresh symbols named after the gains by default). Operator outputs and other context
         signals are still symbols in ``law`` (see :meth:`ChannelContext.bind_signals`).
         """
-        ctx = ChannelContext.symbolic(names, h=h, opaque=opaque)
+        ctx = ChannelContext.symbolic(names, h=h, opaque=opaque, settings=self.settings)
         k = gains if gains is not None else {g.name: ca.SX.sym(g.name) for g in self.gain_specs()}
-        mem = {name: ca.SX.sym(name, size) for name, size, _ in self.memory(ctx.n)}
+        declared = self.surface.memory(ctx.n) + (self.adaptation.memory(ctx.n) if self.adaptation else [])
+        mem = {name: ca.SX.sym(name, size) for name, size, _ in declared}
         s, updates = self.surface.expression(ctx, k, mem)
+        for name, x, _, x_next in ctx.memory:  # operators of ctx.fractional
+            if name in mem:
+                raise ParameterError(f"ctx.fractional name {name!r} clashes with the surface's memory {name!r}")
+            mem[name], updates[name] = x, x_next
         khat = mem["khat"] if self.adaptation else None
         law = derive(ctx, s, self.reaching.rate(s, k, khat))
         signals = {"s": s}
@@ -389,10 +412,16 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False`` or
     ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which. ``vehicle`` selects
     the set tuned for that vehicle preset (:mod:`afotis_casadi.vehicles`); a vehicle without a shipped set
-    falls back to the hand-set defaults, and the provenance says so.
+    falls back to the hand-set defaults, and the provenance says so. ``name`` may also be a user's design,
+    ``FILE.py:FACTORY`` or ``package.module:FACTORY`` (:mod:`afotis_casadi.designs`): its own defaults are the
+    gains, whatever ``tuned`` says (no set is shipped for it).
     """
+    from . import designs
+    if designs.is_spec(name):
+        return designs.load(name)
     if name not in REGISTRY:
-        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)})")
+        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)}, or a design "
+                             f"FILE.py:FACTORY)")
     if settings is not None and name.startswith(("smc",)):
         c = REGISTRY[name]()
     else:

@@ -12,20 +12,12 @@ import dataclasses
 
 import casadi as ca
 
+from .channel import total_derivative
 from .errors import ParameterError
 
 
 class DerivationError(ParameterError):
     """The surface cannot yield a control law (not affine in u, or never sees u)."""
-
-
-def total_derivative(expr, rules):
-    """``d/dt expr = Σ ∂expr/∂σ · σ̇`` over the ``(σ, σ̇)`` pairs of ``rules``."""
-    out = ca.SX.zeros(expr.shape)
-    for sym, der in rules:
-        if ca.depends_on(expr, sym):
-            out += ca.mtimes(ca.jacobian(expr, sym), der)
-    return out
 
 
 @dataclasses.dataclass

@@ -48,8 +48,12 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
             entry["derivative_symbol"] = str(rule[0])
             entry["derivative_rule_ops"] = ca.Function("r", [ca.vertcat(*ca.symvar(rule[1]))], [rule[1]]).n_instructions()
         operators.append(entry)
-    for desc, entry in zip(design.surface.operators(), [o for o in operators if "derivative_symbol" in o]):
+    builtin = [o for o in operators if "derivative_symbol" in o and o["symbol"] not in ctx.realisations]
+    for desc, entry in zip(design.surface.operators(), builtin):
         entry["realisation"] = desc
+    for entry in operators:  # operators a surface asked for with ctx.fractional
+        if entry["symbol"] in ctx.realisations:
+            entry["realisation"] = ctx.realisations[entry["symbol"]]
     # operation counts of the law as evaluated (operators realised, bound in the loop's 3 channels)
     full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), h=h)
     bound = full_ctx.bind_signals([full.u])[0]

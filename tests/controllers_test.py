@@ -87,7 +87,7 @@ def _run(name, ref, duration, ground=False):
     return c, simulate.Simulator(c, ref, ground=ground).run(duration=duration)
 
 
-def _reaching_residual(c, r, ch):
+def _reaching_residual(c, r, ch, terms=None):
     """FD of s along the run minus the reaching law's value, and the bound derived from h.
 
     With explicit Euler, e_{k+1} = e_k + h ė_k − (h²/2) r̈ and ė_{k+1} = ė_k + h ë_k − (h²/2) r⃛, and the law
@@ -96,16 +96,21 @@ def _reaching_residual(c, r, ch):
     + c_y (h/2)(|ÿ| + p_max |ẏ|) [operator output vs its derivation rule; p_max the fastest section pole,
     the O(p_max h) per-section discretisation error of derivations/02] + (h/2) β²|σ(0)| [FOGSMC's e^{−βt}]
     + the one-step-delayed gyroscopic term Jr |θ̇ ΔΩ̄r| / I [attitude].
+
+    ``terms`` describes a design that is not registered (tests/designs_test.py): ``{"lam": gain name of e's
+    coefficient, "lam_y": of the operator output's, "y": the output's record prefix, "order", "integer_part"}``.
     """
     loop = "pos" if ch in controllers.POSITION else "att"
     g = c.gains()
     gk = lambda n: g.get(f"{n}_{loop}", 0.0)
     s = r[f"s_{ch}"]
-    if c.name.startswith("smc") or c.name == "fogsmc":
+    if terms is not None:
+        lam, lam_y = gk(terms["lam"]), gk(terms["lam_y"])
+    elif c.name.startswith("smc") or c.name == "fogsmc":
         lam, lam_y = gk("lam"), gk("lam")
     else:
         lam, lam_y = gk("lam1"), gk("lam2")
-    if c.name == "afotismc":
+    if f"khat_{ch}" in r.names:
         ksw = r[f"khat_{ch}"]
     else:
         ksw = gk("k")
@@ -120,7 +125,10 @@ def _reaching_residual(c, r, ch):
         rdd = r[f"{refname}_ddot"]
         rddd = np.abs(np.gradient(rdd, H))
         bound += H / 2 * (rddd[:-1] + lam * np.abs(rdd[:-1]))
-    yname = next((n for n in r.names if n.endswith(f"_{ch}") and n.split("_")[0] in ("Dalpha", "Ifrac")), None)
+    if terms is not None:
+        yname = f"{terms['y']}_{ch}"
+    else:
+        yname = next((n for n in r.names if n.endswith(f"_{ch}") and n.split("_")[0] in ("Dalpha", "Ifrac")), None)
     if yname:
         y = r[yname]
         ydd = np.abs(np.diff(y, 2)) / H ** 2
@@ -128,10 +136,14 @@ def _reaching_residual(c, r, ch):
         wide = np.max([np.roll(ydd, j) for j in range(-3, 4)], axis=0)  # |ÿ| over ±3 steps
         # per-section discretisation: O(p_max h) relative to ẏ (derivations/02), p_max the fastest pole
         loop_design = c.position if ch in controllers.POSITION else c.attitude
-        alpha = gk("alpha")
-        order = alpha if c.name == "fogsmc" else alpha - 1
-        op = loop_design.surface.settings.build(order, H, 0 if c.name == "fogsmc" else -1)
-        p_max = float(np.max(op.poles))
+        if terms is not None:
+            order = terms["order"](gk)
+            op = loop_design.settings.build(order, H, terms["integer_part"])
+        else:
+            alpha = gk("alpha")
+            order = alpha if c.name == "fogsmc" else alpha - 1
+            op = loop_design.surface.settings.build(order, H, 0 if c.name == "fogsmc" else -1)
+        p_max = float(np.max(op.poles)) if len(op.poles) else 0.0
         ydot = np.abs(np.diff(y)) / H
         ydot_w = np.max([np.roll(ydot, j) for j in range(-3, 4)], axis=0)
         bound += lam_y * H / 2 * (wide + p_max * ydot_w)
