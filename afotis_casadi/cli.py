@@ -559,6 +559,9 @@ def _add_reproduce(sub):
                    help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
     p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
                                      "S1–S4 are the paper's vehicle")
+    p.add_argument("--controllers", help="comma-separated controllers flown beside the paper's four in the S1, S2, "
+                                         "S3 and S5 tables: your designs FILE.py:FACTORY or other registered names "
+                                         "(the claims compare the paper's four, which are always flown)")
     _batch_options(p, workers=2)
     p.set_defaults(func=cmd_reproduce)
 
@@ -575,6 +578,13 @@ def cmd_reproduce(args):
         raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
     from . import vehicles
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
+    if args.controllers is not None:
+        from . import controllers
+        extra = []
+        for c in _csv_list(args.controllers, "--controllers"):
+            controllers.get(c, tuned=False)  # an unknown name or a broken design is named before any run
+            extra.append(designs.normalise(c) if designs.is_spec(c) else c)
+        plan = dataclasses.replace(plan, extra=tuple(extra))
     if args.vehicle is not None:
         chosen = tuple(_csv_list(args.vehicle, "--vehicle"))
         for v in chosen:

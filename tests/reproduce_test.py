@@ -1,6 +1,7 @@
 """`afotis reproduce --quick`: the report's numbers are what `afotis simulate --json` gives; verdict rules."""
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -8,10 +9,14 @@ from afotis_casadi import reproduce
 from afotis_casadi.cli import main
 
 
+#: a user's design flown beside the paper's four (issue 17)
+DESIGN = f"{Path(__file__).resolve().parent.parent / 'examples' / 'designs' / 'integral_smc.py'}:make"
+
+
 @pytest.fixture(scope="module")
 def quick_report(tmp_path_factory):
     out = tmp_path_factory.mktemp("repro")
-    assert main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--quiet"]) == 0
+    assert main(["reproduce", "--quick", "--out", str(out), "--workers", "2", "--quiet", "--controllers", DESIGN]) == 0
     return out
 
 
@@ -24,6 +29,8 @@ def _simulate(capsys, *args):
 @pytest.mark.parametrize("scenario, controller, seed, extra", [
     ("S1", "afotismc", 0, ["--duration", "20"]),
     ("S2", "smc", 3, ["--duration", "20"]),
+    ("S1", DESIGN, 0, ["--duration", "20"]),
+    ("S2", DESIGN, 2, ["--duration", "20"]),
     ("S2", "fogsmc", 1, ["--duration", "20"]),
     ("S3-GE", "fotismc", 0, ["--duration", "15", "--ground-effect"]),
     ("S4", "afotismc:alpha=0.9", 0, ["--duration", "15", "--ground-effect", "--gain", "alpha_pos=0.9",
@@ -34,7 +41,7 @@ def test_report_numbers_equal_simulate_json(quick_report, capsys, scenario, cont
     run = next(r for r in res["runs"] if r["scenario"] == scenario and r["controller"] == controller
                and r["seed"] == seed)
     scen = {"S3-GE": "S3", "S4": "S3"}.get(scenario, scenario)
-    sim = _simulate(capsys, "--scenario", scen, "--controller", controller.split(":")[0], "--seed", str(seed), *extra)
+    sim = _simulate(capsys, "--scenario", scen, "--controller", controller.split(":")[0] if scenario == "S4" else controller, "--seed", str(seed), *extra)
     for k in sim["IAE"]:
         assert sim["IAE"][k] == pytest.approx(run["IAE"][k], rel=1e-12)
     for k in sim["ISI"]:
@@ -55,6 +62,7 @@ def test_report_tables_show_the_campaign_numbers(quick_report, capsys):
     for link in re.findall(r"\]\((figures/[^)]+)\)", text):
         assert (quick_report / link).exists(), link
     assert len(res["S2"]["afotismc"]["samples"]["IAE"]["x"]) == 4
+    assert f"| {DESIGN} |" in text and DESIGN in res["S1"]  # the design has its rows
     for cl in reproduce.CLAIMS:
         assert cl.id in text
 
