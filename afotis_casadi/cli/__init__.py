@@ -1,0 +1,53 @@
+"""Command-line interface: ``afotis <command> …`` (see ``afotis --help``).
+
+One module per group of commands: :mod:`.flight` (simulate, list, fracop, derive), :mod:`.deploy`
+(codegen, lyapunov), :mod:`.campaigns` (tune, reproduce, retune); :mod:`.common` holds the shared pieces.
+"""
+from __future__ import annotations
+
+import sys
+
+from ..errors import AfotisError
+from .common import _Parser
+from .flight import _add_simulate, _add_fracop, _add_derive, cmd_list
+from .deploy import _add_codegen, _add_lyapunov
+from .campaigns import _add_tune, _add_reproduce, _add_retune
+
+
+def build_parser():
+    parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
+    parser.add_argument("--traceback", action="store_true",
+                        help="on an error, also print the traceback (of your design's code, for a design error)")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    _add_simulate(sub)
+    _add_fracop(sub)
+    _add_derive(sub)
+    _add_codegen(sub)
+    _add_lyapunov(sub)
+    _add_tune(sub)
+    _add_reproduce(sub)
+    _add_retune(sub)
+    p = sub.add_parser("list", help="list controllers and scenarios")
+    p.set_defaults(func=cmd_list)
+    return parser
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = [str(a) for a in (sys.argv[1:] if argv is None else argv)]
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except AfotisError as exc:
+        if args.traceback:
+            import traceback
+            cause = exc.__cause__ if exc.__cause__ is not None else exc
+            traceback.print_exception(type(cause), cause, cause.__traceback__, file=sys.stderr)
+        sys.stderr.write(f"afotis: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("afotis: interrupted\n")
+        return 130

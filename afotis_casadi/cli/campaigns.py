@@ -1,0 +1,189 @@
+"""`afotis tune`, `reproduce`, `retune`: many runs through the batch evaluator."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from .. import designs
+from ..errors import ParameterError
+from .common import _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds, _csv_list
+
+
+def _add_tune(sub):
+    p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, or a GA",
+                       description="Tune a controller's tunable gains for Σ IAE + w·effort over a scenario "
+                                   "(SPEC §9). nlp: IPOPT (limited-memory Hessian) on the smoothed cost with "
+                                   "exact gradients; ga: pymoo genetic algorithm on the true cost (paper "
+                                   "budget: population 50, 25 generations). Writes gains.json (accepted by "
+                                   "`afotis simulate --gains`), result.json, history.csv and history.png.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    p.add_argument("--scenario", default="S1", help="scenario, or a comma-separated list (default S1)")
+    p.add_argument("--method", choices=["nlp", "ga"], default="nlp")
+    p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")
+    p.add_argument("--budget", type=float,
+                   help="closed-loop evaluations (gradients at their measured cost); default nlp 125, ga 1250")
+    p.add_argument("--seed", type=_nonneg_int, default=0,
+                   help="seed of the tuner (GA operators, random starts) and of the disturbances (default 0)")
+    p.add_argument("--seeds", help="comma-separated disturbance seeds to sum the cost over (default: --seed)")
+    p.add_argument("--aggregate", default="sum", choices=["sum", "mean", "max"],
+                   help="how the ensemble of runs (every scenario × seed) combines: sum (default), mean, or "
+                        "max = the worst case")
+    p.add_argument("--starts", type=int, default=1, help="nlp: number of starts (first = the defaults)")
+    p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
+    p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
+    p.add_argument("--chatter", type=float, default=0.0,
+                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default 0)")
+    p.add_argument("--saturation", type=float, default=0.0,
+                   help="weight of the summed fraction of time at the input limits (default 0; ga only)")
+    p.add_argument("--vehicle", default="paper", help="vehicle preset flown while tuning (default paper)")
+    p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
+    p.add_argument("--tune", help="comma-separated gains to tune (default: every tunable gain)")
+    p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
+    _batch_options(p, workers=1)
+    p.add_argument("--no-jit", action="store_true", help="evaluate with CasADi's VM instead of compiled C")
+    p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    p.set_defaults(func=cmd_tune)
+
+
+def cmd_tune(args):
+    from .. import batch, controllers, tuning
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
+    if any(s < 0 for s in seeds):
+        raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
+    budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
+    tuning._check_budget(budget)
+    ctrl = controllers.get(args.controller, tuned=False)
+    start = load_gains_file(args.gains, ctrl) if args.gains else {}
+    key = ctrl.provenance.get("design", ctrl.name)  # a user's design is rebuilt from its file in every worker
+    problem = tuning.TuningProblem(key, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
+                                   seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
+                                   names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
+                                   bounds=_parse_bounds(args.bound), jit=not args.no_jit, vehicle=args.vehicle,
+                                   chatter=args.chatter, saturation=args.saturation, aggregate=args.aggregate)
+    if args.method == "ga" and (args.pop_size < 2 or budget < args.pop_size):
+        raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
+    if args.method == "nlp" and args.starts < 1:
+        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    progress = _say(args)
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        if args.method == "nlp":
+            result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
+                                     progress=progress)
+        else:
+            result = tuning.tune_ga(problem, budget=int(budget), pop_size=args.pop_size, seed=args.seed,
+                                    evaluator=ev, progress=progress)
+    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv),
+                                    **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
+    result.write(out)
+    if args.json:
+        print(result.to_json())
+    else:
+        print(f"{args.method} tuning of {ctrl.name} on {', '.join(problem.scenarios)} (seeds {seeds}), "
+              f"horizon {args.horizon or 'full'}: cost {result.cost_default:.6g} (start) -> {result.cost:.6g}, "
+              f"{result.evaluations:.1f} evaluations, {result.wall:.1f} s")
+        defaults = ctrl.gains(start)
+        for n in problem.box.names:
+            lo, hi = problem.box.as_dict()[n]
+            print(f"  {n:<12} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
+        print(f"wrote {out}/gains.json, result.json, history.csv, history.png "
+              f"(use: afotis simulate --controller {key} --gains {out}/gains.json)")
+    return 0
+
+
+def _add_reproduce(sub):
+    p = sub.add_parser("reproduce", help="rerun the paper's evaluation (S1–S4) and write report.md",
+                       description="Fly SMC, FOGSMC, FOTISMC and AFOTISMC with their shipped tuned gains "
+                                   "through S1, S2 (Monte Carlo), S3 (ground effect off/on) and S4 (α sweep); "
+                                   "write DIR/report.md with tables, the paper's claims and verdicts, "
+                                   "figures, results.json and the exact settings.")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
+    p.add_argument("--seeds", type=int, default=100, help="S2 Monte Carlo seeds (default 100)")
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
+                   help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
+    p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
+                                     "S1–S4 are the paper's vehicle")
+    p.add_argument("--controllers", help="comma-separated controllers flown beside the paper's four in the S1, S2, "
+                                         "S3 and S5 tables: your designs FILE.py:FACTORY or other registered names "
+                                         "(the claims compare the paper's four, which are always flown)")
+    _batch_options(p, workers=2)
+    p.set_defaults(func=cmd_reproduce)
+
+
+def cmd_reproduce(args):
+    import time
+    from .. import batch, reproduce
+
+    t0 = time.perf_counter()
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    if args.seeds < 1:
+        raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
+    from .. import vehicles
+    plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
+    if args.controllers is not None:
+        from .. import controllers
+        extra = []
+        for c in _csv_list(args.controllers, "--controllers"):
+            controllers.get(c, tuned=False)  # an unknown name or a broken design is named before any run
+            extra.append(designs.normalise(c) if designs.is_spec(c) else c)
+        plan = dataclasses.replace(plan, extra=tuple(extra))
+    if args.vehicle is not None:
+        chosen = tuple(_csv_list(args.vehicle, "--vehicle"))
+        for v in chosen:
+            vehicles.params(v)
+        plan = dataclasses.replace(plan, s5_vehicles=chosen)
+    say = _say(args) or (lambda text: None)
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        say(f"reproduce: {'quick' if args.quick else 'full'} campaign on {ev.backend} ({ev.workers} workers)")
+        results = reproduce.campaign(plan, ev, args.gain_set,
+                                     progress=None if args.quiet else batch.progress_counter("runs"))
+        extra = reproduce.gain_set_comparison(plan, ev, args.gain_set)
+        say("reproduce: S5, real vehicles")
+        results["S5"] = reproduce.s5_campaign(plan, ev, args.gain_set,
+                                              progress=None if args.quiet else batch.progress_counter("S5 runs"))
+        extra += reproduce.s5_section(results["S5"], plan)
+    say("reproduce: time series for the figures")
+    ser = reproduce.series(plan, args.gain_set)
+    report, figs = reproduce.write_report(results, ser, out, plan, args.gain_set, wall=time.perf_counter() - t0,
+                                          extra=extra)
+    print(f"wrote {report} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _add_retune(sub):
+    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (GA and NLP, every compared controller)",
+                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on S1 (full path) with the GA at the "
+                                   "paper's budget and with the NLP route; write <name>.json / <name>.nlp.json.")
+    p.add_argument("--out", help="folder (default: the package's shipped gains)")
+    p.add_argument("--methods", help="comma-separated: ga, nlp (default both; ga for vehicles other than paper)")
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper); others tune on S5")
+    p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
+    _batch_options(p, workers=2)
+    p.set_defaults(func=cmd_retune)
+
+
+def cmd_retune(args):
+    from .. import batch, reproduce, vehicles
+    vehicles.params(args.vehicle)
+    methods = _csv_list(args.methods or ("ga,nlp" if args.vehicle == "paper" else "ga"), "--methods")
+    for m in methods:
+        if m not in ("ga", "nlp"):
+            raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")
+    ctrls = _csv_list(args.controllers, "--controllers") if args.controllers else None
+    for c in ctrls or ():
+        if c not in reproduce.COMPARED:
+            raise ParameterError(f"--controllers: {c!r} is not a compared controller ({', '.join(reproduce.COMPARED)})")
+    say = _say(args)
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
+                                 controllers_=ctrls)
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0

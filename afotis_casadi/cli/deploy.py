@@ -1,0 +1,135 @@
+"""`afotis codegen`, `lyapunov`: C for the vehicle, and its reaching condition checked."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import designs
+from ..errors import ParameterError
+from .common import (
+    _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options, _controller, _parse_gains,
+    load_gains_file)
+
+
+def _add_codegen(sub):
+    p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
+                       description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
+                                   "struct, no heap), main.c demo, fuzz driver and Makefile.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    _gain_options(p)
+    p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
+    p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
+                                           "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
+    _vehicle_options(p)
+    p.add_argument("--moments", choices=["euler", "body"],
+                   help="what U2..U4 are: SPEC §1's Euler-axis torques (default for the paper's vehicle) or the "
+                        "body moments a rigid airframe needs (default for the real vehicles; SPEC §11)")
+    p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
+    p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
+    p.set_defaults(func=cmd_codegen)
+
+
+def cmd_codegen(args):
+    from .. import codegen, scenarios, vehicles
+    ctrl = _controller(args)
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
+    ctrl.gains(gains)
+    params = _vehicle_params(args)
+    h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
+                                           else scenarios.get("S5").loop.control_period)
+    moments = args.moments or vehicles.default_moments(args.vehicle)
+    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments)
+    if args.build:
+        codegen.build(out, "all")
+    meta = json.loads((out / "controller.json").read_text())
+    print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
+          f"{len(meta['initial_memory'])} memory reals, "
+          f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
+    print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")
+    return 0
+
+
+def _add_lyapunov(sub):
+    p = sub.add_parser("lyapunov", help="check the reaching condition along a flight and as a worst case",
+                       description="Along a simulated flight: fraction of time s ṡ ≤ −η|s| holds outside the "
+                                   "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
+                                   "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
+                                   "bisects the smallest violation-free switching gain.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
+    p.add_argument("--channel", help="one channel (default: all six)")
+    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga", help="base gains (default ga)")
+    p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
+    p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
+    p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--starts", type=int, default=8, help="multi-start count of the worst-case NLP")
+    p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
+    p.add_argument("--out", help="output folder for lyapunov.json and the plots")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_lyapunov)
+
+
+def cmd_lyapunov(args):
+    from .. import controllers, lyapunov, references, scenarios, simulate, vehicles
+    params = vehicles.params(args.vehicle)
+    ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
+    channels = [args.channel] if args.channel else list(controllers.CHANNELS)
+    for ch in channels:
+        lyapunov._check_channel(ch)
+    box, rho_file, eta_file = lyapunov.load_box(args.box) if args.box else ({}, None, None)
+    eta = args.eta if args.eta is not None else (eta_file if eta_file is not None else 0.1)
+    rho_given = args.rho if args.rho is not None else rho_file
+    lyapunov.check_box(box, rho_given if rho_given is not None else 0.0)
+    if args.starts < 1:
+        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    scen = scenarios.get(args.scenario)
+    sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect, params=params,
+                             loop=scen.loop)
+    progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
+    result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
+    along = lyapunov.along_trajectory(result, ctrl, eta, channels)
+    report = {"controller": ctrl.name, "scenario": scen.name, "seed": args.seed, "eta": eta, "channels": {},
+              **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
+    for ch in channels:
+        entry = {k: v for k, v in along[ch].items() if k not in ("V", "Vdot")}
+        rho = rho_given if rho_given is not None else entry["rho_measured_p99"]
+        cond = lyapunov.channel_conditions(ctrl, ch, eta, h=sim.h * scen.loop.ratio(sim.h), params=params)
+        loop = "pos" if ch in controllers.POSITION else "att"
+        g = ctrl.gains()
+        k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0))
+        wc = lyapunov.worst_case(cond, k_now, rho, box, starts=args.starts, seed=args.seed)
+        k_min = lyapunov.smallest_gain(cond, rho, box, starts=max(2, args.starts // 2), seed=args.seed)
+        entry["worst_case"] = {"rho": rho, "k": k_now, "max_R": wc.value, "violation": wc.value > 0,
+                               "maximiser": {n: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist())
+                                             for n, v in wc.maximiser.items()},
+                               "k_min_numeric": k_min, "k_analytic_rho_plus_eta": rho + eta}
+        report["channels"][ch] = entry
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "lyapunov.json").write_text(json.dumps(report, indent=2, default=float))
+        import matplotlib.pyplot as plt
+        for ch in channels:
+            fig = lyapunov.lyapunov_plot(result, along, ch)
+            fig.savefig(out / f"lyapunov_{ch}.png", dpi=100)
+            plt.close(fig)
+    if args.json:
+        print(json.dumps(report, indent=2, default=float))
+    else:
+        print(f"{ctrl.name} on {scen.name} (seed {args.seed}), η = {eta:g}")
+        print(f"{'ch':<6} {'holds':>7} {'worst R':>9} {'at t':>8} {'t_reach':>8} {'bound':>8} {'ρ p99':>7} "
+              f"{'k':>7} {'max R box':>10} {'k_min':>7} {'ρ+η':>7}")
+        for ch, e in report["channels"].items():
+            w = e["worst_case"]
+            print(f"{ch:<6} {e['holds_fraction'] * 100:6.1f}% {e['worst_violation']:9.3g} "
+                  f"{(e['worst_time'] if e['worst_time'] is not None else float('nan')):8.3f} "
+                  f"{e['reaching_time']:8.3f} {e['reaching_bound']:8.3g} {e['rho_measured_p99']:7.3f} {w['k']:7.3f} "
+                  f"{w['max_R']:10.3g} {w['k_min_numeric']:7.3f} {w['k_analytic_rho_plus_eta']:7.3f}")
+        if args.out:
+            print(f"wrote {args.out}/lyapunov.json and lyapunov_<channel>.png")
+    return 0

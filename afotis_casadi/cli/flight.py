@@ -1,0 +1,210 @@
+"""`afotis simulate`, `list`, `fracop`, `derive`: flying and inspecting one controller."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+from .. import designs
+from ..errors import ParameterError
+from .common import (
+    _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options, _controller, _parse_gains,
+    load_gains_file)
+
+
+def _add_simulate(sub):
+    p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
+                       description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
+                                   "timeseries.npz and PNG figures into --out.")
+    p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
+    p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`) or your design FILE.py:FACTORY")
+    _vehicle_options(p)
+    p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
+    p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--ground-effect", action="store_true", help="include Cheeseman–Bennett ground effect")
+    p.add_argument("--wind", choices=["scenario", "none", "wind-like", "dryden"], default="scenario",
+                   help="wind model (default: the scenario's); dryden = MIL-F-8785C turbulence")
+    p.add_argument("--wind-speed", type=float, default=7.72,
+                   help="Dryden W20, wind speed at 20 ft in m/s (default 7.72 = 15 kt, light turbulence)")
+    _gain_options(p)
+    p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
+    p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
+    p.add_argument("--control-period", type=float, metavar="T_C",
+                   help="controller period, a whole multiple of --h, with zero-order hold (default: the "
+                        "scenario's; S5 0.002)")
+    p.add_argument("--delay", type=int, metavar="N_D", help="delay in control periods (default: the scenario's)")
+    p.add_argument("--noise", choices=["scenario", "none", "typical"], default="scenario",
+                   help="sensor noise: the scenario's (S5: typical), none, or typical mocap + IMU levels")
+    p.add_argument("--jit", action="store_true", help="compile the step function with the C compiler")
+    p.add_argument("--out", help="output folder (created; omitted = print only)")
+    p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=cmd_simulate)
+
+
+def simulate_from_args(args):
+    """Build and run the simulation an ``afotis simulate`` command line describes."""
+    from .. import references, scenarios, simulate
+    from ..loop import TYPICAL
+
+    scen = scenarios.get(args.scenario)
+    ctrl = _controller(args)
+    params = _vehicle_params(args)
+    ref = references.from_toml(args.reference) if args.reference else references.builtin(scen.reference)
+    loop = scen.loop
+    if args.control_period is not None:
+        loop = dataclasses.replace(loop, control_period=args.control_period)
+    if args.delay is not None:
+        loop = dataclasses.replace(loop, delay=args.delay)
+    if args.noise != "scenario":
+        loop = dataclasses.replace(loop, noise=TYPICAL if args.noise == "typical" else None)
+    dist = scen.with_seed(args.seed)
+    if args.wind == "none":
+        dist = dataclasses.replace(dist, wind_like=False, dryden_w20=None)
+    elif args.wind == "wind-like":
+        dist = dataclasses.replace(dist, wind_like=True, dryden_w20=None)
+    elif args.wind == "dryden":
+        if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
+            raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
+        dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
+    ctrl.gains(gains)  # validate before building anything
+    sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
+                             integrator=args.integrator, jit=args.jit, loop=loop)
+    progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
+    return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
+                   info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
+                         "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
+                         **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
+
+
+def _table(metrics):
+    lines = ["channel   IAE", "-------  --------"]
+    lines += [f"{c:<7}  {v:8.4f}" for c, v in metrics["IAE"].items()]
+    ch = metrics["chattering"]
+    lines += ["", "input     ISI          TV   chatter/s  at limit  >10 Hz",
+              "-----  ----------  ----------  ---------  --------  ------"]
+    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4f}  {metrics['TV'][n]:10.4f}  {ch['index'][n]:9.3f}  "
+              f"{ch['saturation'][n] * 100:7.2f}%  {ch['hf_power'][n] * 100:5.1f}%" for n in metrics["ISI"]]
+    return "\n".join(lines)
+
+
+def cmd_simulate(args):
+    from .. import metrics, plots
+
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    result = simulate_from_args(args)
+    summary = metrics.summary(result)
+    summary["info"] = result.info
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=str))
+        result.save(out / "timeseries.npz")
+        if args.csv:
+            import numpy as np
+            cols = ["t"] + [f"state_{n}" for n in _state_names()] + result.names
+            data = np.column_stack([result.t, result.x, result.record])
+            np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="")
+        if not args.no_plots:
+            plots.save_figures(result, out)
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print(f"{result.info['controller']} on {result.info['scenario']} ({result.info['reference']}), "
+              f"{summary['duration']:.1f} s, seed {result.info['seed']}, vehicle {result.info['vehicle']}")
+        print(_table(summary))
+        if args.out:
+            print(f"wrote {args.out}/metrics.json, timeseries.npz" + ("" if args.no_plots else ", figures"))
+    return 0
+
+
+def _state_names():
+    from ..plant import STATE_NAMES
+    return STATE_NAMES
+
+
+def cmd_list(args):
+    from .. import controllers, scenarios
+    print("controllers:")
+    for name in controllers.REGISTRY:
+        c = controllers.get(name)
+        print(f"  {name:<10} {c.description}; gains: {', '.join(c.gain_names)} [{c.provenance.get('source')}]")
+    print("scenarios:")
+    for s in scenarios.SCENARIOS.values():
+        print(f"  {s.name:<10} {s.description}")
+    from .. import vehicles
+    print("vehicles:")
+    for v in vehicles.names():
+        print(f"  {v:<12} {vehicles.about(v).get('description', '')}")
+    return 0
+
+
+def _add_fracop(sub):
+    p = sub.add_parser("fracop", help="frequency-response error of a fractional operator against (jω)^r",
+                       description="Error table (max and RMS, full band and inner decade) of a realisation "
+                                   "of D^r against the ideal (jω)^r (SPEC §3).")
+    p.add_argument("--order", type=float, required=True, help="order r (negative = integral)")
+    p.add_argument("--method", default="refined", help="gl, oustaloup or refined (default refined)")
+    p.add_argument("--N", type=int, default=2, help="Oustaloup order N (2N+1 pairs; default 2)")
+    p.add_argument("--band", type=float, nargs=2, default=[0.02, 50.0], metavar=("WB", "WH"),
+                   help="design band in rad/s (default 0.02 50)")
+    p.add_argument("--judge", type=float, nargs=2, metavar=("WB", "WH"), help="band to judge on (default: design)")
+    p.add_argument("--memory", type=int, default=1000, help="GL memory L in samples (default 1000)")
+    p.add_argument("--h", type=float, help="analyse the discrete realisation at step H (GL: default 0.001)")
+    p.add_argument("--discretisation", choices=["tustin", "zoh"], default="tustin")
+    p.add_argument("--correction", action="store_true", help="refined: remove the (d/b)^r mid-band bias")
+    p.add_argument("--plot", help="write a Bode plot against the ideal to this PNG file")
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.set_defaults(func=cmd_fracop)
+
+
+def cmd_fracop(args):
+    from .. import fractional, frequency
+
+    h = args.h if args.h is not None else 1e-3
+    op = fractional.operator(args.order, args.method, h=h, N=args.N, band=tuple(args.band), memory=args.memory,
+                             discretisation=args.discretisation, correction=args.correction)
+    discrete = args.h is not None or args.method == "gl"
+    judge = tuple(args.judge) if args.judge else tuple(args.band)
+    table = frequency.error_table(op, judge, discrete=discrete)
+    if args.plot:
+        import matplotlib.pyplot as plt
+        fig = frequency.bode_plot(op, judge, discrete=discrete)
+        fig.savefig(args.plot, dpi=110)
+        plt.close(fig)
+    if args.json:
+        print(json.dumps({"operator": op.describe(), "discrete": discrete, "errors": table}, indent=2))
+    else:
+        print(frequency.format_table(op, table))
+        print("(discrete realisation)" if discrete else "(continuous realisation; --h H for the discrete one)")
+    return 0
+
+
+def _add_derive(sub):
+    p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
+                       description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
+                                   "them (SPEC §4), the operators involved and operation counts.")
+    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
+    p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
+    p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
+    p.set_defaults(func=cmd_derive)
+
+
+def cmd_derive(args):
+    from .. import controllers, inspection
+    ctrl = controllers.get(args.controller)
+    rep = inspection.law_report(ctrl, args.channel)
+    if designs.record(ctrl):
+        rep["design"] = designs.record(ctrl)
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        print(inspection.format_report(rep, latex=args.latex))
+    return 0
