@@ -529,27 +529,45 @@ def s5_section(s5, plan: Plan):
 
 # -- the shipped gains -------------------------------------------------------------------------------------
 
-#: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08).
-PAPER_TUNING = {"scenario": "S1", "chatter": 0.1}
+#: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08);
+#: FOTISMC with w_c = 0.05, warm-started (see :func:`_warm_start`): at 0.1 from the defaults it missed the
+#: position goal (Σ IAE 0.811, chattering ≤ 0.48 /s), at 0.1 warm-started it reached 0.706, at 0.05 0.696.
+PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05}}
 #: Per-vehicle tuning (SPEC §11): S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
 #: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
 VEHICLE_TUNING = {"scenarios": ("S5",), "aggregate": "sum", "horizon": None, "chatter": 0.03, "saturation": 1.0,
                   "ga_budget": 1250, "pop_size": 50}
 
 
+def _shipped(name, out_dir, vehicle):
+    path = Path(out_dir) / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else controllers.tuned_gains(name, vehicle=vehicle)
+
+
 def _warm_start(name, out_dir, vehicle):
-    """Per-vehicle AFOTISMC starts from the vehicle's tuned FOTISMC (the same surface and reaching law; only
-    ``k → k̂`` differs): its shared gains centre the box and seed the first population. Measured: started from
-    the hand-set defaults the GA ended above FOTISMC's S5 cost on both vehicles (Crazyflie 4.60 vs 4.27) and
-    slower on rotorpy's step than SE3. Other controllers start from the hand-set defaults."""
-    if name != "afotismc":
+    """FOTISMC and AFOTISMC share the surface and reaching law (only ``k → k̂`` differs), so one starts from
+    the other's tuned set: its shared gains centre the box and seed the first population.
+
+    * Per vehicle, AFOTISMC starts from the vehicle's FOTISMC. Measured: from the hand-set defaults the GA
+      ended above FOTISMC's S5 cost on both vehicles (Crazyflie 4.60 vs 4.27) and slower on rotorpy's step
+      than SE3.
+    * On the paper's vehicle, FOTISMC starts from AFOTISMC's shared gains and its own shipped ``k``.
+      Measured: from the hand-set defaults S1 Σ position IAE 0.811 (goal 0.70); warm-started 0.696.
+
+    Other controllers start from the hand-set defaults."""
+    if vehicle != "paper" and name == "afotismc":
+        src, own = _shipped("fotismc", out_dir, vehicle), None
+    elif vehicle == "paper" and name == "fotismc":
+        src, own = _shipped("afotismc", out_dir, vehicle), _shipped("fotismc", out_dir, vehicle)
+    else:
         return None
-    path = Path(out_dir) / "fotismc.json"
-    rec = json.loads(path.read_text()) if path.exists() else controllers.tuned_gains("fotismc", vehicle=vehicle)
-    if rec is None:
+    if src is None:
         return None
-    names = set(controllers.get("afotismc", tuned=False).gain_names)
-    return {k: v for k, v in rec["gains"].items() if k in names}
+    names = set(controllers.get(name, tuned=False).gain_names)
+    start = {k: v for k, v in src["gains"].items() if k in names}
+    if own is not None:
+        start.update({k: v for k, v in own["gains"].items() if k in names and k not in start})
+    return start
 
 
 def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress=None, nlp_budget=125,
@@ -576,8 +594,9 @@ def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress
                                            chatter=vt["chatter"], saturation=vt["saturation"],
                                            aggregate=vt["aggregate"])
         else:
-            problem = tuning.TuningProblem(c, scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
-                                           chatter=PAPER_TUNING["chatter"])
+            problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle),
+                                           scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
+                                           chatter=PAPER_TUNING["chatter_of"].get(c, PAPER_TUNING["chatter"]))
         for m in methods:
             t0 = time.perf_counter()
             if m == "ga":

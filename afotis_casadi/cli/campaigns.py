@@ -6,7 +6,9 @@ from pathlib import Path
 
 from .. import designs
 from ..errors import ParameterError
-from .common import _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds, _csv_list
+from .common import (
+    _controller_option, _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds,
+    _csv_list)
 
 
 def _add_tune(sub):
@@ -16,7 +18,7 @@ def _add_tune(sub):
                                    "exact gradients; ga: pymoo genetic algorithm on the true cost (paper "
                                    "budget: population 50, 25 generations). Writes gains.json (accepted by "
                                    "`afotis simulate --gains`), result.json, history.csv and history.png.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    _controller_option(p)
     p.add_argument("--scenario", default="S1", help="scenario, or a comma-separated list (default S1)")
     p.add_argument("--method", choices=["nlp", "ga"], default="nlp")
     p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")

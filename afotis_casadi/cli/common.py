@@ -36,6 +36,14 @@ def _nonneg_int(text):
     return v
 
 
+def _controller_option(p, default=None):
+    what = "controller name (see `afotis list`) or your design FILE.py:FACTORY / package.module:FACTORY"
+    if default is None:
+        p.add_argument("--controller", required=True, help=what)
+    else:
+        p.add_argument("--controller", default=default, help=f"{what} (default {default})")
+
+
 def _vehicle_options(p):
     from ..vehicles import names
     p.add_argument("--vehicle", default="paper",

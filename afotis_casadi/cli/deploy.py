@@ -9,15 +9,15 @@ import numpy as np
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options, _controller, _parse_gains,
-    load_gains_file)
+    _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
+    _controller, _parse_gains, load_gains_file)
 
 
 def _add_codegen(sub):
     p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
                        description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    _controller_option(p)
     _gain_options(p)
     p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
@@ -57,7 +57,7 @@ def _add_lyapunov(sub):
                                    "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
                                    "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
                                    "bisects the smallest violation-free switching gain.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    _controller_option(p)
     p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
     p.add_argument("--channel", help="one channel (default: all six)")
     p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")

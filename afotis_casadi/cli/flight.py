@@ -9,8 +9,8 @@ from pathlib import Path
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options, _controller, _parse_gains,
-    load_gains_file)
+    _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
+    _controller, _parse_gains, load_gains_file)
 
 
 def _add_simulate(sub):
@@ -18,7 +18,7 @@ def _add_simulate(sub):
                        description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
                                    "timeseries.npz and PNG figures into --out.")
     p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
-    p.add_argument("--controller", default="smc", help="controller name (default smc; see `afotis list`) or your design FILE.py:FACTORY")
+    _controller_option(p, default="smc")
     _vehicle_options(p)
     p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
     p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
@@ -190,7 +190,7 @@ def _add_derive(sub):
     p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
                        description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
                                    "them (SPEC §4), the operators involved and operation counts.")
-    p.add_argument("--controller", required=True, help="controller name (see `afotis list`) or your design FILE.py:FACTORY / module:FACTORY")
+    _controller_option(p)
     p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
     p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
     p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
