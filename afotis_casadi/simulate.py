@@ -288,13 +288,13 @@ class Simulator:
         self.step, self.names, self.layout = build_step(controller, reference, h, params, ground, integrator,
                                                         loop=loop)
         self._step_hoisted, self._theta = hoist_parameters(self.step)
-        if jit:
-            self._step_hoisted = _jit(self._step_hoisted)
         self.chunk = int(chunk)
         if self.chunk < 1:
             raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
-        self._rollouts, self._buffers, self._refs = {}, {}, {}
+        self._rollouts, self._buffers, self._refs, self._compiled = {}, {}, {}, None
         self.build_time = time.perf_counter() - t0
+        #: build, compile (of the rolled-out loop, when ``jit``) and run times of the last :meth:`run`
+        self.timing = {"build_s": self.build_time, "compile_s": 0.0, "run_s": 0.0, "steps": 0}
 
     def rollout(self, n):
         """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached).
@@ -345,6 +345,20 @@ class Simulator:
             self._refs[n_steps] = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
         return self._refs[n_steps]
 
+    def compiled(self):
+        """The loop compiled with the C compiler (:class:`afotis_casadi.compiled.Rollout`, cached across
+        processes), or ``None`` — no compiler, or ``jit`` off — to run in CasADi's VM. A missing or failing
+        compiler gives a one-line note on stderr."""
+        if self.jit and self._compiled is None:
+            from .compiled import CompileError, Rollout
+            try:
+                self._compiled = Rollout(self._step_hoisted)
+                self.timing["compile_s"] = self._compiled.compile_s
+            except CompileError as exc:
+                sys.stderr.write(f"afotis: note: running in CasADi's VM ({exc})\n")
+                self.jit = False
+        return self._compiled
+
     def _evaluate(self, n, args, results):
         """Evaluate the n-step rollout from NumPy buffers into NumPy buffers (no DM conversion)."""
         if n not in self._buffers:
@@ -393,16 +407,24 @@ class Simulator:
         t_row = np.ascontiguousarray(t)
         refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
+        fast = self.compiled()
+        t_run = time.perf_counter()
+        if fast is not None:
+            theta = np.ascontiguousarray(np.asarray(self._theta(*consts), dtype=float).ravel())
         for start in range(0, n_steps, self.chunk):
             n = min(self.chunk, n_steps - start)
-            x_in = np.ascontiguousarray(xs[start])
-            # evaluate straight into the result arrays: CasADi is column-major, so an n×N output
-            # is the C-ordered (N, n) block of xs/rec
-            self._evaluate(n, [x_in, t_row[start:start + n], refs[start:start + n], exo[start:start + n]] + consts,
-                           [xs[start + 1:start + 1 + n], rec[start:start + n]])
+            ins = [np.ascontiguousarray(xs[start]), t_row[start:start + n], refs[start:start + n],
+                   exo[start:start + n]]
+            # straight into the result arrays: row k of xs/rec is step k (for CasADi, column-major, an n×N
+            # output is the C-ordered (N, n) block)
+            if fast is not None:
+                fast.run(n, *ins, consts + [theta], xs[start + 1:start + 1 + n], rec[start:start + n])
+            else:
+                self._evaluate(n, ins + consts, [xs[start + 1:start + 1 + n], rec[start:start + n]])
             _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h, self.layout)
             if progress:
                 progress((start + n) / n_steps)
+        self.timing.update(run_s=time.perf_counter() - t_run, steps=n_steps)
         run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
                     "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
                     "gains": dict(zip(self.controller.gain_names, gvec.tolist())),
@@ -435,13 +457,16 @@ def _check_divergence(Xs, t_after, layout=None):
 
 
 def _jit(step):
-    """Compile ``step`` to machine code with the system C compiler (CasADi's ``shell`` JIT)."""
+    """Compile ``step`` (and the derivatives CasADi asks of it) with CasADi's ``shell`` JIT, its files in a
+    private temporary folder (:func:`afotis_casadi.compiled.jit_directory`)."""
     import shutil
+    from .compiled import jit_directory
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
     X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
     return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(),
-                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}})
+                       {"jit": True, "compiler": "shell",
+                        "jit_options": {"flags": ["-O2"], "verbose": False, "directory": jit_directory()}})
 
 
 def progress_printer(label, stream=None):

@@ -1,14 +1,17 @@
 """Closed-loop simulation speed: graph size, build time and simulated steps per second of S1 (SPEC §7).
 
 Run: ``python bench/bench_simulate.py [--repeat N] [--controllers smc,afotismc] [--no-jit]``. Prints a
-table per controller, CasADi VM and JIT. Targets: SMC S1 (155,000 steps) ≤ 1 s, AFOTISMC ≤ 0.5 s wall
-after the build. If rotorpy is installed (``pip install -e '.[bench]'``), its closed-loop simulation (SE3
+table per controller: CasADi's VM, and the loop compiled with the C compiler (``afotis_casadi.compiled``, the
+CLI's default) with its compile time from a cold cache and the cached second start (a new Simulator in the
+same process: code generation and hashing only). Targets (issue 16): S1 (155,000 steps) AFOTISMC ≤ 0.10 s,
+SMC ≤ 0.05 s after the build. If rotorpy is installed (``pip install -e '.[bench]'``), its closed-loop simulation (SE3
 controller, 1 ms steps) is timed in the same run and every row shows its speed-up over it.
 """
 import argparse
 import os
 import platform
 import statistics
+import tempfile
 import time
 
 from afotis_casadi import controllers, references, scenarios, simulate
@@ -17,17 +20,26 @@ from afotis_casadi import controllers, references, scenarios, simulate
 def bench(name, jit, repeat):
     t0 = time.perf_counter()
     sim = simulate.Simulator(controllers.get(name), references.r155(), jit=jit)
-    sim.rollout(sim.chunk)  # the mapaccum graph is part of the build
+    if jit:
+        sim.compiled()
+    else:
+        sim.rollout(sim.chunk)  # the mapaccum graph is part of the VM's build
     build = time.perf_counter() - t0
+    compile_s = sim.timing["compile_s"]
     dist = scenarios.get("S1").with_seed(0)
+    sim.run(disturbances=dist)  # reference samples are cached per simulator after this
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
         res = sim.run(disturbances=dist)
-        times.append(time.perf_counter() - t0)
-    instr = sim._step_hoisted.n_instructions() if not jit else None
-    wall = statistics.median(times)
-    return dict(controller=name, mode="jit" if jit else "vm", build=build, instr=instr, wall=wall, steps=res.t.size)
+        times.append(sim.timing["run_s"])
+    second = None
+    if jit:
+        again = simulate.Simulator(controllers.get(name), references.r155(), jit=True)
+        again.compiled()
+        second = again.timing["compile_s"]
+    instr = sim._step_hoisted.n_instructions()
+    return dict(controller=name, mode="C" if jit else "vm", build=build, instr=instr, wall=statistics.median(times),
+                steps=res.t.size, compile=compile_s if jit else None, second=second)
 
 
 def bench_rotorpy(t_final=3.0):
@@ -56,6 +68,7 @@ def main():
     ap.add_argument("--controllers", default=",".join(controllers.REGISTRY))
     ap.add_argument("--no-jit", action="store_true")
     a = ap.parse_args()
+    os.environ["AFOTIS_CACHE_DIR"] = tempfile.mkdtemp(prefix="afotis-bench-cache-")  # a cold cache
     rows = []
     for name in a.controllers.split(","):
         for jit in ([False] if a.no_jit else [False, True]):
@@ -63,13 +76,15 @@ def main():
     rotorpy_us = bench_rotorpy()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}")
-    print(f"{'controller':<10} {'mode':<4} {'build s':>8} {'instr/step':>10} {'S1 wall s':>10} {'steps/s':>12} "
-          f"{'µs/step':>8} {'vs VM':>6} {'vs rotorpy':>10}")
+    print("S1 loop s = the rolled-out loop after the build (median); compile s = cold cache; 2nd start = cached")
+    print(f"{'controller':<10} {'mode':<4} {'build s':>8} {'compile s':>9} {'2nd start':>9} {'instr/step':>10} "
+          f"{'S1 loop s':>10} {'steps/s':>12} {'µs/step':>8} {'vs VM':>6} {'vs rotorpy':>10}")
     base = {r["controller"]: r["wall"] for r in rows if r["mode"] == "vm"}
     for r in rows:
         us = r["wall"] / r["steps"] * 1e6
         ratio = f"{rotorpy_us / us:10.0f}" if rotorpy_us else f"{'-':>10}"
-        print(f"{r['controller']:<10} {r['mode']:<4} {r['build']:8.3f} {str(r['instr'] or '-'):>10} {r['wall']:10.3f} "
+        comp = f"{r['compile']:9.3f} {r['second']:9.3f}" if r["compile"] is not None else f"{'-':>9} {'-':>9}"
+        print(f"{r['controller']:<10} {r['mode']:<4} {r['build']:8.3f} {comp} {r['instr']:>10} {r['wall']:10.3f} "
               f"{r['steps'] / r['wall']:12.0f} {us:8.2f} {base[r['controller']] / r['wall']:6.2f} {ratio}")
     if rotorpy_us:
         print(f"rotorpy (Multirotor + SE3Control, 1 ms steps, same run): {rotorpy_us:.1f} µs/step")

@@ -132,7 +132,11 @@ def test_demo_main_reproduces_python(built, tmp_path):
                         str(tmp_path / "out.csv")], capture_output=True, text=True)
     assert p.returncode == 0 and "2000 steps, 0 rejected" in p.stderr
     out = np.loadtxt(tmp_path / "out.csv", delimiter=",", skiprows=1)
-    assert np.max(np.abs(out[:, :4] - r.U)) < 1e-12 and not out[:, 4].any()
+    # the demo runs the generated controller (gains folded in as constants), the simulator its own loop graph
+    # (gains hoisted): the same law, rounded differently, and sig^γ's slope |e|^(γ−1) near e = 0 amplifies
+    # the rounding (measured 2.2e-12 N·m on U4 with the tuned FOTISMC, λ1_att = 155): so rounding level
+    # relative to each input's limit, not bit-identity (that holds against the controller's own graph)
+    assert np.max(np.abs(out[:, :4] - r.U) / NOMINAL.u_max()) < 1e-9 and not out[:, 4].any()
 
 
 def test_float_rewrite_leaves_no_double_literals(built):

@@ -215,3 +215,17 @@ def test_ctx_fractional_refuses_ambiguous_or_bad_requests():
     ctx.fractional(-0.5, ctx.e, name="y")
     with pytest.raises(ParameterError, match="the name 'y' is used twice"):
         ctx.fractional(0.5, ctx.e, name="y")
+
+
+def test_a_design_in_an_importable_module(tmp_path, monkeypatch, capsys):
+    """``package.module:FACTORY``: the same design imported as a module flies as its file does."""
+    pkg = tmp_path / "my_designs"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "integral.py").write_text((EXAMPLES / "integral_smc.py").read_text())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    c = controllers.get("my_designs.integral:make")
+    assert c.name == "integral-smc" and c.provenance["file"].endswith("integral.py")
+    a = simulate.Simulator(c, references.l80()).run(duration=1.0)
+    b = simulate.Simulator(controllers.get(INTEGRAL), references.l80()).run(duration=1.0)
+    assert np.array_equal(a.x, b.x)

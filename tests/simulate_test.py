@@ -129,3 +129,50 @@ def test_no_wind_drag_without_dryden():
     zdd = np.diff(r["dz"]) / 1e-3
     model = r["U1"][:-1] / NOMINAL.m - NOMINAL.g - NOMINAL.K3 / NOMINAL.m * r["dz"][:-1]
     assert np.max(np.abs(zdd - model)) < 1e-9
+
+
+def test_compiled_loop_is_bit_identical_to_the_vm(tmp_path, monkeypatch):
+    """The rolled-out loop compiled with the C compiler (the CLI's default) gives exactly the VM's numbers,
+    with a padded last chunk, and on a realistic loop (motors, sampling, delay, noise)."""
+    from afotis_casadi import compiled, vehicles
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
+    cases = [(controllers.get("afotismc"), references.r155(), NOMINAL, scenarios.get("S1"), 12.3),
+             (controllers.get("fotismc", vehicle="crazyflie"), references.agile(), vehicles.params("crazyflie"),
+              scenarios.get("S5"), 3.1)]
+    for ctrl, ref, params, scen, T in cases:
+        runs = []
+        for jit in (False, True):
+            sim = simulate.Simulator(ctrl, ref, params=params, loop=scen.loop, jit=jit, chunk=5000)
+            runs.append(sim.run(duration=T, disturbances=scen.with_seed(4)))
+        assert sim.jit and sim.timing["compile_s"] > 0 and sim.timing["steps"] == runs[0].t.size
+        assert np.array_equal(runs[0].x, runs[1].x) and np.array_equal(runs[0].record, runs[1].record)
+        assert np.array_equal(runs[0].x_final, runs[1].x_final)
+    assert list((tmp_path / "cache").glob("*.so")) and not list((tmp_path / "cache").glob(".build-*"))
+
+
+def test_second_process_loads_the_cached_loop(tmp_path):
+    """`afotis simulate` twice: the second run finds the library the first compiled (no new library, and a
+    fraction of the first's compile time), with the same numbers."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from afotis_casadi import compiled
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    env = {**os.environ, "AFOTIS_CACHE_DIR": str(tmp_path / "cache")}
+    out = []
+    for _ in range(2):
+        p = subprocess.run([sys.executable, "-m", "afotis_casadi", "simulate", "--controller", "fogsmc",
+                            "--duration", "2", "--json", "--quiet"], capture_output=True, text=True, env=env,
+                           cwd=tmp_path, timeout=300)
+        assert p.returncode == 0, p.stderr
+        out.append(json.loads(p.stdout))
+        libs = sorted((tmp_path / "cache").glob("*.so"))
+    assert len(libs) == 1 and out[0]["IAE"] == out[1]["IAE"]
+    t1, t2 = out[0]["timing"], out[1]["timing"]
+    assert t1["compiled"] and t2["compiled"] and t1["steps"] == t2["steps"] == 2000
+    assert t2["compile_s"] < t1["compile_s"] / 3, (t1, t2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]  # nothing written to the working folder

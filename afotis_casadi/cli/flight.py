@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import argparse
 import json
 import math
 from pathlib import Path
@@ -37,7 +38,10 @@ def _add_simulate(sub):
     p.add_argument("--delay", type=int, metavar="N_D", help="delay in control periods (default: the scenario's)")
     p.add_argument("--noise", choices=["scenario", "none", "typical"], default="scenario",
                    help="sensor noise: the scenario's (S5: typical), none, or typical mocap + IMU levels")
-    p.add_argument("--jit", action="store_true", help="compile the step function with the C compiler")
+    p.add_argument("--no-compile", action="store_true",
+                   help="run the closed loop in CasADi's VM instead of compiling it with the C compiler (the "
+                        "default; compiled loops are cached and bit-identical to the VM)")
+    p.add_argument("--jit", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
     p.add_argument("--out", help="output folder (created; omitted = print only)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
@@ -74,12 +78,14 @@ def simulate_from_args(args):
     gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
-                             integrator=args.integrator, jit=args.jit, loop=loop)
+                             integrator=args.integrator, jit=not args.no_compile, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
-    return sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
-                   info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
-                         "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
-                         **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
+    result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
+                     info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
+                           "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
+                           **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
+    result.info["timing"] = {**sim.timing, "compiled": sim.jit}
+    return result
 
 
 def _table(metrics):
@@ -100,6 +106,7 @@ def cmd_simulate(args):
         raise ParameterError(f"--out {args.out!r} exists and is not a folder")
     result = simulate_from_args(args)
     summary = metrics.summary(result)
+    summary["timing"] = result.info.pop("timing", None)
     summary["info"] = result.info
     if args.out:
         out = Path(args.out)
