@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
 
 import numpy as np
@@ -88,7 +89,9 @@ def _simulator(job: Job):
     from . import controllers, references, scenarios, simulate
     scen = scenarios.get(job.scenario)
     ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
-    key = (job.controller, scen.reference, ground, job.h, job.jit, job.vehicle, scen.loop, job.gain_set)
+    # per thread: a Dask worker may run several jobs at once, and a simulator's buffers are not shared
+    key = (job.controller, scen.reference, ground, job.h, job.jit, job.vehicle, scen.loop, job.gain_set,
+           threading.get_ident())
     if key not in _SIMULATORS:
         from . import vehicles
         _SIMULATORS[key] = simulate.Simulator(controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle),
@@ -116,15 +119,16 @@ def run_job(job: Job) -> dict:
         true_params = dataclasses.replace(sim.params, **dict(job.plant))  # validated by QuadParams
     try:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
-                    true_params=true_params, info={"scenario": scen.name, "seed": job.seed})
+                    true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, reuse=True)
     except SimulationDiverged as exc:
         return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
-                "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
+                "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
     iae = metrics.iae(r)
     eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
     ch = metrics.chattering(r)
     khat = [n for n in r.names if n.startswith("khat_")]
     return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,
+            "reaching_time": metrics.reaching_times(r),
             "khat_max": float(max(r[n].max() for n in khat)) if khat else None,
             "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation), "diverged": None,
             "wall": time.perf_counter() - t0}
@@ -230,4 +234,32 @@ def progress_counter(label, stream=None):
             state["last"] = q
             stream.write(f"{label}: {done}/{total}\n")
             stream.flush()
+    return report
+
+
+def progress_bar(label, stream=None):
+    """A ``progress(done, total)`` callback drawing a bar with the elapsed time and an ETA (from the mean
+    time per finished run) on a terminal, or throttled lines (~10 %) otherwise."""
+    import sys
+    stream = stream or sys.stderr
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    t0 = time.perf_counter()
+    state = {"last": -1}
+
+    def report(done, total):
+        elapsed = time.perf_counter() - t0
+        eta = elapsed / done * (total - done) if done else math.nan
+        text = f"{label} {done}/{total}, {elapsed:.0f} s elapsed, ETA {eta:.0f} s"
+        if tty:
+            n = int(30 * done / total)
+            stream.write(f"\r{label} [{'#' * n}{' ' * (30 - n)}] {done}/{total}  {elapsed:5.0f} s  ETA {eta:5.0f} s")
+            if done == total:
+                stream.write("\n")
+        else:
+            q = math.floor(10 * done / total)
+            if q <= state["last"] and done != total:
+                return
+            state["last"] = q
+            stream.write(text + "\n")
+        stream.flush()
     return report

@@ -32,13 +32,29 @@ def _in_windows(t, windows):
     return mask
 
 
+_WIND_CACHE: dict = {}
+
+
 def wind_like(t, windows=None) -> np.ndarray:
     """Labbadi's Eq. 73 wind-like accelerations (SPEC §6), shape (len(t), 6).
 
-    ``windows`` maps ``"x"``/``"y"`` to gust windows; ``None`` (or a missing key) means always on.
+    ``windows`` maps ``"x"``/``"y"`` to gust windows; ``None`` (or a missing key) means always on. A function
+    of time only (no seed): the last few time grids are cached (a Monte Carlo campaign redraws only the rest).
     """
     t = np.asarray(t, dtype=float)
     windows = windows or {}
+    key = (t.size, t.tobytes()[:64], t.tobytes()[-64:], repr(sorted(windows.items())))
+    hit = _WIND_CACHE.get(key)
+    if hit is not None and np.array_equal(hit[0], t):
+        return hit[1].copy()
+    d = _wind_like(t, windows)
+    if len(_WIND_CACHE) >= 4:
+        _WIND_CACHE.pop(next(iter(_WIND_CACHE)))
+    _WIND_CACHE[key] = (t.copy(), d.copy())
+    return d
+
+
+def _wind_like(t, windows):
     d = np.zeros((t.size, 6))
     d[:, 0] = -(0.8 * np.sin(0.1013 * t - 3.0403) + 0.4 * np.sin(0.4488 * t - 13.464)
                 + 0.08 * np.sin(1.5708 * t - 15 * np.pi) + 0.056 * np.sin(0.2856 * t - 8.568))

@@ -153,3 +153,39 @@ def tuning_history_plot(results, path=None, dpi=110):
         fig.savefig(path, dpi=dpi)
         plt.close(fig)
     return fig
+
+
+def montecarlo_plot(rows, title=""):
+    """Figures of a Monte Carlo campaign (rows of :func:`afotis_casadi.montecarlo.montecarlo_response`):
+    ``{"histograms": position-IAE and largest-torque-chattering histograms, "boxplots": IAE per channel and
+    chattering index per input}``, over the runs that did not diverge."""
+    import numpy as np
+    from .controllers import CHANNELS
+    from .plant import INPUT_NAMES
+    ok = [r for r in rows if not r["diverged"]]
+    n_div = len(rows) - len(ok)
+    label = f"{title} — {len(ok)} runs" + (f", {n_div} diverged" if n_div else "")
+    col = lambda c: np.array([r[c] for r in ok], dtype=float)
+    fig_h, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].hist(col("IAE_position"), bins=max(5, min(50, len(ok) // 5 or 1)))
+    ax[0].set_xlabel("Σ IAE x, y, z [m·s]")
+    chat = np.max(np.column_stack([col(f"chattering_{u}") for u in INPUT_NAMES[1:]]), axis=1) if ok else []
+    ax[1].hist(chat, bins=max(5, min(50, len(ok) // 5 or 1)))
+    ax[1].set_xlabel("largest torque chattering index [1/s]")
+    for a in ax:
+        a.set_ylabel("runs")
+        a.grid(True, alpha=0.3)
+    fig_h.suptitle(label)
+    fig_h.tight_layout()
+    fig_b, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax[0].boxplot([col(f"IAE_{c}") for c in CHANNELS])
+    ax[0].set_xticks(range(1, len(CHANNELS) + 1), list(CHANNELS))
+    ax[0].set_ylabel("IAE")
+    ax[1].boxplot([col(f"chattering_{u}") for u in INPUT_NAMES])
+    ax[1].set_xticks(range(1, len(INPUT_NAMES) + 1), list(INPUT_NAMES))
+    ax[1].set_ylabel("chattering index [1/s]")
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    fig_b.suptitle(label)
+    fig_b.tight_layout()
+    return {"histograms": fig_h, "boxplots": fig_b}

@@ -21,6 +21,7 @@ motor model), held command (4) and delay line (4 n_d) (sampled loop)]``; ``exo``
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import sys
 import time
@@ -253,13 +254,15 @@ class SimulationResult:
             raise KeyError(f"no signal {name!r} (states: {', '.join(plant.STATE_NAMES)}; "
                            f"record: {', '.join(self.names)})") from None
 
-    @property
+    @functools.cached_property
     def U(self):
-        return np.column_stack([self[n] for n in plant.INPUT_NAMES])
+        """(N, 4) inputs (a copy, made once: every metric reads it)."""
+        return self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]]
 
-    @property
+    @functools.cached_property
     def errors(self):
-        return np.column_stack([self[f"e_{c}"] for c in CHANNELS])
+        """(N, 6) tracking errors (a copy, made once)."""
+        return self.record[:, [self.names.index(f"e_{c}") for c in CHANNELS]]
 
     @property
     def h(self):
@@ -371,7 +374,7 @@ class Simulator:
         trigger()
 
     def run(self, duration=None, disturbances: Disturbances = Disturbances(), gains=None, x0=None,
-            true_params: QuadParams | None = None, progress=None, info=None) -> SimulationResult:
+            true_params: QuadParams | None = None, progress=None, info=None, reuse=False) -> SimulationResult:
         """Simulate ``duration`` seconds (default: the reference's).
 
         Parameters
@@ -381,6 +384,8 @@ class Simulator:
         x0 : initial plant state (default: the reference's).
         true_params : plant parameters if different from the controller's (overrides parametric draws).
         progress : callable ``progress(fraction)`` called after each chunk, or ``None``.
+        reuse : write into this simulator's buffers from the previous run of the same length instead of new
+            arrays (a batch worker that keeps only metrics; the previous result's arrays are overwritten).
 
         Raises
         ------
@@ -401,9 +406,13 @@ class Simulator:
         X = self.initial_state(x0)
         p_nom = self.params.vector()
 
-        xs = np.empty((n_steps + 1, X.size))
+        if reuse and getattr(self, "_reuse", (None,))[0] == n_steps:
+            xs, rec = self._reuse[1:]
+        else:
+            xs, rec = np.empty((n_steps + 1, X.size)), np.empty((n_steps, len(self.names)))
+            if reuse:
+                self._reuse = (n_steps, xs, rec)
         xs[0] = X
-        rec = np.empty((n_steps, len(self.names)))
         t_row = np.ascontiguousarray(t)
         refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
@@ -443,14 +452,14 @@ class Simulator:
 
 
 def _check_divergence(Xs, t_after, layout=None):
-    bad_finite = ~np.isfinite(Xs)
-    bad_tilt = np.zeros_like(bad_finite)
-    bad_tilt[:, 3:5] = np.abs(Xs[:, 3:5]) > _TILT_LIMIT
-    bad = bad_finite | bad_tilt
-    rows = np.nonzero(bad.any(axis=1))[0]
+    # a row sum is non-finite iff an entry is (or the entries are ~1e308, diverged anyway): one pass
+    bad_rows = ~np.isfinite(Xs.sum(axis=1)) | (np.abs(Xs[:, 3:5]) > _TILT_LIMIT).any(axis=1)
+    rows = np.nonzero(bad_rows)[0]
     if rows.size:
         k = rows[0]
-        j = int(np.nonzero(bad[k])[0][0])
+        bad = ~np.isfinite(Xs[k])
+        bad[3:5] |= np.abs(Xs[k, 3:5]) > _TILT_LIMIT
+        j = int(np.nonzero(bad)[0][0]) if bad.any() else int(np.argmax(np.abs(Xs[k])))
         layout = layout or LoopLayout(Xs.shape[1] - plant.N_STATE, False, False, 0, False)
         name = layout.state_name(j)
         raise SimulationDiverged(t_after[k], name, Xs[k, j])

@@ -11,7 +11,7 @@ from ..errors import AfotisError
 from .common import _Parser
 from .flight import _add_simulate, _add_fracop, _add_derive, cmd_list
 from .deploy import _add_codegen, _add_lyapunov
-from .campaigns import _add_tune, _add_reproduce, _add_retune
+from .campaigns import _add_montecarlo, _add_reproduce, _add_retune, _add_tune
 
 
 def build_parser():
@@ -27,6 +27,7 @@ def build_parser():
     _add_tune(sub)
     _add_reproduce(sub)
     _add_retune(sub)
+    _add_montecarlo(sub)
     p = sub.add_parser("list", help="list controllers and scenarios")
     p.set_defaults(func=cmd_list)
     return parser

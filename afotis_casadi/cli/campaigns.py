@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 from .. import designs
 from ..errors import ParameterError
 from .common import (
+    _vehicle_options, _positive_int,
     _controller_option, _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds,
     _csv_list)
 
@@ -188,4 +190,73 @@ def cmd_retune(args):
         paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
                                  controllers_=ctrls)
     print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def _add_montecarlo(sub):
+    p = sub.add_parser("montecarlo", help="one controller, one scenario, many seeds: distributions of the metrics",
+                       description="Fly N seeds of a scenario (serially, on local processes or a Dask cluster) and "
+                                   "write DIR/results.csv (one row per seed), DIR/summary.json (median, p5, p95, "
+                                   "max per metric; the diverged runs and their seeds) and histograms and box "
+                                   "plots. Metrics are computed right after each run, so memory does not grow "
+                                   "with N.")
+    _controller_option(p)
+    p.add_argument("--scenario", default="S2", help="scenario (default S2)")
+    p.add_argument("--seeds", type=_positive_int, required=True, help="number of seeds")
+    p.add_argument("--first-seed", type=_nonneg_int, default=0, help="seeds first-seed … first-seed+N−1 (default 0)")
+    p.add_argument("--duration", type=_positive_float, help="seconds of each run (default: the whole path)")
+    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga", help="base gains (default ga)")
+    _vehicle_options(p)
+    p.add_argument("--no-compile", action="store_true", help="run in CasADi's VM instead of the compiled loop")
+    p.add_argument("--out", required=True, help="output folder (replaced atomically when the campaign is done)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    _batch_options(p, workers=2)
+    p.set_defaults(func=cmd_montecarlo)
+
+
+def cmd_montecarlo(args):
+    import time
+    from .. import batch, controllers, montecarlo, scenarios, vehicles
+    if args.params is not None:
+        raise ParameterError("montecarlo flies the vehicle presets (--vehicle); --params is not supported here")
+    out = Path(args.out)
+    if not str(args.out).strip():
+        raise ParameterError("--out must name a folder, got ''")
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    scen = scenarios.get(args.scenario)
+    vehicles.params(args.vehicle)
+    ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
+    key = ctrl.provenance.get("design", ctrl.name)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    progress = None if args.quiet else batch.progress_bar(f"{ctrl.name} {scen.name}")
+    t0 = time.perf_counter()
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        rows = montecarlo.montecarlo_response(key, scen.name, seeds, vehicle=args.vehicle, duration=args.duration,
+                                              gain_set=args.gain_set, evaluator=ev, progress=progress,
+                                              jit=not args.no_compile)
+        backend = ev.backend
+    wall = time.perf_counter() - t0
+    summary = montecarlo.summarise(rows)
+    info = {"controller": ctrl.name, "scenario": scen.name, "vehicle": args.vehicle, "seeds": [seeds[0], seeds[-1]],
+            "duration": args.duration, "gain_set": args.gain_set, "gains": ctrl.gains(),
+            "gains_source": ctrl.provenance.get("source"), "backend": backend, "workers": args.workers,
+            "wall_s": wall, "command": "afotis " + " ".join(args.argv),
+            **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
+    montecarlo.write(out, rows, summary, info, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps({**info, **summary}, indent=2, default=float))
+        return 0
+    m = summary["metrics"]
+    print(f"{ctrl.name} on {scen.name} ({args.vehicle}), {summary['runs']} seeds, {len(summary['diverged'])} "
+          f"diverged, {wall:.1f} s ({backend})")
+    print(f"{'metric':<22} {'median':>10} {'p5':>10} {'p95':>10} {'max':>10}")
+    for c in ["IAE_position", "IAE_psi"] + [f"chattering_{u}" for u in ("U2", "U3", "U4")] + \
+             [f"reaching_time_{c}" for c in ("z", "psi")]:
+        s = m[c]
+        print(f"{c:<22} {s['median']:10.4g} {s['p5']:10.4g} {s['p95']:10.4g} {s['max']:10.4g}")
+    for d in summary["diverged"][:10]:
+        print(f"  diverged: seed {d['seed']}: {d['message']}")
+    print(f"wrote {out}/results.csv, summary.json" + ("" if args.no_plots else ", histograms.png, boxplots.png"))
     return 0

@@ -36,6 +36,16 @@ def _nonneg_int(text):
     return v
 
 
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
 def _controller_option(p, default=None):
     what = "controller name (see `afotis list`) or your design FILE.py:FACTORY / package.module:FACTORY"
     if default is None:
