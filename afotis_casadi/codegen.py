@@ -30,7 +30,16 @@ from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
 from .plant import body_moments
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "codegen" / "templates"
+def _templates() -> Path:
+    """The C templates: inside the installed package (a wheel), or ``codegen/templates`` of a source tree."""
+    here = Path(__file__).resolve().parent
+    for cand in (here / "templates", here.parent / "codegen" / "templates"):
+        if (cand / "afotis_ctrl.h.in").is_file():
+            return cand
+    return here / "templates"
+
+
+TEMPLATES = _templates()
 REALS = ("double", "float")
 INPUT_MAX = 1e6
 _MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh",
@@ -136,7 +145,7 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")
     if not TEMPLATES.is_dir():
-        raise CodegenError(f"C templates not found at {TEMPLATES} (install from a source checkout: pip install -e .)")
+        raise CodegenError(f"C templates not found at {TEMPLATES} (a broken installation: reinstall afotis-casadi)")
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
