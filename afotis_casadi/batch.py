@@ -150,6 +150,11 @@ class Evaluator:
     def __init__(self, workers: int = 1, dask=None, timeout: float = 5.0):
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+        import os
+        most = 4 * (os.cpu_count() or 1)
+        if dask is None and workers > most:
+            raise ParameterError(f"workers = {workers} local processes on {os.cpu_count()} cores: at most {most} "
+                                 f"(use --dask for a cluster)")
         self.workers, self._pool, self._client, self._own_client = workers, None, None, False
         if dask is not None:
             self._client, self._own_client = _connect(dask, timeout), isinstance(dask, str)

@@ -41,11 +41,18 @@ def _is_symbolic(v):
     return isinstance(v, (ca.SX, ca.MX))
 
 
+#: the largest |order| accepted (controllers use orders in (−1, 1); higher ones are for inspection)
+MAX_ORDER = 10.0
+
+
 def _check_order(r):
     if _is_symbolic(r):
         return r
     if isinstance(r, bool) or not isinstance(r, Real) or not math.isfinite(r):
         raise ParameterError(f"fractional order must be a finite real number, got {r!r}")
+    if abs(r) > MAX_ORDER:
+        raise ParameterError(f"fractional order {r!r} is outside [-{MAX_ORDER:g}, {MAX_ORDER:g}] (realisations "
+                             f"of higher orders overflow double precision)")
     return float(r)
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
 import sys
 import time
 
@@ -219,9 +220,23 @@ def hoist_parameters(step):
     return step_h, theta_fn
 
 
+#: the largest step accepted: a quadrotor's attitude loop needs tens of samples per 100 ms
+MAX_STEP = 0.02
+
+
 def check_step(h):
     if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
         raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
+    if h > MAX_STEP:
+        raise ParameterError(f"step size h = {h!r} s is too coarse for a quadrotor's attitude dynamics "
+                             f"(at most {MAX_STEP:g} s)")
+
+
+def _available_memory():
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2 ** 30
 
 
 @dataclasses.dataclass
@@ -399,6 +414,11 @@ class Simulator:
         n_steps = int(round(duration / self.h))
         if n_steps < 1:
             raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
+        need = n_steps * (self.initial_state().size + len(self.names) + 40) * 8  # states, records, inputs
+        if need > 0.8 * _available_memory():
+            raise ParameterError(f"duration {duration:g} s at h = {self.h:g} s is {n_steps} steps, whose time "
+                                 f"series need {need / 2 ** 30:.1f} GiB of memory ({_available_memory() / 2 ** 30:.1f} "
+                                 f"GiB available): shorten --duration or enlarge --h")
         gvec = self.controller.gain_vector(gains)
         t = np.arange(n_steps) * self.h
         exo, drawn = self.exogenous(disturbances, t)

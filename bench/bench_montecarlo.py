@@ -6,7 +6,7 @@
 2. The same campaign (``--small`` seeds) serially, on 2 local processes, and on a Dask ``LocalCluster`` with
    1 and 2 workers: wall time and speed-up over serial, measured in the same run.
 
-Run: ``python bench/bench_montecarlo.py [--seeds 1000] [--small 40]``.
+Run: ``python bench/bench_montecarlo.py [--seeds 1000] [--small 200]``.
 """
 import argparse
 import os
@@ -56,7 +56,7 @@ def run_cli(args):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=1000)
-    ap.add_argument("--small", type=int, default=40)
+    ap.add_argument("--small", type=int, default=200)
     a = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     with tempfile.TemporaryDirectory(prefix="afotis-mc-bench-") as tmp:

@@ -52,3 +52,23 @@ def main(argv=None):
     except KeyboardInterrupt:
         sys.stderr.write("afotis: interrupted\n")
         return 130
+    except BrokenPipeError:
+        # the reader went away (`afotis list | head`): stop quietly, as other command-line tools do
+        import os
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except OSError:
+            pass
+        return 141
+    except OSError as exc:
+        # writing outputs: a full disk, a read-only or missing folder, a path through a file, …
+        if args.traceback:
+            import traceback
+            traceback.print_exc()
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"afotis: error: cannot write{where}: {exc.strerror or exc}\n")
+        return 2
+    except MemoryError:
+        sys.stderr.write("afotis: error: out of memory (a shorter --duration or a larger --h needs less)\n")
+        return 2

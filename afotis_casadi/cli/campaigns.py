@@ -107,7 +107,7 @@ def _add_reproduce(sub):
                                    "figures, results.json and the exact settings.")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
-    p.add_argument("--seeds", type=int, default=100, help="S2 Monte Carlo seeds (default 100)")
+    p.add_argument("--seeds", type=int, help="S2 Monte Carlo seeds (default 100; 4 with --quick)")
     p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
                    help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
     p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
@@ -127,10 +127,12 @@ def cmd_reproduce(args):
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ParameterError(f"--out {args.out!r} exists and is not a folder")
-    if args.seeds < 1:
+    if args.seeds is not None and args.seeds < 1:
         raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
     from .. import vehicles
-    plan = reproduce.Plan.quick() if args.quick else reproduce.Plan(s2_seeds=tuple(range(args.seeds)))
+    plan = reproduce.Plan.quick() if args.quick else reproduce.Plan()
+    if args.seeds is not None:
+        plan = dataclasses.replace(plan, s2_seeds=tuple(range(args.seeds)))
     if args.controllers is not None:
         from .. import controllers
         extra = []

@@ -72,8 +72,9 @@ def simulate_from_args(args):
     elif args.wind == "wind-like":
         dist = dataclasses.replace(dist, wind_like=True, dryden_w20=None)
     elif args.wind == "dryden":
-        if not (math.isfinite(args.wind_speed) and args.wind_speed >= 0):
-            raise ParameterError(f"--wind-speed must be a finite number >= 0, got {args.wind_speed!r}")
+        if not (math.isfinite(args.wind_speed) and 0 <= args.wind_speed <= 60):
+            raise ParameterError(f"--wind-speed must be a number in [0, 60] m/s (W20; 60 m/s is beyond any "
+                                 f"flyable gust), got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
     gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
@@ -102,6 +103,8 @@ def _table(metrics):
 def cmd_simulate(args):
     from .. import metrics, plots
 
+    if args.out is not None and not args.out.strip():
+        raise ParameterError("--out must name a folder, got ''")
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise ParameterError(f"--out {args.out!r} exists and is not a folder")
     result = simulate_from_args(args)

@@ -1,0 +1,86 @@
+"""Hardening (issue 15, first part): hostile files, unwritable outputs, a closed pipe and nonsense sizes give
+one line naming the problem (exit 2), never a traceback or a hang."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cli_test import run_cli
+
+
+def _one_line(code, err, needle):
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert needle in err, err
+
+
+@pytest.mark.parametrize("content, needle", [
+    (b"\xff\xfe\x00m = 1", "is not UTF-8 text (byte 0)"),
+    (b"m = " + b"9" * 400 + b"\n", "holds an integer too large for a float"),
+    (b"a = " + b"[" * 3000 + b"]" * 3000 + b"\n", "nested too deeply"),
+    (b"m = = 1\n", "malformed TOML"),
+])
+def test_hostile_parameter_files(tmp_path, capsys, content, needle):
+    f = tmp_path / "p.toml"
+    f.write_bytes(content)
+    code, _, err = run_cli(capsys, "simulate", "--params", str(f), "--duration", "1", "--quiet")
+    _one_line(code, err, needle)
+
+
+def test_a_fifo_or_a_device_is_refused_without_hanging(tmp_path, capsys):
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    for path in (fifo, "/dev/zero", tmp_path):
+        code, _, err = run_cli(capsys, "simulate", "--params", str(path), "--duration", "1", "--quiet")
+        _one_line(code, err, "is not a regular file")
+
+
+def test_gains_and_reference_files_get_the_same_checks(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    bad.write_bytes(b"\x80\x81")
+    code, _, err = run_cli(capsys, "simulate", "--gains", str(bad), "--duration", "1", "--quiet")
+    _one_line(code, err, "is not UTF-8 text")
+    deep = tmp_path / "deep.json"
+    deep.write_text("[" * 5000 + "]" * 5000)
+    code, _, err = run_cli(capsys, "codegen", "--controller", "smc", "--gains", str(deep), "--out", str(tmp_path / "c"))
+    _one_line(code, err, "nested too deeply")
+    assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("out, needle", [
+    ("/proc/afotis-out", "cannot write '/proc/afotis-out'"),
+    ("{tmp}/file/sub", "Not a directory"),
+    ("", "--out must name a folder, got ''"),
+])
+def test_unwritable_outputs(tmp_path, capsys, out, needle):
+    (tmp_path / "file").write_text("x")
+    code, _, err = run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--no-plots", "--out",
+                           out.format(tmp=tmp_path))
+    _one_line(code, err, needle)
+
+
+def test_closed_pipe_and_full_disk():
+    p = subprocess.run(f"{sys.executable} -m afotis_casadi list | head -c 10 > /dev/null", shell=True,
+                       capture_output=True, text=True, timeout=120)
+    assert "Traceback" not in p.stderr and "BrokenPipe" not in p.stderr, p.stderr
+    if os.path.exists("/dev/full"):
+        with open("/dev/full", "w") as full:
+            p = subprocess.run([sys.executable, "-m", "afotis_casadi", "list"], stdout=full, stderr=subprocess.PIPE,
+                               text=True, timeout=120)
+        assert p.returncode == 2 and "No space left on device" in p.stderr and "Traceback" not in p.stderr
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["simulate", "--h", "1e-9", "--duration", "1"], "GiB of memory"),
+    (["simulate", "--duration", "1e9"], "GiB of memory"),
+    (["simulate", "--h", "0.5"], "too coarse for a quadrotor's attitude dynamics"),
+    (["codegen", "--controller", "smc", "--h", "100", "--out", "{tmp}/c"], "h = 100.0 s is too coarse"),
+    (["fracop", "--order", "1e9"], "fractional order 1000000000.0 is outside [-10, 10]"),
+    (["simulate", "--wind", "dryden", "--wind-speed", "1e9"], "--wind-speed must be a number in [0, 60]"),
+    (["reproduce", "--quick", "--workers", "1000", "--out", "{tmp}/r"], "workers = 1000 local processes"),
+])
+def test_nonsense_sizes_are_refused_up_front(tmp_path, capsys, argv, needle):
+    code, _, err = run_cli(capsys, *[a.format(tmp=tmp_path) for a in argv])
+    _one_line(code, err, needle)
+    assert not any(tmp_path.iterdir())
