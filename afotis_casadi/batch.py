@@ -119,7 +119,7 @@ def run_job(job: Job) -> dict:
         true_params = dataclasses.replace(sim.params, **dict(job.plant))  # validated by QuadParams
     try:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
-                    true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, reuse=True)
+                    true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, record="metrics")
     except SimulationDiverged as exc:
         return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
                 "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
@@ -129,7 +129,7 @@ def run_job(job: Job) -> dict:
     khat = [n for n in r.names if n.startswith("khat_")]
     return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,
             "reaching_time": metrics.reaching_times(r),
-            "khat_max": float(max(r[n].max() for n in khat)) if khat else None,
+            "khat_max": float(max(r.series(n).max() for n in khat)) if khat else None,
             "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation), "diverged": None,
             "wall": time.perf_counter() - t0}
 

@@ -92,7 +92,8 @@ def reaching_time(t, s, tol) -> float:
 
 def reaching_times(result, tol=1e-2) -> dict:
     """Reaching time of every sliding variable ``s_<channel>`` in the record."""
-    return {c: reaching_time(result.t, result[f"s_{c}"], tol) for c in CHANNELS if f"s_{c}" in result.names}
+    return {c: reaching_time(result.t_full, result.series(f"s_{c}"), tol) for c in CHANNELS
+            if f"s_{c}" in result.names}
 
 
 def summary(result, tol=1e-2) -> dict:
@@ -100,4 +101,4 @@ def summary(result, tol=1e-2) -> dict:
     return {"IAE": iae(result), "ISI": isi(result), "TV": total_variation(result),
             "chattering": chattering(result),
             "reaching_time": reaching_times(result, tol), "reaching_tol": tol,
-            "duration": float(result.t[-1] + result.h)}
+            "duration": float(result.t_full[-1] + result.h)}

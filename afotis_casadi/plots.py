@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .controllers import ATTITUDE, POSITION  # noqa: E402
+from .plant import INPUT_NAMES  # noqa: E402
 
 _LABEL = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "phi": "φ [rad]", "theta": "θ [rad]", "psi": "ψ [rad]"}
 
@@ -79,7 +80,7 @@ def inputs_plot(result):
     units = ["U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]"]
     for j, ax in enumerate(axes):
         for label, r in runs.items():
-            ax.plot(r.t, r.U[:, j], lw=0.6, label=label)
+            ax.plot(r.t, r[INPUT_NAMES[j]], lw=0.6, label=label)  # the record's rate (decimated runs too)
         ax.set_ylabel(units[j])
         ax.grid(alpha=0.3)
     if len(runs) > 1:
@@ -159,9 +160,7 @@ def montecarlo_plot(rows, title=""):
     """Figures of a Monte Carlo campaign (rows of :func:`afotis_casadi.montecarlo.montecarlo_response`):
     ``{"histograms": position-IAE and largest-torque-chattering histograms, "boxplots": IAE per channel and
     chattering index per input}``, over the runs that did not diverge."""
-    import numpy as np
     from .controllers import CHANNELS
-    from .plant import INPUT_NAMES
     ok = [r for r in rows if not r["diverged"]]
     n_div = len(rows) - len(ok)
     label = f"{title} — {len(ok)} runs" + (f", {n_div} diverged" if n_div else "")

@@ -259,6 +259,19 @@ class SimulationResult:
     names: list
     memory_final: np.ndarray
     info: dict
+    full: dict | None = None
+    n_steps: int | None = None
+
+    def series(self, name):
+        """Signal ``name`` at every step: the full-rate metric column of a decimated run, else the record."""
+        if self.full is not None and name in self.full:
+            return self.full[name]
+        return self[name]
+
+    @property
+    def t_full(self):
+        """The time of every step (also for a decimated run)."""
+        return self.t if self.full is None else np.arange(self.n_steps) * self.h
 
     def __getitem__(self, name):
         if name in plant.STATE_NAMES:
@@ -271,13 +284,17 @@ class SimulationResult:
 
     @functools.cached_property
     def U(self):
-        """(N, 4) inputs (a copy, made once: every metric reads it)."""
-        return self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]]
+        """(N, 4) inputs at every step (a copy, made once: every metric reads it)."""
+        if self.full is not None:
+            return np.column_stack([self.full[n] for n in plant.INPUT_NAMES])
+        return np.ascontiguousarray(self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]])
 
     @functools.cached_property
     def errors(self):
-        """(N, 6) tracking errors (a copy, made once)."""
-        return self.record[:, [self.names.index(f"e_{c}") for c in CHANNELS]]
+        """(N, 6) tracking errors at every step (a copy, made once)."""
+        if self.full is not None:
+            return np.column_stack([self.full[f"e_{c}"] for c in CHANNELS])
+        return np.ascontiguousarray(self.record[:, [self.names.index(f"e_{c}") for c in CHANNELS]])
 
     @property
     def h(self):
@@ -389,7 +406,7 @@ class Simulator:
         trigger()
 
     def run(self, duration=None, disturbances: Disturbances = Disturbances(), gains=None, x0=None,
-            true_params: QuadParams | None = None, progress=None, info=None, reuse=False) -> SimulationResult:
+            true_params: QuadParams | None = None, progress=None, info=None, record="full") -> SimulationResult:
         """Simulate ``duration`` seconds (default: the reference's).
 
         Parameters
@@ -399,8 +416,11 @@ class Simulator:
         x0 : initial plant state (default: the reference's).
         true_params : plant parameters if different from the controller's (overrides parametric draws).
         progress : callable ``progress(fraction)`` called after each chunk, or ``None``.
-        reuse : write into this simulator's buffers from the previous run of the same length instead of new
-            arrays (a batch worker that keeps only metrics; the previous result's arrays are overwritten).
+        record : what the result keeps. ``"full"`` (default): every step. An integer ``N``: states and records
+            every N-th step (``t[::N]``), plus the columns the metrics read (inputs, errors, sliding variables,
+            adaptive gains) at every step, so :mod:`afotis_casadi.metrics` gives exactly the full run's
+            numbers. ``"metrics"``: only those columns (the batch runs of ``reproduce`` and ``montecarlo``).
+            Either way memory is O(chunk) plus what is kept.
 
         Raises
         ------
@@ -426,13 +446,7 @@ class Simulator:
         X = self.initial_state(x0)
         p_nom = self.params.vector()
 
-        if reuse and getattr(self, "_reuse", (None,))[0] == n_steps:
-            xs, rec = self._reuse[1:]
-        else:
-            xs, rec = np.empty((n_steps + 1, X.size)), np.empty((n_steps, len(self.names)))
-            if reuse:
-                self._reuse = (n_steps, xs, rec)
-        xs[0] = X
+        every = _record_every(record)
         t_row = np.ascontiguousarray(t)
         refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
@@ -440,19 +454,45 @@ class Simulator:
         t_run = time.perf_counter()
         if fast is not None:
             theta = np.ascontiguousarray(np.asarray(self._theta(*consts), dtype=float).ravel())
+        if every == 1:  # row k of xs/rec is step k; the chunks are written straight into them
+            xs, rec = np.empty((n_steps + 1, X.size)), np.empty((n_steps, len(self.names)))
+            full = None
+        else:  # chunks go to reused buffers; kept: every N-th row, and the metric columns at every step
+            xs_c, rec_c = self._chunk_buffers(X.size)
+            keep = [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)]
+            cols = np.empty((n_steps, len(keep)))
+            n_out = 0 if every is None else -(-n_steps // every)
+            xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
+        x_now = X
         for start in range(0, n_steps, self.chunk):
             n = min(self.chunk, n_steps - start)
-            ins = [np.ascontiguousarray(xs[start]), t_row[start:start + n], refs[start:start + n],
-                   exo[start:start + n]]
-            # straight into the result arrays: row k of xs/rec is step k (for CasADi, column-major, an n×N
-            # output is the C-ordered (N, n) block)
-            if fast is not None:
-                fast.run(n, *ins, consts + [theta], xs[start + 1:start + 1 + n], rec[start:start + n])
+            if every == 1:
+                xs[start] = x_now
+                out_x, out_r = xs[start + 1:start + 1 + n], rec[start:start + n]
             else:
-                self._evaluate(n, ins + consts, [xs[start + 1:start + 1 + n], rec[start:start + n]])
-            _check_divergence(xs[start + 1:start + 1 + n], t[start:start + n] + self.h, self.layout)
+                xs_c[0] = x_now
+                out_x, out_r = xs_c[1:n + 1], rec_c[:n]
+            ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
+            # (for CasADi, column-major, an n×N output is the C-ordered (N, n) block)
+            if fast is not None:
+                fast.run(n, *ins, consts + [theta], out_x, out_r)
+            else:
+                self._evaluate(n, ins + consts, [out_x, out_r])
+            _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
+            if every != 1:
+                cols[start:start + n] = out_r[:, keep]
+                if every is not None:
+                    first = -(-start // every) * every  # first kept step in this chunk
+                    ks = np.arange(first, start + n, every)
+                    xs[ks // every] = xs_c[ks - start]
+                    rec[ks // every] = rec_c[ks - start]
+            x_now = out_x[n - 1].copy()
             if progress:
                 progress((start + n) / n_steps)
+        xs[-1] = x_now
+        if every != 1:
+            full = {self.names[i]: cols[:, j] for j, i in enumerate(keep)}
+            t = t[::every] if every is not None else t[:0]
         self.timing.update(run_s=time.perf_counter() - t_run, steps=n_steps)
         run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
                     "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
@@ -468,7 +508,28 @@ class Simulator:
         run_info.update(info or {})
         return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
                                 record=rec, names=list(self.names),
-                                memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info)
+                                memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info,
+                                full=full, n_steps=n_steps)
+
+    def _chunk_buffers(self, nx):
+        if getattr(self, "_chunk_bufs", None) is None or self._chunk_bufs[0].shape[1] != nx:
+            self._chunk_bufs = (np.empty((self.chunk + 1, nx)), np.empty((self.chunk, len(self.names))))
+        return self._chunk_bufs
+
+
+#: record columns every metric needs at the full rate (besides the inputs U1..U4)
+_METRIC_PREFIXES = ("e_", "s_", "khat_")
+
+
+def _record_every(record):
+    """``record`` → 1 (every step), N (every N-th step) or ``None`` (metric columns only)."""
+    if record == "full":
+        return 1
+    if record == "metrics":
+        return None
+    if isinstance(record, bool) or not isinstance(record, int) or record < 1:
+        raise ParameterError(f"record must be 'full', 'metrics' or a decimation N >= 1, got {record!r}")
+    return record
 
 
 def _check_divergence(Xs, t_after, layout=None):

@@ -176,3 +176,29 @@ def test_second_process_loads_the_cached_loop(tmp_path):
     assert t1["compiled"] and t2["compiled"] and t1["steps"] == t2["steps"] == 2000
     assert t2["compile_s"] < t1["compile_s"] / 3, (t1, t2)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]  # nothing written to the working folder
+
+
+@pytest.mark.parametrize("jit", [False, True])
+def test_decimated_and_metrics_only_runs_keep_the_full_metrics(jit):
+    """record=N keeps every N-th row exactly; record=N and record="metrics" give exactly the full run's
+    metrics (the columns metrics read are kept at every step), with a fraction of the memory."""
+    from afotis_casadi import compiled
+    if jit and compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    sim = simulate.Simulator(controllers.get("afotismc"), references.r155(), jit=jit, chunk=3000)
+    d = scenarios.get("S2").with_seed(2)
+    full = sim.run(duration=10.05, disturbances=d)
+    dec = sim.run(duration=10.05, disturbances=d, record=7)
+    only = sim.run(duration=10.05, disturbances=d, record="metrics")
+    assert np.array_equal(dec.t, full.t[::7]) and np.array_equal(dec.x, full.x[::7])
+    assert np.array_equal(dec.record, full.record[::7]) and np.array_equal(dec.x_final, full.x_final)
+    assert np.array_equal(only.memory_final, full.memory_final) and only.record.shape[0] == 0
+    import json
+    ref = json.dumps(metrics.summary(full))  # as text: NaN (a channel that never reached) equals NaN
+    for r in (dec, only):
+        assert json.dumps(metrics.summary(r)) == ref
+        # the metric columns (inputs, errors, s, k̂) are under half of the record; the rest is every 7th row
+        assert sum(v.nbytes for v in r.full.values()) < 0.5 * full.record.nbytes
+    assert dec.record.shape[0] == -(-full.t.size // 7)
+    with pytest.raises(ParameterError, match="record must be 'full', 'metrics' or a decimation N >= 1, got 0"):
+        sim.run(duration=1, record=0)

@@ -10,6 +10,7 @@ from pathlib import Path
 from .. import designs
 from ..errors import ParameterError
 from .common import (
+    _positive_int,
     _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
     _controller, _parse_gains, load_gains_file)
 
@@ -41,6 +42,9 @@ def _add_simulate(sub):
     p.add_argument("--no-compile", action="store_true",
                    help="run the closed loop in CasADi's VM instead of compiling it with the C compiler (the "
                         "default; compiled loops are cached and bit-identical to the VM)")
+    p.add_argument("--decimate", type=_positive_int, default=1, metavar="N",
+                   help="keep states and records every N-th step in timeseries.npz/.csv and the figures (the "
+                        "metrics still use every step)")
     p.add_argument("--jit", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
     p.add_argument("--out", help="output folder (created; omitted = print only)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
@@ -82,6 +86,7 @@ def simulate_from_args(args):
                              integrator=args.integrator, jit=not args.no_compile, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
+                     record="full" if args.decimate == 1 else args.decimate,
                      info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
                            "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
                            **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
