@@ -150,18 +150,9 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
     f, mem0, layout = controller_function(controller, gains, params, h, moments)
-    tmp = out.with_name(out.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    try:
+    from .files import atomic_folder
+    with atomic_folder(out, "output folder") as tmp:
         _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments)
-        if out.exists():
-            out.rmdir()
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

@@ -79,3 +79,74 @@ def read_toml(path, what, error=ParameterError) -> dict:
 def read_json(path, what, error=ParameterError):
     """Parse a JSON file, with the same errors as :func:`read_toml`."""
     return _read(path, what, error, "JSON")
+
+
+#: written into every output folder, so a later run may replace the folder as a whole
+MARKER = ".afotis-output"
+
+
+def check_output_folder(out, what="--out"):
+    """Refuse an output path that is empty, an existing file, or a folder holding files afotis did not write
+    (replacing it would delete them). Returns the path."""
+    if out is None or not str(out).strip():
+        raise ParameterError(f"{what} must name a folder, got {str(out)!r}")
+    out = Path(out)
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ParameterError(f"{what} {str(out)!r} is not a folder path: {str(parent)!r} is a file "
+                                     f"(Not a directory)")
+            break
+    if out.exists() and not out.is_dir():
+        raise ParameterError(f"{what} {str(out)!r} exists and is not a folder")
+    if out.is_dir():
+        try:
+            entries = list(out.iterdir())
+        except OSError as exc:
+            raise ParameterError(f"{what} {str(out)!r} cannot be read: {exc.strerror}") from None
+        if entries and not (out / MARKER).exists():
+            raise ParameterError(f"{what} {str(out)!r} holds files afotis did not write; choose a new or empty "
+                                 f"folder (a folder written by afotis is replaced as a whole)")
+    return out
+
+
+class atomic_folder:
+    """``with atomic_folder(out) as tmp:`` write everything into ``tmp`` (a private sibling of ``out``); on
+    success it replaces ``out`` as a whole, on an error or Ctrl-C it is removed and ``out`` is untouched.
+    Two writers of the same ``out`` each leave a complete folder; the last one stays."""
+
+    def __init__(self, out, what="--out"):
+        self.out, self.what = check_output_folder(out, what), what
+
+    def __enter__(self):
+        import tempfile
+        try:
+            self.out.parent.mkdir(parents=True, exist_ok=True)
+            self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.partial-", dir=self.out.parent))
+            (self.tmp / MARKER).write_text("written by afotis-casadi; the folder is replaced whole by the next run\n")
+        except OSError as exc:
+            raise ParameterError(f"cannot write {self.what} {str(self.out)!r}: {exc.strerror or exc}") from None
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb):
+        import shutil
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return False
+        for _ in range(10):
+            old = self.tmp.with_name(self.tmp.name.replace(".partial-", ".old-"))
+            try:
+                self.out.rename(old)
+            except FileNotFoundError:
+                old = None
+            try:
+                self.tmp.rename(self.out)
+            except OSError:  # another writer put its folder there in between: move it aside, try again
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
+                continue
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+            return False
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        raise ParameterError(f"could not move the output into {str(self.out)!r} (other writers kept replacing it)")

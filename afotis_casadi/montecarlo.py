@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -98,14 +97,9 @@ def read_csv(path) -> list:
 
 def write(out_dir, rows, summary, info, plots=True) -> Path:
     """``results.csv``, ``summary.json`` and the figures into ``out_dir``, written in a private sibling folder
-    and renamed into place (an existing folder is replaced only once the new one is complete)."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {str(out)!r} exists and is not a folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    import tempfile
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    and renamed into place (:class:`afotis_casadi.files.atomic_folder`)."""
+    from .files import atomic_folder
+    with atomic_folder(out_dir) as tmp:
         with open(tmp / "results.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=["seed", "diverged"] + COLUMNS)
             w.writeheader()
@@ -118,14 +112,4 @@ def write(out_dir, rows, summary, info, plots=True) -> Path:
             for name, fig in montecarlo_plot(rows, title=f"{info.get('controller')} on {info.get('scenario')}").items():
                 fig.savefig(tmp / f"{name}.png", dpi=100)
                 plt.close(fig)
-        old = None
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{tmp.name.rsplit('.', 1)[-1]}")
-            out.rename(old)
-        tmp.rename(out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    return out
+    return Path(out_dir)

@@ -6,7 +6,8 @@ in the VM and compiled (``afotis_casadi.compiled``; compile time from a cold cac
 Linear growth in N and L is what the realisations promise (each section or memory tap is a fixed number of
 operations per channel); the last column is the µs per step divided by the states per step.
 
-Run: ``python bench/bench_operator_cost.py [--duration 2] [--no-compile-gl]``.
+Run: ``python bench/bench_operator_cost.py [--duration 2] [--compile-gl-max 1000]`` (the C file of a GL
+loop grows with L and gcc's time with it: 47 s at L = 1,000; larger L run in the VM only by default).
 """
 import argparse
 import os
@@ -27,7 +28,8 @@ def measure(settings, duration, jit):
     build = time.perf_counter() - t0
     dist = scenarios.get("S1").with_seed(0)
     sim.run(duration=duration, disturbances=dist)
-    best = min((sim.run(duration=duration, disturbances=dist), sim.timing["run_s"])[1] for _ in range(3))
+    best = min((sim.run(duration=duration, disturbances=dist, record="metrics"), sim.timing["run_s"])[1]
+               for _ in range(3))
     steps = int(round(duration / sim.h))
     return dict(states=sim.initial_state().size, instr=sim._step_hoisted.n_instructions(),
                 us=best / steps * 1e6, build=build, compile=sim.timing["compile_s"] if jit else None)
@@ -36,7 +38,7 @@ def measure(settings, duration, jit):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=2.0)
-    ap.add_argument("--no-compile-gl", action="store_true", help="GL in the VM only (the L = 10,000 C file is big)")
+    ap.add_argument("--compile-gl-max", type=int, default=1000, help="compile GL loops up to this memory L")
     a = ap.parse_args()
     os.environ["AFOTIS_CACHE_DIR"] = tempfile.mkdtemp(prefix="afotis-bench-cache-")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
@@ -44,7 +46,7 @@ def main():
     print(f"{'operators':<22} {'states':>7} {'instr':>8} {'VM µs':>9} {'C µs':>9} {'compile s':>9} "
           f"{'C ns/state':>10}")
     cases = [(f"refined N = {n}", OperatorSettings(N=n), True) for n in range(1, 7)]
-    cases += [(f"GL L = {L}", OperatorSettings(method="gl", memory=L), not a.no_compile_gl)
+    cases += [(f"GL L = {L}", OperatorSettings(method="gl", memory=L), L <= a.compile_gl_max)
               for L in (100, 300, 1000, 3000, 10000)]
     for label, settings, compile_ in cases:
         vm = measure(settings, a.duration, False)

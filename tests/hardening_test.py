@@ -49,7 +49,7 @@ def test_gains_and_reference_files_get_the_same_checks(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("out, needle", [
-    ("/proc/afotis-out", "cannot write '/proc/afotis-out'"),
+    ("/proc/afotis-out", "cannot write --out '/proc/afotis-out'"),
     ("{tmp}/file/sub", "Not a directory"),
     ("", "--out must name a folder, got ''"),
 ])
@@ -84,3 +84,52 @@ def test_nonsense_sizes_are_refused_up_front(tmp_path, capsys, argv, needle):
     code, _, err = run_cli(capsys, *[a.format(tmp=tmp_path) for a in argv])
     _one_line(code, err, needle)
     assert not any(tmp_path.iterdir())
+
+
+def test_interrupted_output_leaves_nothing_half_written(tmp_path, capsys, monkeypatch):
+    """Ctrl-C while the figures are written: no output folder, no temporary sibling; a previous complete
+    output of the same folder survives untouched."""
+    from afotis_casadi import plots
+    out = tmp_path / "run"
+    code, _, err = run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--no-plots", "--out", str(out))
+    assert code == 0, err
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    real = plots.save_figures
+
+    def interrupted(result, folder, dpi=110):
+        (folder / "position.png").write_bytes(b"half")
+        raise KeyboardInterrupt
+    monkeypatch.setattr(plots, "save_figures", interrupted)
+    code, _, err = run_cli(capsys, "simulate", "--duration", "2", "--quiet", "--out", str(out))
+    assert code == 130 and "interrupted" in err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    monkeypatch.setattr(plots, "save_figures", real)
+
+
+def test_reusing_an_output_folder_replaces_it_whole(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--csv", "--out", str(out))[0] == 0
+    assert (out / "timeseries.csv").exists() and (out / "inputs.png").exists()
+    assert run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--no-plots", "--out", str(out))[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == [".afotis-output", "metrics.json", "timeseries.npz"]
+
+
+def test_a_folder_with_foreign_files_is_refused_and_kept(tmp_path, capsys):
+    (tmp_path / "thesis.tex").write_text("precious")
+    code, _, err = run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--out", str(tmp_path))
+    _one_line(code, err, "holds files afotis did not write")
+    assert (tmp_path / "thesis.tex").read_text() == "precious" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_two_writers_of_one_folder_leave_one_complete_output(tmp_path):
+    import numpy as np
+    out = tmp_path / "run"
+    procs = [subprocess.Popen([sys.executable, "-m", "afotis_casadi", "simulate", "--duration", "3", "--quiet",
+                               "--no-plots", "--seed", str(s), "--out", str(out)], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for s in (1, 2)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+    with np.load(out / "timeseries.npz") as d:  # a CRC error would raise here
+        assert d["x"].shape == (3000, 12)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

@@ -80,12 +80,13 @@ def test_a_diverging_seed_is_listed_not_fatal(tmp_path):
 
 def test_rerun_replaces_the_folder_whole(tmp_path, capsys):
     out = tmp_path / "mc"
-    out.mkdir()
-    (out / "stale.png").write_text("old")
-    code, _, err = run_cli(capsys, "montecarlo", "--controller", "smc", "--seeds", "2", "--duration", "1",
-                           "--workers", "1", "--no-plots", "--out", str(out), "--quiet")
+    argv = ["montecarlo", "--controller", "smc", "--seeds", "2", "--duration", "1", "--workers", "1",
+            "--no-plots", "--out", str(out), "--quiet"]
+    assert run_cli(capsys, *argv)[0] == 0
+    (out / "stale.png").write_text("old")  # e.g. the figures of an earlier run with plots
+    code, _, err = run_cli(capsys, *argv)
     assert code == 0, err
-    assert sorted(p.name for p in out.iterdir()) == ["results.csv", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".afotis-output", "results.csv", "summary.json"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc"]  # no temporary sibling left
 
 

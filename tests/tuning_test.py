@@ -179,7 +179,8 @@ def test_result_written_atomically_and_usable_by_simulate(tmp_path):
     out = r.write(tmp_path / "tuned")
     data = json.loads((out / "gains.json").read_text())
     assert data["controller"] == "smc" and data["gains"] == r.gains and data["provenance"]["method"] == "ga"
-    assert sorted(f.name for f in out.iterdir()) == ["gains.json", "history.csv", "history.png", "result.json"]
+    assert sorted(f.name for f in out.iterdir()) == [".afotis-output", "gains.json", "history.csv", "history.png",
+                                                    "result.json"]
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temporary left
     rows = (out / "history.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 2  # header + one line per generation

@@ -53,9 +53,8 @@ def _add_tune(sub):
 def cmd_tune(args):
     from .. import batch, controllers, tuning
 
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    from ..files import check_output_folder
+    out = check_output_folder(args.out)
     seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
     if any(s < 0 for s in seeds):
         raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
@@ -125,8 +124,8 @@ def cmd_reproduce(args):
 
     t0 = time.perf_counter()
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    from ..files import atomic_folder, check_output_folder
+    check_output_folder(args.out)
     if args.seeds is not None and args.seeds < 1:
         raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
     from .. import vehicles
@@ -157,9 +156,10 @@ def cmd_reproduce(args):
         extra += reproduce.s5_section(results["S5"], plan)
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
-    report, figs = reproduce.write_report(results, ser, out, plan, args.gain_set, wall=time.perf_counter() - t0,
-                                          extra=extra)
-    print(f"wrote {report} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
+    with atomic_folder(out) as tmp:
+        _, figs = reproduce.write_report(results, ser, tmp, plan, args.gain_set, wall=time.perf_counter() - t0,
+                                         extra=extra)
+    print(f"wrote {out / 'report.md'} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
@@ -222,11 +222,8 @@ def cmd_montecarlo(args):
     from .. import batch, controllers, montecarlo, scenarios, vehicles
     if args.params is not None:
         raise ParameterError("montecarlo flies the vehicle presets (--vehicle); --params is not supported here")
-    out = Path(args.out)
-    if not str(args.out).strip():
-        raise ParameterError("--out must name a folder, got ''")
-    if out.exists() and not out.is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    from ..files import check_output_folder
+    out = check_output_folder(args.out)
     scen = scenarios.get(args.scenario)
     vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)

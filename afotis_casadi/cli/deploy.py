@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -109,15 +108,15 @@ def cmd_lyapunov(args):
                                              for n, v in wc.maximiser.items()},
                                "k_min_numeric": k_min, "k_analytic_rho_plus_eta": rho + eta}
         report["channels"][ch] = entry
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "lyapunov.json").write_text(json.dumps(report, indent=2, default=float))
+    if args.out is not None:
+        from ..files import atomic_folder
         import matplotlib.pyplot as plt
-        for ch in channels:
-            fig = lyapunov.lyapunov_plot(result, along, ch)
-            fig.savefig(out / f"lyapunov_{ch}.png", dpi=100)
-            plt.close(fig)
+        with atomic_folder(args.out) as out:
+            (out / "lyapunov.json").write_text(json.dumps(report, indent=2, default=float))
+            for ch in channels:
+                fig = lyapunov.lyapunov_plot(result, along, ch)
+                fig.savefig(out / f"lyapunov_{ch}.png", dpi=100)
+                plt.close(fig)
     if args.json:
         print(json.dumps(report, indent=2, default=float))
     else:

@@ -5,7 +5,6 @@ import dataclasses
 import argparse
 import json
 import math
-from pathlib import Path
 
 from .. import designs
 from ..errors import ParameterError
@@ -105,29 +104,31 @@ def _table(metrics):
     return "\n".join(lines)
 
 
+def _write_run(out, summary, result, args, plots):
+    (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=str))
+    result.save(out / "timeseries.npz")
+    if args.csv:
+        import numpy as np
+        cols = ["t"] + [f"state_{n}" for n in _state_names()] + result.names
+        data = np.column_stack([result.t, result.x, result.record])
+        np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="")
+    if not args.no_plots:
+        plots.save_figures(result, out)
+
+
 def cmd_simulate(args):
     from .. import metrics, plots
 
-    if args.out is not None and not args.out.strip():
-        raise ParameterError("--out must name a folder, got ''")
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        raise ParameterError(f"--out {args.out!r} exists and is not a folder")
+    from ..files import atomic_folder, check_output_folder
+    if args.out is not None:
+        check_output_folder(args.out)  # before the flight, not after it
     result = simulate_from_args(args)
     summary = metrics.summary(result)
     summary["timing"] = result.info.pop("timing", None)
     summary["info"] = result.info
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=str))
-        result.save(out / "timeseries.npz")
-        if args.csv:
-            import numpy as np
-            cols = ["t"] + [f"state_{n}" for n in _state_names()] + result.names
-            data = np.column_stack([result.t, result.x, result.record])
-            np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="")
-        if not args.no_plots:
-            plots.save_figures(result, out)
+    if args.out is not None:
+        with atomic_folder(args.out) as out:
+            _write_run(out, summary, result, args, plots)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:

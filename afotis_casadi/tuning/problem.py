@@ -151,12 +151,8 @@ class TuningResult:
         """Write ``gains.json`` (accepted by ``afotis simulate --gains``), ``result.json``, ``history.csv``
         and ``history.png`` into ``out``. Files are written to a temporary folder first and moved in only
         when all of them exist, so an error never leaves a half-written result."""
-        import os
-        import tempfile
-        out = Path(out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=out.parent, prefix=f".{out.name}.tmp") as tmp:
-            tmp = Path(tmp)
+        from ..files import atomic_folder
+        with atomic_folder(out) as tmp:
             provenance = {"method": self.method, "cost": self.cost, "evaluations": self.evaluations,
                           "wall_s": self.wall, "problem": self.problem,
                           "date": time.strftime("%Y-%m-%d", time.gmtime()), **self.details.get("provenance", {})}
@@ -169,10 +165,7 @@ class TuningResult:
             (tmp / "history.csv").write_text("\n".join(lines) + "\n")
             from ..plots import tuning_history_plot
             tuning_history_plot([self], tmp / "history.png")
-            out.mkdir(exist_ok=True)
-            for f in tmp.iterdir():
-                os.replace(f, out / f.name)
-        return out
+        return Path(out)
 
 
 def true_costs(problem: TuningProblem, gain_sets, evaluator=None, horizon="tuning") -> np.ndarray:
