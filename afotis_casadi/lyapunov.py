@@ -172,10 +172,12 @@ def worst_case(cond: ChannelConditions, k, rho, box=None, starts=8, seed=0, tol=
         # a hair outside the layer: at |s| = ε exactly sat(s/ε) has its kink
         sol = solver(x0=x0, p=k, lbx=lo, ubx=hi, lbg=(cond.layer * (1 + 1e-4)) ** 2, ubg=np.inf)
         solved += bool(solver.stats()["success"])
-        x = np.clip(np.array(sol["x"]).ravel(), lo, hi)
-        val, sv = (float(v) for v in Rf(x, k))
-        if abs(sv) >= cond.layer * (1 - 1e-6) and val > best:  # any feasible point bounds the maximum below
-            best, best_x = val, x
+        # any feasible point bounds the maximum below: the solution, and the start itself (a sign law's
+        # discontinuous ṡ can leave IPOPT a hair inside the layer)
+        for x in (np.clip(np.array(sol["x"]).ravel(), lo, hi), x0):
+            val, sv = (float(v) for v in Rf(x, k))
+            if abs(sv) >= cond.layer * (1 - 1e-6) and val > best:
+                best, best_x = val, x
     if best_x is None:
         raise ParameterError(f"the worst-case search found no feasible point (box too small for |s| >= {cond.layer})")
     maxim, i = {}, 0

@@ -133,3 +133,15 @@ def test_two_writers_of_one_folder_leave_one_complete_output(tmp_path):
     with np.load(out / "timeseries.npz") as d:  # a CRC error would raise here
         assert d["x"].shape == (3000, 12)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+@pytest.mark.parametrize("name", ["smc", "fogsmc"])
+def test_lyapunov_of_the_sign_laws_runs_with_defaults(capsys, name):
+    """The sign laws' discontinuous ṡ once left every IPOPT start inside the layer ("no feasible point")."""
+    import json
+    code, text, err = run_cli(capsys, "lyapunov", "--controller", name, "--duration", "3", "--json", "--quiet")
+    assert code == 0, err
+    for ch, v in json.loads(text)["channels"].items():
+        w = v["worst_case"]
+        assert w["violation"] == (w["k"] < w["k_min_numeric"]), ch
+        assert w["k_min_numeric"] == pytest.approx(w["k_analytic_rho_plus_eta"], rel=0.05), ch
