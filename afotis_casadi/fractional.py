@@ -78,9 +78,16 @@ def _check_h(h):
     return float(h)
 
 
+#: the longest GL memory accepted (L = 10,000 is already 1.3 ms per closed-loop step in the VM)
+MAX_MEMORY = 100_000
+
+
 def _check_memory(L):
     if isinstance(L, bool) or not isinstance(L, Integral) or L < 1:
         raise ParameterError(f"GL memory L must be an integer >= 1, got {L!r}")
+    if L > MAX_MEMORY:
+        raise ParameterError(f"GL memory L = {L} is above {MAX_MEMORY:,} samples (its cost grows linearly with L; "
+                             f"use the Oustaloup realisations for long memories)")
     return int(L)
 
 

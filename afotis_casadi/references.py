@@ -150,12 +150,19 @@ def builtin(name: str) -> Reference:
         raise ReferenceError_(f"unknown reference {name!r} (known: {', '.join(BUILTIN)})") from None
 
 
+#: the most waypoints a reference may have (the symbolic path is a piecewise expression with one piece each)
+MAX_WAYPOINTS = 2000
+
+
 def waypoints(points, name="waypoints") -> Reference:
     """Piecewise-linear reference through waypoints, held before the first and after the last.
 
     ``points`` is a sequence of mappings with keys ``t``, ``x``, ``y``, ``z`` and optional ``psi`` (0).
     The run lasts until the last waypoint; the vehicle starts at rest on the ground below the first one.
     """
+    if isinstance(points, (list, tuple)) and len(points) > MAX_WAYPOINTS:
+        raise ReferenceError_(f"a waypoint reference may have at most {MAX_WAYPOINTS:,} waypoints, got "
+                              f"{len(points):,} (each is a piece of the symbolic path)")
     if not isinstance(points, (list, tuple)) or len(points) < 2:
         raise ReferenceError_(f"a waypoint reference needs at least 2 [[waypoint]] entries, got "
                               f"{len(points) if isinstance(points, (list, tuple)) else points!r}")

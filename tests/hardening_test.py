@@ -79,6 +79,7 @@ def test_closed_pipe_and_full_disk():
     (["fracop", "--order", "1e9"], "fractional order 1000000000.0 is outside [-10, 10]"),
     (["simulate", "--wind", "dryden", "--wind-speed", "1e9"], "--wind-speed must be a number in [0, 60]"),
     (["reproduce", "--quick", "--workers", "1000", "--out", "{tmp}/r"], "workers = 1000 local processes"),
+    (["fracop", "--order", "0.5", "--method", "gl", "--memory", "10000000"], "GL memory L = 10000000 is above"),
 ])
 def test_nonsense_sizes_are_refused_up_front(tmp_path, capsys, argv, needle):
     code, _, err = run_cli(capsys, *[a.format(tmp=tmp_path) for a in argv])
@@ -145,3 +146,10 @@ def test_lyapunov_of_the_sign_laws_runs_with_defaults(capsys, name):
         w = v["worst_case"]
         assert w["violation"] == (w["k"] < w["k_min_numeric"]), ch
         assert w["k_min_numeric"] == pytest.approx(w["k_analytic_rho_plus_eta"], rel=0.05), ch
+
+
+def test_a_huge_waypoint_reference_is_refused_quickly(tmp_path, capsys):
+    f = tmp_path / "wp.toml"
+    f.write_text("".join(f"[[waypoint]]\nt = {i}\nx = 0\ny = 0\nz = 1\n" for i in range(50_000)))
+    code, _, err = run_cli(capsys, "simulate", "--reference", str(f), "--duration", "1", "--quiet")
+    _one_line(code, err, "at most 2,000 waypoints, got 50,000")
