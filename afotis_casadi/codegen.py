@@ -177,6 +177,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments):
                   safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),
                   U1_max=repr(params.U1_max), U2_max=repr(lim.U2_max), U3_max=repr(lim.U3_max),
                   U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments],
+                  uint_type="uint32_t" if real == "float" else "uint64_t",
+                  exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000u",
                   extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
     for tpl in TEMPLATES.glob("*.in"):
         (out / tpl.name[:-3]).write_text(tpl.read_text().format(**fields))

@@ -58,6 +58,19 @@ def test_fuzz_under_address_and_ub_sanitizers(built, name, real):
     assert "runtime error" not in p.stderr and "AddressSanitizer" not in p.stderr
 
 
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_nonfinite_inputs_are_rejected_under_fast_math(tmp_path, real):
+    """-ffast-math lets the compiler assume no NaN/Inf, deleting `v != v` tests: the checks work on bit
+    patterns instead, so the fuzz driver (NaN, ±Inf, huge inputs) still sees only finite, bounded commands."""
+    folder = codegen.generate(controllers.get("afotismc"), tmp_path / "c", real=real)
+    flags = STRICT + " -ffast-math" + (" -Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
+    codegen.build(folder, "fuzz", cflags=flags)
+    p = subprocess.run([str(folder / "afotis_fuzz"), "50000", "3"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr
+    steps, rejected = (int(w) for w in p.stdout.split()[0:3:2])
+    assert steps == 50000 and rejected > 0.05 * steps  # ~10 % of steps carry a NaN, ±Inf or > 1e6 input
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_double_closed_loop_is_bit_identical(built, s1, name):
     ref, dist = s1
