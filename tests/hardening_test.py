@@ -153,3 +153,26 @@ def test_a_huge_waypoint_reference_is_refused_quickly(tmp_path, capsys):
     f.write_text("".join(f"[[waypoint]]\nt = {i}\nx = 0\ny = 0\nz = 1\n" for i in range(50_000)))
     code, _, err = run_cli(capsys, "simulate", "--reference", str(f), "--duration", "1", "--quiet")
     _one_line(code, err, "at most 2,000 waypoints, got 50,000")
+
+
+def test_interrupt_inside_casadi_and_internal_errors_are_one_line(capsys, monkeypatch):
+    """Ctrl-C landing inside CasADi's C++ code reaches Python as a SystemError caused by KeyboardInterrupt;
+    any other unexpected exception is one line (exit 3) with the traceback only on --traceback."""
+    from afotis_casadi.cli import flight
+
+    def interrupted_in_c(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("<method 'get' of 'dict' objects> returned a result with an exception set") from exc
+    monkeypatch.setattr(flight, "simulate_from_args", interrupted_in_c)
+    code, _, err = run_cli(capsys, "simulate", "--quiet")
+    assert code == 130 and err.strip() == "afotis: interrupted"
+
+    def bug(args):
+        raise ZeroDivisionError("oops")
+    monkeypatch.setattr(flight, "simulate_from_args", bug)
+    code, _, err = run_cli(capsys, "simulate", "--quiet")
+    assert code == 3 and len(err.strip().splitlines()) == 1 and "internal error: ZeroDivisionError: oops" in err
+    code, _, err = run_cli(capsys, "--traceback", "simulate", "--quiet")
+    assert code == 3 and "Traceback (most recent call last)" in err

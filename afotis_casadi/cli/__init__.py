@@ -72,3 +72,19 @@ def main(argv=None):
     except MemoryError:
         sys.stderr.write("afotis: error: out of memory (a shorter --duration or a larger --h needs less)\n")
         return 2
+    except SystemError as exc:
+        # Ctrl-C inside CasADi's C++ code surfaces as "returned a result with an exception set"
+        if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            sys.stderr.write("afotis: interrupted\n")
+            return 130
+        return _internal_error(exc, args)
+    except Exception as exc:  # a bug: one line, the traceback on request
+        return _internal_error(exc, args)
+
+
+def _internal_error(exc, args):
+    if args.traceback:
+        import traceback
+        traceback.print_exc()
+    sys.stderr.write(f"afotis: internal error: {type(exc).__name__}: {exc} (rerun with --traceback and report it)\n")
+    return 3
