@@ -221,10 +221,29 @@ def _connect(address, timeout):
         return address
     if not isinstance(address, str) or "://" not in address:
         raise ParameterError(f"Dask scheduler address must look like tcp://HOST:PORT, got {address!r}")
-    try:
-        return Client(address, timeout=f"{timeout}s")
-    except (OSError, TimeoutError) as exc:
+    # the Client's timeout covers the connect, not a peer that accepts and never speaks the protocol (an
+    # HTTP server on the port): connect in a helper thread and give up after the same timeout
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(address, timeout=f"{timeout}s")
+        except BaseException as exc:  # handed to the caller below
+            box["error"] = exc
+    helper = threading.Thread(target=connect, daemon=True)  # a daemon: a hung peer cannot hold up the exit
+    helper.start()
+    helper.join(2 * timeout + 1)
+    if helper.is_alive():
+        raise ParameterError(f"the Dask scheduler at {address!r} did not answer within {2 * timeout + 1:g} s "
+                             f"(is a Dask scheduler listening there?)")
+    exc = box.get("error")
+    if exc is None:
+        return box["client"]
+    if isinstance(exc, (OSError, TimeoutError)):
         raise ParameterError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
+    # a junk handshake: the protocol layer fails in its own ways
+    raise ParameterError(f"the peer at {address!r} is not a Dask scheduler ({type(exc).__name__}: "
+                         f"{str(exc)[:120]})") from None
 
 
 def progress_counter(label, stream=None):

@@ -79,3 +79,26 @@ def test_plant_parameter_sweep():
     assert isi[1] == pytest.approx(nominal["ISI"]["U1"], rel=1e-12)  # m = nominal reproduces the plain run
     with pytest.raises(ParameterError, match="unknown parameter 'mass'"):
         batch.run_job(batch.Job.make("smc", "S1", 0, plant={"mass": 1.0}, duration=0.1))
+
+
+def test_a_peer_that_is_not_a_dask_scheduler_is_named_not_waited_for():
+    """A peer that accepts the connection and never speaks Dask's protocol (an HTTP server on the port):
+    the connect gives up after its timeout with one message (it once hung past 45 s)."""
+    pytest.importorskip("distributed")
+    import socket
+    import threading
+    import time
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(4)
+    held = []
+    threading.Thread(target=lambda: held.append(listener.accept()), daemon=True).start()  # accept, stay silent
+    try:
+        t0 = time.perf_counter()
+        with pytest.raises(ParameterError, match=r"did not answer within 3 s|is not a Dask scheduler"):
+            batch.Evaluator(dask=f"tcp://127.0.0.1:{listener.getsockname()[1]}", timeout=1.0)
+        assert time.perf_counter() - t0 < 10
+    finally:
+        for conn, _ in held:
+            conn.close()
+        listener.close()
