@@ -76,16 +76,14 @@ def _compiler_identity(cc):
 
 
 def build_library(name: str, source: str, flags=FLAGS):
-    """``(path of the cached shared library of C ``source``, compile seconds, whether it was cached)``."""
+    """The path of the cached shared library of C ``source`` (compiled now if it is not in the cache)."""
     cc = compiler()
     if cc is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
-    t0 = time.perf_counter()
     key = hashlib.sha256("\0".join([source, _compiler_identity(cc), *flags]).encode()).hexdigest()[:32]
     folder = cache_dir()
     lib = folder / f"{name}_{key}.so"
-    cached = lib.exists()
-    if not cached:
+    if not lib.exists():
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".build-", dir=folder) as tmp:
             c_file = Path(tmp) / f"{name}.c"
@@ -100,7 +98,7 @@ def build_library(name: str, source: str, flags=FLAGS):
                 tail = (proc.stderr or proc.stdout).strip().splitlines()[-5:]
                 raise CompileError(f"{cc} failed on the generated loop: {' | '.join(tail)}")
             os.replace(so, lib)
-    return lib, time.perf_counter() - t0, cached
+    return lib
 
 
 _DRIVER = r"""
@@ -152,9 +150,8 @@ class Rollout:
                      sz_res=step.sz_res(), nx=step.nnz_in(0), nr=step.nnz_in(2), ne=step.nnz_in(3),
                      ny=step.nnz_out(1), fname=step.name())
         source = cg.dump() + _DRIVER.format(**sizes)
-        self.library, _, self.cached = build_library(f"{step.name()}_rollout", source, flags)
+        self.library = build_library(f"{step.name()}_rollout", source, flags)
         self.n_const = step.n_in() - 4
-        self.shapes = sizes
         lib = ctypes.CDLL(str(self.library))
         dp = ctypes.POINTER(ctypes.c_double)
         self._fn = lib.afotis_rollout
