@@ -387,7 +387,7 @@ class Simulator:
         if self.jit and self._compiled is None:
             from .compiled import CompileError, Rollout
             try:
-                self._compiled = Rollout(self._step_hoisted)
+                self._compiled = Rollout(self._step_hoisted, tilt=slice(3, 5), tilt_limit=_TILT_LIMIT)
                 self.timing["compile_s"] = self._compiled.compile_s
             except CompileError as exc:
                 sys.stderr.write(f"afotis: note: running in CasADi's VM ({exc})\n")
@@ -474,11 +474,13 @@ class Simulator:
                 out_x, out_r = xs_c[1:n + 1], rec_c[:n]
             ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
             # (for CasADi, column-major, an n×N output is the C-ordered (N, n) block)
-            if fast is not None:
-                fast.run(n, *ins, consts + [theta], out_x, out_r)
+            if fast is not None:  # the C loop watches the states itself and stops at a diverged one
+                bad = fast.run(n, *ins, consts + [theta], out_x, out_r)
+                if bad is not None:
+                    _check_divergence(out_x[:bad + 1], t[start:start + bad + 1] + self.h, self.layout)
             else:
                 self._evaluate(n, ins + consts, [out_x, out_r])
-            _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
+                _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
             if every != 1:
                 cols[start:start + n] = out_r[:, keep]
                 if every is not None:

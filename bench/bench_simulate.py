@@ -28,17 +28,19 @@ def bench(name, jit, repeat):
     compile_s = sim.timing["compile_s"]
     dist = scenarios.get("S1").with_seed(0)
     sim.run(disturbances=dist)  # reference samples are cached per simulator after this
-    times = []
-    for _ in range(repeat):
+    times, lean = [], []
+    for _ in range(repeat):  # interleaved, so both see the same machine
         res = sim.run(disturbances=dist)
         times.append(sim.timing["run_s"])
+        sim.run(disturbances=dist, record="metrics")
+        lean.append(sim.timing["run_s"])
     second = None
     if jit:
         again = simulate.Simulator(controllers.get(name), references.r155(), jit=True)
         again.compiled()
         second = again.timing["compile_s"]
     instr = sim._step_hoisted.n_instructions()
-    return dict(controller=name, mode="C" if jit else "vm", build=build, instr=instr, wall=statistics.median(times),
+    return dict(controller=name, mode="C" if jit else "vm", build=build, instr=instr, wall=statistics.median(times), lean=statistics.median(lean), best=min(times),
                 steps=res.t.size, compile=compile_s if jit else None, second=second)
 
 
@@ -76,15 +78,16 @@ def main():
     rotorpy_us = bench_rotorpy()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"python {platform.python_version()}")
-    print("S1 loop s = the rolled-out loop after the build (median); compile s = cold cache; 2nd start = cached")
+    print("S1 loop s = the rolled-out loop after the build, every step recorded (median; best: fastest repeat); metrics s = the same run "
+          "recording only what the metrics read (reproduce, montecarlo); compile s = cold cache; 2nd start = cached")
     print(f"{'controller':<10} {'mode':<4} {'build s':>8} {'compile s':>9} {'2nd start':>9} {'instr/step':>10} "
-          f"{'S1 loop s':>10} {'steps/s':>12} {'µs/step':>8} {'vs VM':>6} {'vs rotorpy':>10}")
+          f"{'S1 loop s':>10} {'best s':>7} {'metrics s':>10} {'steps/s':>12} {'µs/step':>8} {'vs VM':>6} {'vs rotorpy':>10}")
     base = {r["controller"]: r["wall"] for r in rows if r["mode"] == "vm"}
     for r in rows:
         us = r["wall"] / r["steps"] * 1e6
         ratio = f"{rotorpy_us / us:10.0f}" if rotorpy_us else f"{'-':>10}"
         comp = f"{r['compile']:9.3f} {r['second']:9.3f}" if r["compile"] is not None else f"{'-':>9} {'-':>9}"
-        print(f"{r['controller']:<10} {r['mode']:<4} {r['build']:8.3f} {comp} {r['instr']:>10} {r['wall']:10.3f} "
+        print(f"{r['controller']:<10} {r['mode']:<4} {r['build']:8.3f} {comp} {r['instr']:>10} {r['wall']:10.3f} {r['best']:7.3f} {r['lean']:10.3f} "
               f"{r['steps'] / r['wall']:12.0f} {us:8.2f} {base[r['controller']] / r['wall']:6.2f} {ratio}")
     if rotorpy_us:
         print(f"rotorpy (Multirotor + SE3Control, 1 ms steps, same run): {rotorpy_us:.1f} µs/step")

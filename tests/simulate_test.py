@@ -69,6 +69,59 @@ def test_divergence_names_time_and_state(sat_l80):
     assert "t = 0.002 s" in str(exc.value)
 
 
+@pytest.mark.parametrize("case", ["tilt", "non-finite"])
+def test_compiled_loop_stops_where_the_vm_reports_divergence(case, tmp_path, monkeypatch):
+    """The C loop's own state watch (it stops at the first bad row) reports the same time, state and value
+    as the VM's check, for a tilt beyond π/2 and for a non-finite state in mid-chunk."""
+    from afotis_casadi import compiled
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
+    x0 = np.zeros(12)
+    if case == "tilt":
+        x0[2], x0[3], x0[9] = 1.0, 1.45, 20.0  # roll 1.45 rad at 20 rad/s: crosses π/2 after ~6 steps
+    else:
+        x0[2], x0[11] = 1.0, 1e200  # yaw rate 1e200: its square overflows, dpsi = -inf after one step
+    got = []
+    for jit in (False, True):
+        sim = simulate.Simulator(controllers.get("smc-sat"), references.l80(), jit=jit, chunk=50)
+        with pytest.raises(SimulationDiverged) as exc:
+            sim.run(duration=1.0, x0=x0)
+        got.append((exc.value.t, exc.value.state, str(exc.value)))
+    assert got[0] == got[1] and got[0][1] == ("phi" if case == "tilt" else "dpsi")
+    if case == "tilt":
+        assert 0.003 < got[0][0] < 0.05  # inside the first chunk, not at its end
+
+
+def test_inlined_fmax_fmin_equal_libm_bit_for_bit(tmp_path, monkeypatch):
+    """The expressions the compiled loop uses for CasADi's fmax/fmin return what libm's do, bit for bit,
+    on NaNs, infinities, subnormals and random pairs (including ties). Two exceptions IEEE 754 leaves open:
+    fmax(0, −0) may be either zero (glibc's own answer differs between a direct call and a call through a
+    pointer) and two NaNs give a NaN of either payload."""
+    import ctypes
+    from afotis_casadi import compiled
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
+    src = "#include <math.h>\n" + "".join(
+        f"double {n}_lib(double x, double y) {{ return {n}(x, y); }}\n"
+        f"double {n}_expr(double x, double y) {{ return {e}; }}\n"
+        for n, e in (("fmax", compiled.FMAX_EXPR), ("fmin", compiled.FMIN_EXPR)))
+    lib = ctypes.CDLL(str(compiled.build_library("minmax_check", src)))
+    special = [0.0, -0.0, 1.0, -1.0, np.nan, -np.nan, np.inf, -np.inf, 5e-324, -5e-324, 1e308]
+    rng = np.random.default_rng(0)
+    pairs = [(a, b) for a in special for b in special] + [tuple(v) for v in rng.normal(size=(500, 2))]
+    pairs += [(v, v) for v in rng.normal(size=50)]
+    bits = lambda v: np.float64(v).tobytes()
+    for n in ("fmax", "fmin"):
+        f, g = getattr(lib, f"{n}_lib"), getattr(lib, f"{n}_expr")
+        for fn in (f, g):
+            fn.restype, fn.argtypes = ctypes.c_double, [ctypes.c_double, ctypes.c_double]
+        bad = [(a, b) for a, b in pairs if bits(f(a, b)) != bits(g(a, b))
+               and not (a == b == 0.0 and g(a, b) == 0.0) and not (np.isnan(a) and np.isnan(b) and np.isnan(g(a, b)))]
+        assert not bad, (n, bad[:5])
+
+
 def test_divergence_detector_flags_first_non_finite():
     Xs = np.zeros((10, 20))
     Xs[6, 8] = np.nan
