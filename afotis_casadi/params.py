@@ -33,6 +33,26 @@ SPEC_TORQUE_LIMITS = (0.5, 0.5, 0.05)
 # Fields that must be strictly positive; the others (Jr, drag) may be zero.
 _POSITIVE = {"m", "g", "l", "Ix", "Iy", "Iz", "b", "d", "R"}
 
+#: Plausible ranges (SI units) of a multirotor from a 1 g toy to a 10 t heavy lifter, on any body from a
+#: comet to Jupiter. Values outside are refused: they are typing errors (a unit slip, a missing exponent),
+#: and the simulation would only overflow. The rule is written in the README ("Plausible parameters").
+PLAUSIBLE = {"m": (1e-3, 1e4), "g": (0.1, 100.0), "l": (1e-3, 20.0), "Ix": (1e-9, 1e5), "Iy": (1e-9, 1e5),
+             "Iz": (1e-9, 1e5), "Jr": (0.0, 10.0), "b": (1e-12, 10.0), "d": (1e-15, 10.0), "R": (1e-3, 20.0),
+             **{f"K{i}": (0.0, 1e3) for i in range(1, 7)},
+             "tau_m": (0.0, 2.0), "omega_max": (1.0, 1e5), "omega_min": (0.0, 1e5)}
+#: radius of gyration sqrt(I/m) of each axis, m: a rigid body's mass sits within this distance of its axis
+GYRATION = (1e-3, 20.0)
+#: largest thrust-to-weight ratio U1_max / (m g) accepted (racing quadrotors reach about 10)
+MAX_THRUST_TO_WEIGHT = 100.0
+
+
+def _check_plausible(name, value, key=None):
+    lo, hi = PLAUSIBLE[key or name]
+    if not lo <= value <= hi:
+        raise ParameterError(f"parameter {name} = {value!r} is outside its plausible range [{lo:g}, {hi:g}] "
+                             f"(SI units; see README, 'Plausible parameters')")
+    return value
+
 
 def _check_number(name, value, positive=False, nonnegative=False):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
@@ -102,16 +122,25 @@ class QuadParams:
     def __post_init__(self):
         for name in PARAM_NAMES:
             v = _check_number(name, getattr(self, name), positive=name in _POSITIVE, nonnegative=True)
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, _check_plausible(name, v))
+        for axis in ("Ix", "Iy", "Iz"):
+            k = math.sqrt(getattr(self, axis) / self.m)
+            if not GYRATION[0] <= k <= GYRATION[1]:
+                raise ParameterError(f"parameters {axis} = {getattr(self, axis)!r} and m = {self.m!r} give a radius "
+                                     f"of gyration sqrt({axis}/m) = {k:.3g} m, outside the plausible "
+                                     f"[{GYRATION[0]:g}, {GYRATION[1]:g}] m")
         if not isinstance(self.limits, Limits):
             raise ParameterError(f"parameter limits must be a Limits, got {self.limits!r}")
         if self.config not in CONFIGS:
             raise ParameterError(f"unknown rotor configuration config = {self.config!r} (known: + , x)")
         if self.tau_m is not None:
-            object.__setattr__(self, "tau_m", _check_number("tau_m", self.tau_m, nonnegative=True))
-        object.__setattr__(self, "omega_min", _check_number("omega_min", self.omega_min, nonnegative=True))
+            object.__setattr__(self, "tau_m", _check_plausible(
+                "tau_m", _check_number("tau_m", self.tau_m, nonnegative=True)))
+        object.__setattr__(self, "omega_min", _check_plausible(
+            "omega_min", _check_number("omega_min", self.omega_min, nonnegative=True)))
         if self.omega_max is not None:
-            object.__setattr__(self, "omega_max", _check_number("omega_max", self.omega_max, positive=True))
+            object.__setattr__(self, "omega_max", _check_plausible(
+                "omega_max", _check_number("omega_max", self.omega_max, positive=True)))
             if self.omega_min >= self.omega_max:
                 raise ParameterError(f"parameter omega_min = {self.omega_min!r} must be < omega_max = "
                                      f"{self.omega_max!r}")
@@ -125,6 +154,15 @@ class QuadParams:
         if self.lim.U1_max <= hover:
             raise ParameterError(f"parameters cannot hover: limits.U1_max = {self.lim.U1_max:.6g} N is not above "
                                  f"m g = {hover:.6g} N")
+        if self.lim.U1_max > MAX_THRUST_TO_WEIGHT * hover:
+            raise ParameterError(f"limits.U1_max = {self.lim.U1_max:.6g} N is {self.lim.U1_max / hover:.3g} times "
+                                 f"the weight m g = {hover:.6g} N (at most {MAX_THRUST_TO_WEIGHT:g} is plausible)")
+        torque_cap = MAX_THRUST_TO_WEIGHT * hover * self.l
+        for name in LIMIT_NAMES[1:4]:
+            v = getattr(self.lim, name)
+            if v > torque_cap:
+                raise ParameterError(f"limits.{name} = {v:.6g} N m is above {MAX_THRUST_TO_WEIGHT:g} m g l = "
+                                     f"{torque_cap:.6g} N m, more torque than any plausible rotor arm gives")
 
     @property
     def U1_max(self) -> float:

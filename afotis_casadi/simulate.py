@@ -222,14 +222,20 @@ def hoist_parameters(step):
 
 #: the largest step accepted: a quadrotor's attitude loop needs tens of samples per 100 ms
 MAX_STEP = 0.02
+#: the smallest: 1 MHz, beyond any flight controller's loop (and far above float32's resolution of time)
+MIN_STEP = 1e-6
 
 
 def check_step(h):
+    """Refuse a step size outside ``[MIN_STEP, MAX_STEP]`` (or not a finite number)."""
     if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
         raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
     if h > MAX_STEP:
         raise ParameterError(f"step size h = {h!r} s is too coarse for a quadrotor's attitude dynamics "
                              f"(at most {MAX_STEP:g} s)")
+    if h < MIN_STEP:
+        raise ParameterError(f"step size h = {h!r} s is below {MIN_STEP:g} s (a 1 MHz loop), the finest "
+                             f"supported")
 
 
 def _available_memory():
@@ -431,6 +437,9 @@ class Simulator:
         if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) \
                 or duration <= 0:
             raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        if duration / self.h > 1e15:  # beyond any memory and any patience (and int() of inf)
+            raise ParameterError(f"duration {duration:g} s at h = {self.h:g} s is {duration / self.h:.3g} steps: "
+                                 f"shorten --duration (or the reference) or enlarge --h")
         n_steps = int(round(duration / self.h))
         if n_steps < 1:
             raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")

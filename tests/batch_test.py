@@ -81,9 +81,11 @@ def test_plant_parameter_sweep():
         batch.run_job(batch.Job.make("smc", "S1", 0, plant={"mass": 1.0}, duration=0.1))
 
 
-def test_a_peer_that_is_not_a_dask_scheduler_is_named_not_waited_for():
-    """A peer that accepts the connection and never speaks Dask's protocol (an HTTP server on the port):
-    the connect gives up after its timeout with one message (it once hung past 45 s)."""
+@pytest.mark.parametrize("reply", [None, b"HTTP/1.1 200 OK\r\nContent-Length: 2\r\n\r\nhi", b"\xff" * 64,
+                                   b"\x01" + b"\x00" * 7 + b"\xff" * 8 + b"junk"])
+def test_a_peer_that_is_not_a_dask_scheduler_is_named_not_waited_for(reply):
+    """A peer that accepts and never speaks (silent), answers HTTP, or sends a junk handshake (frame lengths
+    that once made distributed try to allocate 3 EiB): one message within 10 s, never a hang."""
     pytest.importorskip("distributed")
     import socket
     import threading
@@ -92,13 +94,26 @@ def test_a_peer_that_is_not_a_dask_scheduler_is_named_not_waited_for():
     listener.bind(("127.0.0.1", 0))
     listener.listen(4)
     held = []
-    threading.Thread(target=lambda: held.append(listener.accept()), daemon=True).start()  # accept, stay silent
+
+    def serve():
+        while True:
+            try:
+                conn, _ = listener.accept()
+            except OSError:
+                return
+            held.append(conn)
+            if reply is not None:
+                try:
+                    conn.sendall(reply)
+                except OSError:
+                    pass
+    threading.Thread(target=serve, daemon=True).start()
     try:
         t0 = time.perf_counter()
-        with pytest.raises(ParameterError, match=r"did not answer within 3 s|is not a Dask scheduler"):
+        with pytest.raises(ParameterError, match=r"did not answer within 3 s|is not a Dask scheduler|cannot reach"):
             batch.Evaluator(dask=f"tcp://127.0.0.1:{listener.getsockname()[1]}", timeout=1.0)
         assert time.perf_counter() - t0 < 10
     finally:
-        for conn, _ in held:
+        for conn in held:
             conn.close()
         listener.close()

@@ -152,6 +152,33 @@ def test_demo_main_reproduces_python(built, tmp_path):
     assert np.max(np.abs(out[:, :4] - r.U) / NOMINAL.u_max()) < 1e-9 and not out[:, 4].any()
 
 
+def test_demo_csv_reader_is_strict_and_names_the_line(built, tmp_path):
+    """The demo reads exactly 24 numbers a line (spaces and tabs allowed around them, a header first, blank
+    lines skipped); anything else stops it with file:line and what is wrong, and no output file is left."""
+    demo = str(built[("fotismc", "double")] / "afotis_demo")
+    row = ",".join(["0.5"] * 24)
+    cases = {
+        "header and padding": (f"x,y,z\n  {row}\n\t{row} \n\n{row}\n", None),
+        "25 numbers": (f"{row}\n{row},1\n", ":2: more than 24 numbers"),
+        "23 numbers": (f"{row}\n{','.join(['1'] * 23)}\n", ":2: 23 numbers, expected 24"),
+        "junk inside": (f"{row}\n{row}\n1,2,x,4\n", ":3: not a comma-separated list of numbers near 'x,4"),
+        "a second header": (f"a,b\n{row}\nc,d\n", ":3: not a comma-separated list of numbers near 'c,d"),
+        "overlong line": (f"{row}\n{'1,' * 3000}1\n", ":2: line longer than 4095 characters"),
+    }
+    for name, (text, err) in cases.items():
+        (tmp_path / "in.csv").write_text(text)
+        out = tmp_path / "out.csv"
+        p = subprocess.run([demo, str(tmp_path / "in.csv"), str(out)], capture_output=True, text=True)
+        if err is None:
+            assert p.returncode == 0 and "3 steps, 0 rejected" in p.stderr, (name, p.stderr)
+            assert len(out.read_text().splitlines()) == 4
+            out.unlink()
+        else:
+            assert p.returncode == 2 and err in p.stderr and len(p.stderr.splitlines()) == 1, (name, p.stderr)
+            assert p.stderr.startswith(str(tmp_path / "in.csv") + ":")
+        assert sorted(f.name for f in tmp_path.iterdir()) == ["in.csv"], name  # no output, no .part
+
+
 def test_float_rewrite_leaves_no_double_literals(built):
     text = (built[("afotismc", "float")] / "afotis_ctrl_casadi.c").read_text()
     import re

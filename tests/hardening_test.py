@@ -72,7 +72,9 @@ def test_closed_pipe_and_full_disk():
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["simulate", "--h", "1e-9", "--duration", "1"], "GiB of memory"),
+    (["simulate", "--h", "1e-9", "--duration", "1"], "is below 1e-06 s (a 1 MHz loop)"),
+    (["codegen", "--controller", "smc", "--h", "1e-50", "--out", "{tmp}/c"], "h = 1e-50 s is below 1e-06 s"),
+    (["simulate", "--h", "1e-6", "--duration", "1e5"], "GiB of memory"),
     (["simulate", "--duration", "1e9"], "GiB of memory"),
     (["simulate", "--h", "0.5"], "too coarse for a quadrotor's attitude dynamics"),
     (["codegen", "--controller", "smc", "--h", "100", "--out", "{tmp}/c"], "h = 100.0 s is too coarse"),
@@ -176,3 +178,40 @@ def test_interrupt_inside_casadi_and_internal_errors_are_one_line(capsys, monkey
     assert code == 3 and len(err.strip().splitlines()) == 1 and "internal error: ZeroDivisionError: oops" in err
     code, _, err = run_cli(capsys, "--traceback", "simulate", "--quiet")
     assert code == 3 and "Traceback (most recent call last)" in err
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("m = 1e300", "parameter m = 1e+300 is outside its plausible range [0.001, 10000]"),
+    ("m = 1e-9", "parameter m = 1e-09 is outside its plausible range"),
+    ("Ix = 1e-30", "parameter Ix = 1e-30 is outside its plausible range"),
+    ("K1 = 1e6", "parameter K1 = 1000000.0 is outside its plausible range [0, 1000]"),
+    ("g = 1000", "parameter g = 1000.0 is outside its plausible range"),
+    ("m = 5000\nIx = 1e-5", "radius of gyration sqrt(Ix/m)"),
+    ("[limits]\nU1_max = 1", "cannot hover: limits.U1_max = 1 N is not above m g = 7.2594 N"),
+    ("[limits]\nU1_max = 1e6", "times the weight m g = 7.2594 N (at most 100"),
+    ("[limits]\nU2_max = 1e4", "limits.U2_max = 10000 N m is above 100 m g l"),
+    ("tau_m = 50", "parameter tau_m = 50.0 is outside its plausible range [0, 2]"),
+])
+def test_implausible_parameters_are_refused(tmp_path, capsys, content, needle):
+    """Parseable but physically absurd parameters (a unit slip, a missing exponent) are refused with the
+    documented plausible range, in every command that takes --params."""
+    f = tmp_path / "p.toml"
+    f.write_text(content + "\n")
+    for argv in (["simulate", "--duration", "0.1", "--quiet"], ["codegen", "--controller", "smc",
+                                                               "--out", str(tmp_path / "c")]):
+        code, _, err = run_cli(capsys, *argv, "--params", str(f))
+        _one_line(code, err, needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.toml"]
+
+
+def test_the_shipped_vehicles_are_plausible():
+    """Every vehicle preset lies inside the plausible ranges (the rule refuses typing errors, not vehicles),
+    and its radii of gyration are ten times above the smallest accepted."""
+    from afotis_casadi import params, vehicles
+    for name in vehicles.names():
+        p = vehicles.params(name)
+        for field, (lo, hi) in params.PLAUSIBLE.items():
+            v = getattr(p, field)
+            if v is not None:
+                assert lo <= v <= hi, (name, field, v)
+        assert params.GYRATION[0] * 10 <= min((p.Ix / p.m) ** 0.5, (p.Iz / p.m) ** 0.5)
