@@ -1,16 +1,17 @@
 """Embeddable C controllers generated from the same graphs (templates in the repository's ``codegen/``).
 
 :func:`controller_function` builds the controller alone as a CasADi Function
-``(state[12], ref[12], mem) → (U[4], mem⁺)`` with the gains, nominal parameters and step period baked in
+``(state[12], ref[12], mem, t) → (U[4], mem⁺)`` with the gains, nominal parameters and step period baked in
 as constants (CasADi folds every gain-dependent coefficient, e.g. the Oustaloup sections of a tunable α).
-The memory is the controller memory of :meth:`CascadeController.memory_layout` plus a step counter ``k``
-(time ``t = k h``: an integer count stays exact in float32 up to 2²⁴ steps, where a float clock summing
-``h`` would drift).
+The memory is the controller memory of :meth:`CascadeController.memory_layout`; the time ``t = k h`` comes
+from an integer step counter ``k`` kept in two 32-bit words by the C wrapper (it never freezes: 2⁶⁴ steps
+is 5.8e8 years at 1 kHz, and a float clock summing ``h`` would drift).
 
-:func:`generate` writes a self-contained C99 folder: ``afotis_ctrl_casadi.c/.h`` (CasADi ``CodeGenerator``),
-``afotis_ctrl.h`` (the ``afotis_ctrl_t`` struct, statically allocatable), ``afotis_ctrl.c`` (validation,
-safe command, memory commit), ``main.c`` (CSV demo), ``fuzz.c`` (seeded fuzz driver), a ``Makefile`` and
-``controller.json`` (what was generated). ``real="float"`` rewrites the generated code to float literals
+:func:`generate` writes a self-contained C99 folder (names shown for the default prefix ``afotis_``; every
+external symbol, type, macro and file carries the prefix): ``afotis_ctrl_casadi.c/.h`` (CasADi
+``CodeGenerator``), ``afotis_ctrl.h`` (the ``afotis_ctrl_t`` struct, statically allocatable),
+``afotis_ctrl.c`` (validation, safe command, memory commit), ``main.c`` (CSV demo), ``fuzz.c`` (seeded fuzz
+driver), a ``Makefile`` and ``controller.json`` (what was generated). ``real="float"`` rewrites the generated code to float literals
 and float math (``sinf``, ``sqrtf``, …) — checked by compiling with ``-Wdouble-promotion -Wfloat-conversion``.
 """
 from __future__ import annotations
@@ -63,9 +64,24 @@ def check_moments(moments):
     return moments
 
 
+PREFIX = "afotis_"
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+
+
+def check_prefix(prefix):
+    """A prefix for every external C name: an identifier of at most 24 characters, not reserved by C
+    (no leading ``__`` or ``_`` + capital)."""
+    if not isinstance(prefix, str) or not _IDENT.match(prefix) or len(prefix) > 24 \
+            or prefix.startswith("__") or re.match(r"_[A-Z]", prefix):
+        raise ParameterError(f"--prefix must be a C identifier of at most 24 characters, not reserved (no "
+                             f"leading __ or _ + capital), such as 'quad1_'; got {prefix!r}")
+    return prefix
+
+
 def controller_function(controller: CascadeController, gains=None, params: QuadParams = NOMINAL, h=1e-3,
-                        moments="euler"):
-    """The controller as ``(state, ref, mem) → (U, mem_next)`` with everything else baked in.
+                        moments="euler", prefix="afotis_"):
+    """The controller as ``(state, ref, mem, t) → (U, mem_next, check)`` with everything else baked in;
+    ``check`` is the sum of all outputs (the C wrapper's output test).
 
     ``moments="body"`` maps the law's Euler-axis torques to the body moments a rigid airframe needs
     (:func:`afotis_casadi.plant.body_moments`, SPEC §11), clipped to the same torque limits.
@@ -74,22 +90,23 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     from .simulate import check_step
     check_step(h)
     check_moments(moments)
+    check_prefix(prefix)
     gvec = controller.gain_vector(gains)
     nm = controller.n_memory
-    state, ref, mem = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm + 1)
-    k = mem[nm]
-    U, mem_next, _, _ = controller.step(k * h, state, (ref[0:4], ref[4:8], ref[8:12]), mem[:nm],
+    state, ref, mem, t = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm), ca.SX.sym("t")
+    U, mem_next, _, _ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
                                         ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
     if moments == "body":
         lim = params.lim
         tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
         U = body_moments(state, U, ca.SX(params.vector()))
         U = ca.vertcat(U[0], ca.fmin(ca.fmax(U[1:4], -tau_max), tau_max))
-    k_next = ca.fmin(k + 1, 2.0 ** 24)  # exact in float32; t freezes at 4.6 h of 1 kHz steps
-    f = ca.Function("afotis_ctrl_casadi", [state, ref, mem], [ca.densify(U), ca.densify(ca.vertcat(mem_next, k_next))],
-                    ["state", "ref", "mem"], ["U", "mem_next"])
-    layout = controller.memory_layout() + [("step_counter", 1)]
-    return f, np.concatenate([controller.initial_memory(), [0.0]]), layout
+    # the sum of every output: non-finite iff an output is (or the sum overflows, which only a diverged law
+    # reaches) — the wrapper's whole output check, one add per entry where the values are in registers
+    check = ca.sum1(ca.vertcat(U, mem_next)) if nm else ca.sum1(U)
+    f = ca.Function(f"{prefix}ctrl_casadi", [state, ref, mem, t], [ca.densify(U), ca.densify(mem_next), check],
+                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"])
+    return f, np.asarray(controller.initial_memory(), dtype=float), controller.memory_layout()
 
 
 def _literal(v, real):
@@ -136,11 +153,13 @@ def silence_unused_parameters(source: str) -> str:
 
 
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
-             params: QuadParams = NOMINAL, moments="euler") -> Path:
+             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
     ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
     rigid-body moments of :func:`afotis_casadi.plant.body_moments` (what a real airframe needs).
+    ``prefix`` starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``)
+    and, upper-cased, every macro, so several controllers link into one image.
     """
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")
@@ -149,41 +168,213 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
-    f, mem0, layout = controller_function(controller, gains, params, h, moments)
+    f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
     from .files import atomic_folder
     with atomic_folder(out, "output folder") as tmp:
-        _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments)
+        _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
     return out
 
 
-def _write(out, controller, f, mem0, layout, gains, real, h, params, moments):
-    cg = ca.CodeGenerator("afotis_ctrl_casadi.c", {"with_header": True, "casadi_real": "double"})
+#: fmax/fmin of the generated controller: one comparison each. Equal to C99's (and glibc's, ties of ±0
+#: included) whenever x is not NaN; a NaN x stays NaN where C99 would return y — so a NaN inside the law
+#: reaches the output check and the step is rejected rather than hidden by a saturation.
+FMAX_CTRL = "y>x ? y : x"
+FMIN_CTRL = "y<x ? y : x"
+
+
+def inline_min_max(source: str) -> str:
+    """CasADi's fmax/fmin helpers as one comparison each (:data:`FMAX_CTRL`), no libm call."""
+    return source.replace("return fmax(x, y);", f"return {FMAX_CTRL};").replace(
+        "return fmin(x, y);", f"return {FMIN_CTRL};")
+
+
+def drop_null_checks(source: str) -> str:
+    """``arg[i]? arg[i][j] : 0`` → ``arg[i][j]`` and ``if (res[i]!=0) res[i][j]=…`` → ``res[i][j]=…``: the
+    wrapper always passes every input and output, and the ~150 tests (each reloading the pointer) cost a
+    tenth of a step on a Cortex-M4. Same values whenever the pointers are non-null."""
+    source = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", source)
+    return re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", source)
+
+
+def static_helpers(source: str) -> str:
+    """CasADi's scalar helpers (``casadi_fmax``, ``casadi_sq``, …) as ``static inline``: nothing outside the
+    file calls them, and the compiler may then inline every call and drop their external copies."""
+    return re.sub(r"^casadi_real casadi_", "static inline casadi_real casadi_", source, flags=re.M)
+
+
+def _work_sizes(source, name):
+    """(sz_w, sz_iw) as the generated code declares them in ``NAME_work`` — SX code keeps its temporaries
+    in locals, so these are usually 0 where ``Function.sz_w()`` (the VM's needs) is not."""
+    m = re.search(name + r"_work\(.*?\{(.*?)\n\}", source, re.S)
+    if not m:
+        raise CodegenError(f"no {name}_work() in the generated code (CasADi changed its output?)")
+    get = lambda key: int(re.search(r"\*" + key + r" = (\d+);", m.group(1)).group(1))
+    return get("sz_w"), get("sz_iw")
+
+
+#: float32 x^y without libm's powf (about 240 instructions on a Cortex-M4F, and 2.5 KB of code): 2^(y log2 x)
+#: with log2 from the atanh series of the mantissa in [√½, √2), y·e split so it is exact, and 2^f from a
+#: degree-7 polynomial on [-½, ½]. Relative error against the exact power, measured in
+#: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.3e-7 seen),
+#: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y).
+FAST_POWF = r"""
+#include <stdint.h>
+#include <string.h>
+#if defined(__GNUC__)
+#define PREFIXALWAYS_INLINE static inline __attribute__((always_inline)) /* γ is a constant at each call */
+#else
+#define PREFIXALWAYS_INLINE static inline
+#endif
+PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y)
+{
+  uint32_t u, w;
+  int e, n;
+  float m, z, z2, l, t, f, p, r, yh, ah, al;
+  memcpy(&u, &x, sizeof u);
+  e = 0;
+  if (u < 0x00800000u) { x *= 8388608.0f; memcpy(&u, &x, sizeof u); e = -23; } /* subnormal: scale by 2^23 */
+  e += (int)(u >> 23) - 127;
+  u = (u & 0x007fffffu) | 0x3f800000u;
+  memcpy(&m, &u, sizeof m);
+  if (m > 1.41421356f) { m *= 0.5f; e += 1; }
+  z = (m - 1.0f) / (m + 1.0f);
+  z2 = z * z;
+  l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
+  /* y e without rounding: y's top 12 bits times |e| <= 150 is exact; the rest is small */
+  memcpy(&w, &y, sizeof w);
+  w &= 0xfffff000u;
+  memcpy(&yh, &w, sizeof yh);
+  ah = yh * (float)e;
+  al = (y - yh) * (float)e + y * l;
+  t = ah + al;
+  if (t >= 128.0f) return 3.40282347e+38f * 2.0f; /* overflow: +Inf */
+  if (!(t >= -150.0f)) return t != t ? t : 0.0f;  /* underflow: 0 (NaN y: NaN) */
+  n = (int)(t + (t >= 0.0f ? 0.5f : -0.5f));
+  f = ((ah - (float)n) + al) * 0.693147181f;
+  p = 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
+      + f * (0.00138888892f + f * 0.000198412701f))))));
+  if (n > 127) { n = 127; p *= 2.0f; }             /* t just below 128: 2^n alone would be Inf */
+  if (n >= -126) { w = (uint32_t)(n + 127) << 23; memcpy(&r, &w, sizeof r); return p * r; }
+  w = (uint32_t)(n + 127 + 64) << 23;
+  memcpy(&r, &w, sizeof r);
+  return p * r * 5.42101086e-20f; /* 2^-64: results in the subnormal range */
+}
+static inline float PREFIXpowf(float x, float y)
+{
+  float inf = 3.40282347e+38f * 2.0f;
+  if (x > 0.0f && x <= 3.40282347e+38f) return PREFIXpow_pos(x, y);
+  if (x != x || y != y) return x + y;                       /* NaN */
+  if (y == 0.0f) return 1.0f;
+  if (x == 0.0f) return y > 0.0f ? 0.0f : inf;
+  if (x > 0.0f) return y > 0.0f ? inf : 0.0f;               /* x = +Inf */
+  if (!(y >= -16777216.0f && y <= 16777216.0f) || (float)(int32_t)y != y) return (x - x) / (x - x); /* NaN */
+  {
+    float a = x < -3.40282347e+38f ? (y > 0.0f ? inf : 0.0f) : PREFIXpow_pos(-x, y);
+    return ((int32_t)y & 1) ? -a : a;                       /* a negative base, integral y */
+  }
+}
+"""
+
+
+def fast_powf(source: str, prefix: str) -> str:
+    """Use :data:`FAST_POWF` for every ``powf`` of a float rewrite (inserted after ``<math.h>``)."""
+    if "powf(" not in source:
+        return source
+    source = re.sub(r"\bpowf\(", f"{prefix}powf(", source)
+    return source.replace("#include <math.h>\n", "#include <math.h>\n" + FAST_POWF.replace("PREFIX", prefix), 1)
+
+
+#: float32 sin and cos without libm (whose range reduction alone is 4 KB of code and tables on a Cortex-M4F):
+#: x = k π/2 + r by Cody–Waite in three fused multiply-adds (one VFMA each on an M4F), then Taylor
+#: polynomials on |r| ≤ π/4 (truncation ≤ 2e-9). Absolute error against the exact sin/cos of the float
+#: argument, measured in tests/codegen_test.py over |x| ≤ 1e6 (the wrapper's input bound): ≤ 1.5e-7 (8e-8
+#: seen), about one float32 rounding. NaN and ±Inf give NaN.
+FAST_TRIG = r"""
+static inline float PREFIXtrig(float x, int want_cos)
+{
+  float k, r, r2, s, c;
+  int q;
+  if (!(x - x == 0.0f)) return x - x;                 /* NaN, ±Inf: NaN */
+  k = x * 0.636619772f;                                /* 2/π */
+  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f));
+  if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f; /* |x| beyond 2^24 quadrants: no phase left */
+  r = fmaf(-k, 1.57079625f, x);                       /* π/2 in three float parts, largest first */
+  r = fmaf(-k, 7.54978942e-08f, r);
+  r = fmaf(-k, 5.39030253e-15f, r);
+  q = (int)((int32_t)k & 3) + want_cos;
+  r2 = r * r;
+  s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
+  c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
+      - r2 * 2.75573143e-07f))));
+  switch (q & 3) {
+    case 0: return s;
+    case 1: return c;
+    case 2: return -s;
+    default: return -c;
+  }
+}
+static inline float PREFIXsinf(float x) { return PREFIXtrig(x, 0); }
+static inline float PREFIXcosf(float x) { return PREFIXtrig(x, 1); }
+"""
+
+
+def fast_trig(source: str, prefix: str) -> str:
+    """Use :data:`FAST_TRIG` for every ``sinf``/``cosf`` of a float rewrite (inserted after ``<math.h>``)."""
+    if not re.search(r"\b(sinf|cosf)\(", source):
+        return source
+    source = re.sub(r"\b(sinf|cosf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
+    head = "#include <stdint.h>\n" + FAST_TRIG.replace("PREFIX", prefix)
+    return source.replace("#include <math.h>\n", "#include <math.h>\n" + head, 1)
+
+
+def _bits(v, real):
+    return int(np.array(v, dtype=np.float32 if real == "float" else np.float64).view(
+        np.uint32 if real == "float" else np.uint64))
+
+
+def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX):
+    name = f"{prefix}ctrl_casadi"
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "int"})
     cg.add(f)
     cg.generate(str(out) + "/")
-    for name in ("afotis_ctrl_casadi.c", "afotis_ctrl_casadi.h"):
-        p = out / name
+    for fname in (f"{name}.c", f"{name}.h"):
+        p = out / fname
         text = p.read_text()
-        if name.endswith(".c"):
-            text = silence_unused_parameters(text)
+        if fname.endswith(".c"):
+            text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text))))
         if real == "float":
             text = to_float(text)
+            if fname.endswith(".c"):
+                text = fast_trig(fast_powf(text, prefix), prefix)
         p.write_text(text)
     lit = lambda v: _literal(v, real)
     lim = params.lim
+    P = prefix.upper()
+    sz_w, sz_iw = _work_sizes((out / f"{name}.c").read_text(), name)
+    work = (f"    {prefix}real w[{sz_w}];           /* work vector of the generated step */\n" if sz_w else "") + \
+           (f"    int iw[{sz_iw}];                  /* its integer work vector */\n" if sz_iw else "")
+    u = "u" if real == "float" else "ull"
     fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
-                  n_mem=len(mem0), sz_w=int(f.sz_w()), sz_iw=int(f.sz_iw()), input_max_lit=lit(INPUT_MAX),
-                  memory_layout=", ".join(f"{n}[{s}]" for n, s in layout),
-                  mem0=", ".join(lit(v) for v in mem0),
+                  p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
+                  w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
+                  input_max_lit=lit(INPUT_MAX), abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
+                  input_max_bits=f"{_bits(INPUT_MAX, real):#x}{u}",
+                  memory_layout=", ".join(f"{n}[{s}]" for n, s in layout) or "none",
+                  mem0=", ".join(lit(v) for v in mem0) or lit(0),
                   safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),
                   U1_max=repr(params.U1_max), U2_max=repr(lim.U2_max), U3_max=repr(lim.U3_max),
                   U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments],
                   uint_type="uint32_t" if real == "float" else "uint64_t",
-                  exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000u",
+                  exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000ull",
+                  subnormal="1e-39" if real == "float" else "1e-309",
                   extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
     for tpl in TEMPLATES.glob("*.in"):
-        (out / tpl.name[:-3]).write_text(tpl.read_text().format(**fields))
+        target = tpl.name[:-3]
+        if target.startswith(PREFIX):
+            target = prefix + target[len(PREFIX):]
+        (out / target).write_text(tpl.read_text().format(**fields))
     meta = {"controller": controller.name, "description": controller.description, "real": real, "h": h,
-            "moments": moments,
+            "moments": moments, "prefix": prefix, "time": "t = k h, k = k_hi 2^32 + k_lo (uint32 words)",
             "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
@@ -206,7 +397,7 @@ def build(folder, target="all", cc="gcc", cflags=None) -> None:
 
 
 class CompiledController:
-    """ctypes binding of a generated, compiled controller (``make shared``)."""
+    """ctypes binding of a generated, compiled controller (``make shared``), through its prefixed C API."""
 
     def __init__(self, folder):
         import ctypes
@@ -214,37 +405,58 @@ class CompiledController:
         meta = json.loads((folder / "controller.json").read_text())
         self.meta = meta
         self.real = meta["real"]
-        so = folder / "libafotis_ctrl.so"
+        self.prefix = p = meta.get("prefix", PREFIX)
+        so = folder / f"lib{p}ctrl.so"
         if not so.exists():
             build(folder, "shared")
         self.lib = ctypes.CDLL(str(so))
+        fn = lambda n: getattr(self.lib, f"{p}ctrl_{n}")
         self.ctype = ctypes.c_double if self.real == "double" else ctypes.c_float
         self.dtype = np.float64 if self.real == "double" else np.float32
-        self.lib.afotis_ctrl_size.restype = ctypes.c_size_t
-        self._buf = ctypes.create_string_buffer(self.lib.afotis_ctrl_size())
+        fn("size").restype = ctypes.c_size_t
+        self._buf = ctypes.create_string_buffer(fn("size")())
         ptr = ctypes.POINTER(self.ctype)
-        self.lib.afotis_ctrl_step.argtypes = [ctypes.c_void_p, ptr, ptr, ptr]
-        self.lib.afotis_ctrl_run.argtypes = [ctypes.c_void_p, ctypes.c_ulong, ptr, ptr, ptr]
-        self.lib.afotis_ctrl_run.restype = ctypes.c_ulong
+        self.c_step = fn("step")
+        self.c_step.argtypes = [ctypes.c_void_p, ptr, ptr, ptr]
+        self._run = fn("run")
+        self._run.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ptr, ptr, ptr]
+        self._run.restype = ctypes.c_uint32
+        self._memory = fn("memory")
+        self._memory.argtypes, self._memory.restype = [ctypes.c_void_p], ptr
+        self._time = fn("time")
+        self._time.argtypes, self._time.restype = [ctypes.c_void_p], self.ctype
+        self._set_steps = fn("set_steps")
+        self._set_steps.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint32]
+        self._init = fn("init")
         self._ptr = ptr
         self.init()
 
     def init(self):
-        self.lib.afotis_ctrl_init(self._buf)
+        self._init(self._buf)
 
     @property
     def memory(self):
-        """Copy of the controller memory (the struct's first field)."""
+        """Copy of the controller memory (``{prefix}ctrl_memory``)."""
         n = len(self.meta["initial_memory"])
-        return np.frombuffer(self._buf, dtype=self.dtype, count=n).astype(float)
+        m = self._memory(self._buf)
+        return np.array([m[i] for i in range(n)], dtype=float)
+
+    @property
+    def time(self):
+        """The time ``t = k h`` of the next step (``{prefix}ctrl_time``)."""
+        return float(self._time(self._buf))
+
+    def set_steps(self, k):
+        """Set the step counter to ``k`` (0 ≤ k < 2⁶⁴)."""
+        self._set_steps(self._buf, k >> 32, k & 0xFFFFFFFF)
 
     def step(self, state, ref):
         """One step; returns ``(U, status)``."""
         x = np.ascontiguousarray(state, dtype=self.dtype)
         r = np.ascontiguousarray(ref, dtype=self.dtype)
         U = np.zeros(4, dtype=self.dtype)
-        st = self.lib.afotis_ctrl_step(self._buf, x.ctypes.data_as(self._ptr), r.ctypes.data_as(self._ptr),
-                                       U.ctypes.data_as(self._ptr))
+        st = self.c_step(self._buf, x.ctypes.data_as(self._ptr), r.ctypes.data_as(self._ptr),
+                         U.ctypes.data_as(self._ptr))
         return U.astype(float), st
 
     def run(self, states, refs):
@@ -252,37 +464,53 @@ class CompiledController:
         x = np.ascontiguousarray(states, dtype=self.dtype)
         r = np.ascontiguousarray(refs, dtype=self.dtype)
         U = np.zeros((x.shape[0], 4), dtype=self.dtype)
-        bad = self.lib.afotis_ctrl_run(self._buf, x.shape[0], x.ctypes.data_as(self._ptr),
-                                       r.ctypes.data_as(self._ptr), U.ctypes.data_as(self._ptr))
+        bad = self._run(self._buf, x.shape[0], x.ctypes.data_as(self._ptr),
+                        r.ctypes.data_as(self._ptr), U.ctypes.data_as(self._ptr))
         return U.astype(float), int(bad)
+
+
+def step_time(k, h):
+    """``t = k h`` computed as the generated C does (``k = k_hi 2³² + k_lo``, each word converted exactly)."""
+    return (float(k >> 32) * 4294967296.0 + float(k & 0xFFFFFFFF)) * h
 
 
 class CasadiController:
     """The generated controller Function evaluated by CasADi in Python — the reference the C code is checked
-    against (same graph, same constants); mirrors :class:`CompiledController`'s validation and memory commit."""
+    against (same graph, same constants); mirrors :class:`CompiledController`'s validation, memory commit
+    and step counter (advanced by every call, rejected or not)."""
 
     def __init__(self, controller, gains=None, params: QuadParams = NOMINAL, h=1e-3, moments="euler"):
         self.f, self.mem0, _ = controller_function(controller, gains, params, h, moments)
+        self.h = h
         self.safe = np.array([params.m * params.g, 0, 0, 0])
         self.dtype = np.float64
         self._buf, self._trigger = self.f.buffer()
-        self._x, self._r = np.zeros(12), np.zeros(12)
+        self._x, self._r, self._t = np.zeros(12), np.zeros(12), np.zeros(1)
         self._mem, self._mem_next, self._U = self.mem0.copy(), np.zeros_like(self.mem0), np.zeros(4)
-        for i, a in enumerate((self._x, self._r, self._mem)):
+        for i, a in enumerate((self._x, self._r, self._mem, self._t)):
             self._buf.set_arg(i, memoryview(a))
         self._buf.set_res(0, memoryview(self._U))
         self._buf.set_res(1, memoryview(self._mem_next))
+        self._check = np.zeros(1)
+        self._buf.set_res(2, memoryview(self._check))
+        self.k = 0
 
     def init(self):
         self._mem[:] = self.mem0
+        self.k = 0
+
+    @property
+    def memory(self):
+        return self._mem.copy()
 
     def step(self, state, ref):
+        k, self.k = self.k, (self.k + 1) % 2 ** 64
         for v in (state, ref):
             if not np.all(np.isfinite(v)) or np.max(np.abs(v)) > INPUT_MAX:
                 return self.safe.copy(), 1 if v is state else 2
-        self._x[:], self._r[:] = state, ref
+        self._x[:], self._r[:], self._t[0] = state, ref, step_time(k, self.h)
         self._trigger()
-        if not (np.all(np.isfinite(self._U)) and np.all(np.isfinite(self._mem_next))):
+        if not (np.all(np.isfinite(self._U)) and np.all(np.isfinite(self._mem_next)) and np.isfinite(self._check[0])):
             return self.safe.copy(), 3
         self._mem[:] = self._mem_next
         return self._U.copy(), 0
@@ -322,7 +550,7 @@ def closed_loop(compiled, reference, disturbances=None, duration=None, h=1e-3,
         Uc = np.zeros(4, dtype=compiled.dtype)
         ptr = compiled._ptr
         xp, Up = xc.ctypes.data_as(ptr), Uc.ctypes.data_as(ptr)
-        c_step, cbuf = compiled.lib.afotis_ctrl_step, compiled._buf
+        c_step, cbuf = compiled.c_step, compiled._buf
 
         def control(k):
             xc[:] = x

@@ -39,9 +39,9 @@ def main():
             # CasADi VM on the same (baked) controller function, for the ratio
             f, mem0, _ = codegen.controller_function(c)
             vm = f.map(20000)
-            vm(r.x[:20000].T, refs[:20000].T, mem0)
+            vm(r.x[:20000].T, refs[:20000].T, mem0, r.t[:20000])
             t0 = time.perf_counter()
-            vm(r.x[:20000].T, refs[:20000].T, mem0)  # same states, memory held: timing only
+            vm(r.x[:20000].T, refs[:20000].T, mem0, r.t[:20000])  # same states, memory held: timing only
             vm_ns = (time.perf_counter() - t0) / 20000 * 1e9
             for real in ("double", "float"):
                 folder = codegen.generate(c, Path(tmp) / f"{name}_{real}", real=real)

@@ -191,8 +191,8 @@ def test_float_rewrite_leaves_no_double_literals(built):
 def test_metadata_describes_the_controller(built):
     meta = json.loads((built[("afotismc", "double")] / "controller.json").read_text())
     assert meta["controller"] == "afotismc" and meta["h"] == 1e-3
-    assert [n for n, _ in meta["memory_layout"]][-1] == "step_counter"
-    assert len(meta["initial_memory"]) == sum(s for _, s in meta["memory_layout"])
+    assert meta["memory_layout"] == [list(e) for e in controllers.get("afotismc").memory_layout()]
+    assert len(meta["initial_memory"]) == sum(s for _, s in meta["memory_layout"]) and meta["prefix"] == "afotis_"
     assert meta["gains"] == controllers.get("afotismc").gains()
     assert meta["moments"] == "euler"  # the paper's vehicle: SPEC §1 torques, as its plant takes them
 
@@ -208,6 +208,12 @@ def test_unknown_moments_are_refused_before_anything_is_written(tmp_path):
     (["--controller", "afotismc", "--gain", "gamma_pos=1.5"], "gamma_pos = 1.5 is outside its domain (0, 1)"),
     (["--controller", "nope"], "unknown controller 'nope'"),
     (["--controller", "smc", "--h", "0"], "step size h must be a finite number > 0"),
+    (["--controller", "smc", "--h=-1e-3", "--real", "float"], "step size h must be a finite number > 0"),
+    (["--controller", "smc", "--h", "1e-60", "--real", "float"], "h = 1e-60 s is below 1e-06 s"),
+    (["--controller", "smc", "--prefix", "2fast"], "--prefix must be a C identifier"),
+    (["--controller", "smc", "--prefix", "a-b_"], "got 'a-b_'"),
+    (["--controller", "smc", "--prefix", "_Quad"], "not reserved"),
+    (["--controller", "smc", "--prefix", ""], "--prefix must be a C identifier"),
 ])
 def test_codegen_cli_bad_input(tmp_path, capsys, args, needle):
     code = main(["codegen", *args, "--out", str(tmp_path / "o")])
@@ -222,3 +228,233 @@ def test_codegen_cli_refuses_non_empty_folder(tmp_path, capsys):
     assert main(["codegen", "--controller", "smc", "--out", str(tmp_path / "o")]) == 2
     assert "exists and is not empty" in capsys.readouterr().err
     assert (tmp_path / "o" / "keep.txt").read_text() == "x"
+
+
+LINK_MAIN = r"""
+#include <stdio.h>
+#include "smc_ctrl.h"
+#include "afo_ctrl.h"
+static smc_ctrl_t a;
+static afo_ctrl_t b;
+int main(void) {
+    double v[24];
+    smc_ctrl_init(&a);
+    afo_ctrl_init(&b);
+    while (1) {
+        int i, sa, sb;
+        double Ua[4], Ub[4];
+        for (i = 0; i < 24; ++i) if (scanf("%lf", v + i) != 1) return 0;
+        sa = smc_ctrl_step(&a, v, v + 12, Ua);
+        sb = afo_ctrl_step(&b, v, v + 12, Ub);
+        printf("%d %d", sa, sb);
+        for (i = 0; i < 4; ++i) printf(" %.17g", Ua[i]);
+        for (i = 0; i < 4; ++i) printf(" %.17g", Ub[i]);
+        printf("\n");
+    }
+}
+"""
+
+
+def test_two_prefixed_controllers_link_into_one_program(tmp_path):
+    """--prefix: smc and afotismc generated with different prefixes compile and link into one program with
+    -Wl,--no-allow-shlib-undefined and no multiple definitions, and each gives its Python twin's commands bit
+    for bit over a short flight's states."""
+    folders = {}
+    for name, pre in (("smc", "smc_"), ("afotismc", "afo_")):
+        folders[pre] = codegen.generate(controllers.get(name), tmp_path / name, prefix=pre)
+        text = (folders[pre] / f"{pre}ctrl.h").read_text()
+        assert "afotis_" not in text.replace("afotis-casadi", "") and "AFOTIS_" not in text
+    (tmp_path / "main.c").write_text(LINK_MAIN)
+    srcs = [str(folders[p] / f"{p}{f}.c") for p in folders for f in ("ctrl", "ctrl_casadi")]
+    exe = tmp_path / "both"
+    cmd = ["gcc", *STRICT.split(), "-I", str(folders["smc_"]), "-I", str(folders["afo_"]), "-o", str(exe),
+           str(tmp_path / "main.c"), *srcs, "-lm"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    ref = references.r155()
+    sim = simulate.Simulator(controllers.get("afotismc"), ref)
+    r = sim.run(duration=0.5, disturbances=scenarios.get("S1").with_seed(0))
+    rows = np.column_stack([r.x, sim.reference_samples(r.t.size)])
+    text = "\n".join(" ".join(repr(float(v)) for v in row) for row in rows) + "\n"
+    out = subprocess.run([str(exe)], input=text, capture_output=True, text=True).stdout.split("\n")
+    twins = [codegen.CasadiController(controllers.get("smc")), codegen.CasadiController(controllers.get("afotismc"))]
+    for row, line in zip(rows, out):
+        vals = line.split()
+        for j, twin in enumerate(twins):
+            U, st = twin.step(row[:12], row[12:])
+            assert int(vals[j]) == st
+            assert [float(v) for v in vals[2 + 4 * j:6 + 4 * j]] == U.tolist()
+    assert len([ln for ln in out if ln]) == rows.shape[0]
+
+
+COUNTER_MAIN = r"""
+#include <stdio.h>
+#include <stdint.h>
+#include "afotis_ctrl.h"
+static afotis_ctrl_t c;
+int main(void) {
+    afotis_real x[12] = {0}, r[12] = {0}, U[4];
+    int i;
+    x[2] = r[2] = (afotis_real)1;
+    afotis_ctrl_init(&c);
+    afotis_ctrl_set_steps(&c, 0xFFFFFFFFu, 0xFFFFFFFEu);  /* two steps before 2^64 */
+    for (i = 0; i < 4; ++i) {
+        int st = afotis_ctrl_step(&c, x, r, U);
+        printf("%d %u %u %.9g\n", st, (unsigned)c.k_hi, (unsigned)c.k_lo, (double)afotis_ctrl_time(&c));
+    }
+    afotis_ctrl_set_steps(&c, 0u, 0xFFFFFFFFu);             /* the low word's wrap */
+    afotis_ctrl_step(&c, x, r, U);
+    printf("%u %u %.17g\n", (unsigned)c.k_hi, (unsigned)c.k_lo, (double)afotis_ctrl_time(&c));
+    afotis_ctrl_set_steps(&c, 0u, 16777216u);               /* 2^24: where a float counter froze */
+    {
+        double t0 = (double)afotis_ctrl_time(&c);
+        for (i = 0; i < 1000; ++i) afotis_ctrl_step(&c, x, r, U);
+        printf("%.9g %.9g\n", t0, (double)afotis_ctrl_time(&c));
+    }
+    return 0;
+}
+"""
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_step_counter_never_freezes_and_wraps_safely(tmp_path, real):
+    """The integer step counter (two uint32 words) carries into its high word, wraps at 2^64 without
+    undefined behaviour (UBSan), and time keeps growing past 2^24 steps, where the old float counter froze;
+    FOGSMC, whose surface uses t, gives its twin's commands bit for bit at k = 2^40 + 5 (double)."""
+    folder = codegen.generate(controllers.get("fogsmc"), tmp_path / "c", real=real)
+    (folder / "counter.c").write_text(COUNTER_MAIN)
+    exe = folder / "counter"
+    p = subprocess.run(["gcc", *STRICT.split(), "-fsanitize=undefined", "-fno-sanitize-recover=all", "-o",
+                        str(exe), str(folder / "counter.c"), str(folder / "afotis_ctrl.c"),
+                        str(folder / "afotis_ctrl_casadi.c"), "-lm"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert p.returncode == 0 and "runtime error" not in p.stderr, p.stderr
+    lines = p.stdout.splitlines()
+    words = [ln.split() for ln in lines[:4]]
+    assert [w[:3] for w in words] == [["0", "4294967295", "4294967295"], ["0", "0", "0"], ["0", "0", "1"],
+                                      ["0", "0", "2"]]
+    assert float(words[0][3]) == pytest.approx(2.0 ** 64 * 1e-3, rel=1e-6) and float(words[2][3]) == pytest.approx(1e-3)
+    hi, lo, t = lines[4].split()
+    assert (hi, lo) == ("1", "0") and float(t) == pytest.approx(2.0 ** 32 * 1e-3, rel=1e-7)
+    t0, t1 = (float(v) for v in lines[5].split())
+    assert t1 - t0 == pytest.approx(1.0, rel=1e-2)  # 1000 steps of 1 ms, at 4.7 h of flight
+    if real == "double":
+        cc, twin = codegen.CompiledController(folder), codegen.CasadiController(controllers.get("fogsmc"))
+        k = 2 ** 40 + 5
+        cc.set_steps(k)
+        twin.k = k
+        x, r = np.zeros(12), np.zeros(12)
+        x[2], r[2], x[6] = 1.0, 1.2, 0.1
+        for _ in range(3):
+            (Uc, sc), (Ut, st) = cc.step(x, r), twin.step(x, r)
+            assert sc == st == 0 and np.array_equal(Uc, Ut)
+        assert cc.time == codegen.step_time(k + 3, 1e-3)
+
+
+def test_fast_powf_error_bound(tmp_path):
+    """The float rewrite's own x^y (no libm powf) against the exact power: the bounds its docstring states,
+    and C99 pow's special cases (zero, negative base with integral y, Inf, NaN)."""
+    import ctypes
+    src = "#include <math.h>\n" + codegen.FAST_POWF.replace("PREFIX", "t_") + \
+        "float t_call(float x, float y) { return t_powf(x, y); }\n"
+    (tmp_path / "p.c").write_text(src)
+    so = tmp_path / "p.so"
+    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
+                    str(tmp_path / "p.c"), "-lm"], check=True)
+    f = ctypes.CDLL(str(so)).t_call
+    f.restype, f.argtypes = ctypes.c_float, [ctypes.c_float, ctypes.c_float]
+    rng = np.random.default_rng(0)
+
+    def worst(lo, hi, ylo, yhi, n=20000):
+        x = np.float32(2.0) ** rng.uniform(lo, hi, n).astype(np.float32)
+        y = rng.uniform(ylo, yhi, n).astype(np.float32)
+        got = np.array([f(a, b) for a, b in zip(x.tolist(), y.tolist())])
+        exact = np.power(x.astype(float), y.astype(float))
+        normal = (exact > 1.18e-38) & (exact < 3.4e38)  # results float32 can hold at full precision
+        assert np.all(got[exact >= 3.5e38] == np.inf) and np.all(np.abs(got[exact < 1e-46]) == 0)
+        return np.max(np.abs(got[normal] / exact[normal] - 1))
+    assert worst(np.log2(1e-6), np.log2(1e6), 1e-3, 1.0) < 2.5e-7
+    assert worst(-126, 126, -2.0, 2.0) < 2.5e-7
+    assert worst(-149, -126, 0.1, 1.0) < 2.5e-7  # subnormal bases
+    inf, nan = float("inf"), float("nan")
+    assert f(0.0, 0.5) == 0.0 and f(0.0, -1.0) == inf and f(5.0, 0.0) == 1.0 and f(-2.0, 3.0) == -8.0
+    assert f(-2.0, 2.0) == 4.0 and np.isnan(f(-2.0, 0.5)) and np.isnan(f(nan, 1.0)) and f(inf, 0.5) == inf
+    assert f(inf, -1.0) == 0.0 and f(1e30, 10.0) == inf and f(1e-30, 10.0) == 0.0 and f(1.0, 7.3) == 1.0
+
+
+ARM = shutil.which("arm-none-eabi-gcc")
+M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-fno-math-errno", "-std=c99",
+       "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-pedantic"]
+
+
+@pytest.mark.skipif(ARM is None, reason="needs arm-none-eabi-gcc (.ci/run installs it)")
+@pytest.mark.parametrize("name", ["smc", "smc-sat", "fogsmc", "fotismc", "afotismc"])
+def test_cortex_m4f_float_build_uses_no_double(tmp_path, name):
+    """Every controller in float cross-compiles for a Cortex-M4F under -Werror -Wdouble-promotion and
+    references no double-precision or soft-float helper (__aeabi_d*, __aeabi_f2d), no double libm, no
+    fmaxf/fminf/powf call and no heap."""
+    folder = codegen.generate(controllers.get(name), tmp_path / name, real="float")
+    objs = []
+    for src in ("afotis_ctrl.c", "afotis_ctrl_casadi.c"):
+        obj = tmp_path / (src + ".o")
+        p = subprocess.run([ARM, *M4F, "-c", str(folder / src), "-o", str(obj)], capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
+        objs.append(str(obj))
+    nm = subprocess.run(["arm-none-eabi-nm", "-u", *objs], capture_output=True, text=True).stdout
+    undefined = {ln.split()[-1] for ln in nm.splitlines() if ln.strip().startswith("U")}
+    doubles = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sqrt", "pow", "exp", "log", "tanh", "fabs",
+               "fmax", "fmin", "floor"}
+    assert not {s for s in undefined if s.startswith(("__aeabi_d", "__aeabi_f2d", "__aeabi_l2", "__aeabi_ul2"))}
+    assert not undefined & (doubles | {"fmaxf", "fminf", "powf", "malloc", "free"}), undefined
+    assert undefined <= {"afotis_ctrl_casadi", "memcpy", "memset", "sinf", "cosf", "asinf", "atan2f", "tanhf",
+                         "sqrtf", "expf", "atanf", "fabsf", "tanf"}, undefined
+
+
+@pytest.mark.skipif(ARM is None, reason="needs arm-none-eabi-gcc (.ci/run installs it)")
+def test_emulated_cortex_m4f_bench_matches_the_host(tmp_path):
+    """bench/bench_m4f.py's harness on one controller: the image links (startup, FPU enable, linker script),
+    runs in Unicorn's Cortex-M4 to its end, and its commands equal the host float build's to float rounding;
+    instructions per step, struct and stack are measured (and below the issue's SMC targets)."""
+    pytest.importorskip("unicorn")
+    import importlib.util
+    import pathlib
+    spec = importlib.util.spec_from_file_location("bench_m4f", pathlib.Path(__file__).parent.parent / "bench" / "bench_m4f.py")
+    b = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(b)
+    folder = codegen.generate(controllers.get("smc"), tmp_path / "smc", real="float")
+    states, refs = b.recorded_flight("smc", 30)
+    b.write_data(folder, states, refs)
+    _, sizes, syms = b.cross_compile(folder)
+    per_step, U, status, depth = b.emulate(folder, syms, 30)
+    host = codegen.CompiledController(folder)
+    Uh, sh = zip(*(host.step(x, r) for x, r in zip(states, refs)))
+    assert list(status) == list(sh) and len(per_step) == 30
+    assert np.max(np.abs(U - np.array(Uh)) / NOMINAL.u_max()) < 1e-5
+    assert 100 < per_step.mean() <= 1000 and 0 < depth < 1024 and syms["ctrl"][1] + depth <= 2048
+    assert sizes[".text"] <= 16 * 1024
+
+
+def test_fast_sin_cos_error_bound(tmp_path):
+    """The float rewrite's own sinf/cosf against double sin/cos: the absolute error its docstring states over
+    |x| ≤ 1e6 (the wrapper's input bound), exact quadrant handling at multiples of π/2, NaN for NaN/±Inf."""
+    import ctypes
+    src = "#include <math.h>\n" + codegen.FAST_TRIG.replace("PREFIX", "t_") + \
+        "float t_s(float x) { return t_sinf(x); }\nfloat t_c(float x) { return t_cosf(x); }\n"
+    (tmp_path / "t.c").write_text("#include <stdint.h>\n" + src)
+    so = tmp_path / "t.so"
+    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
+                    str(tmp_path / "t.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    for fn in (lib.t_s, lib.t_c):
+        fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float]
+    rng = np.random.default_rng(1)
+    small = rng.uniform(-4 * np.pi, 4 * np.pi, 20000).astype(np.float32)
+    large = (rng.uniform(-1, 1, 20000) * 10 ** rng.uniform(0, 6, 20000)).astype(np.float32)
+    for xs in (small, large):
+        xd = xs.astype(float)
+        es = np.abs(np.array([lib.t_s(v) for v in xs.tolist()]) - np.sin(xd))
+        ec = np.abs(np.array([lib.t_c(v) for v in xs.tolist()]) - np.cos(xd))
+        assert es.max() <= 1.5e-7 and ec.max() <= 1.5e-7, (es.max(), ec.max())
+    assert lib.t_s(0.0) == 0.0 and lib.t_c(0.0) == 1.0
+    assert all(np.isnan(f(v)) for f in (lib.t_s, lib.t_c) for v in (float("nan"), float("inf"), -float("inf")))

@@ -14,7 +14,7 @@ from .common import (
 
 def _add_codegen(sub):
     p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
-                       description="Write a C99 folder: the CasADi-generated step, afotis_ctrl.h/.c (static "
+                       description="Write a C99 folder: the CasADi-generated step, PREFIXctrl.h/.c (static "
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
     _controller_option(p)
     _gain_options(p)
@@ -25,6 +25,9 @@ def _add_codegen(sub):
     p.add_argument("--moments", choices=["euler", "body"],
                    help="what U2..U4 are: SPEC §1's Euler-axis torques (default for the paper's vehicle) or the "
                         "body moments a rigid airframe needs (default for the real vehicles; SPEC §11)")
+    p.add_argument("--prefix", default="afotis_", metavar="NAME_",
+                   help="prefix of every external C symbol, type and file (macros: upper case), so several "
+                        "controllers link into one image (default afotis_)")
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
     p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
     p.set_defaults(func=cmd_codegen)
@@ -39,14 +42,16 @@ def cmd_codegen(args):
     h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
                                            else scenarios.get("S5").loop.control_period)
     moments = args.moments or vehicles.default_moments(args.vehicle)
-    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments)
+    pre = codegen.check_prefix(args.prefix)
+    out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments,
+                           prefix=pre)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
     print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
           f"{len(meta['initial_memory'])} memory reals, "
-          f"{meta['instructions']} operations per step" + ("; built afotis_demo, libafotis_ctrl.a" if args.build else ""))
-    print(f"build by hand: make -C {out}   (demo: {out}/afotis_demo input.csv output.csv)")
+          f"{meta['instructions']} operations per step" + (f"; built {pre}demo, lib{pre}ctrl.a" if args.build else ""))
+    print(f"build by hand: make -C {out}   (demo: {out}/{pre}demo input.csv output.csv)")
     return 0
 
 
