@@ -213,7 +213,7 @@ def _work_sizes(source, name):
 
 
 #: float32 x^y without libm's powf (about 240 instructions on a Cortex-M4F, and 2.5 KB of code): 2^(y log2 x)
-#: with log2 from the atanh series of the mantissa in [√½, √2), y·e split so it is exact, and 2^f from a
+#: with log2 from the atanh series of the mantissa in [√½, √2), y·e with its exact rounding error, 2^f from a
 #: degree-7 polynomial on [-½, ½]. Relative error against the exact power, measured in
 #: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.3e-7 seen),
 #: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y).
@@ -225,35 +225,40 @@ FAST_POWF = r"""
 #else
 #define PREFIXALWAYS_INLINE static inline
 #endif
-PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y)
+PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integer tests where possible */
 {
   uint32_t u, w;
   int e, n;
-  float m, z, z2, l, t, f, p, r, yh, ah, al;
+  float m, z, z2, l, t, f, p, r, ah, al;
   memcpy(&u, &x, sizeof u);
   e = 0;
   if (u < 0x00800000u) { x *= 8388608.0f; memcpy(&u, &x, sizeof u); e = -23; } /* subnormal: scale by 2^23 */
   e += (int)(u >> 23) - 127;
-  u = (u & 0x007fffffu) | 0x3f800000u;
+  if ((u & 0x007fffffu) > 0x003504f3u) { u = (u & 0x007fffffu) | 0x3f000000u; e += 1; } /* m > √2: m/2 */
+  else u = (u & 0x007fffffu) | 0x3f800000u;
   memcpy(&m, &u, sizeof m);
-  if (m > 1.41421356f) { m *= 0.5f; e += 1; }
   z = (m - 1.0f) / (m + 1.0f);
   z2 = z * z;
   l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
-  /* y e without rounding: y's top 12 bits times |e| <= 150 is exact; the rest is small */
-  memcpy(&w, &y, sizeof w);
-  w &= 0xfffff000u;
-  memcpy(&yh, &w, sizeof yh);
-  ah = yh * (float)e;
-  al = (y - yh) * (float)e + y * l;
+  /* y e and its rounding error (one fused multiply-add, a VFMA on an M4F) keep t = y (e + l) exact enough */
+  ah = y * (float)e;
+  al = fmaf(y, (float)e, -ah) + y * l;
   t = ah + al;
-  if (t >= 128.0f) return 3.40282347e+38f * 2.0f; /* overflow: +Inf */
-  if (!(t >= -150.0f)) return t != t ? t : 0.0f;  /* underflow: 0 (NaN y: NaN) */
-  n = (int)(t + (t >= 0.0f ? 0.5f : -0.5f));
+  memcpy(&w, &t, sizeof w);
+  if ((w & 0x7fffffffu) >= 0x43160000u) {                   /* |t| >= 150 or NaN */
+    if (t != t) return t;
+    return t > 0.0f ? 3.40282347e+38f * 2.0f : 0.0f;        /* overflow: +Inf; underflow: 0 */
+  }
+  r = t + 12582912.0f;                                       /* adding 3 2^22 rounds t to the nearest integer, */
+  memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
+  n = (int)(w & 0x007fffffu) - 0x00400000;                   /* cannot fold (t + c) - c into t) */
   f = ((ah - (float)n) + al) * 0.693147181f;
   p = 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
       + f * (0.00138888892f + f * 0.000198412701f))))));
-  if (n > 127) { n = 127; p *= 2.0f; }             /* t just below 128: 2^n alone would be Inf */
+  if (n > 127) {                                             /* t just below 128 stays finite */
+    if (n > 128) return 3.40282347e+38f * 2.0f;
+    n = 127; p *= 2.0f;
+  }
   if (n >= -126) { w = (uint32_t)(n + 127) << 23; memcpy(&r, &w, sizeof r); return p * r; }
   w = (uint32_t)(n + 127 + 64) << 23;
   memcpy(&r, &w, sizeof r);
@@ -262,7 +267,9 @@ PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y)
 static inline float PREFIXpowf(float x, float y)
 {
   float inf = 3.40282347e+38f * 2.0f;
-  if (x > 0.0f && x <= 3.40282347e+38f) return PREFIXpow_pos(x, y);
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  if (bits - 1u < 0x7f7fffffu) return PREFIXpow_pos(x, y);  /* x > 0 and finite: one integer test */
   if (x != x || y != y) return x + y;                       /* NaN */
   if (y == 0.0f) return 1.0f;
   if (x == 0.0f) return y > 0.0f ? 0.0f : inf;
@@ -317,14 +324,68 @@ static inline float PREFIXsinf(float x) { return PREFIXtrig(x, 0); }
 static inline float PREFIXcosf(float x) { return PREFIXtrig(x, 1); }
 """
 
+#: float32 atan2 and asin without libm: atan of a ratio in [0, 1] reduced by the nearest of tan(0),
+#: tan(π/8), tan(π/4) to |u| ≤ tan(π/16), then the Taylor polynomial to u^9 (truncation ≤ 2e-9);
+#: asin(x) = atan2(x, √((1−x)(1+x))). Absolute error against the exact value, measured in
+#: tests/codegen_test.py: ≤ 3e-7 rad (2.6e-7 seen). Out-of-domain asin and NaN give NaN; zeros and
+#: infinities follow C99 (atan2(±0, −0) = ±π, …).
+FAST_ATAN = r"""
+static inline float PREFIXatan01(float z) /* z in [0, 1]; the branches on its bit pattern (integer tests) */
+{
+  float c, t, u, u2;
+  uint32_t b;
+  memcpy(&b, &z, sizeof b);
+  if (b < 0x3e4bafafu) { c = 0.0f; t = 0.0f; }                          /* z < tan(π/16) */
+  else if (b < 0x3f2b0dc1u) { c = 0.392699082f; t = 0.414213562f; }     /* z < tan(3π/16): π/8, tan(π/8) */
+  else { c = 0.785398163f; t = 1.0f; }                                  /* π/4, tan(π/4) */
+  u = (z - t) / (1.0f + z * t);
+  u2 = u * u;
+  return c + u + u * u2 * (-0.333333343f + u2 * (0.200000003f + u2 * (-0.142857149f + u2 * 0.111111112f)));
+}
+static inline float PREFIXatan2f(float y, float x)
+{
+  uint32_t by, bx, ay, ax;
+  float fy, fx, a;
+  memcpy(&by, &y, sizeof by);
+  memcpy(&bx, &x, sizeof bx);
+  ay = by & 0x7fffffffu;
+  ax = bx & 0x7fffffffu;
+  if (ay > 0x7f800000u || ax > 0x7f800000u) return x + y;              /* NaN */
+  memcpy(&fy, &ay, sizeof fy);
+  memcpy(&fx, &ax, sizeof fx);
+  if (ay <= ax) {                                                       /* |y| <= |x| */
+    if (ax == 0u) a = 0.0f;                                             /* both zero */
+    else if (ax == 0x7f800000u) a = ay == 0x7f800000u ? 0.785398163f : 0.0f;
+    else a = PREFIXatan01(fy / fx);
+  } else {
+    a = ay == 0x7f800000u ? 1.57079637f : 1.57079637f - PREFIXatan01(fx / fy);
+  }
+  if (bx >> 31) a = 3.14159274f - a;                                    /* x < 0 or x = -0 */
+  return (by >> 31) ? -a : a;                                           /* the sign of y, -0 included */
+}
+static inline float PREFIXasinf(float x)
+{
+  uint32_t b;
+  memcpy(&b, &x, sizeof b);
+  if ((b & 0x7fffffffu) > 0x3f800000u) return (x - x) / (x - x);      /* NaN outside [-1, 1] */
+  return PREFIXatan2f(x, sqrtf((1.0f - x) * (1.0f + x)));
+}
+"""
+
 
 def fast_trig(source: str, prefix: str) -> str:
-    """Use :data:`FAST_TRIG` for every ``sinf``/``cosf`` of a float rewrite (inserted after ``<math.h>``)."""
-    if not re.search(r"\b(sinf|cosf)\(", source):
+    """Use :data:`FAST_TRIG` and :data:`FAST_ATAN` for every ``sinf``/``cosf``/``atan2f``/``asinf`` of a float
+    rewrite (inserted after ``<math.h>``)."""
+    head = "#include <stdint.h>\n#include <string.h>\n"
+    if re.search(r"\b(sinf|cosf)\(", source):
+        source = re.sub(r"\b(sinf|cosf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
+        head += FAST_TRIG
+    if re.search(r"\b(atan2f|asinf)\(", source):
+        source = re.sub(r"\b(atan2f|asinf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
+        head += FAST_ATAN
+    if head.endswith("h>\n"):
         return source
-    source = re.sub(r"\b(sinf|cosf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
-    head = "#include <stdint.h>\n" + FAST_TRIG.replace("PREFIX", prefix)
-    return source.replace("#include <math.h>\n", "#include <math.h>\n" + head, 1)
+    return source.replace("#include <math.h>\n", "#include <math.h>\n" + head.replace("PREFIX", prefix), 1)
 
 
 def _bits(v, real):
@@ -358,7 +419,7 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
                   p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
                   w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
                   input_max_lit=lit(INPUT_MAX), abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
-                  input_max_bits=f"{_bits(INPUT_MAX, real):#x}{u}",
+                  input_max_bits=f"{_bits(INPUT_MAX, real):#x}{u}", sign_shift=31 if real == "float" else 63,
                   memory_layout=", ".join(f"{n}[{s}]" for n, s in layout) or "none",
                   mem0=", ".join(lit(v) for v in mem0) or lit(0),
                   safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),

@@ -104,16 +104,20 @@ def test_float_closed_loop_is_stable_and_close(built, s1, name):
     if name != "smc":
         assert np.all(rel <= 0.01), rel
     else:
-        # The sign law's IAE is not defined to 1 % even in double: moving x(0) by 1e-12 m changes it by
-        # ~5 % (its switching sequence is decided by s near 0). Float32 (3.3 % / 2.7 % in x / y) must stay
-        # within that noise floor, measured here in the same run.
+        # The sign law's IAE is not defined to 1 % even in double: moving x(0) by 1e-9 or 1e-6 m changes its x
+        # IAE by up to ~300 % (its switching sequence is decided by s near 0; S1 SMC is chaotic in x, y).
+        # Float32 must stay within that noise floor, measured here in the same run over a family of offsets,
+        # and within 1 % where the floor is below it (z, ψ).
         sim = simulate.Simulator(controllers.get(name), ref, jit=True)
-        base, moved = sim.run(disturbances=dist), None
-        x0 = ref.x0.copy()
-        x0[0] += 1e-12
-        moved = sim.run(disturbances=dist, x0=x0)
-        floor = np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1).max()
-        assert floor > 0.01 and np.all(rel <= 1.5 * floor), (rel, floor)
+        base = sim.run(disturbances=dist)
+        devs = []
+        for d in (1e-12, 1e-9, -1e-9, 1e-6, -1e-6):
+            x0 = ref.x0.copy()
+            x0[0] += d
+            moved = sim.run(disturbances=dist, x0=x0)
+            devs.append(np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1))
+        floor = np.max(devs, axis=0)
+        assert floor.max() > 0.01 and np.all(rel <= np.maximum(1.5 * floor, 0.01)), (rel, floor)
 
 
 def test_bad_input_returns_safe_command_and_keeps_memory(built):
@@ -458,3 +462,33 @@ def test_fast_sin_cos_error_bound(tmp_path):
         assert es.max() <= 1.5e-7 and ec.max() <= 1.5e-7, (es.max(), ec.max())
     assert lib.t_s(0.0) == 0.0 and lib.t_c(0.0) == 1.0
     assert all(np.isnan(f(v)) for f in (lib.t_s, lib.t_c) for v in (float("nan"), float("inf"), -float("inf")))
+
+
+def test_fast_atan2_asin_error_bound(tmp_path):
+    """The float rewrite's own atan2f/asinf against double atan2/asin: ≤ 3e-7 rad over ratios spanning 12
+    decades and the whole asin domain; C99's special cases (signed zeros, infinities, NaN, |x| > 1)."""
+    import ctypes
+    src = "#include <stdint.h>\n#include <string.h>\n#include <math.h>\n" + codegen.FAST_ATAN.replace("PREFIX", "t_") + \
+        "float t_a2(float y, float x) { return t_atan2f(y, x); }\nfloat t_as(float x) { return t_asinf(x); }\n"
+    (tmp_path / "a.c").write_text(src)
+    so = tmp_path / "a.so"
+    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
+                    str(tmp_path / "a.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    lib.t_a2.restype, lib.t_a2.argtypes = ctypes.c_float, [ctypes.c_float, ctypes.c_float]
+    lib.t_as.restype, lib.t_as.argtypes = ctypes.c_float, [ctypes.c_float]
+    rng = np.random.default_rng(2)
+    y = (rng.normal(size=20000) * 10 ** rng.uniform(-3, 3, 20000)).astype(np.float32)
+    x = (rng.normal(size=20000) * 10 ** rng.uniform(-3, 3, 20000)).astype(np.float32)
+    got = np.array([lib.t_a2(a, b) for a, b in zip(y.tolist(), x.tolist())])
+    assert np.abs(got - np.arctan2(y.astype(float), x.astype(float))).max() <= 3e-7
+    u = rng.uniform(-1, 1, 20000).astype(np.float32)
+    assert np.abs(np.array([lib.t_as(v) for v in u.tolist()]) - np.arcsin(u.astype(float))).max() <= 3e-7
+    special = [0.0, -0.0, 1.0, -1.0, np.inf, -np.inf]
+    for a in special:
+        for b in special:
+            want = np.float32(np.arctan2(a, b))
+            r = lib.t_a2(a, b)
+            assert r == want and np.signbit(r) == np.signbit(want), (a, b, r, want)
+    assert np.isnan(lib.t_a2(np.nan, 1.0)) and np.isnan(lib.t_as(1.5)) and np.isnan(lib.t_as(np.nan))
+    assert lib.t_as(1.0) == np.float32(np.pi / 2) and np.signbit(lib.t_as(-0.0))
