@@ -152,14 +152,37 @@ def silence_unused_parameters(source: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+TARGETS = ("host", "crazyflie")
+#: the Crazyflie's stabilizer loop rate (RATE_MAIN_LOOP), Hz
+CRAZYFLIE_LOOP_HZ = 1000
+
+
+def check_target(target, real, h):
+    """A known target, with what it needs: the Crazyflie app is float32 (its M4F has no double FPU) and
+    runs every N ticks of the 1 kHz stabilizer loop, so h must be a whole number of milliseconds."""
+    if target not in TARGETS:
+        raise ParameterError(f"unknown --target {target!r} (known: {', '.join(TARGETS)})")
+    if target == "crazyflie":
+        if real != "float":
+            raise ParameterError(f"--target crazyflie needs --real float (the Cortex-M4F has no double FPU), "
+                                 f"got {real!r}")
+        ticks = h * CRAZYFLIE_LOOP_HZ
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            raise ParameterError(f"--target crazyflie runs on the 1 kHz stabilizer loop: --h must be a whole "
+                                 f"number of milliseconds, got {h!r}")
+    return target
+
+
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
-             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX) -> Path:
+             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host") -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
     ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
     rigid-body moments of :func:`afotis_casadi.plant.body_moments` (what a real airframe needs).
     ``prefix`` starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``)
-    and, upper-cased, every macro, so several controllers link into one image.
+    and, upper-cased, every macro, so several controllers link into one image. ``target="crazyflie"`` writes
+    a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``, ``app-config``, ``README.md``,
+    ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
     """
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")
@@ -168,11 +191,39 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     out = Path(out_dir)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
+    check_target(target, real, h)
     f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
     from .files import atomic_folder
     with atomic_folder(out, "output folder") as tmp:
-        _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
+        if target == "host":
+            _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
+        else:
+            _write_crazyflie(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
     return out
+
+
+def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix):
+    """The Crazyflie app folder: the controller's C in ``src/`` with the adapter, the OOT build files."""
+    src = out / "src"
+    src.mkdir()
+    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
+    for name in ("main.c", "fuzz.c", "Makefile"):  # host tools: not part of the firmware build
+        (src / name).unlink()
+    (src / "controller.json").replace(out / "controller.json")
+    meta = json.loads((out / "controller.json").read_text())
+    divider = int(round(h * CRAZYFLIE_LOOP_HZ))
+    meta["target"] = {"name": "crazyflie", "divider": divider, "loop_hz": CRAZYFLIE_LOOP_HZ}
+    (out / "controller.json").write_text(json.dumps(meta, indent=2))
+    n_alloc = max(1, len(mem0))
+    fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
+                  divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
+                  struct_bytes=4 * (2 * n_alloc + 4))
+    tpl = TEMPLATES / "crazyflie"
+    for name, target in (("Makefile.in", out / "Makefile"), ("Kbuild.in", out / "Kbuild"),
+                         ("app-config.in", out / "app-config"), ("README.md.in", out / "README.md"),
+                         ("src_Kbuild.in", src / "Kbuild"), ("cf_app.c.in", src / f"{prefix}cf_app.c"),
+                         ("cf_controller.c.in", src / f"{prefix}cf_controller.c")):
+        target.write_text((tpl / name).read_text().format(**fields))
 
 
 #: fmax/fmin of the generated controller: one comparison each. Equal to C99's (and glibc's, ties of ±0

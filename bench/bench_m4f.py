@@ -128,7 +128,9 @@ def emulate(folder, syms, n):
     vectors = np.frombuffer(image[:8], dtype="<u4")
     uc.reg_write(arm.UC_ARM_REG_SP, int(vectors[0]))
     uc.emu_start(int(vectors[1]) | 1, FLASH + len(image), count=200_000_000)
-    U = np.frombuffer(uc.mem_read(syms["bench_U"][0], n * 16), dtype="<f4").reshape(n, 4).astype(float)
+    size = syms["bench_U"][1] // (4 * n)  # 4 or 8 bytes a real
+    U = np.frombuffer(uc.mem_read(syms["bench_U"][0], n * 4 * size), dtype="<f4" if size == 4 else "<f8")
+    U = U.reshape(n, 4).astype(float)
     status = np.frombuffer(uc.mem_read(syms["bench_status"][0], n * 4), dtype="<i4")
     ram = np.frombuffer(uc.mem_read(RAM, RAM_SIZE), dtype=np.uint8)
     bss_end = syms["_ebss"][0] - RAM
@@ -141,16 +143,18 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controllers", default="smc,fogsmc,fotismc,afotismc")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--real", choices=["float", "double"], default="float",
+                    help="double shows what soft-float costs on an M4F (its FPU is single precision)")
     a = ap.parse_args()
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     gcc = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-    print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each")
+    print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each; {a.real}")
     print(f"{'controller':<10} {'instr/step':>10} {'max':>6} {'image .text':>11} {'ctrl .text':>10} {'.data':>6} "
           f"{'.bss':>6} {'struct B':>8} {'stack B':>7} {'struct+stack':>12} {'max |ΔU|/U_max':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.controllers.split(","):
-            folder = codegen.generate(controllers.get(name), Path(tmp) / name, real="float")
+            folder = codegen.generate(controllers.get(name), Path(tmp) / name, real=a.real)
             states, refs = recorded_flight(name, a.steps)
             write_data(folder, states, refs)
             elf, sizes, syms = cross_compile(folder)

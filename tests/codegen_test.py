@@ -356,18 +356,28 @@ def test_step_counter_never_freezes_and_wraps_safely(tmp_path, real):
         assert cc.time == codegen.step_time(k + 3, 1e-3)
 
 
+def _float_math(tmp_path, snippet, wrappers):
+    """Compile one of the float rewrite's own math snippets (prefix t_) with C wrappers into a shared
+    library; returns the ctypes library with float signatures set for every wrapper ``name(args…)``."""
+    import ctypes
+    src = "#include <stdint.h>\n#include <string.h>\n#include <math.h>\n" + snippet.replace("PREFIX", "t_")
+    src += "".join(f"float {n}({', '.join(f'float a{i}' for i in range(k))}) {{ return {body}; }}\n"
+                   for n, k, body in wrappers)
+    (tmp_path / "m.c").write_text(src)
+    so = tmp_path / "m.so"
+    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
+                    str(tmp_path / "m.c"), "-lm"], check=True)
+    lib = ctypes.CDLL(str(so))
+    for n, k, _ in wrappers:
+        fn = getattr(lib, n)
+        fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float] * k
+    return lib
+
+
 def test_fast_powf_error_bound(tmp_path):
     """The float rewrite's own x^y (no libm powf) against the exact power: the bounds its docstring states,
     and C99 pow's special cases (zero, negative base with integral y, Inf, NaN)."""
-    import ctypes
-    src = "#include <math.h>\n" + codegen.FAST_POWF.replace("PREFIX", "t_") + \
-        "float t_call(float x, float y) { return t_powf(x, y); }\n"
-    (tmp_path / "p.c").write_text(src)
-    so = tmp_path / "p.so"
-    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
-                    str(tmp_path / "p.c"), "-lm"], check=True)
-    f = ctypes.CDLL(str(so)).t_call
-    f.restype, f.argtypes = ctypes.c_float, [ctypes.c_float, ctypes.c_float]
+    f = _float_math(tmp_path, codegen.FAST_POWF, [("t_call", 2, "t_powf(a0, a1)")]).t_call
     rng = np.random.default_rng(0)
 
     def worst(lo, hi, ylo, yhi, n=20000):
@@ -442,16 +452,7 @@ def test_emulated_cortex_m4f_bench_matches_the_host(tmp_path):
 def test_fast_sin_cos_error_bound(tmp_path):
     """The float rewrite's own sinf/cosf against double sin/cos: the absolute error its docstring states over
     |x| ≤ 1e6 (the wrapper's input bound), exact quadrant handling at multiples of π/2, NaN for NaN/±Inf."""
-    import ctypes
-    src = "#include <math.h>\n" + codegen.FAST_TRIG.replace("PREFIX", "t_") + \
-        "float t_s(float x) { return t_sinf(x); }\nfloat t_c(float x) { return t_cosf(x); }\n"
-    (tmp_path / "t.c").write_text("#include <stdint.h>\n" + src)
-    so = tmp_path / "t.so"
-    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
-                    str(tmp_path / "t.c"), "-lm"], check=True)
-    lib = ctypes.CDLL(str(so))
-    for fn in (lib.t_s, lib.t_c):
-        fn.restype, fn.argtypes = ctypes.c_float, [ctypes.c_float]
+    lib = _float_math(tmp_path, codegen.FAST_TRIG, [("t_s", 1, "t_sinf(a0)"), ("t_c", 1, "t_cosf(a0)")])
     rng = np.random.default_rng(1)
     small = rng.uniform(-4 * np.pi, 4 * np.pi, 20000).astype(np.float32)
     large = (rng.uniform(-1, 1, 20000) * 10 ** rng.uniform(0, 6, 20000)).astype(np.float32)
@@ -467,16 +468,7 @@ def test_fast_sin_cos_error_bound(tmp_path):
 def test_fast_atan2_asin_error_bound(tmp_path):
     """The float rewrite's own atan2f/asinf against double atan2/asin: ≤ 3e-7 rad over ratios spanning 12
     decades and the whole asin domain; C99's special cases (signed zeros, infinities, NaN, |x| > 1)."""
-    import ctypes
-    src = "#include <stdint.h>\n#include <string.h>\n#include <math.h>\n" + codegen.FAST_ATAN.replace("PREFIX", "t_") + \
-        "float t_a2(float y, float x) { return t_atan2f(y, x); }\nfloat t_as(float x) { return t_asinf(x); }\n"
-    (tmp_path / "a.c").write_text(src)
-    so = tmp_path / "a.so"
-    subprocess.run(["gcc", "-O2", "-fno-math-errno", "-Wall", "-Werror", "-shared", "-fPIC", "-o", str(so),
-                    str(tmp_path / "a.c"), "-lm"], check=True)
-    lib = ctypes.CDLL(str(so))
-    lib.t_a2.restype, lib.t_a2.argtypes = ctypes.c_float, [ctypes.c_float, ctypes.c_float]
-    lib.t_as.restype, lib.t_as.argtypes = ctypes.c_float, [ctypes.c_float]
+    lib = _float_math(tmp_path, codegen.FAST_ATAN, [("t_a2", 2, "t_atan2f(a0, a1)"), ("t_as", 1, "t_asinf(a0)")])
     rng = np.random.default_rng(2)
     y = (rng.normal(size=20000) * 10 ** rng.uniform(-3, 3, 20000)).astype(np.float32)
     x = (rng.normal(size=20000) * 10 ** rng.uniform(-3, 3, 20000)).astype(np.float32)

@@ -40,4 +40,8 @@ def test_codegen_builds_from_an_installed_wheel(tmp_path):
                         "--build"], capture_output=True, text=True, cwd=work, timeout=600)
     assert p.returncode == 0, p.stderr
     assert (work / "c" / "afotis_demo").is_file() and (work / "c" / "libafotis_ctrl.a").is_file()
-    assert sorted(x.name for x in work.iterdir()) == ["c"]
+    p = subprocess.run([str(py), "-m", "afotis_casadi", "codegen", "--controller", "smc", "--target", "crazyflie",
+                        "--out", "cf"], capture_output=True, text=True, cwd=work, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert (work / "cf" / "src" / "afotis_cf_controller.c").is_file() and (work / "cf" / "app-config").is_file()
+    assert sorted(x.name for x in work.iterdir()) == ["c", "cf"]

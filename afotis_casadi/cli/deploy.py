@@ -18,7 +18,8 @@ def _add_codegen(sub):
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
     _controller_option(p)
     _gain_options(p)
-    p.add_argument("--real", default="double", help="double or float (float32 literals and math)")
+    p.add_argument("--real", help="double or float (float32 literals and math); default double, float for "
+                                  "--target crazyflie")
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
                                            "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
     _vehicle_options(p)
@@ -28,13 +29,26 @@ def _add_codegen(sub):
     p.add_argument("--prefix", default="afotis_", metavar="NAME_",
                    help="prefix of every external C symbol, type and file (macros: upper case), so several "
                         "controllers link into one image (default afotis_)")
+    p.add_argument("--target", default="host", metavar="{host,crazyflie}",
+                   help="host: the C folder with demo, fuzz driver and Makefile (default); crazyflie: a Crazyflie "
+                        "out-of-tree controller app (float, --vehicle crazyflie unless given)")
+    p.set_defaults(vehicle=None)
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
-    p.add_argument("--build", action="store_true", help="also run make (demo, static library)")
+    p.add_argument("--build", action="store_true", help="also run make (demo, static library; host target)")
     p.set_defaults(func=cmd_codegen)
 
 
 def cmd_codegen(args):
     from .. import codegen, scenarios, vehicles
+    if args.target not in codegen.TARGETS:
+        raise ParameterError(f"unknown --target {args.target!r} (known: {', '.join(codegen.TARGETS)})")
+    if args.target == "crazyflie":
+        if args.build:
+            raise ParameterError("--build builds the host target; build a Crazyflie app with make "
+                                 "CRAZYFLIE_BASE=... in its folder (see its README.md)")
+    if args.vehicle is None:  # the target's own vehicle unless one is named
+        args.vehicle = "crazyflie" if args.target == "crazyflie" else "paper"
+    args.real = args.real or ("float" if args.target == "crazyflie" else "double")
     ctrl = _controller(args)
     gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)
@@ -44,14 +58,18 @@ def cmd_codegen(args):
     moments = args.moments or vehicles.default_moments(args.vehicle)
     pre = codegen.check_prefix(args.prefix)
     out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments,
-                           prefix=pre)
+                           prefix=pre, target=args.target)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
     print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
           f"{len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + (f"; built {pre}demo, lib{pre}ctrl.a" if args.build else ""))
-    print(f"build by hand: make -C {out}   (demo: {out}/{pre}demo input.csv output.csv)")
+    if args.target == "crazyflie":
+        print(f"Crazyflie app: make -C {out} CRAZYFLIE_BASE=/path/to/crazyflie-firmware && make -C {out} cload "
+              f"(see {out}/README.md)")
+    else:
+        print(f"build by hand: make -C {out}   (demo: {out}/{pre}demo input.csv output.csv)")
     return 0
 
 

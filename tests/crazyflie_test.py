@@ -1,0 +1,169 @@
+"""`afotis codegen --target crazyflie`: the out-of-tree controller app, its adapter compiled against a stand-in
+for the firmware's structs (tests/crazyflie_standin/, from the documented field names), every unit and sign
+conversion checked on known states against an independent computation, and the app's commands against the
+controller's Python twin."""
+import json
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from afotis_casadi import codegen, controllers, vehicles
+from afotis_casadi.cli import main
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+STANDIN = __import__("pathlib").Path(__file__).parent / "crazyflie_standin"
+
+DRIVER = r"""
+#include <stdio.h>
+#include <string.h>
+#include "controller.h"
+#include "afotis_ctrl.h"
+void afotis_cf_state(const state_t *state, const sensorData_t *sensors, afotis_real x[12]);
+void afotis_cf_reference(const setpoint_t *sp, afotis_real ref[12]);
+/* one line in: roll pitch yaw (deg) x y z vx vy vz gx gy gz (deg/s) | xd yd zd yaw_d vxd vyd vzd yawrate_d axd ayd azd
+   | mode tick; out: the mapped state, the mapped reference, the control output */
+int main(void) {
+    state_t st; sensorData_t se; setpoint_t sp; control_t c;
+    float v[23]; int mode; unsigned tick; int i;
+    controllerOutOfTreeInit();
+    while (1) {
+        for (i = 0; i < 23; ++i) if (scanf("%f", v + i) != 1) return 0;
+        if (scanf("%d %u", &mode, &tick) != 2) return 0;
+        memset(&st, 0, sizeof st); memset(&se, 0, sizeof se); memset(&sp, 0, sizeof sp); memset(&c, 0, sizeof c);
+        st.attitude.roll = v[0]; st.attitude.pitch = v[1]; st.attitude.yaw = v[2];
+        st.position.x = v[3]; st.position.y = v[4]; st.position.z = v[5];
+        st.velocity.x = v[6]; st.velocity.y = v[7]; st.velocity.z = v[8];
+        se.gyro.x = v[9]; se.gyro.y = v[10]; se.gyro.z = v[11];
+        sp.position.x = v[12]; sp.position.y = v[13]; sp.position.z = v[14]; sp.attitude.yaw = v[15];
+        sp.velocity.x = v[16]; sp.velocity.y = v[17]; sp.velocity.z = v[18]; sp.attitudeRate.yaw = v[19];
+        sp.acceleration.x = v[20]; sp.acceleration.y = v[21]; sp.acceleration.z = v[22];
+        sp.mode.x = sp.mode.y = sp.mode.z = mode ? modeAbs : modeDisable;
+        {
+            afotis_real x[12], r[12];
+            afotis_cf_state(&st, &se, x);
+            afotis_cf_reference(&sp, r);
+            for (i = 0; i < 12; ++i) printf("%.9g ", (double)x[i]);
+            for (i = 0; i < 12; ++i) printf("%.9g ", (double)r[i]);
+        }
+        controllerOutOfTree(&c, &sp, &se, &st, tick);
+        printf("%d %.9g %.9g %.9g %.9g\n", (int)c.controlMode, (double)c.thrustSi, (double)c.torqueX,
+               (double)c.torqueY, (double)c.torqueZ);
+    }
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def app(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cf")
+    out = root / "app"
+    assert main(["codegen", "--controller", "afotismc", "--target", "crazyflie", "--out", str(out)]) == 0
+    src = out / "src"
+    (root / "driver.c").write_text(DRIVER)
+    exe = root / "driver"
+    p = subprocess.run(["gcc", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-I", str(STANDIN),
+                        "-I", str(src), "-o", str(exe), str(root / "driver.c"), str(src / "afotis_cf_controller.c"),
+                        str(src / "afotis_ctrl.c"), str(src / "afotis_ctrl_casadi.c"), "-lm"],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return out, exe
+
+
+def _run(exe, rows):
+    text = "\n".join(" ".join(repr(float(v)) for v in r[:23]) + f" {int(r[23])} {int(r[24])}" for r in rows) + "\n"
+    out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True).stdout
+    return np.array([[float(w) for w in line.split()] for line in out.splitlines()])
+
+
+def _euler_rates(phi, theta, psi, omega, dt=1e-6):
+    """ZYX Euler-angle rates of a body turning at body rates ω (rad/s), by integrating the rotation (scipy)
+    and differencing the angles: independent of the adapter's W⁻¹ formula."""
+    from scipy.spatial.transform import Rotation
+    R = Rotation.from_euler("ZYX", [psi, theta, phi])
+    a = np.array(R.as_euler("ZYX"))[::-1]
+    b = np.array((R * Rotation.from_rotvec(np.asarray(omega) * dt)).as_euler("ZYX"))[::-1]
+    return (b - a) / dt
+
+
+def test_app_folder_is_a_crazyflie_oot_build(app):
+    out, _ = app
+    assert (out / "Kbuild").read_text().strip() == "obj-y += src/"
+    assert "CONFIG_CONTROLLER_OOT=y" in (out / "app-config").read_text()
+    assert "include $(CRAZYFLIE_BASE)/tools/make/oot.mk" in (out / "Makefile").read_text()
+    objs = (out / "src" / "Kbuild").read_text().split()
+    assert {"afotis_cf_controller.o", "afotis_ctrl.o", "afotis_ctrl_casadi.o", "afotis_cf_app.o"} <= set(objs)
+    meta = json.loads((out / "controller.json").read_text())
+    assert meta["real"] == "float" and meta["moments"] == "body" and meta["target"]["divider"] == 2
+    assert "make cload" in (out / "README.md").read_text() and not (out / "src" / "main.c").exists()
+
+
+def test_units_and_signs_of_the_state_and_setpoint(app):
+    """Degrees → rad, the legacy pitch sign, gyro deg/s → Euler-angle rates (against an integrated rotation),
+    position/velocity/acceleration passed in SI, yaw setpoint and its rate in rad."""
+    _, exe = app
+    rng = np.random.default_rng(3)
+    rows = []
+    for _ in range(20):
+        att = rng.uniform(-30, 30, 3) * [1, 1, 6]  # roll, legacy pitch, yaw (deg)
+        rows.append(np.r_[att, rng.normal(size=6), rng.uniform(-200, 200, 3), rng.normal(size=11), 0, 0])
+    res = _run(exe, rows)
+    for row, r in zip(rows, res):
+        phi, theta, psi = math.radians(row[0]), -math.radians(row[1]), math.radians(row[2])
+        assert np.allclose(r[3:6], [phi, theta, psi], atol=1e-6)
+        assert np.allclose(r[0:3], row[3:6], atol=1e-6) and np.allclose(r[6:9], row[6:9], atol=1e-6)
+        rates = _euler_rates(phi, theta, psi, np.radians(row[9:12]))
+        assert np.allclose(r[9:12], rates, atol=2e-4 * (1 + np.abs(rates))), (r[9:12], rates)
+        ref = r[12:24]
+        assert np.allclose(ref[[0, 1, 2]], row[12:15], atol=1e-6) and math.isclose(ref[3], math.radians(row[15]), abs_tol=1e-6)
+        assert np.allclose(ref[4:7], row[16:19], atol=1e-6) and math.isclose(ref[7], math.radians(row[19]), abs_tol=1e-6)
+        assert np.allclose(ref[8:11], row[20:23], atol=1e-6) and ref[11] == 0.0
+        assert r[24] == 1 and np.all(r[25:] == 0)  # mode off: force-torque mode, zero command
+
+
+def test_commands_match_the_twin_hold_between_periods_and_reset_when_disabled(app):
+    """Flying (modeAbs): the app's thrust and body torques are the float controller's twin's commands for the
+    mapped state; on odd ticks (h = 2 ms, 1 kHz loop) the last command is held; a disabled setpoint gives
+    zero and resets the memory, so the next flight's first command equals a fresh controller's."""
+    _, exe = app
+    twin = codegen.CasadiController(controllers.get("afotismc", vehicle="crazyflie"),
+                                    params=vehicles.params("crazyflie"), h=0.002, moments="body")
+    base = np.r_[5.0, -3.0, 10.0, 0.1, -0.2, 0.9, 0.05, 0.0, -0.1, 20.0, -10.0, 5.0,
+                 0.2, 0.0, 1.0, 15.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    rows = [np.r_[base, 1, 0], np.r_[base, 1, 1], np.r_[base, 1, 2], np.r_[base, 0, 3], np.r_[base, 1, 4]]
+    res = _run(exe, rows)
+    x, ref = res[0, 0:12], res[0, 12:24]
+    want = [twin.step(x, ref)[0], None, twin.step(x, ref)[0]]
+    U = res[:, 25:29]
+    assert np.allclose(U[0], want[0], rtol=2e-4, atol=1e-7) and np.all(res[:, 24] == 1)
+    assert np.array_equal(U[1], U[0])  # tick 1: held
+    assert np.allclose(U[2], want[2], rtol=2e-4, atol=1e-7)
+    assert np.all(U[3] == 0)  # disabled
+    twin.init()
+    assert np.allclose(U[4], twin.step(x, ref)[0], rtol=2e-4, atol=1e-7)  # after the reset: a fresh first step
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--target", "px4"], "unknown --target 'px4' (known: host, crazyflie)"),
+    (["--target", "crazyflie", "--real", "double"], "--target crazyflie needs --real float"),
+    (["--target", "crazyflie", "--h", "0.0015"], "whole number of milliseconds, got 0.0015"),
+    (["--target", "crazyflie", "--build"], "--build builds the host target"),
+])
+def test_crazyflie_target_bad_input(tmp_path, capsys, args, needle):
+    code = main(["codegen", "--controller", "smc", *args, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None, reason="needs arm-none-eabi-gcc")
+def test_adapter_cross_compiles_for_the_m4f(app, tmp_path):
+    out, _ = app
+    for src in ("afotis_cf_controller.c", "afotis_ctrl.c", "afotis_ctrl_casadi.c"):
+        p = subprocess.run(["arm-none-eabi-gcc", "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard",
+                            "-O2", "-fno-math-errno", "-std=gnu11", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion",
+                            "-I", str(STANDIN), "-I", str(out / "src"), "-c", str(out / "src" / src),
+                            "-o", str(tmp_path / (src + ".o"))], capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
