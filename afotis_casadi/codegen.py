@@ -110,25 +110,36 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
 
 
 def _literal(v, real):
-    s = repr(float(v))
+    """The shortest decimal that reads back as ``v`` in the real type (float32's own shortest for float)."""
+    s = str(np.float32(v)) if real == "float" else repr(float(v))
     if "e" not in s and "." not in s and "inf" not in s and "nan" not in s:
         s += ".0"
     return s + ("f" if real == "float" else "")
 
 
+_LITERAL = re.compile(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])")
+
+
+def shortest_literals(source: str) -> str:
+    """CasADi's 17-digit literals (``7.3999999999999999e-01``) as the shortest that round-trips (``0.74``): the
+    same doubles, readable code."""
+    return _LITERAL.sub(lambda m: _literal(float(m.group(1)), "double"), source)
+
+
 def to_float(source: str) -> str:
-    """Rewrite CasADi-generated C for float32: float literals and float math functions."""
+    """Rewrite CasADi-generated C for float32: float literals (the shortest that round-trips in float32) and
+    float math functions."""
     source = re.sub(r"#define casadi_real double", "#define casadi_real float", source)
-    # floating literals such as 7.3999999999999999e-01, 1., 2.5 (not inside identifiers)
+
     def lit(m):
         v = float(m.group(1))
         if 0 < v < 1.17549435e-38:  # below FLT_MIN (e.g. sig^γ's AD-safety floor 1e-300): floor at FLT_MIN
-            return "1.17549435e-38f"
+            return "1.1754944e-38f"
         if v > 3.40282347e38:
-            return "3.40282347e+38f"
-        return m.group(1) + "f"
+            return "3.4028235e+38f"
+        return _literal(v, "float")
 
-    source = re.sub(r"(?<![\w.])(\d+\.\d*(?:[eE][-+]?\d+)?|\d+[eE][-+]?\d+)(?![\w.])", lit, source)
+    source = _LITERAL.sub(lit, source)
     source = re.sub(r"\b(" + "|".join(_MATH) + r")\(", lambda m: m.group(1) + "f(", source)
     return source
 
@@ -456,6 +467,9 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
             text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text))))
         if real == "float":
             text = to_float(text)
+        else:
+            text = shortest_literals(text)
+        if real == "float":
             if fname.endswith(".c"):
                 text = fast_trig(fast_powf(text, prefix), prefix)
         p.write_text(text)

@@ -192,6 +192,21 @@ def test_float_rewrite_leaves_no_double_literals(built):
     assert not re.search(r"\b(sin|cos|sqrt|tanh|exp|atan2|asin)\(", text)
 
 
+def test_literals_are_the_shortest_that_round_trip(built):
+    """Every constant of the generated step is written as the shortest decimal that reads back as the same
+    value in its real type (float32's shortest for float), and the double ones are the graph's doubles."""
+    import re
+    for real in ("double", "float"):
+        text = (built[("afotismc", real)] / "afotis_ctrl_casadi.c").read_text()
+        lits = re.findall(r"^\s+a\d+=(-?[0-9][0-9.e+-]*)(f?);$", text, re.M)
+        assert len(lits) > 50
+        for lit, suffix in lits:
+            assert (suffix == "f") == (real == "float"), lit
+            v = float(lit)
+            short = str(np.float32(v)) if real == "float" else repr(v)
+            assert lit in (short, short + ".0") or lit == short.replace(".0e", "e"), (lit, short)
+
+
 def test_metadata_describes_the_controller(built):
     meta = json.loads((built[("afotismc", "double")] / "controller.json").read_text())
     assert meta["controller"] == "afotismc" and meta["h"] == 1e-3
