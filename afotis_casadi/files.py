@@ -110,6 +110,49 @@ def check_output_folder(out, what="--out"):
     return out
 
 
+def check_output_file(path, what, extensions):
+    """Refuse an output file path that is empty, has an extension not in ``extensions``, is a folder, or whose
+    folder does not exist. Returns the path."""
+    if path is None or not str(path).strip():
+        raise ParameterError(f"{what} must name a file, got {str(path)!r}")
+    path = Path(path)
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in extensions:
+        raise ParameterError(f"{what} {str(path)!r}: unsupported extension {path.suffix or '(none)'!r} "
+                             f"(supported: {', '.join(sorted(extensions))})")
+    if path.is_dir():
+        raise ParameterError(f"{what} {str(path)!r} is a folder")
+    parent = path.parent
+    if not parent.is_dir():
+        raise ParameterError(f"{what} {str(path)!r}: folder {str(parent)!r} does not exist")
+    return path
+
+
+def write_file_atomically(path, write, what="output"):
+    """``write(tmp_path)`` into a private sibling, then rename it over ``path``: an error or Ctrl-C leaves no
+    partial file."""
+    import os
+    import tempfile
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.partial-", suffix=path.suffix, dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise ParameterError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc}") from None
+    try:
+        write(tmp)
+        mask = os.umask(0)
+        os.umask(mask)
+        os.chmod(tmp, 0o666 & ~mask)  # as a plain open() would have made it (mkstemp makes 0600)
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ParameterError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
 class atomic_folder:
     """``with atomic_folder(out) as tmp:`` write everything into ``tmp`` (a private sibling of ``out``); on
     success it replaces ``out`` as a whole, on an error or Ctrl-C it is removed and ``out`` is untouched.

@@ -215,3 +215,19 @@ def test_the_shipped_vehicles_are_plausible():
             if v is not None:
                 assert lo <= v <= hi, (name, field, v)
         assert params.GYRATION[0] * 10 <= min((p.Ix / p.m) ** 0.5, (p.Iz / p.m) ** 0.5)
+
+
+@pytest.mark.parametrize("plot, needle", [
+    ("0.0", "unsupported extension '.0'"), ("bode.xyz", "unsupported extension '.xyz'"),
+    ("{tmp}", "unsupported extension '(none)'"), ("{tmp}/missing/b.png", "does not exist"),
+    ("", "--plot must name a file"),
+])
+def test_fracop_plot_path_is_checked_before_the_work(tmp_path, capsys, plot, needle):
+    """A --plot the figure cannot be saved to (the fuzz test found '0.0') is one line, before any work; a good
+    one is written atomically (no partial sibling left) with the usual permissions."""
+    code, _, err = run_cli(capsys, "fracop", "--order", "0.5", "--plot", plot.format(tmp=tmp_path))
+    _one_line(code, err, needle)
+    good = tmp_path / "bode.png"
+    code, _, _ = run_cli(capsys, "fracop", "--order", "0.5", "--plot", str(good))
+    assert code == 0 and good.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bode.png"] and good.stat().st_mode & 0o044

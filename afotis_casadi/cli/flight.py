@@ -182,7 +182,11 @@ def _add_fracop(sub):
 
 def cmd_fracop(args):
     from .. import fractional, frequency
+    from ..files import check_output_file, write_file_atomically
 
+    if args.plot is not None:  # refused before any work, not after it
+        from matplotlib.figure import Figure
+        check_output_file(args.plot, "--plot", set(Figure().canvas.get_supported_filetypes()))
     h = args.h if args.h is not None else 1e-3
     op = fractional.operator(args.order, args.method, h=h, N=args.N, band=tuple(args.band), memory=args.memory,
                              discretisation=args.discretisation, correction=args.correction)
@@ -192,8 +196,10 @@ def cmd_fracop(args):
     if args.plot:
         import matplotlib.pyplot as plt
         fig = frequency.bode_plot(op, judge, discrete=discrete)
-        fig.savefig(args.plot, dpi=110)
-        plt.close(fig)
+        try:
+            write_file_atomically(args.plot, lambda tmp: fig.savefig(tmp, dpi=110), "--plot")
+        finally:
+            plt.close(fig)
     if args.json:
         print(json.dumps({"operator": op.describe(), "discrete": discrete, "errors": table}, indent=2))
     else:
