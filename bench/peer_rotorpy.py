@@ -116,6 +116,8 @@ def main(argv=None):
     ap.add_argument("--gain-set", default="ga", choices=["ga", "hand"])
     ap.add_argument("--moments", default="body", choices=["body", "euler"],
                     help="generate the controllers with rigid-body moments (default) or Euler-axis torques")
+    ap.add_argument("--real", default="double", choices=["double", "float"],
+                    help="the generated C's real type (float: what an M4F flies)")
     ap.add_argument("--json", help="also write the table as JSON to this file")
     args = ap.parse_args(argv)
     try:
@@ -137,7 +139,7 @@ def main(argv=None):
             for cname in args.controllers.split(","):
                 ctrl = controllers.get(cname, tuned=args.gain_set, vehicle=vname)
                 folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), params=params, h=dt,
-                                          moments=args.moments)
+                                          moments=args.moments, real=args.real)
                 flyers.append((cname, codegen.CompiledController(folder), ctrl.provenance.get("source")))
             for case in args.cases.split(","):
                 for name, compiled, source in flyers:
