@@ -231,3 +231,18 @@ def test_fracop_plot_path_is_checked_before_the_work(tmp_path, capsys, plot, nee
     code, _, _ = run_cli(capsys, "fracop", "--order", "0.5", "--plot", str(good))
     assert code == 0 and good.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bode.png"] and good.stat().st_mode & 0o044
+
+
+def test_tune_codegen_build_and_simulate_jit_leave_the_working_folder_clean(tmp_path):
+    """Issue 15's check: after `tune` (JIT derivatives), `codegen --build` and `simulate --jit`, the working
+    folder holds exactly the three output folders — no jit_tmp*.c, *.so or build leftovers."""
+    env = {**os.environ, "AFOTIS_CACHE_DIR": str(tmp_path.parent / (tmp_path.name + "-cache"))}
+    work = tmp_path / "work"
+    work.mkdir()
+    for argv in (["tune", "--controller", "smc", "--horizon", "0.2", "--budget", "3", "--out", "o", "--quiet"],
+                 ["codegen", "--controller", "smc", "--build", "--out", "c"],
+                 ["simulate", "--jit", "--duration", "0.5", "--out", "s", "--quiet"]):
+        p = subprocess.run([sys.executable, "-m", "afotis_casadi", *argv], capture_output=True, text=True,
+                           cwd=work, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr
+    assert sorted(x.name for x in work.iterdir()) == ["c", "o", "s"]
