@@ -443,11 +443,13 @@ class Simulator:
         n_steps = int(round(duration / self.h))
         if n_steps < 1:
             raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
-        need = n_steps * (self.initial_state().size + len(self.names) + 40) * 8  # states, records, inputs
+        every = _record_every(record)
+        need = self._memory_needed(n_steps, every)
         if need > 0.8 * _available_memory():
             raise ParameterError(f"duration {duration:g} s at h = {self.h:g} s is {n_steps} steps, whose time "
                                  f"series need {need / 2 ** 30:.1f} GiB of memory ({_available_memory() / 2 ** 30:.1f} "
-                                 f"GiB available): shorten --duration or enlarge --h")
+                                 f"GiB available): shorten --duration, enlarge --h, keep every N-th step "
+                                 f"(--decimate N) or only what the metrics read (record='metrics')")
         gvec = self.controller.gain_vector(gains)
         t = np.arange(n_steps) * self.h
         exo, drawn = self.exogenous(disturbances, t)
@@ -455,7 +457,6 @@ class Simulator:
         X = self.initial_state(x0)
         p_nom = self.params.vector()
 
-        every = _record_every(record)
         t_row = np.ascontiguousarray(t)
         refs = self.reference_samples(n_steps)
         consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
@@ -468,7 +469,7 @@ class Simulator:
             full = None
         else:  # chunks go to reused buffers; kept: every N-th row, and the metric columns at every step
             xs_c, rec_c = self._chunk_buffers(X.size)
-            keep = [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)]
+            keep = self._metric_columns()
             cols = np.empty((n_steps, len(keep)))
             n_out = 0 if every is None else -(-n_steps // every)
             xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
@@ -521,6 +522,18 @@ class Simulator:
                                 record=rec, names=list(self.names),
                                 memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info,
                                 full=full, n_steps=n_steps)
+
+    def _metric_columns(self):
+        """Indices of the record columns the metrics read at every step (inputs, errors, s, k̂)."""
+        return [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)]
+
+    def _memory_needed(self, n_steps, every):
+        """Bytes a run of ``n_steps`` keeps: the inputs (time, references, exogenous rows), then every state
+        and record row (``every`` = 1), every N-th plus the metric columns, or the metric columns only."""
+        row = self.initial_state().size + len(self.names)
+        kept = n_steps * row if every == 1 else n_steps * len(self._metric_columns()) + \
+            (0 if every is None else -(-n_steps // every) * row)
+        return 8 * (n_steps * 30 + kept)
 
     def _chunk_buffers(self, nx):
         if getattr(self, "_chunk_bufs", None) is None or self._chunk_bufs[0].shape[1] != nx:

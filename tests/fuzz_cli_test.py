@@ -31,14 +31,17 @@ def _alarm(signum, frame):
 
 
 def check(capsys, tmp_path, argv, out=None):
-    """Run ``afotis argv`` in-process under an alarm; assert the exit contract; return (code, stderr)."""
-    old = signal.signal(signal.SIGALRM, _alarm)
+    """Run ``afotis argv`` in-process under an alarm, in ``tmp_path`` (a generated value may be a relative
+    output path); assert the exit contract; return (code, stderr)."""
+    old, cwd = signal.signal(signal.SIGALRM, _alarm), os.getcwd()
     signal.alarm(PER_RUN_S)
     try:
+        os.chdir(tmp_path)
         code, _, err = run_cli(capsys, *argv)
     except Hang:
         pytest.fail(f"hang (> {PER_RUN_S} s): afotis {' '.join(argv)}")
     finally:
+        os.chdir(cwd)
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
     event(f"{argv[0]} exit {code}" + (f": {err.split(':')[2].strip()[:40]}" if code else ""))

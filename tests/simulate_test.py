@@ -255,3 +255,17 @@ def test_decimated_and_metrics_only_runs_keep_the_full_metrics(jit):
     assert dec.record.shape[0] == -(-full.t.size // 7)
     with pytest.raises(ParameterError, match="record must be 'full', 'metrics' or a decimation N >= 1, got 0"):
         sim.run(duration=1, record=0)
+
+
+def test_memory_check_counts_what_the_run_keeps(monkeypatch):
+    """The up-front memory estimate follows ``record``: with room for the metric columns but not for every
+    row, a full run is refused (naming --decimate and metrics-only) and a metrics-only run flies."""
+    sim = simulate.Simulator(controllers.get("smc"), references.l80())
+    n = 2000
+    full, lean = sim._memory_needed(n, 1), sim._memory_needed(n, None)
+    assert lean < sim._memory_needed(n, 10) < full
+    monkeypatch.setattr(simulate, "_available_memory", lambda: (full + lean) / 2 / 0.8)
+    with pytest.raises(ParameterError, match=r"--decimate N\) or only what the metrics read"):
+        sim.run(duration=n * sim.h)
+    r = sim.run(duration=n * sim.h, record="metrics")
+    assert r.full["U1"].size == n
