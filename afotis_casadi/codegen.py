@@ -79,7 +79,7 @@ def check_prefix(prefix):
 
 
 def controller_function(controller: CascadeController, gains=None, params: QuadParams = NOMINAL, h=1e-3,
-                        moments="euler", prefix="afotis_"):
+                        moments="euler", prefix=PREFIX):
     """The controller as ``(state, ref, mem, t) → (U, mem_next, check)`` with everything else baked in;
     ``check`` is the sum of all outputs (the C wrapper's output test).
 
@@ -168,12 +168,13 @@ TARGETS = ("host", "crazyflie")
 CRAZYFLIE_LOOP_HZ = 1000
 
 
-def check_target(target, real, h):
-    """A known target, with what it needs: the Crazyflie app is float32 (its M4F has no double FPU) and
-    runs every N ticks of the 1 kHz stabilizer loop, so h must be a whole number of milliseconds."""
+def check_target(target, real=None, h=None):
+    """A known target, with what it needs (when ``real`` and ``h`` are given): the Crazyflie app is float32
+    (its M4F has no double FPU) and runs every N ticks of the 1 kHz stabilizer loop, so h must be a whole
+    number of milliseconds."""
     if target not in TARGETS:
         raise ParameterError(f"unknown --target {target!r} (known: {', '.join(TARGETS)})")
-    if target == "crazyflie":
+    if target == "crazyflie" and real is not None:
         if real != "float":
             raise ParameterError(f"--target crazyflie needs --real float (the Cortex-M4F has no double FPU), "
                                  f"got {real!r}")
@@ -217,9 +218,7 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
     """The Crazyflie app folder: the controller's C in ``src/`` with the adapter, the OOT build files."""
     src = out / "src"
     src.mkdir()
-    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
-    for name in ("main.c", "fuzz.c", "Makefile"):  # host tools: not part of the firmware build
-        (src / name).unlink()
+    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix, host_tools=False)
     (src / "controller.json").replace(out / "controller.json")
     meta = json.loads((out / "controller.json").read_text())
     divider = int(round(h * CRAZYFLIE_LOOP_HZ))
@@ -307,9 +306,9 @@ PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integ
   al = fmaf(y, (float)e, -ah) + y * l;
   t = ah + al;
   memcpy(&w, &t, sizeof w);
-  if ((w & 0x7fffffffu) >= 0x43160000u) {                   /* |t| >= 150 or NaN */
-    if (t != t) return t;
-    return t > 0.0f ? 3.40282347e+38f * 2.0f : 0.0f;        /* overflow: +Inf; underflow: 0 */
+  if ((w & 0x7fffffffu) >= 0x43160000u) {                   /* |t| >= 150 or NaN (bit tests: -ffast-math) */
+    if ((w & 0x7fffffffu) > 0x7f800000u) return t;
+    return (w >> 31) ? 0.0f : 3.40282347e+38f * 2.0f;       /* underflow: 0; overflow: +Inf */
   }
   r = t + 12582912.0f;                                       /* adding 3 2^22 rounds t to the nearest integer, */
   memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
@@ -362,11 +361,13 @@ FAST_TRIG = r"""
 static inline float PREFIXtrig(float x, int want_cos)
 {
   float k, r, r2, s, c;
+  uint32_t b;
   int q;
-  if (!(x - x == 0.0f)) return x - x;                 /* NaN, ±Inf: NaN */
+  memcpy(&b, &x, sizeof b);
+  if ((b & 0x7fffffffu) >= 0x7f800000u) return x - x;  /* NaN, ±Inf: NaN (a bit test: -ffast-math) */
   k = x * 0.636619772f;                                /* 2/π */
-  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f));
   if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f; /* |x| beyond 2^24 quadrants: no phase left */
+  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f)); /* (in range before the conversion) */
   r = fmaf(-k, 1.57079625f, x);                       /* π/2 in three float parts, largest first */
   r = fmaf(-k, 7.54978942e-08f, r);
   r = fmaf(-k, 5.39030253e-15f, r);
@@ -438,16 +439,16 @@ static inline float PREFIXasinf(float x)
 def fast_trig(source: str, prefix: str) -> str:
     """Use :data:`FAST_TRIG` and :data:`FAST_ATAN` for every ``sinf``/``cosf``/``atan2f``/``asinf`` of a float
     rewrite (inserted after ``<math.h>``)."""
-    head = "#include <stdint.h>\n#include <string.h>\n"
-    if re.search(r"\b(sinf|cosf)\(", source):
-        source = re.sub(r"\b(sinf|cosf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
-        head += FAST_TRIG
-    if re.search(r"\b(atan2f|asinf)\(", source):
-        source = re.sub(r"\b(atan2f|asinf)\(", lambda m: f"{prefix}{m.group(1)}(", source)
-        head += FAST_ATAN
-    if head.endswith("h>\n"):
+    pieces = []
+    for names, code in (("sinf|cosf", FAST_TRIG), ("atan2f|asinf", FAST_ATAN)):
+        call = re.compile(r"\b(" + names + r")\(")
+        if call.search(source):
+            source = call.sub(lambda m: f"{prefix}{m.group(1)}(", source)
+            pieces.append(code)
+    if not pieces:
         return source
-    return source.replace("#include <math.h>\n", "#include <math.h>\n" + head.replace("PREFIX", prefix), 1)
+    head = "#include <stdint.h>\n#include <string.h>\n" + "".join(pieces).replace("PREFIX", prefix)
+    return source.replace("#include <math.h>\n", "#include <math.h>\n" + head, 1)
 
 
 def _bits(v, real):
@@ -455,7 +456,11 @@ def _bits(v, real):
         np.uint32 if real == "float" else np.uint64))
 
 
-def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX):
+#: the host tools among the templates (left out of a firmware app's sources)
+HOST_TOOLS = ("main.c.in", "fuzz.c.in", "Makefile.in")
+
+
+def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX, host_tools=True):
     name = f"{prefix}ctrl_casadi"
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "int"})
     cg.add(f)
@@ -463,15 +468,15 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
     for fname in (f"{name}.c", f"{name}.h"):
         p = out / fname
         text = p.read_text()
-        if fname.endswith(".c"):
+        is_c = fname.endswith(".c")
+        if is_c:
             text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text))))
         if real == "float":
             text = to_float(text)
+            if is_c:
+                text = fast_trig(fast_powf(text, prefix), prefix)
         else:
             text = shortest_literals(text)
-        if real == "float":
-            if fname.endswith(".c"):
-                text = fast_trig(fast_powf(text, prefix), prefix)
         p.write_text(text)
     lit = lambda v: _literal(v, real)
     lim = params.lim
@@ -495,6 +500,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
                   subnormal="1e-39" if real == "float" else "1e-309",
                   extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
     for tpl in TEMPLATES.glob("*.in"):
+        if not host_tools and tpl.name in HOST_TOOLS:
+            continue
         target = tpl.name[:-3]
         if target.startswith(PREFIX):
             target = prefix + target[len(PREFIX):]

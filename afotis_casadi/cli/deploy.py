@@ -40,8 +40,7 @@ def _add_codegen(sub):
 
 def cmd_codegen(args):
     from .. import codegen, scenarios, vehicles
-    if args.target not in codegen.TARGETS:
-        raise ParameterError(f"unknown --target {args.target!r} (known: {', '.join(codegen.TARGETS)})")
+    codegen.check_target(args.target)
     if args.target == "crazyflie":
         if args.build:
             raise ParameterError("--build builds the host target; build a Crazyflie app with make "
