@@ -571,8 +571,7 @@ class CompiledController:
     def memory(self):
         """Copy of the controller memory (``{prefix}ctrl_memory``)."""
         n = len(self.meta["initial_memory"])
-        m = self._memory(self._buf)
-        return np.array([m[i] for i in range(n)], dtype=float)
+        return np.ctypeslib.as_array(self._memory(self._buf), shape=(n,)).astype(float)
 
     @property
     def time(self):
@@ -643,7 +642,7 @@ class CasadiController:
                 return self.safe.copy(), 1 if v is state else 2
         self._x[:], self._r[:], self._t[0] = state, ref, step_time(k, self.h)
         self._trigger()
-        if not (np.all(np.isfinite(self._U)) and np.all(np.isfinite(self._mem_next)) and np.isfinite(self._check[0])):
+        if not np.isfinite(self._check[0]):  # the C wrapper's test: the sum of U and the new memory
             return self.safe.copy(), 3
         self._mem[:] = self._mem_next
         return self._U.copy(), 0
