@@ -15,7 +15,7 @@ import math
 import casadi as ca
 
 from .errors import ParameterError
-from .gains import GainSpec, POSITIVE
+from .gains import GainSpec, NONNEGATIVE, POSITIVE
 
 
 def _nonneg(name, v):
@@ -27,16 +27,22 @@ def _nonneg(name, v):
 class AdaptiveGain:
     """``k̂̇ = γa |s| · 1[|s| > ε_dz] − σk (k̂ − k0)`` with ``k̂(0) = k0``, projected onto ``[0, k̂_max]``.
 
-    ``gamma_a`` is a gain (tunable); ``dead_zone``, ``leakage``, ``k0`` and ``k_max`` are fixed settings.
+    ``gamma_a`` is a tunable gain; ``dead_zone`` (ε_dz) and ``leakage`` (σk) are gains too, fixed by default
+    (``tunable=False``) with the constructor's values as their defaults, so each shipped set can carry its
+    own (scaled to its vehicle's sensor noise, derivations/06); ``k0`` and ``k_max`` are settings.
     ``smooth`` (tuning only) replaces the dead-zone indicator by ``(1 + tanh((|s| − ε_dz)/smooth))/2``.
     Without leakage ``k̂`` is non-decreasing.
     """
-    gains = (GainSpec("gamma_a", **POSITIVE, doc="adaptation rate γa"),)
 
     def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, smooth=None, k_max=None):
         self.dead_zone, self.leakage, self.k0 = (_nonneg(n, v) for n, v in
                                                  (("dead_zone", dead_zone), ("leakage", leakage), ("k0", k0)))
         self.smooth = smooth
+        self.gains = (GainSpec("gamma_a", **POSITIVE, doc="adaptation rate γa"),
+                      GainSpec("dead_zone", **NONNEGATIVE, tunable=False, default=self.dead_zone,
+                               doc="dead zone ε_dz of the adaptation (no growth while |s| <= ε_dz)"),
+                      GainSpec("leakage", **NONNEGATIVE, tunable=False, default=self.leakage,
+                               doc="σ-modification rate σk (1/s) pulling k̂ back to k0"))
         if k_max is not None and k_max != "limits":
             if isinstance(k_max, bool) or not isinstance(k_max, (int, float)) or not math.isfinite(k_max) \
                     or k_max <= 0:
@@ -49,7 +55,7 @@ class AdaptiveGain:
 
     def project(self, khat_next, limit_bound=None):
         """``min(max(k̂⁺, 0), k̂_max)``; ``limit_bound`` is the cascade's per-channel bound for ``"limits"``."""
-        out = ca.fmax(khat_next, 0) if self.leakage else khat_next
+        out = ca.fmax(khat_next, 0)  # a no-op without leakage (k̂⁺ ≥ k̂ ≥ 0)
         bound = limit_bound if self.k_max == "limits" else self.k_max
         return out if bound is None else ca.fmin(out, bound)
 
@@ -58,12 +64,14 @@ class AdaptiveGain:
 
     def rate(self, s, k, khat):
         grow = k["gamma_a"] * ca.fabs(s)
-        if self.dead_zone > 0 and self.smooth:
+        dz = k.get("dead_zone", self.dead_zone)
+        leak = k.get("leakage", self.leakage)
+        if self.smooth and self.dead_zone > 0:
             # tuning form (SPEC §9): the indicator becomes a logistic step of width ε
-            grow = grow * 0.5 * (1 + ca.tanh((ca.fabs(s) - self.dead_zone) / self.smooth))
-        elif self.dead_zone > 0:
-            grow = ca.if_else(ca.fabs(s) > self.dead_zone, grow, 0)
-        return grow - self.leakage * (khat - self.k0)
+            grow = grow * 0.5 * (1 + ca.tanh((ca.fabs(s) - dz) / self.smooth))
+        else:
+            grow = ca.if_else(ca.fabs(s) > dz, grow, 0)
+        return grow - leak * (khat - self.k0)
 
     def latex(self):
         out = r"\dot{\hat k} = \gamma_a |s|"

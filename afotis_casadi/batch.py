@@ -73,13 +73,27 @@ def effort_integral(U, h, hover_thrust) -> float:
     return float(np.sum(dev ** 2) * h)
 
 
-def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0) -> float:
-    """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s Σ_j sat_j`` (SPEC §9 plus the chattering
-    terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is :func:`afotis_casadi.metrics.chattering`."""
+def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0,
+         khat_at_cap=0.0) -> float:
+    """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (SPEC §9 plus the
+    chattering terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is
+    :func:`afotis_casadi.metrics.chattering`; ``cap`` the fraction of time an adaptive gain sits at its
+    projection bound (a gain held by its cap is an actuator held at its limit, derivations/06)."""
     c = sum(iae.values()) + weight * effort_value
     if chatter is not None:
-        c += w_chatter * sum(chatter["index"].values()) + w_saturation * sum(chatter["saturation"].values())
+        c += w_chatter * sum(chatter["index"].values()) + w_saturation * (sum(chatter["saturation"].values())
+                                                                          + khat_at_cap)
     return float(c)
+
+
+def khat_at_cap(result, caps: dict, rel=1e-9) -> float:
+    """Fraction of steps at which any adaptive gain ``k̂_c`` is at its projection bound ``caps[c]``."""
+    at = np.zeros(result.n_steps or len(result.t), dtype=bool)
+    for c, cap in caps.items():
+        name = f"khat_{c}"
+        if name in result.names:
+            at |= result.series(name) >= (1 - rel) * cap
+    return float(at.mean()) if at.size else 0.0
 
 
 _SIMULATORS: dict = {}
@@ -122,15 +136,17 @@ def run_job(job: Job) -> dict:
                     true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, record="metrics")
     except SimulationDiverged as exc:
         return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
-                "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
+                "khat_at_cap": None, "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
     iae = metrics.iae(r)
     eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
     ch = metrics.chattering(r)
     khat = [n for n in r.names if n.startswith("khat_")]
+    at_cap = khat_at_cap(r, sim.controller.khat_caps(sim.params)) if khat else 0.0
     return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,
             "reaching_time": metrics.reaching_times(r),
             "khat_max": float(max(r.series(n).max() for n in khat)) if khat else None,
-            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation), "diverged": None,
+            "khat_at_cap": at_cap if khat else None,
+            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation, at_cap), "diverged": None,
             "wall": time.perf_counter() - t0}
 
 

@@ -91,7 +91,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     check_step(h)
     check_moments(moments)
     check_prefix(prefix)
-    gvec = controller.gain_vector(gains)
+    gvec = controller.gain_vector(gains, period=h)
     nm = controller.n_memory
     state, ref, mem, t = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm), ca.SX.sym("t")
     U, mem_next, _, _ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,

@@ -32,7 +32,9 @@ from .errors import ParameterError
 from .params import QuadParams
 from .adaptation import AdaptiveGain
 from .fractional import OperatorSettings
+from .gains import GainSpec, POSITIVE
 from .reaching import ReachingLaw
+from .sensing import MeasurementFilter, check_cutoff
 from .surfaces import FractionalGlobalSurface, FractionalTerminalIntegralSurface, LinearSurface, Surface
 
 POSITION = ("x", "y", "z")
@@ -134,6 +136,8 @@ class CascadeController:
     position, attitude : :class:`Design` of each loop.
     defaults : default gains by full name (``lam_pos``, ``k_att``, …).
     filter_wn, filter_zeta : command-filter natural frequency and damping (SPEC §2).
+    sensing : low-pass filter of the measured velocities and rates (:mod:`afotis_casadi.sensing`), with
+        the per-loop cutoff gains ``fc_pos``, ``fc_att`` (0 = off); ``None`` = no filter in the graph.
     """
     name: str
     position: Design
@@ -143,6 +147,7 @@ class CascadeController:
     filter_zeta: float = 1.0
     description: str = ""
     provenance: dict = dataclasses.field(default_factory=dict)
+    sensing: MeasurementFilter | None = None
 
     # -- gains ------------------------------------------------------------------------------------
     def gain_specs(self):
@@ -150,6 +155,10 @@ class CascadeController:
         out = []
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             out += [(f"{g.name}_{LOOP_SUFFIX[loop]}", g) for g in design.gain_specs()]
+        if self.sensing is not None:
+            out += [(f"{self.sensing.gain.name}_{sfx}", self.sensing.gain) for sfx in LOOP_SUFFIX.values()]
+        out.append(("wn_cmd", GainSpec("wn_cmd", **POSITIVE, tunable=False, default=self.filter_wn,
+                                       doc="command filter's natural frequency ω_n (rad/s), SPEC §2")))
         return out
 
     @property
@@ -164,16 +173,27 @@ class CascadeController:
             raise ParameterError(f"controller {self.name} has no gain {unknown[0]!r} "
                                  f"(gains: {', '.join(self.gain_names)})")
         values = {**self.defaults, **overrides}
-        return {n: spec.check(values[n], n) for n, spec in self.gain_specs()}
+        missing = [n for n, spec in self.gain_specs() if n not in values and spec.default is None]
+        if missing:
+            raise ParameterError(f"controller {self.name} has no value for gain {missing[0]!r} (its defaults "
+                                 f"must name every gain without a default of its own)")
+        return {n: spec.check(values.get(n, spec.default), n) for n, spec in self.gain_specs()}
 
-    def gain_vector(self, overrides=None) -> np.ndarray:
+    def gain_vector(self, overrides=None, period=None) -> np.ndarray:
+        """The gain vector; with the control ``period`` (s), also refuses filter cutoffs at or above its
+        Nyquist frequency."""
         g = self.gains(overrides)
+        if period is not None and self.sensing is not None:
+            for sfx in LOOP_SUFFIX.values():
+                check_cutoff(f"fc_{sfx}", g[f"fc_{sfx}"], period)
         return np.array([g[n] for n in self.gain_names])
 
     # -- memory -----------------------------------------------------------------------------------
     def memory_layout(self):
         """``[(name, size)]`` of the controller memory, in state-vector order."""
         layout = [("cmd_filter", 4), ("omega_r", 1)]
+        if self.sensing is not None:
+            layout.append(("sensing", 2 * self.sensing.n_state(3)))
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
         return layout
@@ -184,6 +204,8 @@ class CascadeController:
 
     def initial_memory(self) -> np.ndarray:
         parts = [np.zeros(4), np.zeros(1)]
+        if self.sensing is not None:
+            parts.append(np.zeros(2 * self.sensing.n_state(3)))
         for design in (self.position, self.attitude):
             parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
         return np.concatenate(parts)
@@ -200,6 +222,30 @@ class CascadeController:
         return out
 
     # -- the law ----------------------------------------------------------------------------------
+    @staticmethod
+    def channel_authority(q, lim):
+        """The largest acceleration the actuators give each channel — ``g tan θmax`` (x, y),
+        ``U1_max/m − g`` (z), ``U_j,max/I_j`` (φ, θ, ψ) — the bound of an adaptive gain ``k_max="limits"``.
+        ``q`` maps parameter symbols to values (numbers or SX); returns (position 3, attitude 3)."""
+        tilt_acc = q["g"] * math.tan(lim.tilt_max)
+        pos = ca.vertcat(tilt_acc, tilt_acc, lim.U1_max / q["m"] - q["g"])
+        att = ca.vertcat(lim.U2_max / q["Ix"], lim.U3_max / q["Iy"], lim.U4_max / q["Iz"])
+        return pos, att
+
+    def khat_caps(self, params: QuadParams) -> dict:
+        """``{channel: k̂_max}`` of the adaptive channels whose bound is ``"limits"`` (numbers)."""
+        q = {n: getattr(params, n) for n in ("g", "m", "Ix", "Iy", "Iz")}
+        pos, att = (np.asarray(ca.DM(v)).ravel() for v in self.channel_authority(q, params.lim))
+        out = {}
+        for design, chans, caps in ((self.position, POSITION, pos), (self.attitude, ATTITUDE, att)):
+            if design.adaptation is not None:
+                km = design.adaptation.k_max
+                if km == "limits":
+                    out.update({c: float(v) for c, v in zip(chans, caps)})
+                elif km is not None:
+                    out.update({c: float(km) for c in chans})
+        return out
+
     def step(self, t, x, ref, mem, p_nom, gains, h, params: QuadParams):
         """One controller step as SX expressions.
 
@@ -219,17 +265,25 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos")}
-        ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att")}
+        cascade = {"fc_pos", "fc_att", "wn_cmd"}
+        kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
+        ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         m = self._split_memory(mem)
         r, rd, rdd = ref
+        sensing_next = []
+        if self.sensing is not None:
+            # the surfaces see filtered velocities and rates (a flight controller never uses them raw)
+            ns = self.sensing.n_state(3)
+            zs = m["sensing"]
+            vel, z_vel = self.sensing.step(zs[:ns], x[6:9], k["fc_pos"], h)
+            rates, z_rates = self.sensing.step(zs[ns:], x[9:12], k["fc_att"], h)
+            x = ca.vertcat(x[0:6], vel, rates)
+            sensing_next = [z_vel, z_rates]
 
         # position loop (SPEC §2 step 1)
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
         lim = params.lim
-        # the largest acceleration the actuators give each channel: the bound of an adaptive gain "limits"
-        tilt_acc = q["g"] * math.tan(lim.tilt_max)
-        khat_max_p = ca.vertcat(tilt_acc, tilt_acc, lim.U1_max / q["m"] - q["g"])
+        khat_max_p, khat_max_a = self.channel_authority(q, lim)
         bind_p = dict(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
                       qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
         u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
@@ -253,7 +307,7 @@ class CascadeController:
 
         # command filter (SPEC §2 step 3), explicit Euler like the plant
         cf = m["cmd_filter"]
-        wn, zeta = self.filter_wn, self.filter_zeta
+        wn, zeta = k["wn_cmd"], self.filter_zeta
         cmd = ca.vertcat(phi_d, theta_d)
         pos_f, vel_f = ca.vertcat(cf[0], cf[2]), ca.vertcat(cf[1], cf[3])
         acc_f = wn ** 2 * (cmd - pos_f) - 2 * zeta * wn * vel_f
@@ -267,7 +321,7 @@ class CascadeController:
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
         bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
                       f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
-                      names=ATTITUDE, khat_max=ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max) / inertia)
+                      names=ATTITUDE, khat_max=khat_max_a)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
         # actuator limits (SPEC §1)
@@ -277,7 +331,7 @@ class CascadeController:
         U = ca.vertcat(U1, tau)
         _, omega_r = plant.inverse_mixing(U, p_nom, params.config)
 
-        mem_next = [cf_next, omega_r]
+        mem_next = [cf_next, omega_r] + sensing_next
         for loop, design, upd in (("position", self.position, mem_p), ("attitude", self.attitude, mem_a)):
             mem_next += [upd[name] for name, _, _ in design.memory(3)]
         mem_next = ca.vertcat(*mem_next)
@@ -310,7 +364,8 @@ def smc(kind="sign") -> CascadeController:
     name = "smc" if kind == "sign" else f"smc-{kind}"
     return CascadeController(name=name, position=Design(LinearSurface(), ReachingLaw(kind)),
                              attitude=Design(LinearSurface(), ReachingLaw(kind)), defaults=defaults,
-                             description=f"conventional SMC, {kind} switching (SPEC §4.1)")
+                             description=f"conventional SMC, {kind} switching (SPEC §4.1)",
+                             sensing=MeasurementFilter())
 
 
 def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
@@ -329,7 +384,8 @@ def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController
     defaults = {"lam_pos": 4.0, "alpha_pos": 0.1, "beta_pos": 5.0, "k_pos": 1.5, "ks_pos": 1.0,
                 "lam_att": 15.0, "alpha_att": 0.1, "beta_att": 5.0, "k_att": 4.0, "ks_att": 5.0}
     return CascadeController("fogsmc", design(), design(), defaults,
-                             description=f"fractional global SMC (SPEC §4.2); {settings.describe()}")
+                             description=f"fractional global SMC (SPEC §4.2); {settings.describe()}",
+                             sensing=MeasurementFilter())
 
 
 # Surface and reaching-law defaults shared by FOTISMC and AFOTISMC (same surface, SPEC §4.3–4.4).
@@ -347,7 +403,7 @@ def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeControlle
     defaults = {**_FTIS_DEFAULTS, "k_pos": 1.5, "k_att": 1.0}
     return CascadeController("fotismc", design(), design(), defaults,
                              description=f"fractional terminal integral SMC, known bound (SPEC §4.3); "
-                                         f"{settings.describe()}")
+                                         f"{settings.describe()}", sensing=MeasurementFilter())
 
 
 def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, leakage=0.0,
@@ -373,7 +429,7 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
     defaults = {**_FTIS_DEFAULTS, "gamma_a_pos": 1.0, "gamma_a_att": 0.5}
     return CascadeController("afotismc", design(), design(), defaults,
                              description=f"adaptive fractional terminal integral SMC (SPEC §4.4); "
-                                         f"{settings.describe()}")
+                                         f"{settings.describe()}", sensing=MeasurementFilter())
 
 
 REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc": fogsmc, "fotismc": fotismc,

@@ -9,13 +9,19 @@ from .errors import ParameterError
 
 @dataclasses.dataclass(frozen=True)
 class GainSpec:
-    """A tunable gain: its name, domain ``(lower, upper)`` (open ends unless ``closed``) and meaning."""
+    """A gain: its name, domain ``(lower, upper)`` (open ends unless ``closed_lower``) and meaning.
+
+    ``default`` is the value a controller takes when its defaults do not name the gain (a regularisation
+    width added to a law, whose 0 is the unregularised law); ``None`` means the controller must give it.
+    ``tunable=False`` marks a fixed setting that tuning leaves alone unless asked.
+    """
     name: str
     lower: float = 0.0
     upper: float = math.inf
     closed_lower: bool = False
     tunable: bool = True
     doc: str = ""
+    default: float | None = None
 
     def check(self, value, label=None):
         """``value`` as float if it lies in the domain; otherwise a ParameterError naming ``label``."""
@@ -30,4 +36,6 @@ class GainSpec:
 
 
 POSITIVE = dict(lower=0.0)
+#: a width or rate whose 0 switches the feature off (regularisation widths, dead zones, leakage)
+NONNEGATIVE = dict(lower=0.0, closed_lower=True)
 UNIT_OPEN = dict(lower=0.0, upper=1.0)

@@ -127,7 +127,7 @@ def channel_conditions(controller: CascadeController, channel: str, eta: float, 
         V = V + (khat - ks) ** 2 / (2 * ga)
         Vdot = Vdot + (khat - ks) * ca.fabs(s)
     eps = g_all.get(f"eps_{suffix}", 0.0)
-    layer = max(eps, design.adaptation.dead_zone if adaptive else 0.0, 1e-3)
+    layer = max(eps, g_all.get(f"dead_zone_{suffix}", design.adaptation.dead_zone) if adaptive else 0.0, 1e-3)
     return ChannelConditions(controller.name, channel, s, sdot, R, V, Vdot, variables, k_sym, layer, adaptive, g_val)
 
 
@@ -246,7 +246,7 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
         sdot = np.diff(s) / h
         s0 = s[:-1]
         eps = g_all.get(f"eps_{suffix}", 0.0)
-        layer = max(eps, design.adaptation.dead_zone if design.adaptation else 0.0, 1e-3)
+        layer = max(eps, g_all.get(f"dead_zone_{suffix}", design.adaptation.dead_zone) if design.adaptation else 0.0, 1e-3)
         R = s0 * sdot + eta * np.abs(s0)
         outside = np.abs(s0) > layer
         # lumped disturbance seen by the surface: measured ṡ minus the reaching law's value
@@ -255,7 +255,7 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
         else:
             ksw = g_all.get(f"k_{suffix}", 0.0)
         kind = design.reaching.kind
-        sw = np.sign(s0) if kind == "sign" else np.clip(s0 / max(eps, 1e-300), -1, 1)
+        sw = np.sign(s0) if kind == "sign" and eps == 0 else np.clip(s0 / max(eps, 1e-300), -1, 1)
         des = -g_all.get(f"ks_{suffix}", 0.0) * s0 - ksw * sw
         rho = float(np.max(np.abs(sdot - des)))
         rho_typical = float(np.percentile(np.abs(sdot - des), 99))

@@ -7,15 +7,22 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .gains import GainSpec, POSITIVE
+from .gains import GainSpec, NONNEGATIVE, POSITIVE
 
 SWITCHES = ("sign", "sat", "tanh")
 
 
 def switch(kind, s, eps=None):
-    """``sign(s)``, ``sat(s/ε)`` or ``tanh(s/ε)``."""
+    """``sign(s)``, ``sat(s/ε)`` or ``tanh(s/ε)``.
+
+    A sign law with a boundary layer ``ε > 0`` is ``sat(s/ε)`` (the law that flies); ``ε = 0`` (or ``None``)
+    is ``sign(s)`` exactly.
+    """
     if kind == "sign":
-        return ca.sign(s)
+        if eps is None or (not isinstance(eps, (ca.SX, ca.MX)) and eps == 0):
+            return ca.sign(s)
+        layer = ca.fmin(ca.fmax(s / ca.fmax(eps, 1e-100), -1), 1)
+        return ca.if_else(eps > 0, layer, ca.sign(s))
     if kind == "sat":
         return ca.fmin(ca.fmax(s / eps, -1), 1)
     if kind == "tanh":
@@ -40,6 +47,9 @@ class ReachingLaw:
         g = [] if adaptive else [GainSpec("k", **POSITIVE, doc="switching gain")]
         if kind != "sign":
             g.append(GainSpec("eps", **POSITIVE, tunable=False, doc="boundary-layer width ε"))
+        else:
+            g.append(GainSpec("eps", **NONNEGATIVE, tunable=False, default=0.0,
+                              doc="boundary-layer width ε of sign (0: sign itself)"))
         if linear:
             g.append(GainSpec("ks", **POSITIVE, doc="linear reaching gain"))
         self.gains = tuple(g)
@@ -53,7 +63,7 @@ class ReachingLaw:
         return out
 
     def latex(self):
-        sw = {"sign": r"\operatorname{sign}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
+        sw = {"sign": r"\operatorname{sign}_{\varepsilon}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
               "tanh": r"\tanh(s/\varepsilon)"}[self.kind]
         k = r"\hat k" if self.adaptive else "k"
         return (r"\dot s_{des} = " + (r"-k_s s " if self.linear else "") + rf"- {k}\," + sw)

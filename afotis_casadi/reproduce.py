@@ -533,10 +533,53 @@ def s5_section(s5, plan: Plan):
 #: FOTISMC with w_c = 0.05, warm-started (see :func:`_warm_start`): at 0.1 from the defaults it missed the
 #: position goal (Σ IAE 0.811, chattering ≤ 0.48 /s), at 0.1 warm-started it reached 0.706, at 0.05 0.696.
 PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05}}
-#: Per-vehicle tuning (SPEC §11): S5 (AGILE with the vehicle's motors, 500 Hz, one period of delay, sensor
-#: noise), the whole path, with the chattering and saturation terms; GA at the paper budget (50 × 25).
-VEHICLE_TUNING = {"scenarios": ("S5",), "aggregate": "sum", "horizon": None, "chatter": 0.03, "saturation": 1.0,
-                  "ga_budget": 1250, "pop_size": 50}
+
+
+#: Robust tuning (every vehicle, the GA route): an ensemble of S5 (noise, delay, motors) and S5-uncertain
+#: (±20 % mass and inertia) over ``seeds`` seeds each, plus S1 on the paper's vehicle; the mean of the runs'
+#: costs Σ IAE + 0.01 effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + time of k̂ at its cap). The regularisation
+#: widths, the measurement-filter cutoffs and the adaptation's dead zone and leakage are tuned with the gains,
+#: inside :data:`REGULARISATION_BOUNDS` (derivations/08, "Robust tuning").
+ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.25, "saturation": 10.0, "ga_budget": 1000,
+                 "pop_size": 50}
+REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_pos": (1e-4, 0.05),
+                         "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
+                         "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
+                         "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0)}
+
+
+def robust_runs(vehicle, seeds):
+    """The (scenario, seed) runs of the robust-tuning ensemble of ``vehicle``: S5 and S5-uncertain for each
+    seed, and (paper's vehicle) S1 for the first."""
+    runs = [(s, seed) for s in ("S5", "S5-uncertain") for seed in seeds]
+    return tuple(([("S1", seeds[0])] if vehicle == "paper" else []) + runs)
+
+
+#: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
+#: widths near their lower bounds, SPEC §2's command filter halved)
+REGULARISATION_START = {"fc": 100.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
+                        "wn_cmd": 20.0}
+
+
+def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
+    """The robust :class:`~afotis_casadi.tuning.TuningProblem` of controller ``name`` on ``vehicle``: the
+    controller's tunable gains and its regularisation settings (:data:`REGULARISATION_BOUNDS`) over the
+    ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
+    :data:`REGULARISATION_START`)."""
+    from . import tuning
+    rt = ROBUST_TUNING
+    ctrl = controllers.get(name, tuned=False)
+    extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names}
+    names = tuple(n for n, gs in ctrl.gain_specs() if gs.tunable) + tuple(extra)
+    start = {k: v for k, v in (start or {}).items() if k in ctrl.gain_names}
+    for n, (lo, hi) in extra.items():
+        if not lo <= start.get(n, -1.0) <= hi:
+            start[n] = REGULARISATION_START[n if n == "wn_cmd" else n.rsplit("_", 1)[0]]
+    seeds = tuple(range(seed, seed + (seeds or rt["seeds"])))
+    runs = robust_runs(vehicle, seeds)
+    return tuning.TuningProblem(name, start=start, scenarios=tuple(dict.fromkeys(s for s, _ in runs)), seeds=seeds,
+                                runs=runs, vehicle=vehicle, chatter=rt["chatter"], saturation=rt["saturation"],
+                                aggregate=rt["aggregate"], names=names, bounds=extra)
 
 
 def _shipped(name, out_dir, vehicle):
@@ -570,39 +613,37 @@ def _warm_start(name, out_dir, vehicle):
     return start
 
 
-def retune(out_dir=None, methods=("ga", "nlp"), evaluator=None, seed=0, progress=None, nlp_budget=125,
+def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None, nlp_budget=125,
            ga_budget=None, vehicle="paper", controllers_=None):
     """Re-tune every compared controller and write ``<name>.json`` (GA) and ``<name>.nlp.json`` into
     ``out_dir`` (default: the package's shipped set for ``vehicle``).
 
-    The paper's vehicle: S1 (full path, seed ``seed``), GA at the paper budget and the NLP route. Other
-    vehicles: :data:`VEHICLE_TUNING` (GA only: the NLP route does not take the saturation term).
+    The GA route tunes the robust problem (:func:`robust_problem`: S5 and S5-uncertain over two seeds, plus
+    S1 on the paper's vehicle, the regularisation settings with the gains), warm-started from the shipped
+    set (:func:`_warm_start` for FOTISMC/AFOTISMC, else the controller's own). The NLP route (the paper's
+    vehicle only) keeps the S1 problem of :data:`PAPER_TUNING`.
     """
     from . import tuning
-    vt = VEHICLE_TUNING if vehicle != "paper" else None
-    if vt and "nlp" in methods:
+    if vehicle != "paper" and "nlp" in methods:
         raise ParameterError("per-vehicle tuning uses the time-at-saturation term, which the NLP route does not "
                              "take: use --methods ga")
     out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    ga_budget = ga_budget or (vt["ga_budget"] if vt else 1250)
+    ga_budget = ga_budget or ROBUST_TUNING["ga_budget"]
     for c in controllers_ or COMPARED:
-        if vt:
-            problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle), scenarios=vt["scenarios"],
-                                           seeds=(seed,), horizon=vt["horizon"], vehicle=vehicle,
-                                           chatter=vt["chatter"], saturation=vt["saturation"],
-                                           aggregate=vt["aggregate"])
-        else:
-            problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle),
-                                           scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
-                                           chatter=PAPER_TUNING["chatter_of"].get(c, PAPER_TUNING["chatter"]))
         for m in methods:
             t0 = time.perf_counter()
             if m == "ga":
+                own = _shipped(c, out_dir, vehicle)
+                start = _warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
+                problem = robust_problem(c, vehicle, seed, start=start)
                 r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress,
-                                   **({"pop_size": vt["pop_size"]} if vt else {}))
+                                   pop_size=ROBUST_TUNING["pop_size"])
             else:
+                problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle),
+                                               scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
+                                               chatter=PAPER_TUNING["chatter_of"].get(c, PAPER_TUNING["chatter"]))
                 r = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, evaluator=evaluator, progress=progress)
             prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
                     "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,

@@ -56,6 +56,12 @@ SCENARIOS = {
     "S5-quiet": Scenario("S5-quiet", "S5 without sensor noise (motors, 500 Hz control, one period of delay)",
                          "AGILE", Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
                          loop=LoopSettings(0.002, 1, None)),
+    # S5 with the model wrong: ±20 % mass and inertia (seeded, SPEC §6 parametric), for robust tuning; the
+    # held-out validation (bench/validate_heldout.py) flies ±30 %
+    "S5-uncertain": Scenario("S5-uncertain", "S5 with ±20 % mass and inertia uncertainty (seeded)", "AGILE",
+                             Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True,
+                                          parametric=0.2),
+                             loop=LoopSettings(0.002, 1, TYPICAL)),
 }
 
 

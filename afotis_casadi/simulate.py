@@ -370,7 +370,9 @@ class Simulator:
         x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
         if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
             raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
-        parts = [x0, self.controller.initial_memory()]
+        if getattr(self, "_memory0", None) is None:  # building the operators to size it costs ~30 ms
+            self._memory0 = self.controller.initial_memory()
+        parts = [x0, self._memory0]
         lay = self.layout
         if lay.motors:
             parts.append(np.full(4, self.params.hover_speed()))
@@ -450,7 +452,7 @@ class Simulator:
                                  f"series need {need / 2 ** 30:.1f} GiB of memory ({_available_memory() / 2 ** 30:.1f} "
                                  f"GiB available): shorten --duration, enlarge --h, keep every N-th step "
                                  f"(--decimate N) or only what the metrics read (record='metrics')")
-        gvec = self.controller.gain_vector(gains)
+        gvec = self.controller.gain_vector(gains, period=self.h * self.loop.ratio(self.h))
         t = np.arange(n_steps) * self.h
         exo, drawn = self.exogenous(disturbances, t)
         p_true = (true_params or drawn).vector()

@@ -10,20 +10,33 @@ from __future__ import annotations
 import casadi as ca
 
 from .fractional import OperatorSettings
-from .gains import GainSpec, POSITIVE, UNIT_OPEN
+from .gains import GainSpec, NONNEGATIVE, POSITIVE, UNIT_OPEN
 
 
-def sig(e, gamma, smooth=None):
+#: floor of a width inside the regularised branch, so that branch stays finite (and its gradient too) at 0
+_WIDTH_FLOOR = 1e-100
+
+
+def sig(e, gamma, smooth=None, width=None):
     """``sig^γ(e) = |e|^γ sign(e)``, with ``|e|`` floored at 1e-300 inside the power so AD never meets
     ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0).
 
-    ``smooth = ε`` gives the tuning form ``e (e² + ε²)^{(γ−1)/2}`` (SPEC §9 smoothing): equal to
-    ``sig^γ(e)`` for ``|e| ≫ ε``, with slope ``ε^{γ−1}`` instead of ``∞`` at 0, so gradients through a
-    rolled-out trajectory are not dominated by the sample nearest a zero crossing.
+    ``width = δ`` gives the regularised law that flies (derivations/05, "Regularised sig"): the pure power for
+    ``|e| ≥ δ`` and, inside, the odd cubic ``δ^γ [(3 − γ)/2 · e/δ + (γ − 1)/2 · (e/δ)³]`` that meets it with
+    equal value and slope at ``|e| = δ`` (C¹), with slope ``(3 − γ)/2 · δ^{γ−1}`` at 0 instead of ``∞``.
+    ``δ = 0`` is the pure law exactly.
+
+    ``smooth = ε`` gives the NLP's tuning form ``e (e² + ε²)^{(γ−1)/2}`` (SPEC §9 smoothing).
     """
     if smooth:
         return e * (e ** 2 + smooth ** 2) ** ((gamma - 1) / 2)
-    return ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
+    pure = ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
+    if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
+        return pure
+    d = ca.fmax(width, _WIDTH_FLOOR)
+    x = ca.fmin(ca.fmax(e / d, -1), 1)
+    inner = d ** gamma * ((3 - gamma) / 2 * x + (gamma - 1) / 2 * x ** 3)
+    return ca.if_else(ca.fabs(e) < width, inner, pure)
 
 
 class Surface:
@@ -104,7 +117,9 @@ class FractionalTerminalIntegralSurface(Surface):
     name = "fractional-terminal-integral"
     gains = (GainSpec("lam1", **POSITIVE, doc="λ1"), GainSpec("lam2", **POSITIVE, doc="λ2"),
              GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
-             GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"))
+             GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"),
+             GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0,
+                      doc="width δ of sig^γ's finite-slope region (0: the paper's law)"))
 
     def __init__(self, settings: OperatorSettings = OperatorSettings(), smooth=None):
         self.settings, self.smooth = settings, smooth
@@ -117,11 +132,11 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def expression(self, ctx, k, mem):
         op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
-        u = sig(ctx.e, k["gamma"], self.smooth)
+        u = sig(ctx.e, k["gamma"], self.smooth, k.get("delta"))
         x_next, y_val = op.step(mem["op"], u)
         y = ca.SX.sym("Ifrac_sig_e", ctx.n)
         ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)
         return ctx.edot + k["lam1"] * ctx.e + k["lam2"] * y, {"op": x_next}
 
     def latex(self):
-        return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}(e)\right]"
+        return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}_{\delta}(e)\right]"

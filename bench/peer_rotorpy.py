@@ -1,7 +1,8 @@
 """Cross-check on an independent simulator: the *generated C* controller flown on rotorpy (SPEC §11).
 
 For each vehicle (Crazyflie 2.x, AscTec Hummingbird at rotorpy's own parameters, rotor dynamics and
-aerodynamics on) and each case (a hover-to-waypoint step and a circle), this flies
+aerodynamics on) and each case (hover-to-waypoint steps of 0.3, 1 and 2 m, circles of 1 m at 0.5, 1 and
+2 m/s, a figure-eight; see ``CASES``), this flies
 
 * each requested controller as generated C (``afotis codegen``, double, the vehicle's shipped gains and the
   S5 control period), loaded through its public C API (``afotis_ctrl_init`` / ``afotis_ctrl_step``) by ctypes;
@@ -47,25 +48,52 @@ def euler_state(state):
     return np.concatenate([state["x"], [phi, theta, psi], state["v"], W @ state["w"]])
 
 
+def _step(size):
+    goal = np.array([size, size / 2, 1.0 + min(size, 1.0) / 2, 0.0])
+    return lambda t: (goal, np.zeros(4), np.zeros(4))
+
+
+def _circle(speed, R=1.0):
+    w = speed / R  # circle of R at z = 1 m, starting on (R, 0, 1)
+
+    def ref(t):
+        r = np.array([R * math.cos(w * t), R * math.sin(w * t), 1.0, 0.0])
+        rd = np.array([-R * w * math.sin(w * t), R * w * math.cos(w * t), 0.0, 0.0])
+        rdd = np.array([-R * w * w * math.cos(w * t), -R * w * w * math.sin(w * t), 0.0, 0.0])
+        return r, rd, rdd
+    return ref
+
+
+def _figure_eight(w=0.8):
+    def ref(t):  # (sin ωt, sin(2ωt)/2, 1)
+        r = np.array([math.sin(w * t), 0.5 * math.sin(2 * w * t), 1.0, 0.0])
+        rd = np.array([w * math.cos(w * t), w * math.cos(2 * w * t), 0.0, 0.0])
+        rdd = np.array([-w * w * math.sin(w * t), -2 * w * w * math.sin(2 * w * t), 0.0, 0.0])
+        return r, rd, rdd
+    return ref
+
+
+#: case → (start position, duration, reference t ↦ (r, ṙ, r̈) of [x_d, y_d, z_d, ψ_d]). "step" and "circle"
+#: are the original two (1 m at 1 m/s); the others are held out from every tuning (derivations/08).
+CASES = {"step": (np.array([0.0, 0.0, 1.0]), 8.0, _step(1.0)),
+         "step-0.3": (np.array([0.0, 0.0, 1.0]), 6.0, _step(0.3)),
+         "step-2": (np.array([0.0, 0.0, 1.0]), 10.0, _step(2.0)),
+         "circle": (np.array([1.0, 0.0, 1.0]), 4 * math.pi, _circle(1.0)),
+         "circle-0.5": (np.array([1.0, 0.0, 1.0]), 4 * math.pi / 0.5, _circle(0.5)),
+         "circle-2": (np.array([1.0, 0.0, 1.0]), 4 * math.pi / 2, _circle(2.0)),
+         "figure-eight": (np.array([0.0, 0.0, 1.0]), 4 * math.pi / 0.8, _figure_eight(0.8))}
+
+
 def case_reference(case, t):
-    """``(r, ṙ, r̈)`` of ``[x_d, y_d, z_d, ψ_d]`` at time t, and the start position."""
-    if case == "step":
-        return np.array([1.0, 0.5, 1.5, 0.0]), np.zeros(4), np.zeros(4)
-    w, R = 1.0, 1.0  # circle of 1 m at 1 rad/s (1 m/s, 1 m/s² centripetal), z = 1 m
-    r = np.array([R * math.cos(w * t), R * math.sin(w * t), 1.0, 0.0])
-    rd = np.array([-R * w * math.sin(w * t), R * w * math.cos(w * t), 0.0, 0.0])
-    rdd = np.array([-R * w * w * math.cos(w * t), -R * w * w * math.sin(w * t), 0.0, 0.0])
-    return r, rd, rdd
-
-
-CASES = {"step": (np.array([0.0, 0.0, 1.0]), 8.0), "circle": (np.array([1.0, 0.0, 1.0]), 4 * math.pi)}
+    """``(r, ṙ, r̈)`` of ``[x_d, y_d, z_d, ψ_d]`` of ``case`` at time t."""
+    return CASES[case][2](t)
 
 
 def fly(vehicle_name, quad_params, case, dt, controller=None):
     """One run on rotorpy; ``controller`` is a :class:`codegen.CompiledController` or None (SE3Control)."""
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.vehicles.multirotor import Multirotor
-    start, T = CASES[case]
+    start, T, _ = CASES[case]
     omega_h = math.sqrt(quad_params["mass"] * 9.81 / (4 * quad_params["k_eta"]))
     state = {"x": start.copy(), "v": np.zeros(3), "q": np.array([0, 0, 0, 1.0]), "w": np.zeros(3),
              "wind": np.zeros(3), "rotor_speeds": np.full(4, omega_h)}
@@ -112,7 +140,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--vehicles", default="crazyflie,hummingbird")
     ap.add_argument("--controllers", default="afotismc,fotismc")
-    ap.add_argument("--cases", default="step,circle")
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of {', '.join(CASES)}")
     ap.add_argument("--gain-set", default="ga", choices=["ga", "hand"])
     ap.add_argument("--moments", default="body", choices=["body", "euler"],
                     help="generate the controllers with rigid-body moments (default) or Euler-axis torques")
@@ -148,12 +176,12 @@ def main(argv=None):
                     row = {"vehicle": vname, "case": case, "controller": name, "gains": source,
                            **summarise(err, U, dt, u_max, div), "wall_s": time.perf_counter() - t0}
                     rows.append(row)
-                    print(f"{vname:<11} {case:<6} {name:<9} IAE x {row['IAE']['x']:7.3f} y {row['IAE']['y']:7.3f} "
+                    print(f"{vname:<11} {case:<12} {name:<9} IAE x {row['IAE']['x']:7.3f} y {row['IAE']['y']:7.3f} "
                           f"z {row['IAE']['z']:7.3f} | max err {row['max_error']:6.3f} m | chatter/s "
                           + " ".join(f"{row['chattering'][u]:7.3f}" for u in ("U2", "U3", "U4"))
                           + " | at limit " + " ".join(f"{row['saturation'][u] * 100:5.1f}%" for u in ("U2", "U3", "U4"))
                           + f" | {'DIVERGED ' + div if div else 'ok'}", flush=True)
-    print("\nverdict (per vehicle × case: position IAE vs SE3, chattering ≤ 2 /s on every torque, no divergence):")
+    print("\nverdict (per vehicle × case: position IAE vs SE3, chattering ≤ 1 /s on every torque, no divergence):")
     ok_all = True
     for vname in args.vehicles.split(","):
         for case in args.cases.split(","):
@@ -162,9 +190,9 @@ def main(argv=None):
                 if r["vehicle"] != vname or r["case"] != case or r["controller"] == "se3":
                     continue
                 ok = (r["diverged"] is None and r["IAE_pos"] <= se3["IAE_pos"]
-                      and max(r["chattering"].values()) <= 2.0)
+                      and max(r["chattering"].values()) <= 1.0)
                 ok_all &= ok
-                print(f"  {vname:<11} {case:<6} {r['controller']:<9} IAE {r['IAE_pos']:7.3f} vs SE3 {se3['IAE_pos']:7.3f}, "
+                print(f"  {vname:<11} {case:<12} {r['controller']:<9} IAE {r['IAE_pos']:7.3f} vs SE3 {se3['IAE_pos']:7.3f}, "
                       f"max chatter {max(r['chattering'].values()):6.3f} /s, "
                       f"{'diverged' if r['diverged'] else 'flies'} -> {'PASS' if ok else 'FAIL'}")
     if args.json:

@@ -19,13 +19,25 @@ def _sat(v):
     return ca.fmin(ca.fmax(v, -1), 1)
 
 
+def _sign_layer(s, eps):
+    """sign(s) for ε = 0, else sat(s/ε), typed apart from reaching.switch."""
+    return ca.if_else(eps == 0, ca.sign(s), _sat(s / (eps + (eps == 0))))
+
+
+def _sig_hand(e, gamma, delta):
+    """|e|^γ sign(e) outside |e| < δ; inside, the C¹ cubic δ^γ[(3−γ)/2 x + (γ−1)/2 x³], x = e/δ."""
+    x = e / (delta + (delta == 0))
+    cubic = delta ** gamma * ((3 - gamma) / 2 * x + (gamma - 1) / 2 * x ** 3)
+    return ca.if_else(ca.fabs(e) < delta, cubic, ca.sign(e) * ca.fabs(e) ** gamma)
+
+
 def hand_written(name, design, ctx, k, mem, h):
     """SPEC §4 laws typed by hand (u_eq, u); operator outputs and their derivatives from the operator."""
     e, ed, t, f, g, qdd = ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d
     settings = getattr(design.surface, "settings", None)
     if name.startswith("smc"):
         s = ed + k["lam"] * e
-        sw = ca.sign(s) if name == "smc" else _sat(s / k["eps"])
+        sw = _sign_layer(s, k["eps"]) if name == "smc" else _sat(s / k["eps"])
         u_eq = (qdd - f - k["lam"] * ed) / g
         return u_eq, u_eq - k["k"] * sw / g
     if name == "fogsmc":
@@ -36,10 +48,11 @@ def hand_written(name, design, ctx, k, mem, h):
         s0 = ca.if_else(mem["fresh"][0] > 0.5, sigma, mem["sigma0"])
         S = sigma - s0 * ca.exp(-k["beta"] * t)
         u_eq = (qdd - f - k["lam"] * ydot - k["beta"] * s0 * ca.exp(-k["beta"] * t)) / g
-        return u_eq, u_eq + (-k["ks"] * S - k["k"] * ca.sign(S)) / g
+        return u_eq, u_eq + (-k["ks"] * S - k["k"] * _sign_layer(S, k["eps"])) / g
     op = settings.build(k["alpha"] - 1, h, -1)
-    _, y = op.step(mem["op"], sig(e, k["gamma"]))
-    ydot = op.derivative(mem["op"], sig(e, k["gamma"]))
+    sg = _sig_hand(e, k["gamma"], k["delta"])
+    _, y = op.step(mem["op"], sg)
+    ydot = op.derivative(mem["op"], sg)
     s = ed + k["lam1"] * e + k["lam2"] * y
     u_eq = (qdd - f - k["lam1"] * ed - k["lam2"] * ydot) / g
     ksw = mem["khat"] if name == "afotismc" else k["k"]
@@ -74,7 +87,11 @@ def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
                 v = rng.uniform(0, 10, 3)
             args.append(v)
         for gname in k:
-            args.append(rng.uniform(0.05, 0.95) if gname in ("alpha", "gamma") else rng.uniform(0.1, 20))
+            if gname in ("delta", "dead_zone", "leakage") or (gname == "eps" and design.reaching.kind == "sign"):
+                # widths: half the draws 0 (the paper's law), the rest across the region e and s visit
+                args.append(0.0 if rng.random() < 0.5 else rng.uniform(0.01, 1.0))
+            else:
+                args.append(rng.uniform(0.05, 0.95) if gname in ("alpha", "gamma") else rng.uniform(0.1, 20))
         ue, u, ue_h, u_h = (np.array(v).ravel() for v in F(*args))
         for a, b in ((ue, ue_h), (u, u_h)):
             worst = max(worst, float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-3))))

@@ -16,7 +16,7 @@ def test_smc_law_matches_hand_written_form(kind):
     lam, k, eps = ca.SX.sym("lam"), ca.SX.sym("k"), ca.SX.sym("eps")
     law, ctx, _, _, _ = design.symbolic_law(("x", "y", "z"), gains={"lam": lam, "k": k, "eps": eps})
     s = ctx.edot + lam * ctx.e
-    sw = ca.sign(s) if kind == "sign" else ca.fmin(ca.fmax(s / eps, -1), 1)
+    sw = ca.fmin(ca.fmax(s / eps, -1), 1)  # sat(s/ε); the sign law's boundary layer ε > 0 is the same
     hand = (ctx.qdd_d - ctx.f - lam * ctx.edot - k * sw) / ctx.g
     syms = [ctx.e, ctx.edot, ctx.f, ctx.g, ctx.qdd_d]
     F = ca.Function("F", syms + [lam, k, eps], [law.u, hand])
@@ -28,6 +28,13 @@ def test_smc_law_matches_hand_written_form(kind):
         a, b = (np.array(v).ravel() for v in F(*args))
         worst = max(worst, np.max(np.abs(a - b) / np.maximum(1, np.abs(b))))
     assert worst <= 1e-12
+    if kind == "sign":  # width 0: sign itself
+        G = ca.Function("G", syms + [lam, k, eps], [law.u, (ctx.qdd_d - ctx.f - lam * ctx.edot - k * ca.sign(s)) / ctx.g])
+        for _ in range(200):
+            args = [rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) * 5, rng.uniform(0.1, 300, 3),
+                    rng.normal(size=3), rng.uniform(0.1, 20), rng.uniform(0.1, 5), 0.0]
+            a, b = (np.array(v).ravel() for v in G(*args))
+            assert np.array_equal(a, b)
 
 
 def test_gains_of_design_are_symbols_named_after_the_declaration():
@@ -80,5 +87,6 @@ def test_vector_channel_with_coupled_inputs():
 
 def test_smc_registry_gains_and_domains():
     c = smc("sat")
-    assert c.gain_names == ("lam_pos", "k_pos", "eps_pos", "lam_att", "k_att", "eps_att")
+    assert c.gain_names == ("lam_pos", "k_pos", "eps_pos", "lam_att", "k_att", "eps_att", "fc_pos", "fc_att",
+                            "wn_cmd")
     assert c.gains()["eps_att"] == 0.05 and c.gains()["k_pos"] == 5.0

@@ -110,7 +110,7 @@ def test_fractional_design_law_equals_a_hand_derivation():
         beta = rng.uniform(0.05, 0.95)
         xi = rng.uniform(-1, 1, n_state)
         khat = rng.uniform(0, 3)
-        k = dict(lam1=lam1, lam2=lam2, beta=beta, eps=eps, ks=ks, gamma_a=gamma_a)
+        k = dict(lam1=lam1, lam2=lam2, beta=beta, eps=eps, ks=ks, gamma_a=gamma_a, dead_zone=0.05, leakage=0.0)
         op = design.settings.build(-beta, 1e-3, -1)
         v = np.tanh(e / delta)
         _, y = op.function()(xi, v)

@@ -83,7 +83,7 @@ def test_generated_blocks_in_derivations_match_the_engine(doc, name):
     assert block and block.group(1) == name
     rep = inspection.law_report(controllers.get(name), block.group(2))
     quoted = {k.strip(): v for k, v in (line.split("=", 1) for line in block.group(3).strip().splitlines())}
-    funcs = {"Min", "Max", "sign", "exp", "Abs", "sqrt", "tanh"}
+    funcs = {"Min", "Max", "sign", "exp", "Abs", "sqrt", "tanh", "Piecewise", "True", "Float", "Integer"}
 
     def parse(expr):
         names = set(re.findall(r"[A-Za-z_]\w*", expr)) - funcs

@@ -164,13 +164,15 @@ def cmd_reproduce(args):
 
 
 def _add_retune(sub):
-    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (GA and NLP, every compared controller)",
-                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on S1 (full path) with the GA at the "
-                                   "paper's budget and with the NLP route; write <name>.json / <name>.nlp.json.")
+    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (robust GA; NLP on request)",
+                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC with the GA on the robust ensemble (S5 "
+                                   "and S5-uncertain over two seeds, plus S1 on the paper's vehicle; gains and "
+                                   "regularisation settings) and, with --methods ga,nlp, the NLP route on S1; write "
+                                   "<name>.json / <name>.nlp.json.")
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
-    p.add_argument("--methods", help="comma-separated: ga, nlp (default both; ga for vehicles other than paper)")
+    p.add_argument("--methods", help="comma-separated: ga, nlp (default ga; nlp only for the paper's vehicle)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
-    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper); others tune on S5")
+    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
     p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
     _batch_options(p, workers=2)
     p.set_defaults(func=cmd_retune)
@@ -179,7 +181,7 @@ def _add_retune(sub):
 def cmd_retune(args):
     from .. import batch, reproduce, vehicles
     vehicles.params(args.vehicle)
-    methods = _csv_list(args.methods or ("ga,nlp" if args.vehicle == "paper" else "ga"), "--methods")
+    methods = _csv_list(args.methods or "ga", "--methods")
     for m in methods:
         if m not in ("ga", "nlp"):
             raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")

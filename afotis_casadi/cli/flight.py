@@ -147,10 +147,15 @@ def _state_names():
 
 def cmd_list(args):
     from .. import controllers, scenarios
-    print("controllers:")
+    print("controllers (gains of the paper's vehicle's default set; widths, cutoffs and dead zones 0 = off):")
     for name in controllers.REGISTRY:
         c = controllers.get(name)
-        print(f"  {name:<10} {c.description}; gains: {', '.join(c.gain_names)} [{c.provenance.get('source')}]")
+        print(f"  {name:<10} {c.description} [{c.provenance.get('source')}]")
+        values = c.gains()
+        fixed = {n for n, gs in c.gain_specs() if not gs.tunable}
+        for label, names in (("gains", [n for n in c.gain_names if n not in fixed]),
+                             ("regularisation", [n for n in c.gain_names if n in fixed])):
+            print(f"  {'':<10} {label}: " + ", ".join(f"{n}={values[n]:.4g}" for n in names))
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():
         print(f"  {s.name:<10} {s.description}")

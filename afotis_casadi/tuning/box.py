@@ -64,9 +64,9 @@ def gain_box(controller: CascadeController, names=None, bounds=None) -> GainBox:
         if n not in specs:
             raise ParameterError(f"controller {controller.name} has no gain {n!r} (tunable: {', '.join(tunable)})")
     for n in names:
-        if not specs[n].tunable:
+        if not specs[n].tunable and n not in bounds:  # a fixed setting is tuned only inside bounds given for it
             raise ParameterError(f"gain {n} of {controller.name} is not tunable (a fixed setting such as a "
-                                 f"boundary-layer width); tunable: {', '.join(tunable)}")
+                                 f"boundary-layer width) unless --bound gives it a range; tunable: {', '.join(tunable)}")
     for n in bounds:
         if n not in names:
             raise ParameterError(f"bounds given for {n!r}, which is not among the tuned gains ({', '.join(names)})")

@@ -36,7 +36,8 @@ def smoothed(controller: CascadeController, eps=0.05, eps_sig=(1e-3, 1e-4), eps_
         if r.kind == "sign":
             design.reaching = ReachingLaw("tanh", linear=r.linear, adaptive=r.adaptive)
             for loop in ("pos", "att"):
-                c.defaults.setdefault(f"eps_{loop}", eps)
+                if not c.defaults.get(f"eps_{loop}"):  # a sign law's width 0 is sign itself
+                    c.defaults[f"eps_{loop}"] = eps
     c.name = controller.name + "-smooth"
     return c
 
@@ -79,7 +80,7 @@ class RolloutCost:
         jit = simulator.jit if jit is None else bool(jit)
         self.function, self.gradient = _cost_functions(simulator, n, float(eps_abs), float(effort),
                                                        tuple(self.names), jit, int(block), float(chatter))
-        base_values = ctrl.gain_vector(gains)
+        base_values = ctrl.gain_vector(gains, period=simulator.h * simulator.loop.ratio(simulator.h))
         t = np.arange(n) * simulator.h
         exo, drawn = simulator.exogenous(disturbances, t)
         refs = simulator.reference_samples(n)

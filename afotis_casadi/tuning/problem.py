@@ -60,6 +60,7 @@ class TuningProblem:
     chatter: float = 0.0
     saturation: float = 0.0
     aggregate: str = "sum"
+    runs: tuple | None = None
 
     def __post_init__(self):
         from .. import controllers, scenarios, vehicles
@@ -86,6 +87,9 @@ class TuningProblem:
 
     @property
     def cases(self):
+        """The (scenario, seed) runs: every pair of :attr:`scenarios` × :attr:`seeds`, or :attr:`runs`."""
+        if self.runs is not None:
+            return [(s, int(seed)) for s, seed in self.runs]
         return [(s, seed) for s in self.scenarios for seed in self.seeds]
 
     @property
@@ -110,7 +114,7 @@ class TuningProblem:
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
                 "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
-                "aggregate": self.aggregate}
+                "aggregate": self.aggregate, "runs": [list(r) for r in self.cases]}
 
     def combine(self, costs) -> float:
         """The problem's cost from its runs' costs (:attr:`aggregate`)."""

@@ -1,0 +1,165 @@
+"""The laws that fly: regularised sig^γ, sign boundary layers, the measurement filter, bounded adaptation."""
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+import scipy.signal
+
+from afotis_casadi import controllers, references, scenarios, simulate
+from afotis_casadi.errors import ParameterError
+from afotis_casadi.reaching import switch
+from afotis_casadi.sensing import MeasurementFilter
+from afotis_casadi.surfaces import sig
+
+
+def _sig_fn():
+    e, g, d = ca.SX.sym("e"), ca.SX.sym("g"), ca.SX.sym("d")
+    y = sig(e, g, width=d)
+    return ca.Function("s", [e, g, d], [y, ca.jacobian(y, e)])
+
+
+@pytest.mark.parametrize("gamma", [0.2, 0.5, 0.9])
+def test_regularised_sig_is_c1_and_exact_outside_its_width(gamma):
+    f = _sig_fn()
+    delta = 0.01
+    for e in (delta * (1 - 1e-9), delta * (1 + 1e-9), -delta * (1 - 1e-9)):  # value and slope meet at |e| = δ
+        y, dy = (float(v) for v in f(e, gamma, delta))
+        assert y == pytest.approx(math.copysign(abs(e) ** gamma, e), rel=1e-7)
+        assert dy == pytest.approx(gamma * abs(e) ** (gamma - 1), rel=1e-6)
+    for e in np.linspace(-1, 1, 101):  # exactly the paper's law outside the width
+        if abs(e) >= delta:
+            assert float(f(e, gamma, delta)[0]) == math.copysign(abs(e) ** gamma, e)
+    # finite slope (3 − γ)/2 δ^(γ−1) at 0, and the odd cubic inside
+    assert float(f(0.0, gamma, delta)[1]) == pytest.approx((3 - gamma) / 2 * delta ** (gamma - 1), rel=1e-12)
+    x = 0.3
+    assert float(f(x * delta, gamma, delta)[0]) == pytest.approx(
+        delta ** gamma * ((3 - gamma) / 2 * x + (gamma - 1) / 2 * x ** 3), rel=1e-12)
+    # monotone inside (slope > 0 at every point): the cubic never folds back
+    assert all(float(f(v, gamma, delta)[1]) > 0 for v in np.linspace(-delta, delta, 41))
+
+
+def test_width_to_zero_recovers_the_paper_law():
+    f = _sig_fn()
+    e = np.array([1e-6, 3e-4, -2e-3, 0.05])
+    for gamma in (0.3, 0.7):
+        pure = np.sign(e) * np.abs(e) ** gamma
+        dist = [max(abs(float(f(v, gamma, d)[0]) - p) for v, p in zip(e, pure)) for d in (1e-2, 1e-4, 1e-8)]
+        assert dist[0] > dist[1] > dist[2]
+        # the distance is at most δ^γ (the cubic and the power both lie in [0, δ^γ] inside)
+        for d, dd in zip((1e-2, 1e-4, 1e-8), dist):
+            assert dd <= d ** gamma
+        assert [float(f(v, gamma, 0.0)[0]) for v in e] == pure.tolist()
+
+
+def test_sign_boundary_layer():
+    s, eps = ca.SX.sym("s"), ca.SX.sym("eps")
+    f = ca.Function("f", [s, eps], [switch("sign", s, eps)])
+    for v in (-2.0, -1e-9, 0.0, 1e-9, 0.3):
+        assert float(f(v, 0.0)) == float(np.sign(v))  # width 0 is sign itself
+        assert float(f(v, 0.5)) == float(np.clip(v / 0.5, -1, 1))
+
+
+def test_measurement_filter_equals_scipy_butterworth():
+    T, fc = 0.002, 30.0
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(400, 3))
+    for order in (1, 2):
+        flt = MeasurementFilter(order)
+        z, us, fs = ca.SX.sym("z", flt.n_state(3)), ca.SX.sym("u", 3), ca.SX.sym("fc")
+        F = ca.Function("F", [z, us, fs], list(flt.step(z, us, fs, T)))
+        zk, out = np.zeros(flt.n_state(3)), []
+        for row in u:
+            y, zk = (np.asarray(v).ravel() for v in F(zk, row, fc))
+            out.append(y)
+        # scipy designs the same digital Butterworth with Tustin and pre-warping
+        b, a = scipy.signal.butter(order, fc, fs=1 / T)
+        ref = scipy.signal.lfilter(b, a, u, axis=0)
+        assert np.max(np.abs(np.array(out) - ref)) < 1e-12
+        y0 = np.asarray(F(np.zeros(flt.n_state(3)), u[0], 0.0)[0]).ravel()
+        assert y0.tolist() == u[0].tolist()  # cutoff 0: the measurement itself
+
+
+def test_bad_widths_and_cutoffs_are_named():
+    c = controllers.get("afotismc")
+    with pytest.raises(ParameterError, match="delta_att = -0.01"):
+        c.gain_vector({"delta_att": -0.01})
+    with pytest.raises(ParameterError, match="eps_pos"):
+        controllers.get("smc").gain_vector({"eps_pos": -1.0})
+    with pytest.raises(ParameterError, match=r"fc_att = 250 Hz is at or above the Nyquist frequency 250 Hz"):
+        c.gain_vector({"fc_att": 250.0}, period=0.002)
+    c.gain_vector({"fc_att": 249.0}, period=0.002)
+    with pytest.raises(ParameterError, match="order must be 1 or 2"):
+        MeasurementFilter(3)
+
+
+def test_zero_widths_and_no_filter_fly_the_paper_law_bit_for_bit():
+    """The regularised controller with every width and cutoff 0 is the controller without those features."""
+    import copy
+    c = controllers.get("fotismc", tuned="hand")
+    bare = copy.deepcopy(c)
+    bare.sensing = None
+    ref = references.builtin("AGILE")
+    dist = scenarios.get("S5").with_seed(0)
+    loop = scenarios.get("S5").loop
+    runs = [simulate.Simulator(ctrl, ref, loop=loop).run(duration=2.0, disturbances=dist, gains=g)
+            for ctrl, g in ((c, {"delta_pos": 0.0, "delta_att": 0.0, "fc_pos": 0.0, "fc_att": 0.0}), (bare, {}))]
+    assert np.array_equal(runs[0].x, runs[1].x)
+    # and a filter that is on changes the flight
+    on = simulate.Simulator(c, ref, loop=loop).run(duration=2.0, disturbances=dist, gains={"fc_att": 40.0})
+    assert not np.array_equal(on.x, runs[0].x)
+
+
+class _Run:
+    """A stand-in run: names and full-rate series (what khat_at_cap reads)."""
+    def __init__(self, series):
+        self.names, self._s = list(series), series
+        self.n_steps = len(next(iter(series.values())))
+        self.t = np.arange(self.n_steps)
+
+    def series(self, name):
+        return self._s[name]
+
+
+def test_time_at_the_khat_cap_and_its_cost():
+    from afotis_casadi import batch
+    run = _Run({"khat_x": np.array([0.0, 1.0, 2.0, 2.0]), "khat_psi": np.array([5.95, 1.0, 1.0, 1.0])})
+    # x at its cap 2 at steps 2, 3; ψ at 5.95 at step 0: 3 of 4 steps have some gain at its cap
+    assert batch.khat_at_cap(run, {"x": 2.0, "psi": 5.95}) == 0.75
+    assert batch.khat_at_cap(run, {"x": 3.0, "psi": 6.0}) == 0.0
+    ch = {"index": {"U1": 0.1, "U2": 0.2, "U3": 0.3, "U4": 0.4}, "saturation": {"U1": 0.0, "U2": 0.01, "U3": 0.0, "U4": 0.0}}
+    c = batch.cost({"x": 1.0, "y": 2.0}, 10.0, 0.01, ch, w_chatter=0.5, w_saturation=10.0, khat_at_cap=0.25)
+    assert c == pytest.approx(3.0 + 0.1 + 0.5 * 1.0 + 10.0 * (0.01 + 0.25))
+
+
+def test_khat_caps_are_the_channel_authority():
+    from afotis_casadi import vehicles
+    p = vehicles.params("paper")
+    caps = controllers.get("afotismc").khat_caps(p)
+    assert caps["psi"] == pytest.approx(p.lim.U4_max / p.Iz)
+    assert caps["z"] == pytest.approx(p.lim.U1_max / p.m - p.g)
+    assert caps["x"] == pytest.approx(p.g * math.tan(p.lim.tilt_max))
+    assert controllers.get("fotismc").khat_caps(p) == {}
+
+
+def test_robust_problem_ensemble_and_settings_inside_their_bounds():
+    from afotis_casadi import reproduce
+    paper = reproduce.robust_problem("afotismc", "paper", seed=3)
+    assert paper.cases == [("S1", 3), ("S5", 3), ("S5", 4), ("S5-uncertain", 3), ("S5-uncertain", 4)]
+    cf = reproduce.robust_problem("fotismc", "crazyflie", start={"fc_att": 1000.0, "lam1_att": 20.0})
+    assert [s for s, _ in cf.cases] == ["S5", "S5", "S5-uncertain", "S5-uncertain"]
+    g = cf.full_gains(cf.z_start)
+    for n, (lo, hi) in reproduce.REGULARISATION_BOUNDS.items():
+        if n in g:
+            assert lo <= g[n] <= hi, n
+    assert g["lam1_att"] == pytest.approx(20.0) and g["fc_att"] == 100.0  # outside its bounds: the set start
+    assert set(reproduce.REGULARISATION_BOUNDS) & set(cf.box.names) >= {"fc_pos", "fc_att", "delta_att", "wn_cmd"}
+
+
+def test_fixed_settings_are_tuned_only_inside_given_bounds():
+    from afotis_casadi.tuning import gain_box
+    c = controllers.get("fotismc")
+    with pytest.raises(ParameterError, match="fc_att of fotismc is not tunable"):
+        gain_box(c, ["lam1_att", "fc_att"])
+    box = gain_box(c, ["lam1_att", "fc_att"], {"fc_att": (5.0, 100.0)})
+    assert box.to_gains([0.0, 1.0]).tolist() == pytest.approx([c.gains()["lam1_att"] / 10, 100.0])
