@@ -483,7 +483,7 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
             ok = [r for r in rs if not r["diverged"]]
             summ = {"diverged": [[s, r["diverged"]] for s, r in zip(plan.s5_seeds, rs) if r["diverged"]],
                     "gains_source": sources[(v, c)],
-                    "runs": {str(s): {k: r[k] for k in ("IAE", "chattering", "khat_max", "diverged")}
+                    "runs": {str(s): {k: r.get(k) for k in ("IAE", "chattering", "khat_max", "khat_at_cap", "diverged")}
                              for s, r in zip(plan.s5_seeds, rs)}}
             if ok:
                 q = {"IAE_pos": [sum(r["IAE"][ch] for ch in POSITION) for r in ok],
@@ -491,7 +491,8 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
                      "chatter_torque": [max(r["chattering"]["index"][u] for u in ("U2", "U3", "U4")) for r in ok],
                      "saturation_torque": [max(r["chattering"]["saturation"][u] for u in ("U2", "U3", "U4"))
                                            for r in ok],
-                     "khat_max": [r["khat_max"] for r in ok if r["khat_max"] is not None]}
+                     "khat_max": [r["khat_max"] for r in ok if r["khat_max"] is not None],
+                     "khat_at_cap": [r["khat_at_cap"] for r in ok if r.get("khat_at_cap") is not None]}
                 summ["median"] = {k: float(np.median(x)) for k, x in q.items() if x}
                 summ["max"] = {k: float(np.max(x)) for k, x in q.items() if x}
             out[v][c] = summ
@@ -508,21 +509,26 @@ def s5_section(s5, plan: Plan):
          f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "
          f"{loop.noise.attitude:g} rad, {loop.noise.rates:g} rad/s (+ gyro bias walk {loop.noise.gyro_bias_rw:g} "
          f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 28'} s. Each vehicle flies its own "
-         "shipped gains (tuned on S5 for that vehicle; the paper's vehicle: its S1 set). Medians over the seeds "
-         "that did not diverge; chattering = the largest torque chattering index (full-range swings per second); "
-         "at limit = the largest torque's fraction of time at its limit.", ""]
+         "shipped gains (tuned for that vehicle on the robust ensemble: S5 and S5-uncertain over two seeds, plus S1 "
+         "on the paper's vehicle). Medians over the seeds that did not diverge, and the worst seed; chattering = the "
+         "largest torque chattering index (full-range swings per second); at limit = the largest torque's fraction "
+         "of time at its limit; k̂ at cap = the worst fraction of time an adaptive gain sits at its projection "
+         "bound.", ""]
     rows, div = [], []
     for v, by_c in s5.items():
         for c, m in by_c.items():
             med = m.get("median", {})
             cell = lambda k, fmt="{:.4g}": fmt.format(med[k]) if k in med else "—"
+            mx = m.get("max", {})
             rows.append([v, c, cell("IAE_pos"), cell("IAE_psi"), cell("chatter_torque"),
+                         "{:.4g}".format(mx["chatter_torque"]) if "chatter_torque" in mx else "—",
                          cell("saturation_torque", "{:.1%}") if "saturation_torque" in med else "—",
-                         _f(m["max"]["khat_max"]) if "khat_max" in m.get("max", {}) else "—",
+                         _f(mx["khat_max"]) if "khat_max" in mx else "—",
+                         "{:.2%}".format(mx["khat_at_cap"]) if "khat_at_cap" in mx else "—",
                          f"{len(m['diverged'])} / {len(plan.s5_seeds)}", m["gains_source"]])
             div += [f"{v} {c} seed {s}: {msg}" for s, msg in m["diverged"]]
-    L += [_table(["vehicle", "controller", "Σ IAE x,y,z", "IAE ψ", "chattering /s", "at limit", "max k̂",
-                  "diverged", "gains"], rows), ""]
+    L += [_table(["vehicle", "controller", "Σ IAE x,y,z", "IAE ψ", "chattering /s", "worst seed", "at limit",
+                  "max k̂", "k̂ at cap", "diverged", "gains"], rows), ""]
     L += (["Diverged runs:", ""] + [f"- {d}" for d in div] + [""]) if div else ["No S5 run diverged.", ""]
     return L
 

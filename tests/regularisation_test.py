@@ -163,3 +163,24 @@ def test_fixed_settings_are_tuned_only_inside_given_bounds():
         gain_box(c, ["lam1_att", "fc_att"])
     box = gain_box(c, ["lam1_att", "fc_att"], {"fc_att": (5.0, 100.0)})
     assert box.to_gains([0.0, 1.0]).tolist() == pytest.approx([c.gains()["lam1_att"] / 10, 100.0])
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None or __import__("shutil").which("make") is None,
+                    reason="needs gcc and make")
+@pytest.mark.parametrize("name", ["smc", "afotismc"])
+def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
+    """Widths, filter cutoffs and ω_n > 0 baked into the C: the double build flies as the CasADi twin."""
+    from afotis_casadi import codegen
+    c = controllers.get(name, tuned="hand")
+    gains = {"eps_pos": 0.3, "eps_att": 0.05, "fc_pos": 12.0, "fc_att": 60.0, "wn_cmd": 18.0}
+    if name == "afotismc":
+        gains.update(delta_pos=0.02, delta_att=0.005, dead_zone_att=0.2, leakage_att=0.3)
+    folder = codegen.generate(c, tmp_path / name, gains=gains)
+    codegen.build(folder, "shared")
+    ref, dist = references.r155(), scenarios.get("S1").with_seed(2)
+    _, Xc, Uc, stc = codegen.closed_loop(codegen.CompiledController(folder), ref, dist, duration=8.0)
+    _, Xp, Up, stp = codegen.closed_loop(codegen.CasadiController(c, gains), ref, dist, duration=8.0)
+    assert not stc.any() and not stp.any()
+    assert np.array_equal(Uc, Up) and np.array_equal(Xc, Xp)
+    meta = __import__("json").loads((folder / "controller.json").read_text())
+    assert all(meta["gains"][k] == v for k, v in gains.items())  # recorded with the gains
