@@ -42,6 +42,7 @@ class Job:
         sweeps; the controller keeps the nominal ones. Replaces the scenario's parametric draw.
     vehicle : vehicle preset (SPEC §11); its shipped gain set is the base of ``gains``.
     chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
+    chatter_limit : with a chattering term, also ``HINGE_WEIGHT · Σ_j max(0, CI_j − limit)`` (a soft bound).
     gain_set : ``ga``, ``nlp`` or ``hand``: the base gains ``gains`` override.
     """
     controller: str
@@ -58,6 +59,7 @@ class Job:
     chatter: float = 0.0
     saturation: float = 0.0
     gain_set: str = "ga"
+    chatter_limit: float | None = None
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
@@ -73,16 +75,24 @@ def effort_integral(U, h, hover_thrust) -> float:
     return float(np.sum(dev ** 2) * h)
 
 
+#: weight of the hinge ``Σ_j max(0, CI_j − limit)`` (cost units per swing per second over the limit)
+HINGE_WEIGHT = 10.0
+
+
 def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0,
-         khat_at_cap=0.0) -> float:
+         khat_at_cap=0.0, chatter_limit=None) -> float:
     """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (SPEC §9 plus the
     chattering terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is
     :func:`afotis_casadi.metrics.chattering`; ``cap`` the fraction of time an adaptive gain sits at its
-    projection bound (a gain held by its cap is an actuator held at its limit, derivations/06)."""
+    projection bound (a gain held by its cap is an actuator held at its limit, derivations/06). With
+    ``chatter_limit``, ``HINGE_WEIGHT · Σ_j max(0, CI_j − chatter_limit)`` is added: a soft bound on every
+    input's index."""
     c = sum(iae.values()) + weight * effort_value
     if chatter is not None:
         c += w_chatter * sum(chatter["index"].values()) + w_saturation * (sum(chatter["saturation"].values())
                                                                           + khat_at_cap)
+        if chatter_limit is not None:
+            c += HINGE_WEIGHT * sum(max(0.0, v - chatter_limit) for v in chatter["index"].values())
     return float(c)
 
 
@@ -146,7 +156,8 @@ def run_job(job: Job) -> dict:
             "reaching_time": metrics.reaching_times(r),
             "khat_max": float(max(r.series(n).max() for n in khat)) if khat else None,
             "khat_at_cap": at_cap if khat else None,
-            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation, at_cap), "diverged": None,
+            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation, at_cap, job.chatter_limit),
+            "diverged": None,
             "wall": time.perf_counter() - t0}
 
 

@@ -546,8 +546,8 @@ PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05
 #: costs Σ IAE + 0.01 effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + time of k̂ at its cap). The regularisation
 #: widths, the measurement-filter cutoffs and the adaptation's dead zone and leakage are tuned with the gains,
 #: inside :data:`REGULARISATION_BOUNDS` (derivations/08, "Robust tuning").
-ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.25, "saturation": 10.0, "ga_budget": 1000,
-                 "pop_size": 50}
+ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.1, "chatter_limit": 0.9, "saturation": 10.0,
+                 "ga_budget": 1000, "pop_size": 50}
 REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_pos": (1e-4, 0.05),
                          "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
                          "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
@@ -585,6 +585,7 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
     runs = robust_runs(vehicle, seeds)
     return tuning.TuningProblem(name, start=start, scenarios=tuple(dict.fromkeys(s for s, _ in runs)), seeds=seeds,
                                 runs=runs, vehicle=vehicle, chatter=rt["chatter"], saturation=rt["saturation"],
+                                chatter_limit=rt["chatter_limit"],
                                 aggregate=rt["aggregate"], names=names, bounds=extra)
 
 

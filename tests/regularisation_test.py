@@ -184,3 +184,29 @@ def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
     assert np.array_equal(Uc, Up) and np.array_equal(Xc, Xp)
     meta = __import__("json").loads((folder / "controller.json").read_text())
     assert all(meta["gains"][k] == v for k, v in gains.items())  # recorded with the gains
+
+
+def test_chattering_hinge_is_a_soft_bound_on_every_input():
+    from afotis_casadi import batch
+    ch = {"index": {"U1": 0.5, "U2": 1.4, "U3": 0.9, "U4": 2.0}, "saturation": dict.fromkeys(("U1", "U2", "U3", "U4"), 0.0)}
+    base = batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1)
+    hinged = batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1, chatter_limit=0.9)
+    assert hinged - base == pytest.approx(batch.HINGE_WEIGHT * ((1.4 - 0.9) + (2.0 - 0.9)))
+    assert batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1, chatter_limit=5.0) == base
+
+
+def test_the_nlp_tuning_form_keeps_a_regularised_law_as_it_flies():
+    """smoothed() changes a loop only where the law has an unbounded slope (width 0)."""
+    import casadi as ca
+    from afotis_casadi.tuning import smoothed
+    c = controllers.get("fotismc", tuned="hand")
+    c.defaults.update(delta_pos=0.01, delta_att=0.002)
+    t = smoothed(c)
+    assert t.position.surface.smooth is None and t.attitude.surface.smooth is None
+    ref = references.builtin("AGILE")
+    loop = scenarios.get("S5").loop
+    runs = [simulate.Simulator(ctrl, ref, loop=loop).run(duration=1.0, disturbances=scenarios.get("S5").with_seed(0))
+            for ctrl in (c, t)]
+    assert np.array_equal(runs[0].x, runs[1].x)
+    bare = smoothed(controllers.get("fotismc", tuned="hand"))  # the paper's law: the tuning form smooths it
+    assert bare.position.surface.smooth == 1e-3 and bare.attitude.surface.smooth == 1e-4

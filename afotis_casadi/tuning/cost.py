@@ -24,20 +24,28 @@ def smoothed(controller: CascadeController, eps=0.05, eps_sig=(1e-3, 1e-4), eps_
       of ``|e|^γ`` is infinite at 0, and without this the rolled-out gradient is dominated by whichever
       sample falls nearest a zero crossing).
     * the adaptive dead-zone indicator → a logistic step of width ``eps_dead_zone``.
+
+    A loop whose law is already regularised — ``delta > 0`` for a terminal surface, ``eps > 0`` for a sign
+    law (derivations/05) — is left as it flies: its slopes are finite, so the NLP differentiates the very law
+    ``simulate`` and ``codegen`` use.
     """
     c = copy.deepcopy(controller)
     eps_sig = eps_sig if isinstance(eps_sig, (tuple, list)) else (eps_sig, eps_sig)
-    for design, es in zip((c.position, c.attitude), eps_sig):
+    values = c.gains()
+    for design, es, loop in zip((c.position, c.attitude), eps_sig, ("pos", "att")):
+        r = design.reaching
+        widths = [values.get(f"delta_{loop}", 0.0)] if hasattr(design.surface, "smooth") else []
+        widths += [values.get(f"eps_{loop}", 0.0)] if r.kind == "sign" else []
+        if widths and min(widths) > 0:
+            continue
         if hasattr(design.surface, "smooth"):
             design.surface.smooth = es
         if design.adaptation is not None:
             design.adaptation.smooth = eps_dead_zone
-        r = design.reaching
         if r.kind == "sign":
             design.reaching = ReachingLaw("tanh", linear=r.linear, adaptive=r.adaptive)
-            for loop in ("pos", "att"):
-                if not c.defaults.get(f"eps_{loop}"):  # a sign law's width 0 is sign itself
-                    c.defaults[f"eps_{loop}"] = eps
+            if not c.defaults.get(f"eps_{loop}"):  # a sign law's width 0 is sign itself
+                c.defaults[f"eps_{loop}"] = eps
     c.name = controller.name + "-smooth"
     return c
 

@@ -39,6 +39,8 @@ class TuningProblem:
     vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
     chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route takes
         ``chatter`` through a smoothed total variation and refuses ``saturation``).
+    runs : explicit (scenario, seed) pairs instead of every scenario × seed.
+    chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.batch.cost`; GA).
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
         case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
         :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).
@@ -61,6 +63,7 @@ class TuningProblem:
     saturation: float = 0.0
     aggregate: str = "sum"
     runs: tuple | None = None
+    chatter_limit: float | None = None
 
     def __post_init__(self):
         from .. import controllers, scenarios, vehicles
@@ -107,14 +110,16 @@ class TuningProblem:
         T = self.horizon if horizon == "tuning" else horizon
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
                                jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
-                               saturation=self.saturation) for s, seed in self.cases]
+                               saturation=self.saturation, chatter_limit=self.chatter_limit)
+                for s, seed in self.cases]
 
     def as_dict(self):
         return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
                 "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
-                "aggregate": self.aggregate, "runs": [list(r) for r in self.cases]}
+                "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
+                "chatter_limit": self.chatter_limit}
 
     def combine(self, costs) -> float:
         """The problem's cost from its runs' costs (:attr:`aggregate`)."""
