@@ -159,6 +159,10 @@ class CascadeController:
             out += [(f"{self.sensing.gain.name}_{sfx}", self.sensing.gain) for sfx in LOOP_SUFFIX.values()]
         out.append(("wn_cmd", GainSpec("wn_cmd", **POSITIVE, tunable=False, default=self.filter_wn,
                                        doc="command filter's natural frequency ω_n (rad/s), SPEC §2")))
+        out.append(("ff_cmd", GainSpec("ff_cmd", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
+                                       tunable=False,
+                                       default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
+                                                        "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
         return out
 
     @property
@@ -265,7 +269,7 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        cascade = {"fc_pos", "fc_att", "wn_cmd"}
+        cascade = {"fc_pos", "fc_att", "wn_cmd", "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         m = self._split_memory(mem)
@@ -317,7 +321,7 @@ class CascadeController:
         # attitude loop (SPEC §2 step 4)
         eta_d = ca.vertcat(pos_f, psi_d)
         deta_d = ca.vertcat(vel_f, rd[3])
-        ddeta_d = ca.vertcat(acc_f, rdd[3])
+        ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
         bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
                       f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,

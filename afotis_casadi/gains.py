@@ -20,6 +20,7 @@ class GainSpec:
     upper: float = math.inf
     closed_lower: bool = False
     tunable: bool = True
+    closed_upper: bool = False
     doc: str = ""
     default: float | None = None
 
@@ -29,9 +30,10 @@ class GainSpec:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ParameterError(f"gain {label} must be a finite number, got {value!r}")
         low_ok = value >= self.lower if self.closed_lower else value > self.lower
-        if not low_ok or not value < self.upper:
-            lo = "[" if self.closed_lower else "("
-            raise ParameterError(f"gain {label} = {value!r} is outside its domain {lo}{self.lower:g}, {self.upper:g})")
+        high_ok = value <= self.upper if self.closed_upper else value < self.upper
+        if not low_ok or not high_ok:
+            lo, hi = "[" if self.closed_lower else "(", "]" if self.closed_upper else ")"
+            raise ParameterError(f"gain {label} = {value!r} is outside its domain {lo}{self.lower:g}, {self.upper:g}{hi}")
         return float(value)
 
 

@@ -551,7 +551,8 @@ ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.1, "chatter_limit
 REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_pos": (1e-4, 0.05),
                          "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
                          "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
-                         "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0)}
+                         "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0),
+                         "ff_cmd": (0.0, 1.0)}
 
 
 def robust_runs(vehicle, seeds):
@@ -562,9 +563,9 @@ def robust_runs(vehicle, seeds):
 
 
 #: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
-#: widths near their lower bounds, SPEC §2's command filter halved)
+#: widths near their lower bounds, SPEC §2's command filter without its acceleration feed-forward)
 REGULARISATION_START = {"fc": 100.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
-                        "wn_cmd": 20.0}
+                        "wn_cmd": 40.0, "ff_cmd": 0.0}
 
 
 def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
@@ -580,7 +581,7 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
     start = {k: v for k, v in (start or {}).items() if k in ctrl.gain_names}
     for n, (lo, hi) in extra.items():
         if not lo <= start.get(n, -1.0) <= hi:
-            start[n] = REGULARISATION_START[n if n == "wn_cmd" else n.rsplit("_", 1)[0]]
+            start[n] = REGULARISATION_START[n if n.endswith("_cmd") else n.rsplit("_", 1)[0]]
     seeds = tuple(range(seed, seed + (seeds or rt["seeds"])))
     runs = robust_runs(vehicle, seeds)
     return tuning.TuningProblem(name, start=start, scenarios=tuple(dict.fromkeys(s for s, _ in runs)), seeds=seeds,

@@ -91,6 +91,10 @@ def test_bad_widths_and_cutoffs_are_named():
     c.gain_vector({"fc_att": 249.0}, period=0.002)
     with pytest.raises(ParameterError, match="order must be 1 or 2"):
         MeasurementFilter(3)
+    c.gain_vector({"ff_cmd": 1.0})  # [0, 1], both ends allowed
+    c.gain_vector({"ff_cmd": 0.0})
+    with pytest.raises(ParameterError, match=r"ff_cmd = 1.1 is outside its domain \[0, 1\]"):
+        c.gain_vector({"ff_cmd": 1.1})
 
 
 def test_zero_widths_and_no_filter_fly_the_paper_law_bit_for_bit():
@@ -105,9 +109,10 @@ def test_zero_widths_and_no_filter_fly_the_paper_law_bit_for_bit():
     runs = [simulate.Simulator(ctrl, ref, loop=loop).run(duration=2.0, disturbances=dist, gains=g)
             for ctrl, g in ((c, {"delta_pos": 0.0, "delta_att": 0.0, "fc_pos": 0.0, "fc_att": 0.0}), (bare, {}))]
     assert np.array_equal(runs[0].x, runs[1].x)
-    # and a filter that is on changes the flight
-    on = simulate.Simulator(c, ref, loop=loop).run(duration=2.0, disturbances=dist, gains={"fc_att": 40.0})
-    assert not np.array_equal(on.x, runs[0].x)
+    # and a filter that is on, or the feed-forward off, changes the flight
+    for g in ({"fc_att": 40.0}, {"ff_cmd": 0.0}):
+        on = simulate.Simulator(c, ref, loop=loop).run(duration=2.0, disturbances=dist, gains=g)
+        assert not np.array_equal(on.x, runs[0].x)
 
 
 class _Run:
