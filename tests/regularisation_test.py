@@ -215,3 +215,22 @@ def test_the_nlp_tuning_form_keeps_a_regularised_law_as_it_flies():
     assert np.array_equal(runs[0].x, runs[1].x)
     bare = smoothed(controllers.get("fotismc", tuned="hand"))  # the paper's law: the tuning form smooths it
     assert bare.position.surface.smooth == 1e-3 and bare.attitude.surface.smooth == 1e-4
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["simulate", "--scenario", "S5", "--vehicle", "crazyflie", "--controller", "afotismc", "--gain", "fc_att=250"],
+     "cutoff fc_att = 250 Hz is at or above the Nyquist frequency 250 Hz of the 500 Hz control rate"),
+    (["simulate", "--scenario", "S1", "--controller", "fotismc", "--gain", "delta_att=-0.5"],
+     "gain delta_att = -0.5 is outside its domain [0, inf)"),
+    (["simulate", "--scenario", "S1", "--controller", "smc", "--gain", "eps_pos=-1"],
+     "gain eps_pos = -1.0 is outside its domain [0, inf)"),
+    (["codegen", "--controller", "afotismc", "--vehicle", "crazyflie", "--gain", "fc_pos=300"],
+     "cutoff fc_pos = 300 Hz is at or above the Nyquist frequency 250 Hz"),
+])
+def test_cli_names_a_bad_width_or_cutoff_in_one_line(capsys, tmp_path, args, needle):
+    from afotis_casadi.cli import main
+    code = main(args + ["--out", str(tmp_path / "o")] + (["--duration", "0.1", "--quiet", "--no-plots"]
+                                                        if args[0] == "simulate" else []))
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and needle in err
+    assert not (tmp_path / "o").exists()
