@@ -341,8 +341,9 @@ def test_memory_is_exposed_by_name():
     c = controllers.get("afotismc")
     layout = dict(c.memory_layout())
     n_op = 1 + 7  # integrator + 7 refined sections (N = 2) per channel
-    assert layout == {"cmd_filter": 4, "omega_r": 1, "op_pos": 3 * n_op, "khat_pos": 3, "op_att": 3 * n_op,
-                      "khat_att": 3}
+    # the measurement filter: a Butterworth biquad (2 states) per filtered signal, 3 velocities + 3 rates
+    assert layout == {"cmd_filter": 4, "omega_r": 1, "sensing": 2 * 6, "op_pos": 3 * n_op, "khat_pos": 3,
+                      "op_att": 3 * n_op, "khat_att": 3}
     fog = dict(controllers.get("fogsmc", GL).memory_layout())
     assert fog["op_pos"] == 3 * 40 and fog["fresh_att"] == 1 and fog["sigma0_pos"] == 3
 
