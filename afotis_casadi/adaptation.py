@@ -1,6 +1,8 @@
 """Adaptation laws for the switching gain (SPEC §4.4).
 
-``k̂̇ = γa |s|`` outside a dead zone ``|s| ≤ ε_dz`` (0 inside), minus optional leakage ``σk (k̂ − k0)``
+``k̂̇ = γa (|s| − ε_dz)₊`` — no growth inside the dead zone ``|s| ≤ ε_dz``, growth with the distance from it
+outside (the continuous dead zone: the law stays Lipschitz in ``s``, so the tuner's gradients exist
+everywhere, derivations/06) — minus optional leakage ``σk (k̂ − k0)``
 (σ-modification towards the initial gain); ``k̂(0) = k0 ≥ 0``. Integrated by explicit Euler at the control
 period, like the rest of the controller, then projected onto ``[0, k̂_max]``:
 ``k̂⁺ = min(max(k̂ + T_c k̂̇, 0), k̂_max)``. ``k_max="limits"`` takes ``k̂_max`` per channel from the
@@ -25,19 +27,17 @@ def _nonneg(name, v):
 
 
 class AdaptiveGain:
-    """``k̂̇ = γa |s| · 1[|s| > ε_dz] − σk (k̂ − k0)`` with ``k̂(0) = k0``, projected onto ``[0, k̂_max]``.
+    """``k̂̇ = γa max(|s| − ε_dz, 0) − σk (k̂ − k0)`` with ``k̂(0) = k0``, projected onto ``[0, k̂_max]``.
 
     ``gamma_a`` is a tunable gain; ``dead_zone`` (ε_dz) and ``leakage`` (σk) are gains too, fixed by default
     (``tunable=False``) with the constructor's values as their defaults, so each shipped set can carry its
     own (scaled to its vehicle's sensor noise, derivations/06); ``k0`` and ``k_max`` are settings.
-    ``smooth`` (tuning only) replaces the dead-zone indicator by ``(1 + tanh((|s| − ε_dz)/smooth))/2``.
     Without leakage ``k̂`` is non-decreasing.
     """
 
-    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, smooth=None, k_max=None):
+    def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, k_max=None):
         self.dead_zone, self.leakage, self.k0 = (_nonneg(n, v) for n, v in
                                                  (("dead_zone", dead_zone), ("leakage", leakage), ("k0", k0)))
-        self.smooth = smooth
         self.gains = (GainSpec("gamma_a", **POSITIVE, doc="adaptation rate γa"),
                       GainSpec("dead_zone", **NONNEGATIVE, tunable=False, default=self.dead_zone,
                                doc="dead zone ε_dz of the adaptation (no growth while |s| <= ε_dz)"),
@@ -63,20 +63,13 @@ class AdaptiveGain:
         return [("khat", n, self.k0)]
 
     def rate(self, s, k, khat):
-        grow = k["gamma_a"] * ca.fabs(s)
         dz = k.get("dead_zone", self.dead_zone)
         leak = k.get("leakage", self.leakage)
-        if self.smooth and self.dead_zone > 0:
-            # tuning form (SPEC §9): the indicator becomes a logistic step of width ε
-            grow = grow * 0.5 * (1 + ca.tanh((ca.fabs(s) - dz) / self.smooth))
-        else:
-            grow = ca.if_else(ca.fabs(s) > dz, grow, 0)
-        return grow - leak * (khat - self.k0)
+        return k["gamma_a"] * ca.fmax(ca.fabs(s) - dz, 0) - leak * (khat - self.k0)
 
     def latex(self):
-        out = r"\dot{\hat k} = \gamma_a |s|"
-        if self.dead_zone:
-            out += rf"\ (|s| > {self.dead_zone:g})"
+        out = r"\dot{\hat k} = \gamma_a |s|" if not self.dead_zone else \
+            rf"\dot{{\hat k}} = \gamma_a \max(|s| - {self.dead_zone:g}, 0)"
         if self.leakage:
             out += rf" - {self.leakage:g}\,(\hat k - {self.k0:g})"
         if self.k_max is not None:

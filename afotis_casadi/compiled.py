@@ -223,3 +223,149 @@ class Rollout:
         if status:
             raise CompileError("the compiled closed-loop step reported an error")
         return None
+
+
+_ADJOINT_DRIVER = r"""
+#include <stdlib.h>
+#include <float.h>
+/* afotis-casadi: the discrete adjoint of an n-step rollout. Forward: X[k+1] = f(X[k], t[k], ref[k], exo[k],
+   consts) for k < n, every state kept (row k of X). Backward: lam = dJ/dX[n] on entry; for k = n-1..0 the
+   generated vector-Jacobian product of f gives lam <- (df/dX)^T lam and adds (df/dc)^T lam to the adjoint of
+   each differentiated constant (gains, theta). Status 3: a non-finite state, or a tilt entry beyond
+   tilt_limit, at row *bad (the rule of the simulation loop; no gradient). */
+#define AFOTIS_NI {n_in}
+int afotis_forward(long n, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
+                   const casadi_real* exo, const casadi_real* const* consts, casadi_real* X,
+                   casadi_real tilt_limit, long* bad) {{
+  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({f_iw} + 1));
+  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({f_w} + 1));
+  const casadi_real* arg[{f_arg} + 1];
+  casadi_real* res[{f_res} + 1];
+  long k;
+  int i, status = 0;
+  if (!iw || !w) {{ free(iw); free(w); return 2; }}
+  for (i = 0; i < {nx}; ++i) X[i] = x0[i];
+  for (k = 0; k < n && !status; ++k) {{
+    arg[0] = X + k * {nx};
+    arg[1] = t + k;
+    arg[2] = ref + k * {nr};
+    arg[3] = exo + k * {ne};
+    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
+    res[0] = X + (k + 1) * {nx};
+    status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
+    for (i = 0; i < {nx} && !status; ++i)
+      if (!((X[(k + 1) * {nx} + i] >= -DBL_MAX) & (X[(k + 1) * {nx} + i] <= DBL_MAX))) {{ *bad = k; status = 3; }}
+    for (i = {tilt0}; i < {tilt1} && !status; ++i)
+      if (!((X[(k + 1) * {nx} + i] >= -tilt_limit) & (X[(k + 1) * {nx} + i] <= tilt_limit))) {{ *bad = k; status = 3; }}
+  }}
+  free(iw);
+  free(w);
+  return status;
+}}
+int afotis_backward(long n, const casadi_real* t, const casadi_real* ref, const casadi_real* exo,
+                    const casadi_real* const* consts, const casadi_real* X, casadi_real* lam,
+                    casadi_real* adj_c) {{
+  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({b_iw} + 1));
+  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({b_w} + {nx} + {nc} + 1));
+  casadi_real* lam_prev = w + {b_w};
+  casadi_real* dc = lam_prev + {nx};
+  const casadi_real* arg[{b_arg} + 1];
+  casadi_real* res[{b_res} + 1];
+  long k;
+  int i, status = 0;
+  if (!iw || !w) {{ free(iw); free(w); return 2; }}
+  for (i = 0; i < {nc}; ++i) adj_c[i] = 0;
+  for (k = n - 1; k >= 0 && !status; --k) {{
+    arg[0] = X + k * {nx};
+    arg[1] = t + k;
+    arg[2] = ref + k * {nr};
+    arg[3] = exo + k * {ne};
+    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
+    arg[AFOTIS_NI] = lam;
+    res[0] = lam_prev;
+    res[1] = dc;
+    status = {bname}(arg, res, iw, w, 0) ? 1 : 0;
+    for (i = 0; i < {nx}; ++i) lam[i] = lam_prev[i];
+    for (i = 0; i < {nc}; ++i) adj_c[i] += dc[i];
+  }}
+  free(iw);
+  free(w);
+  return status;
+}}
+"""
+
+
+class AdjointRollout:
+    """A rollout ``X[k+1] = f(X[k], t[k], ref[k], exo[k], *consts)`` and its discrete adjoint, compiled.
+
+    ``f``'s inputs are ``(x, t, ref, exo, *consts)`` and its one output ``x_next``; ``diff`` lists the indices
+    (into ``consts``) of the constants differentiated. The vector-Jacobian product of ``f`` is built in SX
+    (``ca.jtimes``, transposed) and generated next to ``f`` by CasADi's ``CodeGenerator``, with a C driver
+    for the forward sweep (every state kept: memory ``(n + 1) · nx`` doubles) and the backward sweep
+    ``λ_k = (∂f/∂x)ᵀ λ_{k+1}``, ``∂J/∂c += (∂f/∂c)ᵀ λ_{k+1}``. CasADi's ``mapaccum`` reverse does the same
+    but copies every constant at each level of its hierarchy; here one step costs one generated call.
+    """
+
+    def __init__(self, f: ca.Function, diff, flags=FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
+        t0 = time.perf_counter()
+        ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+        x_next = f.call(ins)[0]
+        lam = ca.SX.sym("lam", f.nnz_out(0))
+        self.diff = list(diff)
+        wrt = ca.vertcat(ins[0], *[ins[4 + i] for i in self.diff])
+        vjp = ca.jtimes(x_next, wrt, lam, True)
+        nx = f.nnz_in(0)
+        fwd = ca.Function("afotis_f", ins, [x_next])
+        bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]])
+        cg = ca.CodeGenerator("afotis_adjoint.c", {"with_header": False})
+        cg.add(fwd)
+        cg.add(bwd)
+        self.nc = int(vjp.numel() - nx)
+        sizes = dict(n_in=f.n_in(), f_iw=fwd.sz_iw(), f_w=fwd.sz_w(), f_arg=fwd.sz_arg(), f_res=fwd.sz_res(),
+                     b_iw=bwd.sz_iw(), b_w=bwd.sz_w(), b_arg=bwd.sz_arg(), b_res=bwd.sz_res(), nx=nx,
+                     nr=f.nnz_in(2), ne=f.nnz_in(3), nc=self.nc, fname="afotis_f", bname="afotis_vjp",
+                     tilt0=tilt.start, tilt1=tilt.stop)
+        self._tilt_limit = float(tilt_limit)
+        source = _inline_min_max(cg.dump()) + _ADJOINT_DRIVER.format(**sizes)
+        self.library = build_library("afotis_adjoint", source, flags)
+        self.nx, self.n_const = nx, f.n_in() - 4
+        lib = ctypes.CDLL(str(self.library))
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._fwd, self._bwd = lib.afotis_forward, lib.afotis_backward
+        self._fwd.restype = self._bwd.restype = ctypes.c_int
+        self._fwd.argtypes = [ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), dp, ctypes.c_double,
+                              ctypes.POINTER(ctypes.c_long)]
+        self._bwd.argtypes = [ctypes.c_long, dp, dp, dp, ctypes.POINTER(dp), dp, dp, dp]
+        self._dp, self._lib = dp, lib
+        #: code generation, compile (or cache lookup) and load, seconds
+        self.compile_s = time.perf_counter() - t0
+
+    def _ptr(self, a):
+        if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
+            raise ValueError("rollout arrays must be C-contiguous float64")
+        return a.ctypes.data_as(self._dp)
+
+    def forward(self, n, x0, t, ref, exo, consts, X):
+        """Fill ``X`` (``(n + 1) × nx``); ``None``, or the step index of the first non-finite state (or tilt
+        beyond the limit)."""
+        cs = (self._dp * self.n_const)(*[self._ptr(c) for c in consts])
+        bad = ctypes.c_long(-1)
+        status = self._fwd(n, self._ptr(x0), self._ptr(t), self._ptr(ref), self._ptr(exo), cs, self._ptr(X),
+                           self._tilt_limit, ctypes.byref(bad))
+        if status == 3:
+            return int(bad.value)
+        if status:
+            raise CompileError("the compiled rollout reported an error")
+        return None
+
+    def backward(self, n, t, ref, exo, consts, X, lam):
+        """``(λ_0, ∂J/∂c)`` from ``λ_n = lam`` over the states ``X`` of :meth:`forward`; ``∂J/∂c`` stacks the
+        differentiated constants in the order of ``diff``."""
+        cs = (self._dp * self.n_const)(*[self._ptr(c) for c in consts])
+        lam = np.array(lam, dtype=np.float64, copy=True)
+        adj = np.zeros(self.nc)
+        status = self._bwd(n, self._ptr(t), self._ptr(ref), self._ptr(exo), cs, self._ptr(X), self._ptr(lam),
+                           self._ptr(adj))
+        if status:
+            raise CompileError("the compiled adjoint reported an error")
+        return lam, adj

@@ -23,3 +23,7 @@ class SimulationDiverged(AfotisError, RuntimeError):
     def __init__(self, t, state, value):
         self.t, self.state, self.value = float(t), state, float(value)
         super().__init__(f"simulation diverged at t = {self.t:.3f} s: state {state} = {self.value:.6g}")
+
+
+class TuningFailed(AfotisError, RuntimeError):
+    """A tuner's solver failed (e.g. IPOPT's status is an error): nothing it found is a tuned result."""

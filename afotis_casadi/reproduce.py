@@ -568,11 +568,12 @@ REGULARISATION_START = {"fc": 100.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.
                         "wn_cmd": 40.0, "ff_cmd": 0.0}
 
 
-def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
+def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None):
     """The robust :class:`~afotis_casadi.tuning.TuningProblem` of controller ``name`` on ``vehicle``: the
     controller's tunable gains and its regularisation settings (:data:`REGULARISATION_BOUNDS`) over the
     ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
-    :data:`REGULARISATION_START`)."""
+    :data:`REGULARISATION_START`). ``saturation`` replaces :data:`ROBUST_TUNING`'s weight of the time at the
+    limits (0 for the NLP, which cannot differentiate a fraction of time)."""
     from . import tuning
     rt = ROBUST_TUNING
     ctrl = controllers.get(name, tuned=False)
@@ -585,7 +586,8 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None):
     seeds = tuple(range(seed, seed + (seeds or rt["seeds"])))
     runs = robust_runs(vehicle, seeds)
     return tuning.TuningProblem(name, start=start, scenarios=tuple(dict.fromkeys(s for s, _ in runs)), seeds=seeds,
-                                runs=runs, vehicle=vehicle, chatter=rt["chatter"], saturation=rt["saturation"],
+                                runs=runs, vehicle=vehicle, chatter=rt["chatter"],
+                                saturation=rt["saturation"] if saturation is None else saturation,
                                 chatter_limit=rt["chatter_limit"],
                                 aggregate=rt["aggregate"], names=names, bounds=extra)
 
@@ -621,44 +623,51 @@ def _warm_start(name, out_dir, vehicle):
     return start
 
 
-def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None, nlp_budget=125,
-           ga_budget=None, vehicle="paper", controllers_=None):
-    """Re-tune every compared controller and write ``<name>.json`` (GA) and ``<name>.nlp.json`` into
-    ``out_dir`` (default: the package's shipped set for ``vehicle``).
+#: files of the methods' sets: ``<name>.json`` is the default (GA) set
+SET_SUFFIX = {"ga": "", "nlp": ".nlp", "cmaes": ".cmaes"}
+#: the NLP route's settings in :func:`retune`: budget (forward-run equivalents), starts, screening
+NLP_RETUNE = {"budget": 600, "starts": 1, "screen": 0}
 
-    The GA route tunes the robust problem (:func:`robust_problem`: S5 and S5-uncertain over two seeds, plus
-    S1 on the paper's vehicle, the regularisation settings with the gains), warm-started from the shipped
-    set (:func:`_warm_start` for FOTISMC/AFOTISMC, else the controller's own). The NLP route (the paper's
-    vehicle only) keeps the S1 problem of :data:`PAPER_TUNING`.
+
+def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None, nlp_budget=None,
+           ga_budget=None, vehicle="paper", controllers_=None):
+    """Re-tune every compared controller on the robust problem (:func:`robust_problem`: S5 and S5-uncertain
+    over two seeds, plus S1 on the paper's vehicle, the regularisation settings with the gains) and write
+    ``<name>.json`` (GA), ``<name>.cmaes.json`` and ``<name>.nlp.json`` into ``out_dir`` (default: the
+    package's shipped sets for ``vehicle``).
+
+    Every method starts from the same point (:func:`_warm_start` for FOTISMC/AFOTISMC, else the controller's
+    shipped set) and minimises the same cost, except that the NLP's has no time-at-saturation term (it is
+    not differentiable; the chattering hinge stands in for it).
     """
     from . import tuning
-    if vehicle != "paper" and "nlp" in methods:
-        raise ParameterError("per-vehicle tuning uses the time-at-saturation term, which the NLP route does not "
-                             "take: use --methods ga")
+    for m in methods:
+        if m not in SET_SUFFIX:
+            raise ParameterError(f"unknown tuning method {m!r} (known: {', '.join(SET_SUFFIX)})")
     out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     ga_budget = ga_budget or ROBUST_TUNING["ga_budget"]
     for c in controllers_ or COMPARED:
+        own = _shipped(c, out_dir, vehicle)
+        start = _warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
         for m in methods:
             t0 = time.perf_counter()
+            problem = robust_problem(c, vehicle, seed, start=start, saturation=0.0 if m == "nlp" else None)
             if m == "ga":
-                own = _shipped(c, out_dir, vehicle)
-                start = _warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
-                problem = robust_problem(c, vehicle, seed, start=start)
                 r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress,
                                    pop_size=ROBUST_TUNING["pop_size"])
+            elif m == "cmaes":
+                r = tuning.tune_cmaes(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress)
             else:
-                problem = tuning.TuningProblem(c, start=_warm_start(c, out_dir, vehicle),
-                                               scenarios=(PAPER_TUNING["scenario"],), seeds=(seed,),
-                                               chatter=PAPER_TUNING["chatter_of"].get(c, PAPER_TUNING["chatter"]))
-                r = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, evaluator=evaluator, progress=progress)
+                r = tuning.tune_nlp(problem, budget=nlp_budget or NLP_RETUNE["budget"], starts=NLP_RETUNE["starts"],
+                                    screen=NLP_RETUNE["screen"], seed=seed, evaluator=evaluator, progress=progress)
             prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
                     "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
                     "date": time.strftime("%Y-%m-%d", time.gmtime()),
-                    "command": f"afotis retune --methods {m} --seed {seed}"
+                    "command": f"afotis retune --methods {m} --seed {seed} --controllers {c}"
                                + (f" --vehicle {vehicle}" if vehicle != "paper" else "")}
-            path = out_dir / (f"{c}.json" if m == "ga" else f"{c}.{m}.json")
+            path = out_dir / f"{c}{SET_SUFFIX[m]}.json"
             path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
                                        default=float) + "\n")
             written.append(path)

@@ -17,7 +17,7 @@ from .gains import GainSpec, NONNEGATIVE, POSITIVE, UNIT_OPEN
 _WIDTH_FLOOR = 1e-100
 
 
-def sig(e, gamma, smooth=None, width=None):
+def sig(e, gamma, width=None):
     """``sig^γ(e) = |e|^γ sign(e)``, with ``|e|`` floored at 1e-300 inside the power so AD never meets
     ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0).
 
@@ -25,11 +25,7 @@ def sig(e, gamma, smooth=None, width=None):
     ``|e| ≥ δ`` and, inside, the odd cubic ``δ^γ [(3 − γ)/2 · e/δ + (γ − 1)/2 · (e/δ)³]`` that meets it with
     equal value and slope at ``|e| = δ`` (C¹), with slope ``(3 − γ)/2 · δ^{γ−1}`` at 0 instead of ``∞``.
     ``δ = 0`` is the pure law exactly.
-
-    ``smooth = ε`` gives the NLP's tuning form ``e (e² + ε²)^{(γ−1)/2}`` (SPEC §9 smoothing).
     """
-    if smooth:
-        return e * (e ** 2 + smooth ** 2) ** ((gamma - 1) / 2)
     pure = ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
     if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
         return pure
@@ -121,8 +117,8 @@ class FractionalTerminalIntegralSurface(Surface):
              GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0,
                       doc="width δ of sig^γ's finite-slope region (0: the paper's law)"))
 
-    def __init__(self, settings: OperatorSettings = OperatorSettings(), smooth=None):
-        self.settings, self.smooth = settings, smooth
+    def __init__(self, settings: OperatorSettings = OperatorSettings()):
+        self.settings = settings
 
     def memory(self, n):
         return [("op", self.settings.n_state(-1) * n, 0.0)]
@@ -132,7 +128,7 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def expression(self, ctx, k, mem):
         op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
-        u = sig(ctx.e, k["gamma"], self.smooth, k.get("delta"))
+        u = sig(ctx.e, k["gamma"], k.get("delta"))
         x_next, y_val = op.step(mem["op"], u)
         y = ca.SX.sym("Ifrac_sig_e", ctx.n)
         ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)

@@ -37,11 +37,14 @@ def batch_speedup(n_jobs=8, controller="afotismc"):
     return rows
 
 
-def gradient_cost(horizon=155.0):
-    print(f"\nrolled-out cost, {horizon:g} s of S1 (JIT), seconds per evaluation")
+def gradient_cost(horizon=155.0, vehicle="crazyflie"):
+    print(f"\nrolled-out cost of the deployed loop, {horizon:g} s of S1 (JIT), {vehicle}'s shipped sets, "
+          f"seconds per evaluation")
     print(f"{'controller':<10} {'build':>7} {'value':>7} {'value+grad':>11} {'ratio':>6}")
+    from afotis_casadi import vehicles
     for name in ("smc", "fogsmc", "fotismc", "afotismc"):
-        sim = simulate.Simulator(tuning.smoothed(controllers.get(name)), references.r155())
+        sim = simulate.Simulator(controllers.get(name, vehicle=vehicle), references.r155(),
+                                 params=vehicles.params(vehicle))
         t0 = time.perf_counter()
         rc = tuning.RolloutCost(sim, horizon, scenarios.get("S1").with_seed(0), effort=0.01, jit=True)
         build = time.perf_counter() - t0
@@ -59,7 +62,8 @@ def _time(f):
 
 
 def head_to_head(nlp_budget=90, ga_budget=1250, workers=2, seed=0):
-    problem = tuning.TuningProblem("afotismc")  # full S1, seed 0, JIT
+    widths = {"delta_pos": 1e-3, "delta_att": 1e-3}  # the NLP differentiates a law with finite slopes
+    problem = tuning.TuningProblem("afotismc", start=widths)  # full S1, seed 0, JIT
     print(f"\nhead-to-head: AFOTISMC on full S1 (155 s), cost Σ IAE + {problem.effort:g}·effort; "
           f"{workers} workers for the GA and the true re-evaluations")
     results = {}
@@ -70,7 +74,7 @@ def head_to_head(nlp_budget=90, ga_budget=1250, workers=2, seed=0):
         results["ga"] = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=ev, progress=print)
         results["ga"].wall += startup
     results["nlp"] = tuning.tune_nlp(problem, budget=nlp_budget, seed=seed, progress=print)
-    hand = controllers.get("afotismc", tuned=False).gains()  # the tuners' start, not the shipped tuned set
+    hand = problem.full_gains(problem.z_start)  # the tuners' start, not the shipped tuned set
     default_runs = batch.run_job(batch.Job.make("afotismc", "S1", 0, hand, jit=True))
     print(f"\n{'method':<6} {'true cost':>10} {'Σ IAE':>8} {'evaluations':>12} {'wall [s]':>9} {'wall/GA':>8}")
     out = {}

@@ -1,66 +1,143 @@
-"""NLP vs GA rematch (issue 13) on the flight-worthy objective, full S1 (155 s), all four controllers.
+"""Rematch: the NLP, CMA-ES and the GA on one objective, one start, one machine (derivations/08).
 
-Reads the shipped gain sets of the paper's vehicle (``<name>.json``, GA at the paper budget, and
-``<name>.nlp.json``, the IPOPT route) — or re-tunes them first with ``--retune`` (``afotis retune`` into a
-temporary folder, about 20–30 minutes on 2 cores) — and prints per controller and method: the true cost the
-tuner reported, Σ IAE, the torques' chattering index, the evaluations (a gradient counted at its measured
-cost in forward runs) and the wall time, with the NLP's wall as a fraction of the GA's.
+Problems (each controller's deployable variant, every method from the same start):
 
-Run: ``python bench/rematch.py [--retune] [--json F]``.
+* ``crazyflie-S5``: the robust ensemble of the shipped sets (``reproduce.robust_problem``: S5 and
+  S5-uncertain at seeds 0 and 1, the gains and the regularisation settings), without the time-at-saturation
+  term for every method (the NLP cannot differentiate it; the time at the limits is reported instead);
+* ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (SPEC §9 with the
+  chattering term), the gains with the regularisation widths held at ``reproduce.REGULARISATION_START``.
+
+Start: the hand-set defaults (with the regularisation start), or ``--start shipped``. Every tuner gets its
+budget (GA and CMA-ES in gain sets, the NLP in forward-run equivalents; all reported in runs) and the same
+two local workers. Prints per problem, controller and method: the true cost, the mean Σ IAE and Σ position
+IAE over the runs, the worst torque chattering index and time at the limits over the runs, the runs flown,
+the wall and the wall as a share of the GA's; then whether the NLP met the goal (cost ≤ min(GA, CMA-ES) in
+≤ 10 % of the GA's wall).
+
+Run: ``python bench/rematch.py [--problems crazyflie-S5,paper-S1] [--controllers fotismc,afotismc]
+[--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--json F]``.
 """
 import argparse
 import json
 import os
 import platform
-import tempfile
+import time
 from pathlib import Path
 
-from afotis_casadi import batch, controllers, reproduce
+import numpy as np
+
+from afotis_casadi import batch, controllers, reproduce, tuning
+
+TORQUES = ("U2", "U3", "U4")
 
 
-def row(name, rec):
-    prov = rec["provenance"]
-    r = batch.run_job(batch.Job.make(name, "S1", 0, rec["gains"], jit=True))
-    return {"cost": prov["cost"], "iae": sum(r["IAE"].values()),
-            "iae_pos": sum(r["IAE"][c] for c in ("x", "y", "z")), "iae_psi": r["IAE"]["psi"],
-            "chatter": {u: r["chattering"]["index"][u] for u in ("U2", "U3", "U4")},
-            "evaluations": prov["evaluations"], "wall": prov["wall_s"]}
+def _regularised_start(name, start=None):
+    ctrl = controllers.get(name, tuned=False)
+    g = dict(start or {})
+    for n in ctrl.gain_names:
+        base = n if n.endswith("_cmd") else n.rsplit("_", 1)[0]
+        if n in reproduce.REGULARISATION_BOUNDS and n not in g:
+            g[n] = reproduce.REGULARISATION_START[base]
+    return g
+
+
+def problem_of(kind, name, start_kind):
+    if kind == "crazyflie-S5":
+        start = controllers.get(name, vehicle="crazyflie").gains() if start_kind == "shipped" else None
+        return reproduce.robust_problem(name, "crazyflie", 0, start=start, saturation=0.0)
+    if kind == "paper-S1":
+        start = controllers.get(name).gains() if start_kind == "shipped" else {}
+        start = _regularised_start(name, start)
+        return tuning.TuningProblem(name, start=start, scenarios=("S1",), seeds=(0,), chatter=0.1)
+    raise SystemExit(f"unknown problem {kind!r} (known: crazyflie-S5, paper-S1)")
+
+
+def flown(problem, gains, ev):
+    """Per-run metrics of ``gains`` on the problem's runs, as the batch path flies them."""
+    res = ev.map(problem.jobs(gains))
+    ok = [r for r in res if not r["diverged"]]
+    if len(ok) < len(res):
+        return {"diverged": len(res) - len(ok)}
+    return {"diverged": 0,
+            "iae": float(np.mean([sum(r["IAE"].values()) for r in ok])),
+            "iae_pos": float(np.mean([sum(r["IAE"][c] for c in ("x", "y", "z")) for r in ok])),
+            "ci_max": float(max(max(r["chattering"]["index"][u] for u in TORQUES) for r in ok)),
+            "sat_max": float(max(max(r["chattering"]["saturation"].values()) for r in ok)),
+            "cap_max": float(max(r.get("khat_at_cap") or 0.0 for r in ok))}
+
+
+def run(kind, name, method, a, ev):
+    p = problem_of(kind, name, a.start)
+    say = print if a.verbose else None
+    t0 = time.perf_counter()
+    if method == "ga":
+        r = tuning.tune_ga(p, budget=a.ga_budget, pop_size=50, seed=a.seed, evaluator=ev, progress=say)
+    elif method == "cmaes":
+        r = tuning.tune_cmaes(p, budget=a.ga_budget, seed=a.seed, evaluator=ev, progress=say)
+    else:
+        r = tuning.tune_nlp(p, budget=a.nlp_budget, starts=a.starts, screen=a.screen, seed=a.seed, evaluator=ev,
+                            progress=say)
+    wall = time.perf_counter() - t0
+    row = {"problem": kind, "controller": name, "method": method, "cost": r.cost, "start_cost": r.cost_default,
+           "runs": r.evaluations, "wall": wall, "gains": r.gains, **flown(p, r.gains, ev)}
+    if method == "nlp":
+        row["relative_difference"] = r.details["relative_difference"]
+        row["ipopt"] = [f["ipopt_status"] for f in r.details["starts"]]
+        row["projected_gradient"] = r.details["projected_gradient"]
+    return row
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--retune", action="store_true", help="re-tune (GA and NLP) before comparing")
-    ap.add_argument("--json", help="write the table as JSON")
+    ap.add_argument("--problems", default="crazyflie-S5,paper-S1")
+    ap.add_argument("--controllers", default=",".join(reproduce.COMPARED))
+    ap.add_argument("--methods", default="ga,cmaes,nlp")
+    ap.add_argument("--start", choices=["hand", "shipped"], default="hand")
+    ap.add_argument("--ga-budget", type=int, default=1000, help="GA and CMA-ES gain sets (default 1000)")
+    ap.add_argument("--nlp-budget", type=float, default=600, help="NLP forward-run equivalents (default 600)")
+    ap.add_argument("--starts", type=int, default=1)
+    ap.add_argument("--screen", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--verbose", action="store_true")
+    ap.add_argument("--json", help="write the rows as JSON")
     a = ap.parse_args()
-    folder = controllers.TUNED_DIR
-    tmp = None
-    if a.retune:
-        tmp = tempfile.TemporaryDirectory(prefix="afotis-rematch-")
-        folder = Path(tmp.name)
-        with batch.Evaluator(workers=2) as ev:
-            reproduce.retune(folder, ("ga", "nlp"), ev, 0, progress=print)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-          f"objective: {reproduce.PAPER_TUNING}")
-    print(f"{'controller':<9} {'method':<4} {'true cost':>9} {'Σ IAE':>7} {'IAE pos':>7} {'IAE ψ':>6} "
-          f"{'CI U2':>6} {'CI U3':>6} {'CI U4':>6} {'evals':>7} {'wall s':>7} {'wall/GA':>7}")
-    out = {}
-    for name in reproduce.COMPARED:
-        recs = {m: json.loads((folder / (f"{name}.json" if m == "ga" else f"{name}.nlp.json")).read_text())
-                for m in ("ga", "nlp")}
-        rows = {m: row(name, rec) for m, rec in recs.items()}
-        out[name] = rows
-        for m, r in rows.items():
-            print(f"{name:<9} {m:<4} {r['cost']:9.4f} {r['iae']:7.3f} {r['iae_pos']:7.3f} {r['iae_psi']:6.3f} "
-                  + " ".join(f"{r['chatter'][u]:6.2f}" for u in ("U2", "U3", "U4"))
-                  + f" {r['evaluations']:7.1f} {r['wall']:7.1f} {r['wall'] / rows['ga']['wall']:7.3f}")
-        g, n = rows["ga"], rows["nlp"]
-        print(f"{'':<9} goal (NLP cost ≤ GA cost in ≤ 10 % of its wall): "
-              f"{'MET' if n['cost'] <= g['cost'] and n['wall'] <= 0.1 * g['wall'] else 'not met'} "
-              f"(cost {100 * (n['cost'] / g['cost'] - 1):+.1f} %, wall {n['wall'] / g['wall']:.1%})")
+          f"GA/CMA-ES budget {a.ga_budget} gain sets, NLP {a.nlp_budget:g} run-equivalents "
+          f"(starts {a.starts}, screen {a.screen}), start: {a.start}")
+    rows = []
+    head = (f"{'problem':<13} {'controller':<9} {'method':<6} {'start':>9} {'true cost':>9} {'Σ IAE':>7} "
+            f"{'IAE pos':>7} {'CI max':>7} {'sat max':>7} {'runs':>6} {'wall s':>7} {'wall/GA':>7}")
+    print(head)
+    with batch.Evaluator(workers=2) as ev:
+        for kind in a.problems.split(","):
+            for name in a.controllers.split(","):
+                mine = []
+                for m in a.methods.split(","):
+                    row = run(kind, name, m, a, ev)
+                    mine.append(row)
+                    rows.append(row)
+                    ga = next((r for r in mine if r["method"] == "ga"), None)
+                    share = f"{row['wall'] / ga['wall']:7.3f}" if ga else f"{'':>7}"
+                    if row["diverged"]:
+                        metrics = f"{'diverged in ' + str(row['diverged']) + ' runs':>31}"
+                    else:
+                        metrics = (f"{row['iae']:7.3f} {row['iae_pos']:7.3f} {row['ci_max']:7.2f} "
+                                   f"{100 * row['sat_max']:6.2f}%")
+                    print(f"{kind:<13} {name:<9} {m:<6} {row['start_cost']:9.4g} {row['cost']:9.4g} {metrics} "
+                          f"{row['runs']:6.0f} {row['wall']:7.1f} {share}", flush=True)
+                by = {r["method"]: r for r in mine}
+                if "nlp" in by and len(by) > 1:
+                    n = by["nlp"]
+                    best = min(r["cost"] for m, r in by.items() if m != "nlp")
+                    ga_wall = by["ga"]["wall"] if "ga" in by else float("nan")
+                    met = n["cost"] <= best and n["wall"] <= 0.1 * ga_wall
+                    print(f"{'':<13} {name:<9} goal (NLP cost ≤ min(GA, CMA-ES) in ≤ 10 % of the GA's wall): "
+                          f"{'MET' if met else 'not met'} (cost {100 * (n['cost'] / best - 1):+.1f} %, "
+                          f"wall {n['wall'] / ga_wall:.1%}); NLP cost = flown cost to "
+                          f"{n['relative_difference']:.1e}", flush=True)
     if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=2))
-    if tmp:
-        tmp.cleanup()
+        Path(a.json).write_text(json.dumps(rows, indent=2, default=float))
 
 
 if __name__ == "__main__":

@@ -14,6 +14,8 @@
 # SPEC §9. The cost is `Σ IAE + w·∫(U1−mg)²+U2²+U3²+U4² dt` over a scenario. The NLP route rolls the
 # controller's own CasADi step out with `mapaccum`, differentiates it in reverse mode and hands value and
 # gradient to IPOPT; the GA (pymoo) evaluates the true closed loop, a population at a time, in parallel.
+# The NLP differentiates the law that flies, so that law needs finite slopes: here AFOTISMC with its
+# regularised `sig^γ` (width `delta` = 1e-3 in both loops, derivations/05).
 # Both search the same box (log-uniform for gains on (0, ∞), linear for α, γ). `AFOTIS_QUICK=1` shortens
 # everything for CI; the full head-to-head is `python bench/bench_tuning.py --head-to-head`.
 
@@ -27,16 +29,18 @@ from afotis_casadi import batch, controllers, plots, references, scenarios, simu
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 HORIZON = 1.0 if QUICK else 20.0
-problem = tuning.TuningProblem("afotismc", horizon=HORIZON, jit=not QUICK)
+WIDTHS = {"delta_pos": 1e-3, "delta_att": 1e-3}
+problem = tuning.TuningProblem("afotismc", horizon=HORIZON, jit=not QUICK, start=WIDTHS)
 print(problem.box.as_dict())
 
 # %% [markdown]
 # ## The gradient is exact
-# Central differences against the reverse-mode gradient of the rolled-out (smoothed) cost, on a short horizon.
+# Central differences against the reverse-mode gradient of the rolled-out cost — the very cost `simulate`
+# reports — on a short horizon.
 
 # %%
-sim = simulate.Simulator(tuning.smoothed(controllers.get("afotismc")), references.r155())
-rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01)
+sim = simulate.Simulator(controllers.get("afotismc"), references.r155())
+rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01, gains=WIDTHS)
 x = rc.x0_gains
 J, g = rc.value_and_gradient(x)
 fd = []
@@ -65,18 +69,18 @@ fig = plots.tuning_history_plot([nlp, ga])
 
 # %% [markdown]
 # ## The tuned gains on the full flight
-# Tuning on a horizon is cheaper; the true test is the whole S1 path with the unsmoothed controller.
+# Tuning on a horizon is cheaper; the true test is the whole S1 path.
 
 # %%
 full = None if not QUICK else 2.0
-for label, gains in (("default", None), ("nlp", nlp.gains), ("ga", ga.gains)):
+for label, gains in (("default", problem.full_gains(problem.z_start)), ("nlp", nlp.gains), ("ga", ga.gains)):
     r = batch.run_job(batch.Job.make("afotismc", "S1", 0, gains, duration=full, jit=not QUICK))
     print(f"{label:<8} IAE " + " ".join(f"{k} {v:.3f}" for k, v in r["IAE"].items()))
 
 # %%
 plt.figure()
 names = list(problem.box.names)
-d = controllers.get("afotismc").gains()
+d = problem.full_gains(problem.z_start)
 plt.semilogy(range(len(names)), [d[n] for n in names], "ko", label="default")
 plt.semilogy(range(len(names)), [nlp.gains[n] for n in names], "C0s", label="nlp")
 plt.semilogy(range(len(names)), [ga.gains[n] for n in names], "C1^", label="ga")

@@ -1,6 +1,7 @@
 """`afotis tune`: outputs usable by `afotis simulate`, one-line errors, nothing half-written."""
 import json
 
+import numpy as np
 import pytest
 
 from afotis_casadi.cli import main
@@ -14,15 +15,18 @@ def run_cli(capsys, *argv):
 
 def test_tune_ga_writes_gains_that_simulate_accepts(capsys, tmp_path):
     out = tmp_path / "ga"
-    code, text, err = run_cli(capsys, "tune", "--controller", "smc", "--method", "ga", "--horizon", "0.4",
-                              "--budget", "8", "--pop-size", "4", "--seed", "3", "--no-jit", "--out", out, "--json")
+    code, text, err = run_cli(capsys, "tune", "--controller", "smc", "--method", "ga", "--objective", "paper",
+                              "--horizon", "0.4", "--budget", "8", "--pop-size", "4", "--seed", "3", "--no-jit",
+                              "--out", out, "--json")
     assert code == 0, err
     res = json.loads(text)
     assert res["method"] == "ga" and res["evaluations"] == 8
     assert "ga generation 2/2" in err  # progress on screen
+    assert "from: the shipped ga set for paper" in err
     gains = json.loads((out / "gains.json").read_text())
-    assert gains["provenance"]["command"] == f"afotis tune --controller smc --method ga --horizon 0.4 " \
-        f"--budget 8 --pop-size 4 --seed 3 --no-jit --out {out} --json"
+    assert gains["provenance"]["command"] == f"afotis tune --controller smc --method ga --objective paper " \
+        f"--horizon 0.4 --budget 8 --pop-size 4 --seed 3 --no-jit --out {out} --json"
+    assert gains["provenance"]["start"].startswith("the shipped ga set for paper")  # it started from the shipped set simulate flies
     code, text, err = run_cli(capsys, "simulate", "--controller", "smc", "--gains", out / "gains.json",
                               "--duration", "0.4", "--json", "--quiet")
     assert code == 0, err
@@ -33,16 +37,45 @@ def test_tune_ga_writes_gains_that_simulate_accepts(capsys, tmp_path):
 
 
 def test_tune_nlp_with_bounds_and_subset(capsys, tmp_path):
+    from afotis_casadi import controllers
+    start = controllers.get("fotismc", vehicle="crazyflie").gains()
     out = tmp_path / "nlp"
-    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--horizon", "0.5", "--budget", "12",
-                              "--tune", "lam1_pos,k_pos", "--bound", "k_pos=1:3", "--no-jit", "--out", out,
-                              "--json", "--quiet")
+    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario",
+                              "S5", "--horizon", "0.5", "--budget", "12", "--tune", "lam1_pos,ks_pos",
+                              "--bound", "ks_pos=1:3", "--no-jit", "--out", out, "--json", "--quiet")
     assert code == 0, err
     res = json.loads(text)
-    assert res["problem"]["bounds"] == {"lam1_pos": [0.2, 20.0], "k_pos": [1.0, 3.0]}
-    assert 1.0 <= res["gains"]["k_pos"] <= 3.0
-    assert res["gains"]["lam2_pos"] == 1.0  # untouched
+    lo, hi = res["problem"]["bounds"]["lam1_pos"]
+    assert (lo, hi) == pytest.approx((start["lam1_pos"] / 10, start["lam1_pos"] * 10))  # centred on the start
+    assert res["problem"]["bounds"]["ks_pos"] == [1.0, 3.0] and 1.0 <= res["gains"]["ks_pos"] <= 3.0
+    assert res["gains"]["lam2_pos"] == start["lam2_pos"]  # untouched: the shipped crazyflie set
     assert res["cost"] <= res["cost_default"]  # never worse than where it started (true cost)
+    assert res["details"]["relative_difference"] <= 1e-9
+
+
+def test_tune_nlp_failure_is_a_failure(capsys, tmp_path, monkeypatch):
+    """An IPOPT error status on every start: exit 2, one line with the status, nothing written, no NaN flood."""
+    from afotis_casadi.tuning import nlp
+
+    def nan_gradient(self, z):
+        return float("nan"), np.full(len(z), np.nan)
+    monkeypatch.setattr(nlp._Objective, "value_and_gradient", nan_gradient)
+    out = tmp_path / "never"
+    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario",
+                              "S5", "--horizon", "0.2", "--budget", "20", "--no-jit", "--out", out, "--quiet")
+    assert code == 2 and text == ""
+    assert err.count("\n") == 1 and "IPOPT failed on every start" in err and "Invalid_Number_Detected" in err
+    assert "NaN" not in err.replace("Invalid_Number", "")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path):
+    out = tmp_path / "never"
+    code, _, err = run_cli(capsys, "tune", "--controller", "fotismc", "--objective", "paper", "--horizon", "0.2",
+                           "--no-jit", "--out", out)
+    assert code == 2 and err.count("\n") == 1
+    assert "delta_pos = 0" in err and "--method ga or --method cmaes" in err
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -53,14 +86,17 @@ def test_tune_nlp_with_bounds_and_subset(capsys, tmp_path):
     (["--budget", "-3"], "budget must be"),
     (["--dask", "tcp://127.0.0.1:9"], "cannot reach the Dask scheduler at 'tcp://127.0.0.1:9'"),
     (["--method", "ga", "--budget", "10"], "at least one population"),
+    (["--method", "cmaes", "--pop-size", "1"], "--pop-size must be >= 2"),
+    (["--starts", "0"], "--starts must be >= 1"),
+    (["--method", "nlp", "--saturation", "1"], "time-at-saturation"),
     (["--scenario", "S9"], "unknown scenario 'S9'"),
     (["--bound", "k_pos=1"], "NAME=LO:HI"),
     (["--workers", "0"], "workers must be"),
 ])
 def test_tune_bad_input_one_line_nothing_written(capsys, tmp_path, args, needle):
     out = tmp_path / "never"
-    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--horizon", "0.2", "--no-jit",
-                              "--out", out, *args)
+    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--horizon",
+                              "0.2", "--no-jit", "--out", out, *args)
     assert code == 2
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()

@@ -78,7 +78,7 @@ def test_simulate_bad_vehicle_input(files, capsys, tmp_path, args, needle):
     (["lyapunov", "--controller", "smc", "--vehicle", "zeppelin"], "unknown vehicle 'zeppelin'"),
     (["reproduce", "--quick", "--vehicle", "paper,zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
     (["retune", "--vehicle", "zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
-    (["retune", "--vehicle", "crazyflie", "--methods", "nlp", "--out", "{out}"], "use --methods ga"),
+    (["retune", "--vehicle", "crazyflie", "--methods", "bfgs", "--out", "{out}"], "unknown method 'bfgs' (known: ga, nlp, cmaes)"),
     (["tune", "--controller", "smc", "--chatter", "-1", "--out", "{out}"], "chatter weight must be"),
     (["tune", "--controller", "smc", "--method", "nlp", "--saturation", "0.1", "--budget", "5", "--out", "{out}"],
      "does not take the time-at-saturation term"),

@@ -200,23 +200,6 @@ def test_chattering_hinge_is_a_soft_bound_on_every_input():
     assert batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1, chatter_limit=5.0) == base
 
 
-def test_the_nlp_tuning_form_keeps_a_regularised_law_as_it_flies():
-    """smoothed() changes a loop only where the law has an unbounded slope (width 0)."""
-    import casadi as ca
-    from afotis_casadi.tuning import smoothed
-    c = controllers.get("fotismc", tuned="hand")
-    c.defaults.update(delta_pos=0.01, delta_att=0.002)
-    t = smoothed(c)
-    assert t.position.surface.smooth is None and t.attitude.surface.smooth is None
-    ref = references.builtin("AGILE")
-    loop = scenarios.get("S5").loop
-    runs = [simulate.Simulator(ctrl, ref, loop=loop).run(duration=1.0, disturbances=scenarios.get("S5").with_seed(0))
-            for ctrl in (c, t)]
-    assert np.array_equal(runs[0].x, runs[1].x)
-    bare = smoothed(controllers.get("fotismc", tuned="hand"))  # the paper's law: the tuning form smooths it
-    assert bare.position.surface.smooth == 1e-3 and bare.attitude.surface.smooth == 1e-4
-
-
 @pytest.mark.parametrize("args, needle", [
     (["simulate", "--scenario", "S5", "--vehicle", "crazyflie", "--controller", "afotismc", "--gain", "fc_att=250"],
      "cutoff fc_att = 250 Hz is at or above the Nyquist frequency 250 Hz of the 500 Hz control rate"),

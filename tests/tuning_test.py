@@ -4,21 +4,29 @@ import json
 import numpy as np
 import pytest
 
-from afotis_casadi import batch, controllers, references, scenarios, simulate, surfaces, tuning
+from afotis_casadi import batch, controllers, references, scenarios, simulate, tuning, vehicles
 from afotis_casadi.errors import ParameterError
 
 
+def _flown(name, vehicle="crazyflie", scenario="S5"):
+    """The shipped (regularised) set of ``name`` for ``vehicle`` and a simulator of ``scenario``'s loop."""
+    c = controllers.get(name, vehicle=vehicle)
+    sc = scenarios.get(scenario)
+    return c, simulate.Simulator(c, references.builtin(sc.reference), params=vehicles.params(vehicle), loop=sc.loop)
+
+
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
-@pytest.mark.parametrize("chatter", [0.0, 0.05])
-def test_rollout_gradient_matches_central_differences(name, chatter):
-    c = tuning.smoothed(controllers.get(name))
-    sim = simulate.Simulator(c, references.r155())
+def test_rollout_gradient_matches_central_differences(name):
+    """The exact cost (|e|, |ΔU|, hinge) of the deployed law on S5 (noise, delay, motors, 500 Hz): reverse
+    mode against Richardson-extrapolated central differences, every gain."""
+    c, sim = _flown(name)
     # block 128 < 500 steps: the nested rollout (3 blocks + a tail) is what is differentiated
-    cost = tuning.RolloutCost(sim, horizon=0.5, disturbances=scenarios.get("S1").with_seed(1), effort=1e-4,
-                              block=128, chatter=chatter)
+    cost = tuning.RolloutCost(sim, horizon=0.5, disturbances=scenarios.get("S5").with_seed(1), effort=1e-3,
+                              block=128, chatter=0.05, chatter_limit=0.9)
     x = cost.x0_gains
     J, g = cost.value_and_gradient(x)
     assert np.isfinite(J) and np.all(np.isfinite(g)) and np.any(g != 0)
+
     def central(i, step):
         xp, xm = x.copy(), x.copy()
         xp[i] += step
@@ -26,10 +34,9 @@ def test_rollout_gradient_matches_central_differences(name, chatter):
         return (cost(xp) - cost(xm)) / (2 * step)
 
     for i in range(len(x)):
-        # Richardson-extrapolated central differences over shrinking steps: along some gains the cost is
-        # strongly curved (the chattering term's √(ΔU² + ε²); a yaw torque at its limit most of the time),
-        # so the truncation error of a single step alone can exceed 1e-5. A wrong gradient matches none.
-        scale = max(abs(g[i]), 1e-3 * np.abs(g).max())
+        # along some gains the cost is strongly curved, so the truncation error of one step alone can
+        # exceed the bound; a wrong gradient matches none of the extrapolated differences
+        scale = max(abs(g[i]), 1e-3 * np.abs(g * x).max() / max(abs(x[i]), 1e-3))
         errors = []
         for rel in (4e-5, 4e-6, 4e-7):
             step = rel * max(abs(x[i]), 1e-3)
@@ -41,64 +48,97 @@ def test_rollout_gradient_matches_central_differences(name, chatter):
 
 
 def test_blocked_rollout_equals_flat_rollout():
-    sim = simulate.Simulator(tuning.smoothed(controllers.get("afotismc")), references.r155())
-    dist = scenarios.get("S1").with_seed(3)
-    flat = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=10_000)
-    nested = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=64)
+    _, sim = _flown("afotismc")
+    dist = scenarios.get("S5").with_seed(3)
+    flat = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=10_000, chatter=0.1)
+    nested = tuning.RolloutCost(sim, 0.7, dist, effort=0.01, block=64, chatter=0.1)
     x = flat.x0_gains * 1.1
     (J1, g1), (J2, g2) = flat.value_and_gradient(x), nested.value_and_gradient(x)
     assert J1 == pytest.approx(J2, rel=1e-12)
     np.testing.assert_allclose(g1, g2, rtol=1e-9, atol=1e-12 * np.abs(g1).max())
 
 
-def test_cost_equals_simulated_smoothed_iae():
-    # the Function's value is the simulator's errors, smoothed: two independent paths to one number
-    c = tuning.smoothed(controllers.get("fotismc"))
-    sim = simulate.Simulator(c, references.r155())
-    dist = scenarios.get("S1").with_seed(2)
-    cost = tuning.RolloutCost(sim, horizon=1.0, disturbances=dist, eps_abs=1e-3)
+@pytest.mark.parametrize("name", ["fogsmc", "afotismc"])
+def test_compiled_adjoint_equals_casadi_reverse_mode(name):
+    """Two independent exact gradients of one cost: the generated C adjoint (forward sweep, VJP of the step
+    backwards, θ through its own VJP) and CasADi's reverse mode through the nested mapaccum (the VM)."""
+    c, sim = _flown(name)
+    dist = scenarios.get("S5").with_seed(6)
+    kw = dict(effort=0.01, chatter=0.1, chatter_limit=0.5, block=128)
+    compiled = tuning.RolloutCost(sim, 0.6, dist, jit=True, **kw)
+    vm = tuning.RolloutCost(sim, 0.6, dist, jit=False, **kw)
+    assert compiled.compiled is not None and vm.compiled is None
+    x = compiled.x0_gains * np.exp(np.random.default_rng(1).uniform(-0.2, 0.2, compiled.x0_gains.size))
+    (J1, g1), (J2, g2) = compiled.value_and_gradient(x), vm.value_and_gradient(x)
+    assert J1 == pytest.approx(J2, rel=1e-12) and compiled(x) == J1
+    np.testing.assert_allclose(g1, g2, rtol=1e-9, atol=1e-12 * np.abs(g2).max())
+
+
+def test_cost_terms_equal_their_definitions_on_the_simulated_run():
+    """Σ|e|h, the smoothed √(e² + ε²) form and w_c Σ_j TV_j/(T U_j,max) with TV over np.diff (k ≥ 1), all
+    recomputed from the simulator's own record: two independent paths to each number."""
+    c, sim = _flown("fotismc")
+    dist = scenarios.get("S5").with_seed(2)
     r = sim.run(duration=1.0, disturbances=dist)
-    assert np.isclose(cost(cost.x0_gains), np.sum(np.sqrt(r.errors ** 2 + 1e-6)) * 1e-3, rtol=1e-12)
-
-
-def test_rolled_out_chattering_term_equals_its_definition():
-    """The in-graph chattering term is w_c/T Σ_k Σ_j √((U_k − U_{k−1})² + ε_j²)/U_j,max with U_{−1} = hover,
-    recomputed here from the simulated inputs."""
-    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
-    dist = scenarios.get("S1").with_seed(4)
-    base = tuning.RolloutCost(sim, 1.5, dist, eps_abs=1e-3)
-    with_tv = tuning.RolloutCost(sim, 1.5, dist, eps_abs=1e-3, chatter=0.7)
-    r = sim.run(duration=1.5, disturbances=dist)
-    from afotis_casadi.params import NOMINAL
-    u_max = NOMINAL.u_max()
-    U = np.vstack([[NOMINAL.m * NOMINAL.g, 0, 0, 0], r.U])
-    tv = np.sum(np.sqrt(np.diff(U, axis=0) ** 2 + (1e-4 * u_max) ** 2) / u_max) / 1.5
+    base = tuning.RolloutCost(sim, 1.0, dist)
     x = base.x0_gains
-    assert with_tv(x) - base(x) == pytest.approx(0.7 * tv, rel=1e-10)
+    assert base(x) == pytest.approx(np.sum(np.abs(r.errors)) * sim.h, rel=1e-12)
+    smooth = tuning.RolloutCost(sim, 1.0, dist, eps_abs=1e-3)
+    assert smooth(x) == pytest.approx(np.sum(np.sqrt(r.errors ** 2 + 1e-6)) * sim.h, rel=1e-12)
+    with_tv = tuning.RolloutCost(sim, 1.0, dist, chatter=0.7)
+    u_max = sim.params.u_max()
+    ci = np.sum(np.abs(np.diff(r.U, axis=0)), axis=0) / (1.0 * u_max)
+    assert with_tv(x) - base(x) == pytest.approx(0.7 * ci.sum(), rel=1e-10)
+    limit = float(np.median(ci))  # some inputs above it, some below: both sides of the hinge
+    hinged = tuning.RolloutCost(sim, 1.0, dist, chatter=0.7, chatter_limit=limit)
+    assert hinged(x) - with_tv(x) == pytest.approx(batch.HINGE_WEIGHT * np.maximum(ci - limit, 0).sum(), rel=1e-10)
 
 
-def test_unsmoothed_rollout_cost_equals_batch_cost():
-    # the true controller (no smoothing) and ε → 0: the rolled-out cost is the batch (true) cost, effort included
-    sim = simulate.Simulator(controllers.get("fotismc"), references.r155())
-    cost = tuning.RolloutCost(sim, 2.0, scenarios.get("S1").with_seed(4), eps_abs=1e-12, effort=0.01)
-    ref = batch.run_job(batch.Job.make("fotismc", "S1", 4, duration=2.0, effort=0.01))
+@pytest.mark.parametrize("name, vehicle, scenario", [("afotismc", "crazyflie", "S5"), ("smc", "hummingbird", "S5"),
+                                                     ("fotismc", "crazyflie", "S1")])
+def test_nlp_objective_is_the_cost_simulate_reports(name, vehicle, scenario):
+    """The NLP's objective (eps_abs = 0, the deployed law, every term) equals batch.cost of the run the batch
+    path flies for the same gains, to 1e-9 relative (derivations/08: no tuning-only form)."""
+    c, sim = _flown(name, vehicle, scenario)
+    g = dict(c.gains(), **{n: v * 1.2 for n, v in c.gains().items() if n.startswith("lam")})
+    kw = dict(effort=0.01, chatter=0.1, chatter_limit=0.9)
+    cost = tuning.RolloutCost(sim, 2.0, scenarios.get(scenario).with_seed(4), gains=g, **kw)
+    ref = batch.run_job(batch.Job.make(name, scenario, 4, g, duration=2.0, vehicle=vehicle, **kw))
     assert cost(cost.x0_gains) == pytest.approx(ref["cost"], rel=1e-9)
 
 
-def test_smoothed_forms():
-    s = tuning.smoothed(controllers.get("smc"))
-    assert s.position.reaching.kind == "tanh" and "eps_pos" in s.gains()
-    a = tuning.smoothed(controllers.get("afotismc"), eps_sig=1e-3, eps_dead_zone=0.02)
-    assert a.attitude.reaching.kind == "sat"  # sat is kept
-    assert a.position.surface.smooth == 1e-3 and a.attitude.adaptation.smooth == 0.02
-    assert controllers.get("afotismc").position.surface.smooth is None  # the original is untouched
+def test_nlp_refuses_a_law_without_finite_slopes():
+    """width 0 (the paper's sig^γ, sign itself) or a saturation weight: one line naming the alternatives."""
+    for name, needle in (("fotismc", "delta_pos = 0, delta_att = 0"), ("smc", "eps_pos = 0, eps_att = 0")):
+        p = tuning.TuningProblem(name, horizon=0.1, jit=False)
+        with pytest.raises(ParameterError, match=needle) as info:
+            tuning.tune_nlp(p, budget=5)
+        msg = str(info.value)
+        assert "--method ga or --method cmaes" in msg and "width > 0" in msg and "\n" not in msg
+    p = tuning.TuningProblem("fotismc", horizon=0.1, jit=False, start={"delta_pos": 0.01, "delta_att": 0.01},
+                             names=("lam1_pos", "delta_pos"), bounds={"delta_pos": (0.0, 0.05)})
+    assert tuning.nondifferentiable(p._controller, p._controller.gains(), p.box) == ["delta_pos"]  # box reaches 0
+    with pytest.raises(ParameterError, match="time-at-saturation"):
+        tuning.tune_nlp(tuning.TuningProblem("fotismc", horizon=0.1, saturation=1.0), budget=5)
+
+
+def test_continuous_dead_zone_is_lipschitz_and_is_the_paper_law_at_zero_width():
+    """γa (|s| − ε_dz)₊: 0 inside, continuous at |s| = ε_dz (the indicator form jumps by γa ε_dz there),
+    slope bounded by γa, and γa |s| at ε_dz = 0."""
     import casadi as ca
-    e = ca.SX.sym("e")
-    f = ca.Function("f", [e], [surfaces.sig(e, 0.4, 1e-3), ca.jacobian(surfaces.sig(e, 0.4, 1e-3), e)])
-    exact = ca.Function("g", [e], [surfaces.sig(e, 0.4)])
-    for v in (-0.5, 0.2, 3.0):  # |e| ≫ ε: the tuning form is sig^γ to O((ε/e)²)
-        assert float(f(v)[0]) == pytest.approx(float(exact(v)), rel=1e-5)
-    assert float(f(0.0)[1]) == pytest.approx(1e-3 ** (0.4 - 1), rel=1e-12)  # finite slope ε^{γ−1} at 0
+    from afotis_casadi.adaptation import AdaptiveGain
+    s, dz, ga = ca.SX.sym("s"), ca.SX.sym("dz"), ca.SX.sym("ga")
+    f = ca.Function("r", [s, dz, ga], [AdaptiveGain().rate(s, {"gamma_a": ga, "dead_zone": dz, "leakage": 0.0}, 0.0)])
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        d, a = rng.uniform(0.01, 1.0), rng.uniform(0.1, 5.0)
+        sv = rng.uniform(-3, 3)
+        assert float(f(sv, 0.0, a)) == pytest.approx(a * abs(sv), rel=1e-15)
+        assert float(f(sv, d, a)) == pytest.approx(a * max(abs(sv) - d, 0.0), abs=1e-15)
+        jump = abs(float(f(d * (1 + 1e-9), d, a)) - float(f(d * (1 - 1e-9), d, a)))
+        assert jump <= a * d * 2e-9  # no jump at the edge of the dead zone
+        s1, s2 = rng.uniform(-3, 3, 2)
+        assert abs(float(f(s1, d, a)) - float(f(s2, d, a))) <= a * abs(s1 - s2) + 1e-12
 
 
 def test_gain_box_defaults_and_map():
@@ -145,11 +185,13 @@ def test_budget_must_be_positive():
 
 
 def test_nlp_lowers_the_true_cost_within_budget():
-    p = tuning.TuningProblem("afotismc", horizon=2.0, jit=False)
+    p = tuning.TuningProblem("afotismc", horizon=2.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3})
     r = tuning.tune_nlp(p, budget=40)
     assert r.cost < 0.97 * r.cost_default  # at least 3 % better on the true loop
     true = tuning.true_cost(p, r.gains)
     assert r.cost == pytest.approx(true, rel=1e-12)
+    assert r.details["relative_difference"] <= 1e-9  # IPOPT's value of the winner is the flown cost
+    assert all(f["ok"] for f in r.details["starts"])
     # the budget is a hard cap (up to the drift of the measured gradient/forward cost ratio)
     assert r.evaluations <= 40 * 1.1
     assert [h["evaluations"] for h in r.history] == sorted(h["evaluations"] for h in r.history)
@@ -189,7 +231,7 @@ def test_result_written_atomically_and_usable_by_simulate(tmp_path):
 
 
 def test_runs_of_one_simulator_share_the_graph_but_not_the_data():
-    sim = simulate.Simulator(tuning.smoothed(controllers.get("fotismc", tuned=False)), references.r155())
+    sim = simulate.Simulator(controllers.get("fotismc", tuned=False), references.r155())
     a = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(1))
     b = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(2))
     assert a.gradient is b.gradient  # built (and compiled) once
@@ -216,3 +258,40 @@ def test_ensemble_aggregates():
     assert max(smooth) <= J <= max(smooth) + LSE_TEMPERATURE * np.log(len(smooth)) + 1e-12
     with pytest.raises(ParameterError, match="unknown aggregate 'median'"):
         tuning.TuningProblem("fotismc", aggregate="median")
+
+
+def test_cmaes_is_reproducible_elitist_bounded_and_parallel_equals_serial():
+    p = tuning.TuningProblem("smc", horizon=0.5, jit=False)
+    a = tuning.tune_cmaes(p, budget=18, pop_size=6, seed=7)
+    b = tuning.tune_cmaes(p, budget=18, pop_size=6, seed=7)
+    assert a.gains == b.gains and a.cost == b.cost
+    assert a.evaluations == 18 + 1  # three generations of six, and the start
+    assert a.cost <= a.cost_default
+    costs = [h["cost"] for h in a.history]
+    assert costs == sorted(costs, reverse=True) and len(costs) == 3
+    lo, hi = p.box.lower, p.box.upper
+    v = np.array([a.gains[n] for n in p.box.names])
+    assert np.all(v >= lo * (1 - 1e-12)) and np.all(v <= hi * (1 + 1e-12))
+    assert tuning.true_cost(p, a.gains) == pytest.approx(a.cost, rel=1e-12)  # the reported cost is the flown one
+    with batch.Evaluator(workers=2) as ev:
+        c = tuning.tune_cmaes(p, budget=18, pop_size=6, seed=7, evaluator=ev)
+    assert c.gains == a.gains and c.cost == a.cost
+    assert tuning.tune_cmaes(p, budget=18, pop_size=6, seed=8).gains != a.gains  # the seed matters
+    with pytest.raises(ParameterError, match="smaller than one population"):
+        tuning.tune_cmaes(p, budget=4, pop_size=6)
+
+
+def test_nlp_screening_starts_from_the_best_sobol_points():
+    """With a screening the extra starts are its best points; the result is never worse than any point
+    IPOPT or the screening evaluated (all are true costs)."""
+    from afotis_casadi.tuning.nlp import screening_points
+    Z = screening_points(3, 8, seed=5)
+    assert Z.shape == (8, 3) and np.all((Z >= 0) & (Z <= 1))
+    np.testing.assert_array_equal(Z, screening_points(3, 8, seed=5))
+    p = tuning.TuningProblem("afotismc", horizon=0.5, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos", "lam1_att", "ks_att"))
+    r = tuning.tune_nlp(p, budget=60, starts=2, screen=8, seed=5)
+    screened = tuning.true_costs(p, [p.full_gains(z) for z in screening_points(3, 8, seed=5)])
+    best = screening_points(3, 8, seed=5)[int(np.argmin(screened))]
+    assert np.allclose(r.details["starts"][1]["z0"], best)
+    assert r.cost <= min(screened.min(), r.cost_default) + 1e-12

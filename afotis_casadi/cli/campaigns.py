@@ -14,40 +14,77 @@ from .common import (
 
 
 def _add_tune(sub):
-    p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, or a GA",
-                       description="Tune a controller's tunable gains for Σ IAE + w·effort over a scenario "
-                                   "(SPEC §9). nlp: IPOPT (limited-memory Hessian) on the smoothed cost with "
-                                   "exact gradients; ga: pymoo genetic algorithm on the true cost (paper "
-                                   "budget: population 50, 25 generations). Writes gains.json (accepted by "
-                                   "`afotis simulate --gains`), result.json, history.csv and history.png.")
+    p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA",
+                       description="Tune a controller's gains (SPEC §9). The default objective, flight, is the one "
+                                   "the shipped sets are tuned on: the mean over S5 and S5-uncertain (two seeds; "
+                                   "and S1 on the paper's vehicle) of Σ IAE + w·effort + chattering terms, with "
+                                   "the regularisation settings tuned too. --objective paper is S1's Σ IAE + "
+                                   "w·effort; --scenario picks runs yourself. nlp: IPOPT with exact gradients of "
+                                   "the law that flies; cmaes: CMA-ES; ga: pymoo's genetic algorithm (both on "
+                                   "the true cost, paper budget 1250). Starts from the set `afotis simulate` "
+                                   "flies (the shipped one for --vehicle) unless --gains or --from hand. Writes "
+                                   "gains.json (accepted by `afotis simulate --gains`), result.json, "
+                                   "history.csv and history.png, only when tuning succeeded.")
     _controller_option(p)
-    p.add_argument("--scenario", default="S1", help="scenario, or a comma-separated list (default S1)")
-    p.add_argument("--method", choices=["nlp", "ga"], default="nlp")
+    p.add_argument("--objective", choices=["flight", "paper"], default="flight",
+                   help="flight (default): the robust ensemble the shipped sets are tuned on; paper: S1, "
+                        "Σ IAE + w·effort (SPEC §9)")
+    p.add_argument("--scenario", help="scenario, or a comma-separated list (replaces the objective's runs)")
+    p.add_argument("--method", choices=["nlp", "ga", "cmaes"], default="nlp")
+    p.add_argument("--from", dest="start_from", choices=["tuned", "hand"], default="tuned",
+                   help="start from the shipped set for --vehicle (default, what simulate flies) or the "
+                        "hand-set defaults")
     p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")
     p.add_argument("--budget", type=float,
-                   help="closed-loop evaluations (gradients at their measured cost); default nlp 125, ga 1250")
+                   help="closed-loop evaluations (nlp: gradients at their measured cost); default nlp 125, "
+                        "ga and cmaes 1250 gain sets")
     p.add_argument("--seed", type=_nonneg_int, default=0,
-                   help="seed of the tuner (GA operators, random starts) and of the disturbances (default 0)")
+                   help="seed of the tuner (GA operators, CMA-ES sampler, screening) and of the disturbances")
     p.add_argument("--seeds", help="comma-separated disturbance seeds to sum the cost over (default: --seed)")
-    p.add_argument("--aggregate", default="sum", choices=["sum", "mean", "max"],
-                   help="how the ensemble of runs (every scenario × seed) combines: sum (default), mean, or "
-                        "max = the worst case")
-    p.add_argument("--starts", type=int, default=1, help="nlp: number of starts (first = the defaults)")
-    p.add_argument("--pop-size", type=int, default=50, help="ga: population size (default 50)")
+    p.add_argument("--aggregate", choices=["sum", "mean", "max"],
+                   help="how the runs combine: sum, mean, or max = the worst case (default: the objective's)")
+    p.add_argument("--starts", type=int, default=1, help="nlp: IPOPT starts (first = the start set)")
+    p.add_argument("--screen", type=int, default=0,
+                   help="nlp: Sobol points evaluated first; the extra starts are the best of them")
+    p.add_argument("--pop-size", type=int, help="ga / cmaes: population size (default ga 50, cmaes 4 + 3 ln n)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
-    p.add_argument("--chatter", type=float, default=0.0,
-                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default 0)")
-    p.add_argument("--saturation", type=float, default=0.0,
-                   help="weight of the summed fraction of time at the input limits (default 0; ga only)")
+    p.add_argument("--chatter", type=float,
+                   help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default: the objective's)")
+    p.add_argument("--saturation", type=float,
+                   help="weight of the fraction of time at the input limits (default: the objective's; "
+                        "ga and cmaes only)")
     p.add_argument("--vehicle", default="paper", help="vehicle preset flown while tuning (default paper)")
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
-    p.add_argument("--tune", help="comma-separated gains to tune (default: every tunable gain)")
+    p.add_argument("--tune", help="comma-separated gains to tune (default: the objective's)")
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
     _batch_options(p, workers=1)
     p.add_argument("--no-jit", action="store_true", help="evaluate with CasADi's VM instead of compiled C")
     p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(func=cmd_tune)
+
+
+def _tune_problem(args, key, ctrl, start, seeds):
+    """The :class:`TuningProblem` the options describe (see ``afotis tune --help``)."""
+    from .. import reproduce, tuning
+    derivative_free = args.method != "nlp"
+    bounds = _parse_bounds(args.bound)
+    names = tuple(_csv_list(args.tune, "--tune")) if args.tune else None
+    if args.objective == "flight" and not args.scenario:
+        rp = reproduce.robust_problem(key, args.vehicle, seeds[0], start=start)
+        sat = args.saturation if args.saturation is not None else (rp.saturation if derivative_free else 0.0)
+        return dataclasses.replace(
+            rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_jit,
+            chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
+            aggregate=args.aggregate or rp.aggregate, names=names or rp.names,
+            bounds={**rp.bounds, **bounds}, runs=rp.runs if not args.seeds else
+            reproduce.robust_runs(args.vehicle, tuple(seeds)))
+    return tuning.TuningProblem(key, start=start,
+                                scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
+                                seeds=tuple(seeds), horizon=args.horizon, effort=args.effort, names=names,
+                                bounds=bounds, jit=not args.no_jit, vehicle=args.vehicle,
+                                chatter=args.chatter or 0.0, saturation=args.saturation or 0.0,
+                                aggregate=args.aggregate or "sum")
 
 
 def cmd_tune(args):
@@ -60,39 +97,55 @@ def cmd_tune(args):
         raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
     budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
     tuning._check_budget(budget)
-    ctrl = controllers.get(args.controller, tuned=False)
-    start = load_gains_file(args.gains, ctrl) if args.gains else {}
-    key = ctrl.provenance.get("design", ctrl.name)  # a user's design is rebuilt from its file in every worker
-    problem = tuning.TuningProblem(key, start=start, scenarios=tuple(_csv_list(args.scenario, "--scenario")),
-                                   seeds=tuple(seeds), horizon=args.horizon, effort=args.effort,
-                                   names=tuple(_csv_list(args.tune, "--tune")) if args.tune else None,
-                                   bounds=_parse_bounds(args.bound), jit=not args.no_jit, vehicle=args.vehicle,
-                                   chatter=args.chatter, saturation=args.saturation, aggregate=args.aggregate)
-    if args.method == "ga" and (args.pop_size < 2 or budget < args.pop_size):
-        raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {args.pop_size})")
-    if args.method == "nlp" and args.starts < 1:
-        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    for label, v, lo in (("--starts", args.starts, 1), ("--screen", args.screen, 0)):
+        if v < lo:
+            raise ParameterError(f"{label} must be >= {lo}, got {v}")
+    if args.pop_size is not None and args.pop_size < 2:
+        raise ParameterError(f"--pop-size must be >= 2, got {args.pop_size}")
+    hand = controllers.get(args.controller, tuned=False)
+    key = hand.provenance.get("design", hand.name)  # a user's design is rebuilt from its file in every worker
+    flown = controllers.get(args.controller, tuned=args.start_from == "tuned", vehicle=args.vehicle)
+    if args.gains:
+        start, source = load_gains_file(args.gains, hand), f"gains file {args.gains}"
+    else:
+        start = flown.gains() if args.start_from == "tuned" else {}
+        pv = flown.provenance
+        source = "hand-set defaults" if args.start_from == "hand" or "method" not in pv else \
+            f"the shipped {pv['method']} set for {args.vehicle} ({pv.get('date', 'undated')}, what simulate flies)"
+    problem = _tune_problem(args, key, hand, start, seeds)
+    if args.method == "nlp":
+        tuning.check_nlp(problem)  # one line before any graph is built
+    pop = args.pop_size or (50 if args.method == "ga" else None)
+    if args.method == "ga" and budget < pop:
+        raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {pop})")
     progress = _say(args)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        if progress:
+            progress(f"tuning {hand.name} ({args.method}, objective "
+                     f"{'custom' if args.scenario else args.objective}) from: {source}")
         if args.method == "nlp":
             result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
-                                     progress=progress)
+                                     progress=progress, screen=args.screen)
+        elif args.method == "cmaes":
+            result = tuning.tune_cmaes(problem, budget=int(budget), pop_size=pop, seed=args.seed, evaluator=ev,
+                                       progress=progress)
         else:
-            result = tuning.tune_ga(problem, budget=int(budget), pop_size=args.pop_size, seed=args.seed,
+            result = tuning.tune_ga(problem, budget=int(budget), pop_size=pop, seed=args.seed,
                                     evaluator=ev, progress=progress)
-    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv),
-                                    **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
+    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv), "start": source,
+                                    **({"design": designs.record(hand)} if designs.record(hand) else {})}
     result.write(out)
     if args.json:
         print(result.to_json())
     else:
-        print(f"{args.method} tuning of {ctrl.name} on {', '.join(problem.scenarios)} (seeds {seeds}), "
-              f"horizon {args.horizon or 'full'}: cost {result.cost_default:.6g} (start) -> {result.cost:.6g}, "
-              f"{result.evaluations:.1f} evaluations, {result.wall:.1f} s")
-        defaults = ctrl.gains(start)
+        print(f"{args.method} tuning of {hand.name} on {', '.join(f'{s}/{k}' for s, k in problem.cases)} "
+              f"({problem.aggregate}), horizon {args.horizon or 'full'}, from {source}: cost "
+              f"{result.cost_default:.6g} (start) -> {result.cost:.6g}, {result.evaluations:.1f} evaluations, "
+              f"{result.wall:.1f} s")
+        defaults = problem._controller.gains()
         for n in problem.box.names:
             lo, hi = problem.box.as_dict()[n]
-            print(f"  {n:<12} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
+            print(f"  {n:<14} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
         print(f"wrote {out}/gains.json, result.json, history.csv, history.png "
               f"(use: afotis simulate --controller {key} --gains {out}/gains.json)")
     return 0
@@ -164,13 +217,13 @@ def cmd_reproduce(args):
 
 
 def _add_retune(sub):
-    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (robust GA; NLP on request)",
-                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC with the GA on the robust ensemble (S5 "
-                                   "and S5-uncertain over two seeds, plus S1 on the paper's vehicle; gains and "
-                                   "regularisation settings) and, with --methods ga,nlp, the NLP route on S1; write "
-                                   "<name>.json / <name>.nlp.json.")
+    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (robust ensemble; GA, CMA-ES, NLP)",
+                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on the robust ensemble (S5 and "
+                                   "S5-uncertain over two seeds, plus S1 on the paper's vehicle; gains and "
+                                   "regularisation settings) with each of --methods; write <name>.json (ga), "
+                                   "<name>.cmaes.json, <name>.nlp.json.")
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
-    p.add_argument("--methods", help="comma-separated: ga, nlp (default ga; nlp only for the paper's vehicle)")
+    p.add_argument("--methods", help="comma-separated: ga, cmaes, nlp (default ga)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
     p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
@@ -183,8 +236,8 @@ def cmd_retune(args):
     vehicles.params(args.vehicle)
     methods = _csv_list(args.methods or "ga", "--methods")
     for m in methods:
-        if m not in ("ga", "nlp"):
-            raise ParameterError(f"--methods: unknown method {m!r} (known: ga, nlp)")
+        if m not in reproduce.SET_SUFFIX:
+            raise ParameterError(f"--methods: unknown method {m!r} (known: {', '.join(reproduce.SET_SUFFIX)})")
     ctrls = _csv_list(args.controllers, "--controllers") if args.controllers else None
     for c in ctrls or ():
         if c not in reproduce.COMPARED:

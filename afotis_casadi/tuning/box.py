@@ -32,17 +32,20 @@ class GainBox:
 
     def to_gains(self, z) -> np.ndarray:
         z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
-        lg = self.lower * (self.upper / self.lower) ** z
+        with np.errstate(divide="ignore", invalid="ignore"):  # the log branch of a linear gain is discarded
+            lg = self.lower * (self.upper / self.lower) ** z
         return np.where(self.log, lg, self.lower + (self.upper - self.lower) * z)
 
     def dgains_dz(self, z) -> np.ndarray:
         z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
-        lg = self.lower * (self.upper / self.lower) ** z * np.log(self.upper / self.lower)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lg = self.lower * (self.upper / self.lower) ** z * np.log(self.upper / self.lower)
         return np.where(self.log, lg, self.upper - self.lower)
 
     def to_unit(self, values) -> np.ndarray:
         v = np.clip(np.asarray(values, dtype=float), self.lower, self.upper)
-        zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
         return np.where(self.log, zl, (v - self.lower) / (self.upper - self.lower))
 
     def as_dict(self):

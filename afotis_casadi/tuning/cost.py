@@ -1,7 +1,9 @@
-"""The tuning form of a controller and the rolled-out smoothed cost with its exact gradient (SPEC §9)."""
+"""The rolled-out cost of a deployed closed loop with its exact gradient (SPEC §9), and the check that
+the law is differentiable."""
 from __future__ import annotations
 
-import copy
+import math
+import threading
 import weakref
 
 import casadi as ca
@@ -12,71 +14,57 @@ from ..disturbances import Disturbances
 from ..errors import ParameterError
 from ..params import PARAM_NAMES
 from ..plant import INPUT_NAMES
-from ..reaching import ReachingLaw
 
 
-def smoothed(controller: CascadeController, eps=0.05, eps_sig=(1e-3, 1e-4), eps_dead_zone=1e-2) -> CascadeController:
-    """A copy of ``controller`` in its tuning form (SPEC §9, derivations/08).
+def nondifferentiable(controller: CascadeController, values: dict, box=None) -> list:
+    """The regularisation widths at 0 that leave ``controller``'s law without a finite slope (derivations/08).
 
-    * ``sign(s) → tanh(s/ε)``; the new boundary-layer gains ``eps_pos``/``eps_att`` default to ``eps`` and are
-      not tunable. ``sat`` and ``tanh`` laws are kept (they are Lipschitz).
-    * ``sig^γ(e) → e (e² + ε_sig²)^{(γ−1)/2}`` in terminal surfaces (an extension of SPEC §9's list: the slope
-      of ``|e|^γ`` is infinite at 0, and without this the rolled-out gradient is dominated by whichever
-      sample falls nearest a zero crossing).
-    * the adaptive dead-zone indicator → a logistic step of width ``eps_dead_zone``.
-
-    A loop whose law is already regularised — ``delta > 0`` for a terminal surface, ``eps > 0`` for a sign
-    law (derivations/05) — is left as it flies: its slopes are finite, so the NLP differentiates the very law
-    ``simulate`` and ``codegen`` use.
+    The NLP differentiates the law that flies: ``sig^γ`` needs ``delta_<loop> > 0`` (its slope is infinite
+    at 0 otherwise) and a ``sign`` reaching law ``eps_<loop> > 0`` (sign itself jumps). ``sat`` and ``tanh``
+    laws, linear surfaces and the (continuous) adaptive dead zone are Lipschitz already. A width that is a
+    decision variable counts as zero when its box reaches 0.
     """
-    c = copy.deepcopy(controller)
-    eps_sig = eps_sig if isinstance(eps_sig, (tuple, list)) else (eps_sig, eps_sig)
-    values = c.gains()
-    for design, es, loop in zip((c.position, c.attitude), eps_sig, ("pos", "att")):
-        r = design.reaching
-        widths = [values.get(f"delta_{loop}", 0.0)] if hasattr(design.surface, "smooth") else []
-        widths += [values.get(f"eps_{loop}", 0.0)] if r.kind == "sign" else []
-        if widths and min(widths) > 0:
-            continue
-        if hasattr(design.surface, "smooth"):
-            design.surface.smooth = es
-        if design.adaptation is not None:
-            design.adaptation.smooth = eps_dead_zone
-        if r.kind == "sign":
-            design.reaching = ReachingLaw("tanh", linear=r.linear, adaptive=r.adaptive)
-            if not c.defaults.get(f"eps_{loop}"):  # a sign law's width 0 is sign itself
-                c.defaults[f"eps_{loop}"] = eps
-    c.name = controller.name + "-smooth"
-    return c
+    bad = []
+    for design, loop in ((controller.position, "pos"), (controller.attitude, "att")):
+        widths = [f"delta_{loop}"] if f"delta_{loop}" in controller.gain_names else []
+        widths += [f"eps_{loop}"] if design.reaching.kind == "sign" else []
+        for w in widths:
+            low = box.lower[box.names.index(w)] if box is not None and w in box.names else values.get(w, 0.0)
+            if not low > 0:
+                bad.append(w)
+    return bad
 
 
 # -- the rolled-out cost -----------------------------------------------------------------------------------
 
 class RolloutCost:
-    """Smoothed cost of a closed loop over ``horizon`` seconds with its exact gradient.
+    """Cost of a closed loop over ``horizon`` seconds with its exact gradient.
 
-    ``J(θ) = h Σ_k [Σ_i √(e_i,k² + ε²) + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)]
-    + w_c/T Σ_k Σ_j √((U_j,k − U_j,k−1)² + ε_j²)/U_j,max``: the simulator's step is augmented with the running
-    cost as one more state (and, with ``w_c > 0``, the previous input as four more, ``U_{−1}`` = hover), rolled out with ``mapaccum`` and differentiated
-    in reverse mode (``ca.gradient``). Time series (references, disturbances) are inputs of the Function, not
-    constants baked into its graph, so building is independent of the horizon.
+    ``J(θ) = h Σ_k [Σ_i |e_i,k|_ε + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)] + w_c Σ_j CI_j
+    + w_h Σ_j max(0, CI_j − CI_lim)`` with ``CI_j = Σ_{k≥1} |U_j,k − U_j,k−1|_ε / (T U_j,max)`` (SPEC §8, §9;
+    ``w_h`` = :data:`afotis_casadi.batch.HINGE_WEIGHT`). ``|x|_ε = √(x² + ε²)``, and ``ε = 0`` is ``|x|``
+    itself: then ``J`` is, term for term, :func:`afotis_casadi.batch.cost` of the run ``simulate`` flies (the
+    NLP's objective is the deployed cost, derivations/08). The simulator's step is augmented with the running
+    cost, the four total variations and the previous input as states, rolled out with ``mapaccum`` and
+    differentiated in reverse mode (``ca.gradient``). Time series (references, disturbances) are inputs of
+    the Function, not constants baked into its graph, so building is independent of the horizon.
 
     Parameters
     ----------
-    simulator : :class:`afotis_casadi.simulate.Simulator` (its controller should be :func:`smoothed`).
+    simulator : :class:`afotis_casadi.simulate.Simulator`.
     horizon : seconds rolled out.
     disturbances : the (seeded) disturbance realisation the cost is evaluated under.
-    eps_abs : smoothing of ``|e| → √(e² + ε²)``.
+    eps_abs : smoothing of ``|e|`` and ``|ΔU|`` (0: exact, the cost ``simulate`` reports).
     effort : weight ``w_U``, so the optimum is not "gains at their upper bound".
-    chatter : weight ``w_c`` of the smoothed chattering index ``Σ_j TV_j/(T U_j,max)`` (SPEC §8), with
-        ``ε_j = 10⁻⁴ U_j,max`` per step (a bias below 0.1 /s per input at h = 1 ms).
+    chatter : weight ``w_c`` of the summed chattering index.
+    chatter_limit : ``CI_lim`` of the hinge (``None``: no hinge).
     names : the gains that are decision variables (default: every tunable gain); ``gains`` fixes the others.
     jit : compile the cost step (and so its derivatives) with the C compiler (default: as the simulator).
     block : steps per inner ``mapaccum`` (see :func:`_blocked_rollout`).
     """
 
-    def __init__(self, simulator, horizon, disturbances: Disturbances = Disturbances(), eps_abs=1e-3, effort=0.0,
-                 names=None, gains=None, jit=None, block=2000, chatter=0.0):
+    def __init__(self, simulator, horizon, disturbances: Disturbances = Disturbances(), eps_abs=0.0, effort=0.0,
+                 names=None, gains=None, jit=None, block=2000, chatter=0.0, chatter_limit=None):
         ctrl = simulator.controller
         self.names = list(names) if names is not None else [n for n, gs in ctrl.gain_specs() if gs.tunable]
         unknown = sorted(set(self.names) - set(ctrl.gain_names))
@@ -86,24 +74,39 @@ class RolloutCost:
         if n < 1:
             raise ParameterError(f"horizon {horizon!r} is shorter than one step")
         jit = simulator.jit if jit is None else bool(jit)
-        self.function, self.gradient = _cost_functions(simulator, n, float(eps_abs), float(effort),
-                                                       tuple(self.names), jit, int(block), float(chatter))
+        limit = None if chatter_limit is None else float(chatter_limit)
+        settings = (n, float(eps_abs), float(effort), tuple(self.names), int(block), float(chatter), limit)
         base_values = ctrl.gain_vector(gains, period=simulator.h * simulator.loop.ratio(simulator.h))
         t = np.arange(n) * simulator.h
         exo, drawn = simulator.exogenous(disturbances, t)
         refs = simulator.reference_samples(n)
         p = simulator.params
-        x0v = np.concatenate([simulator.initial_state(), [0.0]] + ([[p.m * p.g, 0, 0, 0]] if chatter else []))
+        x0v = np.concatenate([simulator.initial_state(), [0.0]] + ([np.zeros(4), [p.m * p.g, 0, 0, 0]]
+                                                                   if _tracks_inputs(chatter, limit) else []))
+        self._idx = np.array([ctrl.gain_names.index(k) for k in self.names], dtype=int)
+        self.x0_gains = base_values[self._idx]
+        self.n_steps = n
+        self.compiled = _compiled_cost(simulator, *settings) if jit else None
+        if self.compiled is not None:
+            self._base = np.asarray(base_values, dtype=float)
+            self._data = (np.ascontiguousarray(x0v, dtype=float), np.ascontiguousarray(t, dtype=float),
+                          np.ascontiguousarray(refs, dtype=float), np.ascontiguousarray(exo, dtype=float),
+                          np.ascontiguousarray(drawn.vector(), dtype=float),
+                          np.ascontiguousarray(simulator.params.vector(), dtype=float))
+            return
+        self.function, self.gradient = _cost_functions(simulator, settings[0], *settings[1:4], False, *settings[4:])
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
-        self.x0_gains = base_values[[ctrl.gain_names.index(k) for k in self.names]]
-        self.n_steps = n
 
     def __call__(self, values):
+        if self.compiled is not None:
+            return self.compiled(self, values, gradient=False)[0]
         return float(self._value(values)[0][0])
 
     def value_and_gradient(self, values):
+        if self.compiled is not None:
+            return self.compiled(self, values, gradient=True)
         J, g = self._value_grad(values)
         return float(J[0]), g.copy()
 
@@ -111,16 +114,19 @@ class RolloutCost:
 _COST_FUNCTIONS = weakref.WeakKeyDictionary()
 
 
-def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.0):
-    """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop, built (and JIT-compiled)
-    once per simulator and settings: the disturbance realisation is data, so the runs of a multi-seed
-    problem share one graph."""
-    from ..simulate import hoist_parameters
-    cache = _COST_FUNCTIONS.setdefault(simulator, {})
-    key = (n, eps_abs, effort, names, jit, block, chatter)
-    if key in cache:
-        return cache[key]
-    h, ctrl, step = simulator.h, simulator.controller, simulator.step
+def _tracks_inputs(chatter, chatter_limit):
+    return bool(chatter) or chatter_limit is not None
+
+
+def _abs(x, eps):
+    return ca.fabs(x) if not np.any(eps) else ca.sqrt(x ** 2 + ca.DM(eps) ** 2)
+
+
+def _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit):
+    """The simulator's step with the running cost as more states, ``(aug(X, t, ref, exo, p_true, p_nom,
+    gains), final)``: ``final(X_n)`` is the cost at the last state (the chattering terms act on the totals)."""
+    from ..batch import HINGE_WEIGHT
+    h, step = simulator.h, simulator.step
     ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
     X_next, Y = step.call(ins)
     rows = simulator.names
@@ -129,17 +135,40 @@ def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.
     p_nom = ins[5]
     hover = ca.vertcat(p_nom[PARAM_NAMES.index("m")] * p_nom[PARAM_NAMES.index("g")], 0, 0, 0)
     J = ca.SX.sym("J")
-    J_next = J + h * (ca.sum1(ca.sqrt(e ** 2 + eps_abs ** 2)) + effort * ca.sumsqr(U - hover))
+    J_next = J + h * (ca.sum1(_abs(e, eps_abs)) + effort * ca.sumsqr(U - hover))
     state, state_next = [ins[0], J], [X_next, J_next]
-    if chatter:
+    tracks = _tracks_inputs(chatter, chatter_limit)
+    if tracks:
         u_max = simulator.params.u_max()
-        U_prev = ca.SX.sym("U_prev", 4)
-        tv = ca.sqrt((U - U_prev) ** 2 + (1e-4 * u_max) ** 2) / u_max
-        state_next[1] = J_next + chatter / (n * h) * ca.sum1(tv)
-        state.append(U_prev)
-        state_next.append(U)
+        TV, U_prev = ca.SX.sym("TV", 4), ca.SX.sym("U_prev", 4)
+        first = ins[1] <= 0.5 * h  # the index counts U_k − U_{k−1} from k = 1 (np.diff)
+        state += [TV, U_prev]
+        state_next += [TV + ca.if_else(first, 0, _abs(U - U_prev, eps_abs * u_max)), U]
     aug = ca.Function("cost_step", [ca.vertcat(*state)] + ins[1:], [ca.vertcat(*state_next)],
                       step.name_in(), ["X_next"])
+    X_end = ca.SX.sym("X_end", aug.size1_in(0))
+    nx = step.size1_in(0)
+    Jf = X_end[nx]
+    if tracks:
+        ci = X_end[nx + 1:nx + 5] / (n * h * u_max)
+        Jf = Jf + chatter * ca.sum1(ci)
+        if chatter_limit is not None:
+            Jf = Jf + HINGE_WEIGHT * ca.sum1(ca.fmax(ci - chatter_limit, 0))
+    final = ca.Function("final_cost", [X_end], [Jf, ca.gradient(Jf, X_end)])
+    return aug, final
+
+
+def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.0, chatter_limit=None):
+    """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop in CasADi's VM (nested
+    ``mapaccum``, reverse mode), built once per simulator and settings: the disturbance realisation is data,
+    so the runs of a multi-seed problem share one graph."""
+    from ..simulate import hoist_parameters
+    cache = _COST_FUNCTIONS.setdefault(simulator, {})
+    key = (n, eps_abs, effort, names, jit, block, chatter, chatter_limit)
+    if key in cache:
+        return cache[key]
+    ctrl = simulator.controller
+    aug, final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
     aug_h, theta_fn = hoist_parameters(aug)
     if jit:
         from ..simulate import _jit
@@ -153,10 +182,71 @@ def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.
     x0 = ca.MX.sym("x0", aug.size1_in(0))
     T, R, E = ca.MX.sym("t", 1, n), ca.MX.sym("ref", 12, n), ca.MX.sym("exo", aug.size1_in(3), n)
     pt, pn = ca.MX.sym("p_true", aug.size1_in(4)), ca.MX.sym("p_nom", aug.size1_in(5))
-    Jf = rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full))[step.size1_in(0)]
+    Jf = final(rollout(x0, T, R, E, pt, pn, full, theta_fn(pt, pn, full)))[0]
     data_syms = [x0, T, R, E, pt, pn, base]
     cache[key] = (ca.Function("cost", [th] + data_syms, [Jf]),
                   ca.Function("cost_grad", [th] + data_syms, [Jf, ca.gradient(Jf, th)]))
+    return cache[key]
+
+
+_COMPILED = weakref.WeakKeyDictionary()
+
+
+class _CompiledCost:
+    """The cost and its gradient through :class:`afotis_casadi.compiled.AdjointRollout`: the augmented step
+    and its vector-Jacobian product in generated C, a forward sweep keeping every state and a backward sweep;
+    ``θ = Θ(p_true, p_nom, gains)`` (the hoisted parameter terms) enters through its own VJP."""
+
+    def __init__(self, simulator, n, eps_abs, effort, chatter, chatter_limit):
+        from ..compiled import AdjointRollout
+        from ..simulate import _TILT_LIMIT, hoist_parameters
+        aug, self.final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
+        aug_h, self.theta = hoist_parameters(aug)
+        # a run simulate calls diverged (non-finite, or tilted past π/2) has no cost here: NaN
+        self.adjoint = AdjointRollout(aug_h, diff=(2, 3), tilt=slice(3, 5), tilt_limit=_TILT_LIMIT)
+        pt, pn = ca.SX.sym("p_true", aug.size1_in(4)), ca.SX.sym("p_nom", aug.size1_in(5))
+        g = ca.SX.sym("gains", aug.size1_in(6))
+        th = self.theta(pt, pn, g)
+        adj = ca.SX.sym("adj_theta", th.numel())
+        self.theta_vjp = ca.Function("theta_vjp", [pt, pn, g, adj], [ca.jtimes(th, g, adj, True)])
+        self.n, self.n_gains = n, aug.size1_in(6)
+        # the small CasADi evaluations are serialised; the C sweeps (ctypes releases the GIL) run in parallel
+        self._lock = threading.Lock()
+
+    def __call__(self, cost, values, gradient):
+        x0, t, ref, exo, pt, pn = cost._data
+        full = cost._base.copy()
+        full[cost._idx] = np.asarray(values, dtype=float).ravel()
+        with self._lock:
+            theta = np.asarray(self.theta(pt, pn, full), dtype=float).ravel()
+        consts = [pt, pn, full, theta]
+        X = np.empty((self.n + 1, self.adjoint.nx))
+        if self.adjoint.forward(self.n, x0, t, ref, exo, consts, X) is not None:
+            return (math.nan, np.full(len(cost._idx), math.nan)) if gradient else (math.nan,)
+        with self._lock:
+            J, dJ = self.final(X[-1])
+        J = float(J)
+        if not gradient:
+            return (J,)
+        _, adj = self.adjoint.backward(self.n, t, ref, exo, consts, X, np.asarray(dJ, dtype=float).ravel())
+        with self._lock:
+            total = adj[:self.n_gains] + np.asarray(self.theta_vjp(pt, pn, full, adj[self.n_gains:])).ravel()
+        return J, total[cost._idx]
+
+
+def _compiled_cost(simulator, n, eps_abs, effort, names, block, chatter, chatter_limit):
+    """The :class:`_CompiledCost` of these settings (one per simulator and settings), or ``None`` without a
+    C compiler (the VM path is used then)."""
+    from ..compiled import CompileError
+    cache = _COMPILED.setdefault(simulator, {})
+    key = (n, eps_abs, effort, chatter, chatter_limit)
+    if key not in cache:
+        try:
+            cache[key] = _CompiledCost(simulator, n, eps_abs, effort, chatter, chatter_limit)
+        except CompileError as exc:
+            import sys
+            sys.stderr.write(f"afotis: note: tuning cost in CasADi's VM ({exc})\n")
+            cache[key] = None
     return cache[key]
 
 

@@ -1,4 +1,4 @@
-"""The NLP route: IPOPT on the smoothed rolled-out cost with exact gradients (SPEC §9, derivations/08)."""
+"""The NLP route: IPOPT on the deployed closed loop's cost with exact gradients (SPEC §9, derivations/08)."""
 from __future__ import annotations
 
 import math
@@ -7,29 +7,54 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..errors import ParameterError
-from .cost import RolloutCost, smoothed
-from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_cost, true_costs
+from ..errors import ParameterError, TuningFailed
+from .cost import RolloutCost, nondifferentiable
+from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_costs
+
+#: IPOPT statuses that end a start normally: converged, or stopped by the budget or by a step too small
+#: to change the cost. Any other status (``Invalid_Number_Detected``, ``Restoration_Failed``, …) is a failure.
+#: IPOPT settings of the tuner: a limited-memory Hessian, and the barrier kept small from the start (monotone
+#: μ from 1e-6, start points pushed only 1e-8 into the box). IPOPT's defaults (μ0 = 0.1, adaptive; push 1e-2)
+#: move the start towards the centre of the box first: measured on the Crazyflie S5 ensemble, AFOTISMC from
+#: a cost of 11.2 its first step went to 31.7 and 600 evaluations ended at the start, against 3.38 with
+#: these (derivations/08).
+IPOPT_OPTIONS = {"hessian_approximation": "limited-memory", "mu_strategy": "monotone", "mu_init": 1e-6,
+                 "bound_push": 1e-8, "bound_frac": 1e-8, "max_iter": 10000, "tol": 1e-8}
+
+IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "User_Requested_Stop", "Maximum_Iterations_Exceeded",
+            "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
 
 
-# -- NLP ---------------------------------------------------------------------------------------------------
+def check_nlp(problem: TuningProblem):
+    """Refuse, in one line, a problem the NLP cannot differentiate (the law or a cost term)."""
+    if problem.saturation:
+        raise ParameterError(f"the NLP route does not take the time-at-saturation term (saturation weight "
+                             f"{problem.saturation:g}: a fraction of time is piecewise constant in the gains): "
+                             f"use --method ga or --method cmaes, or --saturation 0")
+    values = problem._controller.gains()
+    bad = nondifferentiable(problem._controller, values, problem.box)
+    if bad:
+        raise ParameterError(
+            f"the NLP differentiates the law that flies, and {problem.controller}'s has "
+            f"{', '.join(f'{b} = 0' for b in bad)} (no finite slope at 0): give {'them' if len(bad) > 1 else 'it'} "
+            f"a width > 0 (a start set with one, or e.g. --bound {bad[0]}=1e-3:0.05), or use a derivative-free "
+            f"method (--method ga or --method cmaes)")
+
 
 class _Objective:
-    """Σ over the problem's runs of :class:`RolloutCost`, in unit-cube coordinates, with evaluation counting.
+    """The problem's cost over its runs (:class:`RolloutCost` of the deployed loop), in unit-cube
+    coordinates, with evaluation counting and a record of the best point seen.
 
     A gradient evaluation also yields the value; it is cached so IPOPT's value request at the same point
     costs nothing. ``evaluations`` counts forward runs plus gradients weighted by their measured cost
     (mean gradient time / mean forward time, both measured in this run).
     """
 
-    def __init__(self, problem: TuningProblem):
+    def __init__(self, problem: TuningProblem, threads=1):
         from .. import references, scenarios, simulate, vehicles
         self.problem = problem
-        if problem.saturation:
-            raise ParameterError("the NLP route does not take the time-at-saturation term (it is not "
-                                 "differentiable): use --method ga, or --saturation 0")
         params = vehicles.params(problem.vehicle)
-        ctrl = smoothed(problem._controller, problem.eps_sign, problem.eps_sig)
+        ctrl = problem._controller
         sims, self.costs = {}, []
         t0 = time.perf_counter()
         for s, seed in problem.cases:
@@ -37,20 +62,31 @@ class _Objective:
             key = (scen.reference, scen.ground_effect, scen.loop)
             if key not in sims:
                 sims[key] = simulate.Simulator(ctrl, references.builtin(scen.reference), h=problem.h,
-                                               ground=scen.ground_effect, params=params, loop=scen.loop)
+                                               ground=scen.ground_effect, params=params, loop=scen.loop,
+                                               jit=problem.jit)
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
-            self.costs.append(RolloutCost(sim, T, scen.with_seed(seed), problem.eps_abs, problem.effort,
-                                          names=problem.box.names, jit=problem.jit, chatter=problem.chatter))
+            plant = scen.with_seed(seed)
+            self.costs.append(RolloutCost(sim, T, plant, problem.eps_abs, problem.effort,
+                                          names=problem.box.names, jit=problem.jit, chatter=problem.chatter,
+                                          chatter_limit=problem.chatter_limit))
         self.build_time = time.perf_counter() - t0
+        # the runs are independent: the compiled sweeps release the GIL, so threads use the cores
+        self.threads = max(1, min(int(threads), len(self.costs)))
+        self._pool = None
+        if self.threads > 1:
+            from concurrent.futures import ThreadPoolExecutor
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="afotis-nlp")
         self.n_forward = self.n_gradient = 0
         self.t_forward = self.t_gradient = 0.0
         self._cache = None
+        self.best = (math.inf, None)  # (true combined cost, z) of the best point evaluated
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
         self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
+        self.exhausted = False
 
     def _combine(self, values):
-        """Aggregate the runs' smoothed costs: ``(J, dJ/dJ_i weights)``; ``max`` becomes log-sum-exp."""
+        """``(J, dJ/dJ_i weights)`` of the runs' costs; ``max`` becomes log-sum-exp for IPOPT."""
         v = np.asarray(values, dtype=float)
         agg = self.problem.aggregate
         if agg == "sum":
@@ -63,6 +99,19 @@ class _Objective:
         m = v.max()
         e = np.exp((v - m) / tau)
         return float(m + tau * np.log(e.sum())), e / e.sum()
+
+    def _map(self, f):
+        return list(self._pool.map(f, self.costs)) if self._pool is not None else [f(c) for c in self.costs]
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def _record(self, z, values):
+        c = self.problem.combine(values)
+        if math.isfinite(c) and c < self.best[0]:
+            self.best = (c, z.copy())
 
     @property
     def ratio(self):
@@ -81,12 +130,15 @@ class _Objective:
         if self._cache is not None and np.array_equal(self._cache[0], z):
             return self._cache[1]
         if self.evaluations() + len(self.costs) > self.limit:
+            self.exhausted = True
             return math.nan
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
-        J, _ = self._combine([c(g) for c in self.costs])
+        values = self._map(lambda c: c(g))
+        J, _ = self._combine(values)
         self.t_forward += time.perf_counter() - t0
         self.n_forward += 1
+        self._record(z, values)
         self._cache = (z.copy(), J)
         return J
 
@@ -94,12 +146,14 @@ class _Objective:
         z = np.asarray(z, dtype=float).ravel()
         r = self.ratio if math.isfinite(self.ratio) else 3.0
         if self.evaluations() + r * len(self.costs) > self.limit:
+            self.exhausted = True
             return math.nan, np.full(z.size, np.nan)
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
-        parts = [c.value_and_gradient(g) for c in self.costs]
+        parts = self._map(lambda c: c.value_and_gradient(g))
         J, w = self._combine([p[0] for p in parts])
         dJ = sum(wi * p[1] for wi, p in zip(w, parts))
+        self._record(z, [p[0] for p in parts])
         if not np.all(np.isfinite(dJ)):
             dJ[:] = np.nan  # IPOPT then stops with Invalid_Number_Detected and tune_nlp restarts
         elif J < self.best_finite[0]:
@@ -108,6 +162,11 @@ class _Objective:
         self.n_gradient += 1
         self._cache = (z.copy(), J)
         return J, dJ * self.problem.box.dgains_dz(z)
+
+    def projected_gradient(self, z):
+        """``‖P(z − ∇J) − z‖∞`` on the unit cube: 0 at a bound-constrained stationary point."""
+        _, g = self.value_and_gradient(z)
+        return float(np.max(np.abs(np.clip(z - g, 0.0, 1.0) - z)))
 
 
 class _Value(ca.Callback):
@@ -198,100 +257,138 @@ def _per_iteration(obj):
     return (obj.ratio if math.isfinite(obj.ratio) else 3.0) + 1.0
 
 
+def screening_points(n, count, seed):
+    """``count`` scrambled Sobol points in ``[0, 1]ⁿ`` (seeded): the multistart's candidates."""
+    from scipy.stats import qmc
+    if count <= 0:
+        return np.zeros((0, n))
+    return qmc.Sobol(n, scramble=True, seed=seed).random(count)
+
+
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
-             ipopt_options=None, candidates=5) -> TuningResult:
-    """Tune by IPOPT on the smoothed rolled-out cost, with exact gradients (SPEC §9).
+             ipopt_options=None, screen=0) -> TuningResult:
+    """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
+
+    The objective is :class:`RolloutCost` of the law that flies (its regularisation widths > 0, checked by
+    :func:`check_nlp`) with ``|e|`` and ``|ΔU|`` exact (``eps_abs = 0``), so every value IPOPT sees is the
+    cost ``simulate`` reports for those gains (the ``max`` aggregate excepted: IPOPT sees its log-sum-exp
+    bound, the result is ranked by the max itself).
 
     Parameters
     ----------
     budget : closed-loop evaluations (forward-run equivalents, gradients at their measured cost), shared
-        by the starts; IPOPT is stopped when the next iteration would exceed it.
-    starts : number of starts; the first is the controller's defaults, the others uniform in the unit cube
-        (seeded by ``seed``). Each start's ``candidates`` best iterates (by smoothed cost) are re-evaluated on
-        the true loop (counted in the budget), the truly best is kept if it beats the start point's true
-        cost; the start with the lowest true cost wins, so the result is never worse than the defaults.
-    evaluator : :class:`afotis_casadi.batch.Evaluator` for the true re-evaluations (default: serial).
+        by the screening and the starts; IPOPT is stopped when the next iteration would exceed it.
+    starts : IPOPT starts; the first is the problem's start gains, the others the best points of the
+        screening (or, without one, scrambled Sobol points).
+    screen : Sobol points whose true cost is evaluated in one batch (in parallel through ``evaluator``)
+        before the starts are chosen: a cheap global look at the box (multistart from a screening).
+    evaluator : :class:`afotis_casadi.batch.Evaluator` for the screening and the final check (default: serial);
+        its number of local workers is also the number of threads the runs' rollouts use.
     progress : ``progress(text)`` called once per iteration.
+
+    Raises
+    ------
+    TuningFailed : every start ended with an IPOPT error status (the message names it).
     """
     _check_budget(budget)
-    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
-        raise ParameterError(f"starts must be an integer >= 1, got {starts!r}")
+    for label, v, lo in (("starts", starts, 1), ("screen", screen, 0)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            raise ParameterError(f"{label} must be an integer >= {lo}, got {v!r}")
+    check_nlp(problem)
     t_start = time.perf_counter()
+    threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
+    obj = _Objective(problem, threads)
+    try:
+        return _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start)
+    finally:
+        obj.close()
+
+
+def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start):
     box = problem.box
     n = len(box.names)
-    obj = _Objective(problem)
-    rng = np.random.default_rng(seed)
     z_default = problem.z_start
-    z_starts = [z_default] + [rng.uniform(0.0, 1.0, n) for _ in range(starts - 1)]
+    n_cases = len(problem.cases)
+    g_default = box.to_gains(z_default)
+    cost_default = problem.combine([c(g_default) for c in obj.costs])
+    screened = []
+    n_screen = n_cases  # the start's cost above; then the screening
+    if screen:
+        Z = screening_points(n, screen, seed)
+        costs = true_costs(problem, [problem.full_gains(z) for z in Z], evaluator)
+        n_screen += screen * n_cases
+        screened = [Z[i] for i in np.argsort(costs) if np.isfinite(costs[i])]
+        if progress:
+            progress(f"nlp screening: {screen} Sobol points, best cost {float(np.min(costs)):.6g}, "
+                     f"{time.perf_counter() - t_start:.1f} s")
+    extra = screened[:starts - 1]
+    if len(extra) < starts - 1:
+        extra += list(screening_points(n, starts - 1 + screen, seed + 1)[screen:screen + starts - 1 - len(extra)])
+    z_starts = [z_default] + extra
     history, finals = [], []
-    spent_before = 0.0
-    cost_default = true_cost(problem, problem.full_gains(z_default), evaluator)
-    n_true = len(problem.cases)
+    spent_before = float(n_screen)
     for k, z0 in enumerate(z_starts):
         allowance = spent_before + (budget - spent_before) / (starts - k)
-        iterates = []
+        # the first start's point is evaluated already: the result is never worse than it
+        obj.best = (cost_default, np.asarray(z_default, dtype=float)) if k == 0 and math.isfinite(cost_default) \
+            else (math.inf, None)
 
-        def on_iteration(z, f, k=k, allowance=allowance, iterates=iterates):
-            used = obj.evaluations() + n_true
+        def on_iteration(z, f, k=k, allowance=allowance):
+            used = obj.evaluations() + n_screen
             history.append({"evaluations": used, "wall": time.perf_counter() - t_start, "cost": f, "start": k})
-            iterates.append((f, z.copy()))
             if progress:
-                progress(f"nlp start {k + 1}/{starts} iter {len(history)}: smoothed cost {f:.6g}, "
+                progress(f"nlp start {k + 1}/{len(z_starts)} iter {len(history)}: cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
-            return used + _per_iteration(obj) * len(problem.cases) > allowance
+            return used + _per_iteration(obj) * n_cases > allowance
 
         x = ca.MX.sym("z", n)
         value = _Value(obj, n)
         iteration = _Iteration(n, on_iteration)
-        opts = {"iteration_callback": iteration, "print_time": False,
-                "ipopt": {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes",
-                          "max_iter": 10000, "tol": 1e-8, **(ipopt_options or {})}}
+        opts = {"iteration_callback": iteration, "print_time": False, "show_eval_warnings": False,
+                "ipopt": {**IPOPT_OPTIONS, "print_level": 0, "sb": "yes", **(ipopt_options or {})}}
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
-        # room for the true re-evaluation of the candidates (and of a random start point)
-        obj.limit = allowance - n_true - len(problem.cases) * (candidates + (0 if k == 0 else 1))
+        obj.exhausted = False
+        obj.limit = allowance - n_screen
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
-            # a gradient that overflowed (the tangent dynamics of a chattering loop grow exponentially):
-            # restart from the best point with a finite gradient while budget remains
-            room = obj.evaluations() + n_true + 2 * _per_iteration(obj) * len(problem.cases) <= allowance
+            # a gradient that overflowed (a diverging rollout): restart from the best point with a finite
+            # gradient while budget remains
+            room = obj.evaluations() + n_screen + 2 * _per_iteration(obj) * n_cases <= allowance
             z_next = obj.best_finite[1]
-            if status != "Invalid_Number_Detected" or not room or restarts >= 3 or z_next is None \
-                    or np.array_equal(z_next, z_run):
+            if status != "Invalid_Number_Detected" or obj.exhausted or not room or restarts >= 3 \
+                    or z_next is None or np.array_equal(z_next, z_run):
                 break
             restarts += 1
             z_run = z_next
         obj.limit = math.inf
-        status = solver.stats()["return_status"]
-        # the `candidates` best iterates by smoothed cost, flown on the true loop in one batch: near a
-        # chattering regime the smoothed ranking is not the true one (derivations/08)
-        ranked = sorted(iterates, key=lambda fz: fz[0])[:candidates] or [(math.inf, np.asarray(z0))]
-        costs = true_costs(problem, [problem.full_gains(z) for _, z in ranked], evaluator)
-        n_true += len(ranked) * len(problem.cases)
-        i_best = int(np.argmin(costs))
-        gains, c_true = problem.full_gains(ranked[i_best][1]), float(costs[i_best])
-        if k == 0:
-            c_start = cost_default
-        else:
-            c_start = true_cost(problem, problem.full_gains(z0), evaluator)
-            n_true += len(problem.cases)
-        kept_start = c_start < c_true  # the smoothed optimum did not transfer: keep the start
-        if kept_start:
-            gains, c_true = problem.full_gains(z0), c_start
-        finals.append({"start": k, "z0": np.asarray(z0).tolist(), "smoothed_cost": ranked[i_best][0], "cost": c_true,
-                       "candidates": [{"smoothed": f, "true": float(c)} for (f, _), c in zip(ranked, costs)],
-                       "start_cost": c_start, "kept_start": kept_start, "gains": gains, "ipopt_status": status,
-                       "restarts": restarts})
-        spent_before = obj.evaluations() + n_true
-    win = min(finals, key=lambda f: f["cost"])
-    evaluations = obj.evaluations() + n_true
-    return TuningResult("nlp", problem.as_dict(), win["gains"], win["cost"], cost_default, evaluations,
-                        time.perf_counter() - t_start, history,
-                        {"starts": finals, "gradient_cost_in_forward_runs": obj.ratio,
-                         "forward_runs": obj.n_forward * len(problem.cases),
-                         "gradients": obj.n_gradient * len(problem.cases),
-                         "true_runs": n_true, "build_s": obj.build_time, "seed": seed, "budget": budget})
-
-
+        if obj.exhausted:
+            status = "User_Requested_Stop"  # the budget, not the solver, ended it
+        c_best, z_best = obj.best
+        if z_best is None:
+            z_best = np.asarray(z0, dtype=float)
+        finals.append({"start": k, "z0": np.asarray(z0).tolist(), "cost": c_best, "z": z_best.tolist(),
+                       "gains": problem.full_gains(z_best), "ipopt_status": status, "ok": status in IPOPT_OK,
+                       "restarts": restarts, "iterations": sum(1 for h in history if h["start"] == k)})
+        spent_before = obj.evaluations() + n_screen
+    ok = [f for f in finals if f["ok"] and math.isfinite(f["cost"])]
+    if not ok:
+        statuses = sorted({f["ipopt_status"] for f in finals if not f["ok"]} or {"no finite cost"})
+        raise TuningFailed(f"IPOPT failed on every start of {problem.controller} ({', '.join(statuses)}); "
+                           f"nothing was tuned")
+    win = min(ok, key=lambda f: f["cost"])
+    # the winner flown by the simulator (the batch path, as `simulate` flies it): the NLP's own cost of it
+    # must be that number
+    flown = float(true_costs(problem, [win["gains"]], evaluator)[0])
+    evaluations = obj.evaluations() + n_screen + n_cases
+    details = {"starts": finals, "gradient_cost_in_forward_runs": obj.ratio,
+               "forward_runs": obj.n_forward * n_cases, "gradients": obj.n_gradient * n_cases,
+               "screened": n_screen, "build_s": obj.build_time, "seed": seed, "budget": budget,
+               "cost_nlp": win["cost"], "cost_flown": flown,
+               "relative_difference": abs(flown - win["cost"]) / max(abs(flown), 1e-300)}
+    win_z = np.asarray(win["z"])
+    details["projected_gradient"] = obj.projected_gradient(win_z) if np.allclose(win_z, z_default) else None
+    return TuningResult("nlp", problem.as_dict(), win["gains"], flown, cost_default, evaluations,
+                        time.perf_counter() - t_start, history, details)

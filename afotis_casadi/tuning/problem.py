@@ -34,13 +34,13 @@ class TuningProblem:
     effort : weight ``w_U`` of the effort term (default 0.01; AFOTISMC's S1 effort ≈ 17 gives 7 % of its
         cost, so it regularises without dominating).
     names, bounds : tuned gains (default: all tunable) and box overrides, see :func:`gain_box`.
-    eps_abs, eps_sign, eps_sig : NLP smoothing of ``|e|``, ``sign`` and ``sig^γ`` (see :func:`smoothed`).
+    eps_abs : NLP smoothing of ``|e|`` and ``|ΔU|`` in the cost (default 0: the NLP minimises the true cost).
     jit : compile step functions with the C compiler (both tuners).
     vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
-    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route takes
-        ``chatter`` through a smoothed total variation and refuses ``saturation``).
+    chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route refuses
+        ``saturation``: a fraction of time is piecewise constant in the gains).
     runs : explicit (scenario, seed) pairs instead of every scenario × seed.
-    chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.batch.cost`; GA).
+    chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.batch.cost`).
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
         case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
         :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).
@@ -53,9 +53,7 @@ class TuningProblem:
     effort: float = 0.01
     names: tuple | None = None
     bounds: dict | None = None
-    eps_abs: float = 1e-4
-    eps_sign: float = 0.05
-    eps_sig: tuple = (1e-3, 1e-4)
+    eps_abs: float = 0.0
     h: float = 1e-3
     jit: bool = True
     vehicle: str = "paper"
@@ -116,7 +114,7 @@ class TuningProblem:
     def as_dict(self):
         return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
-                "eps_abs": self.eps_abs, "eps_sign": self.eps_sign, "eps_sig": self.eps_sig, "h": self.h,
+                "eps_abs": self.eps_abs, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
                 "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
                 "chatter_limit": self.chatter_limit}
