@@ -32,6 +32,10 @@ from .errors import AfotisError
 # "native" expands to, so a cache folder shared by different machines never hands one another's code.
 FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-ffp-contract=off")
 NATIVE = "-march=native"
+#: the adjoint's flags: -O1 compiles the step and its vector-Jacobian product in a third of -O3's time (5 s
+#: against 14 s for FOTISMC on S5) for an 11 % slower gradient; the numbers are the same (no fast-math, no
+#: contraction)
+ADJOINT_FLAGS = ("-O1",) + FLAGS[1:]
 
 
 class CompileError(AfotisError):
@@ -306,7 +310,7 @@ class AdjointRollout:
     but copies every constant at each level of its hierarchy; here one step costs one generated call.
     """
 
-    def __init__(self, f: ca.Function, diff, flags=FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
+    def __init__(self, f: ca.Function, diff, flags=ADJOINT_FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
         t0 = time.perf_counter()
         ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
         x_next = f.call(ins)[0]

@@ -440,8 +440,10 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
             "afotismc": afotismc}
 
 
-#: Tuned gains shipped with the package (issue 6): ``<name>.json`` (genetic algorithm, paper budget; the
-#: default) and ``<name>.nlp.json`` (IPOPT route), each with provenance. Regenerate: ``afotis retune``.
+#: Tuned gains shipped with the package: ``<name>.json``, the default set (``--gain-set ga``, the name kept for
+#: compatibility: the GA's set, or the NLP's where it won the robust tuning — its provenance names the method
+#: and the command), and ``<name>.nlp.json`` (the paper vehicle's IPOPT route on S1), each with provenance.
+#: Regenerate: ``afotis retune`` / ``afotis tune``.
 #: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
 TUNED_DIR = Path(__file__).parent / "data" / "tuned"
 TUNED_VARIANTS = ("ga", "nlp")
@@ -491,7 +493,8 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     rec = tuned_gains(name, variant, vehicle) if tuned and tuned != "hand" else None
     if rec is not None:
         c.defaults.update(rec["gains"])
-        c.provenance = {"source": f"tuned ({variant})" + ("" if vehicle == "paper" else f" for {vehicle}"),
+        method = rec.get("provenance", {}).get("method", variant)
+        c.provenance = {"source": f"tuned ({method})" + ("" if vehicle == "paper" else f" for {vehicle}"),
                         **rec.get("provenance", {})}
     elif tuned and tuned != "hand" and vehicle != "paper":
         c.provenance = {"source": f"hand-set defaults (no {variant} set shipped for {vehicle})"}

@@ -6,9 +6,14 @@ Problems (each controller's deployable variant, every method from the same start
   S5-uncertain at seeds 0 and 1, the gains and the regularisation settings), without the time-at-saturation
   term for every method (the NLP cannot differentiate it; the time at the limits is reported instead);
 * ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (SPEC §9 with the
-  chattering term), the gains with the regularisation widths held at ``reproduce.REGULARISATION_START``.
+  chattering term), the controller's gains; the widths the NLP needs (``sig^γ``'s δ, a sign law's ε) held
+  at ``reproduce.REGULARISATION_START`` where the start has them at 0.
 
-Start: the hand-set defaults (with the regularisation start), or ``--start shipped``. Every tuner gets its
+The NLP gets ``--wall-share`` (default 10 %) of the GA's wall, building and compiling included, when the
+GA runs first. Start (the same for every method): ``warm`` (default) is the set ``afotis retune`` starts from — the
+vehicle's shipped set, AFOTISMC from the vehicle's FOTISMC set — with the regularisation start where a
+setting is missing or 0; ``hand`` the hand-set defaults (they diverge on the Crazyflie: the NLP then starts
+from its screening). Every tuner gets its
 budget (GA and CMA-ES in gain sets, the NLP in forward-run equivalents; all reported in runs) and the same
 two local workers. Prints per problem, controller and method: the true cost, the mean Σ IAE and Σ position
 IAE over the runs, the worst torque chattering index and time at the limits over the runs, the runs flown,
@@ -33,22 +38,29 @@ TORQUES = ("U2", "U3", "U4")
 
 
 def _regularised_start(name, start=None):
+    """``start`` with the widths the NLP needs (``tuning.nondifferentiable``) at the regularisation start."""
     ctrl = controllers.get(name, tuned=False)
     g = dict(start or {})
-    for n in ctrl.gain_names:
-        base = n if n.endswith("_cmd") else n.rsplit("_", 1)[0]
-        if n in reproduce.REGULARISATION_BOUNDS and n not in g:
-            g[n] = reproduce.REGULARISATION_START[base]
+    for n in tuning.nondifferentiable(ctrl, ctrl.gains(g)):
+        g[n] = reproduce.REGULARISATION_START[n.rsplit("_", 1)[0]]
     return g
+
+
+def _start(name, vehicle, kind):
+    if kind == "hand":
+        return {}
+    folder = controllers.tuned_path("x", vehicle=vehicle).parent
+    start = reproduce._warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
+    return {k: v for k, v in (start or controllers.get(name, vehicle=vehicle).gains()).items()
+            if not (k in reproduce.REGULARISATION_BOUNDS and not v > 0)}
 
 
 def problem_of(kind, name, start_kind):
     if kind == "crazyflie-S5":
-        start = controllers.get(name, vehicle="crazyflie").gains() if start_kind == "shipped" else None
-        return reproduce.robust_problem(name, "crazyflie", 0, start=start, saturation=0.0)
+        return reproduce.robust_problem(name, "crazyflie", 0, start=_start(name, "crazyflie", start_kind),
+                                        saturation=0.0)
     if kind == "paper-S1":
-        start = controllers.get(name).gains() if start_kind == "shipped" else {}
-        start = _regularised_start(name, start)
+        start = _regularised_start(name, _start(name, "paper", start_kind))
         return tuning.TuningProblem(name, start=start, scenarios=("S1",), seeds=(0,), chatter=0.1)
     raise SystemExit(f"unknown problem {kind!r} (known: crazyflie-S5, paper-S1)")
 
@@ -67,7 +79,7 @@ def flown(problem, gains, ev):
             "cap_max": float(max(r.get("khat_at_cap") or 0.0 for r in ok))}
 
 
-def run(kind, name, method, a, ev):
+def run(kind, name, method, a, ev, ga_wall=None):
     p = problem_of(kind, name, a.start)
     say = print if a.verbose else None
     t0 = time.perf_counter()
@@ -76,8 +88,11 @@ def run(kind, name, method, a, ev):
     elif method == "cmaes":
         r = tuning.tune_cmaes(p, budget=a.ga_budget, seed=a.seed, evaluator=ev, progress=say)
     else:
-        r = tuning.tune_nlp(p, budget=a.nlp_budget, starts=a.starts, screen=a.screen, seed=a.seed, evaluator=ev,
-                            progress=say)
+        # the NLP's wall is a share of the GA's when the GA ran first (the goal's terms), else its budget
+        wall = a.wall_share * ga_wall if ga_wall and a.wall_share else None
+        budget = a.nlp_budget or (10 ** 6 if wall else {"crazyflie-S5": 600, "paper-S1": 80}[kind])
+        r = tuning.tune_nlp(p, budget=budget, starts=a.starts, screen=a.screen, seed=a.seed, evaluator=ev,
+                            progress=say, wall=wall)
     wall = time.perf_counter() - t0
     row = {"problem": kind, "controller": name, "method": method, "cost": r.cost, "start_cost": r.cost_default,
            "runs": r.evaluations, "wall": wall, "gains": r.gains, **flown(p, r.gains, ev)}
@@ -85,6 +100,7 @@ def run(kind, name, method, a, ev):
         row["relative_difference"] = r.details["relative_difference"]
         row["ipopt"] = [f["ipopt_status"] for f in r.details["starts"]]
         row["projected_gradient"] = r.details["projected_gradient"]
+        row["build_s"] = r.details["build_s"]  # graphs, code generation and compile (0.x s when cached)
     return row
 
 
@@ -93,9 +109,12 @@ def main():
     ap.add_argument("--problems", default="crazyflie-S5,paper-S1")
     ap.add_argument("--controllers", default=",".join(reproduce.COMPARED))
     ap.add_argument("--methods", default="ga,cmaes,nlp")
-    ap.add_argument("--start", choices=["hand", "shipped"], default="hand")
+    ap.add_argument("--start", choices=["warm", "hand"], default="warm")
     ap.add_argument("--ga-budget", type=int, default=1000, help="GA and CMA-ES gain sets (default 1000)")
-    ap.add_argument("--nlp-budget", type=float, default=600, help="NLP forward-run equivalents (default 600)")
+    ap.add_argument("--nlp-budget", type=float, help="NLP forward-run equivalents (default: crazyflie-S5 600, "
+                                                    "paper-S1 80)")
+    ap.add_argument("--wall-share", type=float, default=0.1,
+                    help="the NLP's wall as a share of the GA's (default 0.1, the goal; 0: its budget instead)")
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--screen", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
@@ -103,7 +122,7 @@ def main():
     ap.add_argument("--json", help="write the rows as JSON")
     a = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-          f"GA/CMA-ES budget {a.ga_budget} gain sets, NLP {a.nlp_budget:g} run-equivalents "
+          f"GA/CMA-ES budget {a.ga_budget} gain sets, NLP {a.nlp_budget or 'crazyflie-S5 600, paper-S1 80'} run-equivalents "
           f"(starts {a.starts}, screen {a.screen}), start: {a.start}")
     rows = []
     head = (f"{'problem':<13} {'controller':<9} {'method':<6} {'start':>9} {'true cost':>9} {'Σ IAE':>7} "
@@ -114,7 +133,8 @@ def main():
             for name in a.controllers.split(","):
                 mine = []
                 for m in a.methods.split(","):
-                    row = run(kind, name, m, a, ev)
+                    ga_row = next((r for r in mine if r["method"] == "ga"), None)
+                    row = run(kind, name, m, a, ev, ga_row["wall"] if ga_row else None)
                     mine.append(row)
                     rows.append(row)
                     ga = next((r for r in mine if r["method"] == "ga"), None)

@@ -295,3 +295,27 @@ def test_nlp_screening_starts_from_the_best_sobol_points():
     best = screening_points(3, 8, seed=5)[int(np.argmin(screened))]
     assert np.allclose(r.details["starts"][1]["z0"], best)
     assert r.cost <= min(screened.min(), r.cost_default) + 1e-12
+
+
+def test_nlp_wall_limit_stops_it_and_is_checked():
+    p = tuning.TuningProblem("afotismc", horizon=0.3, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos",))
+    r = tuning.tune_nlp(p, budget=1000, wall=1e-3)  # spent before the first iteration ends
+    assert r.details["starts"][0]["stopped_by"] == "wall" and r.details["starts"][0]["ok"]
+    assert r.cost == pytest.approx(r.cost_default, rel=1e-12) and len(r.history) <= 1  # the start itself
+    for bad in (0, -1.0, float("nan"), True):
+        with pytest.raises(ParameterError, match="wall must be a number of seconds > 0"):
+            tuning.tune_nlp(p, budget=10, wall=bad)
+
+
+def test_nlp_is_deterministic_and_threads_give_the_serial_numbers():
+    """Same problem, budget and seed: the same gains, whether the runs' rollouts share threads or not (the
+    budget counts a gradient as a fixed number of forward runs, not a measured one)."""
+    kw = dict(horizon=0.4, vehicle="crazyflie", scenarios=("S5",), seeds=(0, 1), names=("lam1_pos", "lam1_att"),
+              start=controllers.get("fotismc", vehicle="crazyflie").gains())
+    a = tuning.tune_nlp(tuning.TuningProblem("fotismc", **kw), budget=40)
+    b = tuning.tune_nlp(tuning.TuningProblem("fotismc", **kw), budget=40)
+    with batch.Evaluator(workers=2) as ev:
+        c = tuning.tune_nlp(tuning.TuningProblem("fotismc", **kw), budget=40, evaluator=ev)
+    assert a.gains == b.gains == c.gains and a.cost == b.cost == c.cost and a.evaluations == c.evaluations
+    assert a.cost < a.cost_default

@@ -36,7 +36,7 @@ def _add_tune(sub):
                         "hand-set defaults")
     p.add_argument("--horizon", type=_positive_float, help="seconds of each run (default: the full path)")
     p.add_argument("--budget", type=float,
-                   help="closed-loop evaluations (nlp: gradients at their measured cost); default nlp 125, "
+                   help="closed-loop runs (nlp: a gradient counts 3); default nlp 600, "
                         "ga and cmaes 1250 gain sets")
     p.add_argument("--seed", type=_nonneg_int, default=0,
                    help="seed of the tuner (GA operators, CMA-ES sampler, screening) and of the disturbances")
@@ -44,6 +44,8 @@ def _add_tune(sub):
     p.add_argument("--aggregate", choices=["sum", "mean", "max"],
                    help="how the runs combine: sum, mean, or max = the worst case (default: the objective's)")
     p.add_argument("--starts", type=int, default=1, help="nlp: IPOPT starts (first = the start set)")
+    p.add_argument("--wall", type=_positive_float, help="nlp: seconds for the whole tuning (with --budget, whichever "
+                                                        "ends first)")
     p.add_argument("--screen", type=int, default=0,
                    help="nlp: Sobol points evaluated first; the extra starts are the best of them")
     p.add_argument("--pop-size", type=int, help="ga / cmaes: population size (default ga 50, cmaes 4 + 3 ln n)")
@@ -95,7 +97,7 @@ def cmd_tune(args):
     seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
     if any(s < 0 for s in seeds):
         raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
-    budget = args.budget if args.budget is not None else (125 if args.method == "nlp" else 1250)
+    budget = args.budget if args.budget is not None else (600 if args.method == "nlp" else 1250)
     tuning._check_budget(budget)
     for label, v, lo in (("--starts", args.starts, 1), ("--screen", args.screen, 0)):
         if v < lo:
@@ -125,7 +127,7 @@ def cmd_tune(args):
                      f"{'custom' if args.scenario else args.objective}) from: {source}")
         if args.method == "nlp":
             result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
-                                     progress=progress, screen=args.screen)
+                                     progress=progress, screen=args.screen, wall=args.wall)
         elif args.method == "cmaes":
             result = tuning.tune_cmaes(problem, budget=int(budget), pop_size=pop, seed=args.seed, evaluator=ev,
                                        progress=progress)
@@ -161,7 +163,8 @@ def _add_reproduce(sub):
     p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
     p.add_argument("--seeds", type=int, help="S2 Monte Carlo seeds (default 100; 4 with --quick)")
     p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
-                   help="gains: GA-tuned (default), NLP-tuned, or hand-set defaults")
+                   help="gains: the shipped default set (ga: the GA's, or the NLP's where it won), the S1 "
+                        "NLP set, or hand-set defaults")
     p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
                                      "S1–S4 are the paper's vehicle")
     p.add_argument("--controllers", help="comma-separated controllers flown beside the paper's four in the S1, S2, "

@@ -67,8 +67,9 @@ def _vehicle_params(args):
 
 def _gain_options(p):
     p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
-                   help="base gains: the shipped GA-tuned set (default), the NLP-tuned set, or the hand-set "
-                        "defaults; --gains/--gain override individual values")
+                   help="base gains: the shipped default set (ga: the GA's, or the NLP's where it won; its "
+                        "provenance says), the paper vehicle's S1 NLP set, or the hand-set defaults; "
+                        "--gains/--gain override individual values")
     p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
 

@@ -17,9 +17,16 @@ from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget
 #: μ from 1e-6, start points pushed only 1e-8 into the box). IPOPT's defaults (μ0 = 0.1, adaptive; push 1e-2)
 #: move the start towards the centre of the box first: measured on the Crazyflie S5 ensemble, AFOTISMC from
 #: a cost of 11.2 its first step went to 31.7 and 600 evaluations ended at the start, against 3.38 with
-#: these (derivations/08).
-IPOPT_OPTIONS = {"hessian_approximation": "limited-memory", "mu_strategy": "monotone", "mu_init": 1e-6,
-                 "bound_push": 1e-8, "bound_frac": 1e-8, "max_iter": 10000, "tol": 1e-8}
+#: these (derivations/08). Twenty L-BFGS pairs instead of IPOPT's six: the same run reached 3.29 in the same
+#: 600 evaluations instead of 3.38.
+IPOPT_OPTIONS = {"hessian_approximation": "limited-memory", "limited_memory_max_history": 20,
+                 "mu_strategy": "monotone", "mu_init": 1e-6, "bound_push": 1e-8, "bound_frac": 1e-8,
+                 "max_iter": 10000, "tol": 1e-8}
+
+#: what one gradient counts in the budget, in forward runs: fixed, so that the same problem, budget and seed
+#: stop at the same iterate on any machine (a measured ratio would make the result depend on the timings).
+#: Measured with the compiled adjoint, Python included: 2.9–3.2 (``gradient_cost_in_forward_runs``).
+GRADIENT_COST = 3.0
 
 IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "User_Requested_Stop", "Maximum_Iterations_Exceeded",
             "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
@@ -46,8 +53,8 @@ class _Objective:
     coordinates, with evaluation counting and a record of the best point seen.
 
     A gradient evaluation also yields the value; it is cached so IPOPT's value request at the same point
-    costs nothing. ``evaluations`` counts forward runs plus gradients weighted by their measured cost
-    (mean gradient time / mean forward time, both measured in this run).
+    costs nothing. ``evaluations`` counts forward runs plus gradients at :data:`GRADIENT_COST` each;
+    ``ratio`` is the measured one (mean gradient time / mean forward time in this run), reported only.
     """
 
     def __init__(self, problem: TuningProblem, threads=1):
@@ -84,6 +91,8 @@ class _Objective:
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
         self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
         self.exhausted = False
+        self.timed_out = False
+        self.deadline = math.inf  # perf_counter time after which values are NaN (IPOPT then stops)
 
     def _combine(self, values):
         """``(J, dJ/dJ_i weights)`` of the runs' costs; ``max`` becomes log-sum-exp for IPOPT."""
@@ -120,10 +129,9 @@ class _Objective:
             return float("nan")
         return (self.t_gradient / self.n_gradient) / (self.t_forward / self.n_forward)
 
-    def evaluations(self, ratio=None):
-        r = self.ratio if ratio is None else ratio
-        r = 3.0 if not math.isfinite(r) else r
-        return len(self.costs) * (self.n_forward + r * self.n_gradient)
+    def evaluations(self):
+        """Forward-run equivalents spent: a gradient counts :data:`GRADIENT_COST`."""
+        return len(self.costs) * (self.n_forward + GRADIENT_COST * self.n_gradient)
 
     def value(self, z):
         z = np.asarray(z, dtype=float).ravel()
@@ -131,6 +139,9 @@ class _Objective:
             return self._cache[1]
         if self.evaluations() + len(self.costs) > self.limit:
             self.exhausted = True
+            return math.nan
+        if time.perf_counter() > self.deadline:
+            self.timed_out = True
             return math.nan
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
@@ -144,9 +155,11 @@ class _Objective:
 
     def value_and_gradient(self, z):
         z = np.asarray(z, dtype=float).ravel()
-        r = self.ratio if math.isfinite(self.ratio) else 3.0
-        if self.evaluations() + r * len(self.costs) > self.limit:
+        if self.evaluations() + GRADIENT_COST * len(self.costs) > self.limit:
             self.exhausted = True
+            return math.nan, np.full(z.size, np.nan)
+        if time.perf_counter() > self.deadline:
+            self.timed_out = True
             return math.nan, np.full(z.size, np.nan)
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
@@ -254,7 +267,7 @@ class _Iteration(ca.Callback):
 
 def _per_iteration(obj):
     """Expected cost of one more IPOPT iteration in forward runs: a gradient and about one line-search value."""
-    return (obj.ratio if math.isfinite(obj.ratio) else 3.0) + 1.0
+    return GRADIENT_COST + 1.0
 
 
 def screening_points(n, count, seed):
@@ -266,7 +279,7 @@ def screening_points(n, count, seed):
 
 
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
-             ipopt_options=None, screen=0) -> TuningResult:
+             ipopt_options=None, screen=0, wall=None) -> TuningResult:
     """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
 
     The objective is :class:`RolloutCost` of the law that flies (its regularisation widths > 0, checked by
@@ -279,18 +292,24 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     budget : closed-loop evaluations (forward-run equivalents, gradients at their measured cost), shared
         by the screening and the starts; IPOPT is stopped when the next iteration would exceed it.
     starts : IPOPT starts; the first is the problem's start gains, the others the best points of the
-        screening (or, without one, scrambled Sobol points).
+        screening (or, without one, scrambled Sobol points). If the start gains diverge on a run (no
+        gradient), every start comes from the screening.
     screen : Sobol points whose true cost is evaluated in one batch (in parallel through ``evaluator``)
         before the starts are chosen: a cheap global look at the box (multistart from a screening).
     evaluator : :class:`afotis_casadi.batch.Evaluator` for the screening and the final check (default: serial);
         its number of local workers is also the number of threads the runs' rollouts use.
     progress : ``progress(text)`` called once per iteration.
+    wall : seconds for the whole call (``None``: no limit), building and compiling included: IPOPT is
+        stopped when the next iteration (its mean wall so far) and the final check would not fit.
 
     Raises
     ------
     TuningFailed : every start ended with an IPOPT error status (the message names it).
     """
     _check_budget(budget)
+    if wall is not None and (isinstance(wall, bool) or not isinstance(wall, (int, float))
+                             or not math.isfinite(wall) or wall <= 0):
+        raise ParameterError(f"wall must be a number of seconds > 0, got {wall!r}")
     for label, v, lo in (("starts", starts, 1), ("screen", screen, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ParameterError(f"{label} must be an integer >= {lo}, got {v!r}")
@@ -299,38 +318,51 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
     obj = _Objective(problem, threads)
     try:
-        return _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start)
+        return _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall)
     finally:
         obj.close()
 
 
-def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start):
+def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall=None):
     box = problem.box
     n = len(box.names)
     z_default = problem.z_start
     n_cases = len(problem.cases)
     g_default = box.to_gains(z_default)
-    cost_default = problem.combine([c(g_default) for c in obj.costs])
+    t0 = time.perf_counter()
+    start_values = [c(g_default) for c in obj.costs]
+    t_one = time.perf_counter() - t0  # one cost of every run; the final check flies about twice that
+    cost_default = problem.combine(start_values)
+    start_flies = bool(np.all(np.isfinite(start_values)))
     screened = []
     n_screen = n_cases  # the start's cost above; then the screening
     if screen:
+        from ..batch import DIVERGED_COST
         Z = screening_points(n, screen, seed)
         costs = true_costs(problem, [problem.full_gains(z) for z in Z], evaluator)
         n_screen += screen * n_cases
-        screened = [Z[i] for i in np.argsort(costs) if np.isfinite(costs[i])]
+        screened = [Z[i] for i in np.argsort(costs) if costs[i] < DIVERGED_COST]
         if progress:
-            progress(f"nlp screening: {screen} Sobol points, best cost {float(np.min(costs)):.6g}, "
-                     f"{time.perf_counter() - t_start:.1f} s")
-    extra = screened[:starts - 1]
-    if len(extra) < starts - 1:
-        extra += list(screening_points(n, starts - 1 + screen, seed + 1)[screen:screen + starts - 1 - len(extra)])
-    z_starts = [z_default] + extra
+            progress(f"nlp screening: {screen} Sobol points, {len(screened)} fly, best cost "
+                     f"{float(np.min(costs)):.6g}, {time.perf_counter() - t_start:.1f} s")
+    if start_flies:
+        z_starts = [z_default] + screened[:starts - 1]
+    elif screened:
+        z_starts = screened[:starts]  # a start that diverges has no gradient: the screening's best instead
+    else:
+        s, seed_ = problem.cases[int(np.argmax(~np.isfinite(start_values)))]
+        raise ParameterError(f"the start gains of {problem.controller} diverge on {s} seed {seed_} (the NLP needs "
+                             f"a start that flies): give a screening (--screen N: the best of N Sobol points "
+                             f"start), other start gains (--gains), or use --method ga or --method cmaes")
+    if len(z_starts) < starts:
+        fill = screening_points(n, screen + starts, seed + 1)[screen:]
+        z_starts += list(fill[:starts - len(z_starts)])
     history, finals = [], []
     spent_before = float(n_screen)
     for k, z0 in enumerate(z_starts):
-        allowance = spent_before + (budget - spent_before) / (starts - k)
-        # the first start's point is evaluated already: the result is never worse than it
-        obj.best = (cost_default, np.asarray(z_default, dtype=float)) if k == 0 and math.isfinite(cost_default) \
+        allowance = spent_before + (budget - spent_before) / (len(z_starts) - k)
+        # the start point is evaluated already: the result is never worse than it
+        obj.best = (cost_default, np.asarray(z_default, dtype=float)) if k == 0 and start_flies \
             else (math.inf, None)
 
         def on_iteration(z, f, k=k, allowance=allowance):
@@ -339,8 +371,17 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             if progress:
                 progress(f"nlp start {k + 1}/{len(z_starts)} iter {len(history)}: cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
+            if wall is not None:
+                now = time.perf_counter() - t_start
+                per_iteration = (now - started[0]) / max(1, sum(1 for h in history if h["start"] == k))
+                final = 2 * t_one  # the winner is flown once more at the end
+                share = started[0] + (wall - started[0]) / (len(z_starts) - k)  # this start's part of the wall
+                if now + per_iteration + final > min(share, wall):
+                    obj.timed_out = True
+                    return True
             return used + _per_iteration(obj) * n_cases > allowance
 
+        started = [time.perf_counter() - t_start]
         x = ca.MX.sym("z", n)
         value = _Value(obj, n)
         iteration = _Iteration(n, on_iteration)
@@ -349,8 +390,11 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
-        obj.exhausted = False
+        obj.exhausted = obj.timed_out = False
         obj.limit = allowance - n_screen
+        if wall is not None:  # this start's share of what is left, less the final check
+            left = wall - started[0]
+            obj.deadline = t_start + started[0] + left / (len(z_starts) - k) - 2 * t_one
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
@@ -363,13 +407,14 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                 break
             restarts += 1
             z_run = z_next
-        obj.limit = math.inf
-        if obj.exhausted:
-            status = "User_Requested_Stop"  # the budget, not the solver, ended it
+        obj.limit, obj.deadline = math.inf, math.inf
+        if obj.exhausted or obj.timed_out:
+            status = "User_Requested_Stop"  # the budget or the wall, not the solver, ended it
         c_best, z_best = obj.best
         if z_best is None:
             z_best = np.asarray(z0, dtype=float)
         finals.append({"start": k, "z0": np.asarray(z0).tolist(), "cost": c_best, "z": z_best.tolist(),
+                       "stopped_by": "wall" if obj.timed_out else "budget" if obj.exhausted else "ipopt",
                        "gains": problem.full_gains(z_best), "ipopt_status": status, "ok": status in IPOPT_OK,
                        "restarts": restarts, "iterations": sum(1 for h in history if h["start"] == k)})
         spent_before = obj.evaluations() + n_screen
@@ -390,5 +435,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                "relative_difference": abs(flown - win["cost"]) / max(abs(flown), 1e-300)}
     win_z = np.asarray(win["z"])
     details["projected_gradient"] = obj.projected_gradient(win_z) if np.allclose(win_z, z_default) else None
+    if not start_flies:  # the batch path's cost of a diverged run (finite, ranked by when it failed)
+        cost_default = float(true_costs(problem, [problem.full_gains(z_default)], evaluator)[0])
     return TuningResult("nlp", problem.as_dict(), win["gains"], flown, cost_default, evaluations,
                         time.perf_counter() - t_start, history, details)

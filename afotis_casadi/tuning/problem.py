@@ -135,7 +135,7 @@ class TuningResult:
     gains : every gain of the controller (tuned ones replaced).
     cost : true (unsmoothed) cost of ``gains`` on the problem's runs; ``cost_default`` that of the defaults.
     evaluations : closed-loop evaluations used, in forward-run equivalents (a gradient counts as its
-        measured cost in forward runs).
+        fixed cost in forward runs, :data:`afotis_casadi.tuning.nlp.GRADIENT_COST`).
     wall : seconds, including graph building and JIT compilation.
     history : ``[{"evaluations", "wall", "cost"}]`` (NLP: smoothed cost per iteration; GA: best true cost per
         generation).
