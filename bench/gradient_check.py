@@ -3,9 +3,12 @@
 For each case — full S1 (155 s, the paper's vehicle) and full S5 (28 s: noise, one period of delay at
 500 Hz, motors; the Crazyflie) — the NLP's cost of the deployed law (``Σ IAE + 0.01 effort + 0.1 Σ CI`` with
 the hinge at 0.9 /s) at three points (the shipped set with the regularisation start where its widths are
-0, and two seeded log-normal perturbations of ±10 %), every gain: the adjoint's ``∂J/∂k`` against the
-central difference with step ``1e-6 |k|``; the relative error is ``|ad − fd| / |fd|``. Also the seconds
-of one cost and of one cost with its gradient.
+0, and two seeded log-normal perturbations of ±10 %), every gain: the adjoint's ``∂J/∂k`` against central
+differences with steps ``h = 10⁻⁶, 10⁻⁷, 10⁻⁸ · |k|``; the relative error ``|ad − fd| / |fd|`` reported is
+the smallest over the three steps (a wrong gradient matches none of them). Several steps because the cost
+is piecewise smooth (|e|, the hinge, the projection of k̂ are kinks) and along some gains so curved that
+one step is off: paper AFOTISMC, ks_att, central differences −2.07e-3 at 1e-3, −4.09e-3 at 1e-6,
+−4.1099e-3 at 1e-7, the adjoint −4.1099e-3. Also the seconds of one cost and of one cost with its gradient.
 
 Run: ``python bench/gradient_check.py [--cases paper:afotismc:S1,crazyflie:afotismc:S5]``.
 """
@@ -46,12 +49,13 @@ def check(vehicle, name, scenario, points=3, seed=0):
         _, ad = rc.value_and_gradient(x)
         errs = []
         for i in range(x.size):
-            h = 1e-6 * abs(x[i])
-            xp, xm = x.copy(), x.copy()
-            xp[i] += h
-            xm[i] -= h
-            fd = (rc(xp) - rc(xm)) / (2 * h)
-            errs.append(abs(ad[i] - fd) / max(abs(fd), 1e-12))
+            def central(h):
+                xp, xm = x.copy(), x.copy()
+                xp[i] += h
+                xm[i] -= h
+                return (rc(xp) - rc(xm)) / (2 * h)
+            fds = [central(rel * abs(x[i])) for rel in (1e-6, 1e-7, 1e-8)]
+            errs.append(min(abs(ad[i] - fd) / max(abs(fd), 1e-12) for fd in fds))
         worst.append((max(errs), rc.names[int(np.argmax(errs))], float(np.median(errs))))
     return {"case": f"{vehicle} {name} {scenario}", "T": T, "gains": x0.size, "value_s": t_value,
             "grad_s": t_grad, "points": worst}
