@@ -129,10 +129,10 @@ def save_figures(result, out_dir, dpi=110):
 
 
 def tuning_history_plot(results, path=None, dpi=110):
-    """Cost against closed-loop evaluations and wall time for one or more tuning results (NLP, GA).
+    """Cost against closed-loop evaluations and wall time for one or more tuning results (NLP, CMA-ES, GA).
 
-    The NLP curve is its smoothed cost per iteration, the GA curve the best true cost per generation;
-    the marker at the end of each is the tuned gains' true cost.
+    The NLP curve is its cost per iteration (the true cost of the law that flies), the GA and CMA-ES curves
+    the best cost per generation; the marker at the end of each is the tuned gains' cost as flown.
     """
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     for r in results:
@@ -140,7 +140,7 @@ def tuning_history_plot(results, path=None, dpi=110):
         wall = [h["wall"] for h in r.history]
         cost = [h["cost"] for h in r.history]
         for ax, xs in zip(axes, (ev, wall)):
-            line, = ax.semilogy(xs, cost, label=f"{r.method} ({'smoothed' if r.method == 'nlp' else 'true'})")
+            line, = ax.semilogy(xs, cost, label=r.method)
             ax.plot([r.evaluations if xs is ev else r.wall], [r.cost], "o", color=line.get_color())
     axes[0].set_xlabel("closed-loop evaluations (forward-run equivalents)")
     axes[1].set_xlabel("wall time [s]")

@@ -16,7 +16,7 @@ Both tuners search the same box of a controller's tunable gains (:class:`GainBox
 Both search the unit cube ``z ∈ [0, 1]ⁿ`` mapped to gains log-uniformly for gains on ``(0, ∞)`` and linearly
 for gains with a finite domain (α, γ), so both methods see the same search space (derivations/08).
 
-Modules: :mod:`.box` (search box), :mod:`.cost` (tuning form, rolled-out cost), :mod:`.problem` (problem,
+Modules: :mod:`.box` (search box), :mod:`.cost` (rolled-out cost of the deployed loop), :mod:`.problem` (problem,
 result, true costs), :mod:`.nlp` (IPOPT), :mod:`.ga` (pymoo GA), :mod:`.cmaes` (CMA-ES).
 """
 from .box import DECADE, UNIT_BOX, GainBox, gain_box

@@ -131,13 +131,13 @@ class TuningResult:
 
     Attributes
     ----------
-    method : ``"nlp"`` or ``"ga"``.
+    method : ``"nlp"``, ``"cmaes"`` or ``"ga"``.
     gains : every gain of the controller (tuned ones replaced).
     cost : true (unsmoothed) cost of ``gains`` on the problem's runs; ``cost_default`` that of the defaults.
     evaluations : closed-loop evaluations used, in forward-run equivalents (a gradient counts as its
         fixed cost in forward runs, :data:`afotis_casadi.tuning.nlp.GRADIENT_COST`).
     wall : seconds, including graph building and JIT compilation.
-    history : ``[{"evaluations", "wall", "cost"}]`` (NLP: smoothed cost per iteration; GA: best true cost per
+    history : ``[{"evaluations", "wall", "cost"}]`` (NLP: cost per iteration; GA, CMA-ES: best cost per
         generation).
     details : method-specific figures (IPOPT status, gradient/forward cost ratio, generations, …).
     """
