@@ -94,7 +94,7 @@ class RolloutCost:
                           np.ascontiguousarray(drawn.vector(), dtype=float),
                           np.ascontiguousarray(simulator.params.vector(), dtype=float))
             return
-        self.function, self.gradient = _cost_functions(simulator, settings[0], *settings[1:4], False, *settings[4:])
+        self.function, self.gradient = _cost_functions(simulator, *settings)
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
@@ -158,21 +158,18 @@ def _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit):
     return aug, final
 
 
-def _cost_functions(simulator, n, eps_abs, effort, names, jit, block, chatter=0.0, chatter_limit=None):
+def _cost_functions(simulator, n, eps_abs, effort, names, block, chatter=0.0, chatter_limit=None):
     """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop in CasADi's VM (nested
     ``mapaccum``, reverse mode), built once per simulator and settings: the disturbance realisation is data,
     so the runs of a multi-seed problem share one graph."""
     from ..simulate import hoist_parameters
     cache = _COST_FUNCTIONS.setdefault(simulator, {})
-    key = (n, eps_abs, effort, names, jit, block, chatter, chatter_limit)
+    key = (n, eps_abs, effort, names, block, chatter, chatter_limit)
     if key in cache:
         return cache[key]
     ctrl = simulator.controller
     aug, final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
     aug_h, theta_fn = hoist_parameters(aug)
-    if jit:
-        from ..simulate import _jit
-        aug_h = _jit(aug_h)
     rollout = _blocked_rollout(aug_h, n, block)
     # decision variables: the named gains; the rest of the gain vector is data
     idx = [ctrl.gain_names.index(k) for k in names]

@@ -331,7 +331,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
     g_default = box.to_gains(z_default)
     t0 = time.perf_counter()
     start_values = [c(g_default) for c in obj.costs]
-    t_one = time.perf_counter() - t0  # one cost of every run; the final check flies about twice that
+    t_one = time.perf_counter() - t0  # one cost of every run (the final check costs about two)
     cost_default = problem.combine(start_values)
     start_flies = bool(np.all(np.isfinite(start_values)))
     screened = []
@@ -371,12 +371,10 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             if progress:
                 progress(f"nlp start {k + 1}/{len(z_starts)} iter {len(history)}: cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
-            if wall is not None:
-                now = time.perf_counter() - t_start
-                per_iteration = (now - started[0]) / max(1, sum(1 for h in history if h["start"] == k))
-                final = 2 * t_one  # the winner is flown once more at the end
-                share = started[0] + (wall - started[0]) / (len(z_starts) - k)  # this start's part of the wall
-                if now + per_iteration + final > min(share, wall):
+            if wall is not None:  # stop cleanly when the next iteration (its mean so far) passes the deadline
+                now = time.perf_counter()
+                per_iteration = (now - t_start - started[0]) / max(1, sum(1 for h in history if h["start"] == k))
+                if now + per_iteration > obj.deadline:
                     obj.timed_out = True
                     return True
             return used + _per_iteration(obj) * n_cases > allowance
@@ -392,7 +390,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         obj.best_finite = (math.inf, None)
         obj.exhausted = obj.timed_out = False
         obj.limit = allowance - n_screen
-        if wall is not None:  # this start's share of what is left, less the final check
+        if wall is not None:  # this start's share of what is left, less the final check (about 2 costs)
             left = wall - started[0]
             obj.deadline = t_start + started[0] + left / (len(z_starts) - k) - 2 * t_one
         while True:
@@ -402,7 +400,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             # gradient while budget remains
             room = obj.evaluations() + n_screen + 2 * _per_iteration(obj) * n_cases <= allowance
             z_next = obj.best_finite[1]
-            if status != "Invalid_Number_Detected" or obj.exhausted or not room or restarts >= 3 \
+            if status != "Invalid_Number_Detected" or obj.exhausted or obj.timed_out or not room or restarts >= 3 \
                     or z_next is None or np.array_equal(z_next, z_run):
                 break
             restarts += 1
