@@ -282,6 +282,34 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
     return out
 
 
+#: along a flight, the reaching condition "holds except …" while it fails at most this fraction of the time
+#: outside the boundary layer; beyond it, it is "violated"
+HOLDS_EXCEPT = 0.10
+
+
+def channel_verdict(entry, worst_case=None) -> str:
+    """The plain-words verdict of one channel (:func:`along_trajectory`'s entry, and :func:`worst_case`'s
+    maximum of ``R`` over the box if given).
+
+    * Along the flight: *holds* (``s ṡ ≤ −η|s|`` at every step outside the boundary layer), *holds except
+      X %* (fails at most :data:`HOLDS_EXCEPT` of that time), or *violated X %*. The worst point is named.
+    * Over the box: *holds* when ``max R ≤ 0``, else *violated* with ``max R``.
+    """
+    fail = 1.0 - entry["holds_fraction"]
+    where = (f"worst s·ṡ + η|s| = {entry['worst_violation']:.3g} at t = {entry['worst_time']:.3f} s"
+             if entry.get("worst_time") is not None else "never outside the layer")
+    if fail <= 0:
+        text = "holds along the flight (every step outside the layer)"
+    elif fail <= HOLDS_EXCEPT:
+        text = f"holds except {fail:.1%} of the time outside the layer ({where})"
+    else:
+        text = f"violated {fail:.1%} of the time outside the layer ({where})"
+    if worst_case is not None:
+        text += ("; holds over the whole box" if worst_case <= 0 else
+                 f"; violated somewhere in the box (max s·ṡ + η|s| = {worst_case:.3g})")
+    return text
+
+
 def load_box(path):
     """A box file (TOML): entries ``e, edot, mem, f, qdd_d, khat = [lo, hi]`` and optional ``rho``, ``eta``."""
     from .files import read_toml
@@ -302,9 +330,16 @@ def lyapunov_plot(result, report, channel):
     axes[0].set_ylabel(f"s_{channel}")
     axes[1].semilogy(t, np.maximum(entry["V"], 1e-12), lw=0.7)
     axes[1].set_ylabel("V")
-    axes[2].plot(t, entry["Vdot"], lw=0.5)
+    vd = entry["Vdot"]
+    axes[2].plot(t, vd, lw=0.5)
     axes[2].set_ylabel("V̇")
-    axes[2].set_ylim(np.nanpercentile(entry["Vdot"], [1, 99]) * 1.5)
+    # symlog so that the worst point is on the axis and the typical values stay readable
+    finite = np.abs(vd[np.isfinite(vd)])
+    if finite.size and finite.max() > 0:
+        axes[2].set_yscale("symlog", linthresh=max(float(np.percentile(finite, 50)), 1e-12))
+        i = int(np.nanargmax(vd))
+        axes[2].plot(t[i], vd[i], "rv", ms=6, label=f"max V̇ = {vd[i]:.3g} at t = {t[i]:.2f} s")
+        axes[2].legend(fontsize=8, loc="upper right")
     if adaptive:
         axes[3].plot(t, result[f"khat_{channel}"], label="k̂")
         axes[3].axhline(entry["k_star"], color="k", ls="--", lw=1, label="k* = ρ + η")
@@ -313,7 +348,7 @@ def lyapunov_plot(result, report, channel):
     for a in axes:
         a.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Lyapunov check — {result.info.get('controller')}, channel {channel}: reaching condition holds "
-                 f"{entry['holds_fraction'] * 100:.1f} % of the time outside the layer", fontsize=9)
+    fig.suptitle(f"Lyapunov check — {result.info.get('controller')}, channel {channel}: reaching condition "
+                 + channel_verdict(entry), fontsize=8)
     fig.tight_layout()
     return fig

@@ -119,28 +119,35 @@ def land() -> Reference:
     return Reference("LAND", 40.0, expr, _at_rest(0.0, 0.0, 2.0), (5.0,))
 
 
-def agile() -> Reference:
+def agile(step=1.0, speed=1.0, name="AGILE") -> Reference:
     """AGILE, the path of scenario S5 (SPEC §11 choice: "a shorter agile path"), 28 s, starting in hover.
 
     Hover at (0, 0, 1) until 2 s; a waypoint step to (1, 0.5, 1.5) until 8 s; a step back to (1, 0, 1) until
     10 s; two laps of the circle ``(cos(t − 10), sin(t − 10), 1)`` (1 m at 1 rad/s: 1 m/s, 1 m/s²) until
     10 + 4π s; then hover at (1, 0, 1) with a yaw step ψ_d 0 → 0.5 rad at 24 s. Steps and the circle's
     start are deliberate jumps: what a flight controller gets from a waypoint planner.
+
+    ``step`` scales the waypoint step (to ``(step, step/2, 1 + step/2)``) and ``speed`` the circle's rate
+    (``speed`` m/s on the same 1 m circle, for the same 4π s): ``AGILE_FAST`` (1.6, 1.6) is the robust-tuning
+    ensemble's large-and-fast member (derivations/08).
     """
     tc = 10 + 4 * math.pi
+    # the circle's end point, where it hovers (exactly (1, 0) for whole laps)
+    xe, ye = (1.0, 0.0) if speed == 1.0 else (math.cos(speed * 4 * math.pi), math.sin(speed * 4 * math.pi))
 
     def expr(t):
-        x = piecewise(t, (2, 8, 10, tc), [0.0, 1.0, 1.0, ca.cos(t - 10), 1.0])
-        y = piecewise(t, (2, 8, 10, tc), [0.0, 0.5, 0.0, ca.sin(t - 10), 0.0])
-        z = piecewise(t, (2, 8), [1.0, 1.5, 1.0])
+        x = piecewise(t, (2, 8, 10, tc), [0.0, step, 1.0, ca.cos(speed * (t - 10)), xe])
+        y = piecewise(t, (2, 8, 10, tc), [0.0, step / 2, 0.0, ca.sin(speed * (t - 10)), ye])
+        z = piecewise(t, (2, 8), [1.0, 1.0 + step / 2, 1.0])
         psi = piecewise(t, (24,), [0.0, 0.5])
         return ca.vertcat(x, y, z, psi)
     x0 = np.zeros(12)
     x0[2] = 1.0
-    return Reference("AGILE", 28.0, expr, x0, (2.0, 8.0, 10.0, tc, 24.0))
+    return Reference(name, 28.0, expr, x0, (2.0, 8.0, 10.0, tc, 24.0))
 
 
-BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile}
+BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile,
+           "AGILE_FAST": lambda: agile(1.6, 1.6, "AGILE_FAST")}
 
 
 def builtin(name: str) -> Reference:

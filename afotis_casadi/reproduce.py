@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import batch, controllers
+from . import batch, claims as _claims, controllers
+from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
 from .controllers import CHANNELS, POSITION
 from .plant import INPUT_NAMES
 from .errors import ParameterError
@@ -106,6 +107,8 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
         out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]}
                                    for kind in ("IAE", "ISI", "CI", "SAT")}
         out["S2"][c]["khat_max"] = max((r["khat_max"] for r in rs if r["khat_max"] is not None), default=None)
+        out["S2"][c]["khat_at_cap"] = max((r["khat_at_cap"] for r in rs if r["khat_at_cap"] is not None),
+                                          default=None)
         out["S2"][c]["diverged"] = [s for s, r in zip(plan.s2_seeds, rs) if r["diverged"]]
     out["S3"] = {c: {"off": _metrics(runs[("S3", c, plan.seed)]), "on": _metrics(runs[("S3-GE", c, plan.seed)])}
                  for c in plan.controllers}
@@ -119,76 +122,19 @@ def _metrics(r):
         inf = float("inf")
         return {"IAE": {c: inf for c in CHANNELS}, "ISI": {u: inf for u in INPUT_NAMES},
                 "TV": {u: inf for u in INPUT_NAMES}, "CI": {u: inf for u in INPUT_NAMES},
-                "SAT": {u: inf for u in INPUT_NAMES}, "effort": inf, "khat_max": None, "diverged": r["diverged"]}
+                "SAT": {u: inf for u in INPUT_NAMES}, "effort": inf, "khat_max": None, "khat_at_cap": None,
+                "diverged": r["diverged"]}
     return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "CI": r["chattering"]["index"],
             "SAT": r["chattering"]["saturation"], "effort": r["effort"], "khat_max": r.get("khat_max"),
-            "diverged": None}
+            "khat_at_cap": r.get("khat_at_cap"), "diverged": None}
 
 
-# -- claims ------------------------------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class Claim:
-    """A claim of the paper (SPEC §10): AFOTISMC's % change against ``baseline`` on a ``quantity``."""
-    id: str
-    text: str
-    baseline: str
-    quantity: str        # "position", "yaw", "all-states", "ISI"
-    claimed: tuple       # claimed reduction in %, (low, high); a single figure has low == high
-
-
-CLAIMS = (
-    Claim("C1", "vs SMC: position IAE −53 % (abstract)", "smc", "position", (53.0, 53.0)),
-    Claim("C2", "vs SMC: yaw IAE −77 % (abstract)", "smc", "yaw", (77.0, 77.0)),
-    Claim("C3", "vs SMC: IAE −62…−84 % over all states (body text)", "smc", "all-states", (62.0, 84.0)),
-    Claim("C4", "vs FOGSMC: position IAE −12…−31 %", "fogsmc", "position", (12.0, 31.0)),
-    Claim("C5", "vs FOGSMC: yaw IAE up to −58 %", "fogsmc", "yaw", (0.0, 58.0)),
-    Claim("C6", "vs SMC: control energy ISI −20…−40 % in all channels", "smc", "ISI", (20.0, 40.0)),
-    Claim("C7", "vs FOGSMC: control energy ISI −20…−40 % in all channels", "fogsmc", "ISI", (20.0, 40.0)),
-)
-
-
-def reduction(new, old):
-    """% reduction of ``new`` against ``old`` (positive = AFOTISMC lower)."""
-    return 100.0 * (old - new) / old
-
-
-def _measured(m_new, m_old, quantity):
-    """Measured reductions: a list of ``(label, %)``."""
-    if quantity == "position":
-        return [("x+y+z", reduction(sum(m_new["IAE"][c] for c in POSITION), sum(m_old["IAE"][c] for c in POSITION)))]
-    if quantity == "yaw":
-        return [("ψ", reduction(m_new["IAE"]["psi"], m_old["IAE"]["psi"]))]
-    if quantity == "all-states":
-        return [(c, reduction(m_new["IAE"][c], m_old["IAE"][c])) for c in CHANNELS]
-    return [(u, reduction(m_new["ISI"][u], m_old["ISI"][u])) for u in INPUT_NAMES]
-
-
-def verdict(claim: Claim, measured):
-    """``holds`` when every measured reduction reaches the claim's low end; ``partly`` when every one is a
-    reduction, or some reach it; ``does not hold`` otherwise. Also the shortfall in percentage points."""
-    vals = [v for _, v in measured]
-    lo = claim.claimed[0]
-    if all(v >= lo for v in vals):
-        word = "holds"
-    elif all(v > 0 for v in vals) or any(v >= lo for v in vals):
-        word = "partly"
-    else:
-        word = "does not hold"
-    return word, float(min(vals) - lo)
-
+# -- claims (afotis_casadi.claims: the claims and the one verdict rule) -------------------------------------
 
 def claims(results, scenario="S1") -> list:
-    """Each claim against the campaign's ``scenario`` (``S1`` single run, ``S2`` medians)."""
-    def m(c):
-        return results["S1"][c] if scenario == "S1" else results["S2"][c]["median"]
-    rows = []
-    for cl in CLAIMS:
-        meas = _measured(m("afotismc"), m(cl.baseline), cl.quantity)
-        word, gap = verdict(cl, meas)
-        rows.append({"id": cl.id, "claim": cl.text, "claimed": cl.claimed, "measured": meas, "verdict": word,
-                     "gap_pp": gap, "scenario": scenario})
-    return rows
+    """Each claim against the campaign's ``scenario`` (``S1`` single run, ``S2`` medians):
+    :func:`afotis_casadi.claims.judge`."""
+    return _claims.judge(results, scenario)
 
 
 # -- time series for the figures ---------------------------------------------------------------------------
@@ -248,43 +194,41 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
     figs = report_figures.all_figures(results, ser, figdir, plan)
-    (out / "results.json").write_text(json.dumps({"plan": dataclasses.asdict(plan), "gain_set": gain_set,
-                                                  **results}, indent=2, default=float))
     c1, c2 = claims(results, "S1"), claims(results, "S2")
+    qual = qualitative_verdicts(results)
+    conclusions = {"rule": _claims.RULE, "claims": c1 + c2,
+                   "scenario_claims": {k: dataclasses.asdict(v) for k, v in qual.items()}}
+    (out / "results.json").write_text(json.dumps({"plan": dataclasses.asdict(plan), "gain_set": gain_set,
+                                                  "conclusions": conclusions, **results}, indent=2, default=float))
     L = [f"# Reproduction of the paper's evaluation — {'QUICK (shortened) run' if dataclasses.replace(plan, extra=()) != Plan.full() else 'full run'}",
          "",
          "Generated by `afotis reproduce`. Controllers: " + ", ".join(plan.controllers) + ". Every number below is "
          "what `afotis simulate --json` gives for the same controller, scenario and seed "
-         "(see *Settings* for the exact command).", ""]
+         "(see *Settings* for the exact command). Every verdict is also in `results.json` (`conclusions`).", ""]
     if wall is not None:
         L += [f"Wall time: {wall:.1f} s.", ""]
     L += ["## Claims (SPEC §10) — AFOTISMC's % change against the baseline", "",
-          "Changes as the paper states them: negative = AFOTISMC lower. *holds*: every measured reduction "
-          "reaches the claim's smaller figure; *partly*: all are reductions but some fall short, or only some "
-          "reach it; *does not hold*: AFOTISMC is worse somewhere. Margin = smallest measured reduction minus "
-          "the claim's smaller figure, in percentage points (negative = short of the claim).", ""]
+          "Changes as the paper states them: negative = AFOTISMC lower. Rule: " + _claims.RULE, ""]
     rows = []
     for a, b in zip(c1, c2):
         rows.append([a["id"], a["claim"], _claimed(a["claimed"]), _changes(a["measured"]),
-                     f"**{a['verdict']}** ({a['gap_pp']:+.1f} pp)", _changes(b["measured"]),
-                     f"**{b['verdict']}** ({b['gap_pp']:+.1f} pp)"])
+                     f"**{a['verdict']}** ({a['margin_pp']:+.1f} pp)", _changes(b["measured"]),
+                     f"**{b['verdict']}** ({b['margin_pp']:+.1f} pp)"])
     L += [_table(["id", "claim", "paper", "S1 measured", "S1 verdict", "S2 median measured", "S2 verdict"], rows), ""]
     ge = results["S3"]["afotismc"]
     a_lo, a_hi = min(results["S4"], key=float), max(results["S4"], key=float)
     s4 = results["S4"]
-    L += ["Scenario claims:", "",
+    L += ["Scenario claims (the same words: *reproduces*, *smaller* = same direction, smaller, *does not hold*):", "",
           f"- *Ground effect raises thrust near the ground; the adaptive law compensates* — AFOTISMC z IAE "
           f"{_f(ge['off']['IAE']['z'])} without / {_f(ge['on']['IAE']['z'])} with ground effect, ISI U1 "
           f"{_f(ge['off']['ISI']['U1'])} / {_f(ge['on']['ISI']['U1'])} (the rotors give more thrust per command, "
-          f"so less U1 is commanded; table S3, figure `s3_landing.png`): " + _ground_verdict(results["S3"]),
+          f"so less U1 is commanded; table S3, figure `s3_landing.png`): " + _say(qual["ground_effect"]),
           f"- *Larger α lowers energy and altitude error* — α {a_lo} → {a_hi}: z IAE {_f(s4[a_lo]['IAE']['z'])} → "
           f"{_f(s4[a_hi]['IAE']['z'])}, ISI U1 {_f(s4[a_lo]['ISI']['U1'])} → {_f(s4[a_hi]['ISI']['U1'])}, "
-          f"effort {_f(s4[a_lo]['effort'])} → {_f(s4[a_hi]['effort'])}: "
-          + _trend_verdict(s4)]
-    cw, cd = chattering_verdict(results)
-    L += [f"- *Eliminates chattering* (abstract) — AFOTISMC's largest torque chattering index S1 "
-          f"{cd['S1']['afotismc']:.3g} /s vs SMC {cd['S1']['smc']:.3g}, FOGSMC {cd['S1']['fogsmc']:.3g}; S2 median "
-          f"{cd['S2']['afotismc']:.3g} /s: **{cw}** (threshold {CHATTER_THRESHOLD:g} /s; section *Chattering*).", ""]
+          f"effort {_f(s4[a_lo]['effort'])} → {_f(s4[a_hi]['effort'])}: " + _say(qual["alpha_trend"]),
+          "- *Eliminates chattering* (abstract), judged on S1, S2 and S5 for every vehicle flown (section "
+          f"*Chattering*; threshold {CHATTER_THRESHOLD:g} /s): " + _say(qual["chattering"]),
+          "- *The adaptive gains stay bounded* (by the law, not by the projection cap): " + _say(qual["khat"]), ""]
     L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
           _metric_table(results["S1"]), "", "![positions](figures/s1_positions.png)", "",
           "![angles](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
@@ -316,28 +260,30 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     return out / "report.md", figs
 
 
-#: SPEC §8: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second.
-CHATTER_THRESHOLD = 1.0
-TORQUES = ("U2", "U3", "U4")
+def khat_places(results) -> dict:
+    """AFOTISMC's ``{place: (largest k̂, worst fraction of time at the cap)}`` on S1, S2 (every seed) and S5
+    (every vehicle flown, every seed)."""
+    out = {}
+    if "afotismc" in results["S1"]:
+        out["S1"] = (results["S1"]["afotismc"].get("khat_max"), results["S1"]["afotismc"].get("khat_at_cap"))
+    if "afotismc" in results["S2"]:
+        out["S2"] = (results["S2"]["afotismc"].get("khat_max"), results["S2"]["afotismc"].get("khat_at_cap"))
+    for v, by_c in (results.get("S5") or {}).items():
+        mx = by_c.get("afotismc", {}).get("max", {})
+        out[f"S5 {v}"] = (mx.get("khat_max"), mx.get("khat_at_cap"))
+    return out
 
 
-def chattering_verdict(results):
-    """"Eliminates chattering" (SPEC §10), judged with the §8 index on the torques U2..U4, on S1 and the S2
-    medians: *holds* — AFOTISMC's largest torque index is at most :data:`CHATTER_THRESHOLD` and below SMC's
-    and FOGSMC's; *partly* — below both baselines but above the threshold (or within it but not below
-    both); *does not hold* otherwise. Returns ``(word, details)``."""
-    def worst(m):
-        return max(m["CI"][u] for u in TORQUES)
-    rows = {}
-    for scen in ("S1", "S2"):
-        get = (lambda c: results["S1"][c]) if scen == "S1" else (lambda c: results["S2"][c]["median"])
-        a, smc, fog = worst(get("afotismc")), worst(get("smc")), worst(get("fogsmc"))
-        rows[scen] = {"afotismc": a, "smc": smc, "fogsmc": fog,
-                      "vs_smc_pct": reduction(a, smc), "vs_fogsmc_pct": reduction(a, fog)}
-    below = all(r["afotismc"] < r["smc"] and r["afotismc"] < r["fogsmc"] for r in rows.values())
-    absolute = all(r["afotismc"] <= CHATTER_THRESHOLD for r in rows.values())
-    word = "holds" if below and absolute else ("partly" if below or absolute else "does not hold")
-    return word, rows
+def qualitative_verdicts(results) -> dict:
+    """The scenario claims (:mod:`afotis_casadi.claims`): ``{name: Verdict}``."""
+    return {"ground_effect": _claims.ground_verdict(results["S3"]),
+            "alpha_trend": _claims.trend_verdict(results["S4"]),
+            "chattering": _claims.chattering_verdict(results)[0],
+            "khat": _claims.khat_verdict(khat_places(results))}
+
+
+def _say(v) -> str:
+    return f"**{v.word}** — {v.detail}."
 
 
 def chattering_section(results):
@@ -345,7 +291,7 @@ def chattering_section(results):
     L = ["## Chattering (SPEC §8) — and the claim \"eliminates chattering\" (SPEC §10)", "",
          "Chattering index = total variation per second in units of the input's limit (full-range swings per "
          f"second); threshold for *flyable*: {CHATTER_THRESHOLD:g} /s (SPEC §8). At limit = fraction of time at "
-         "the limit. S2: medians over the seeds.", ""]
+         "the limit. S2: medians over the seeds. S5 (real vehicles): section *S5*.", ""]
     header = ["scenario", "controller"] + [f"index {u}" for u in INPUT_NAMES] + [f"at limit {u}" for u in TORQUES]
     rows = []
     for c in results["S1"]:
@@ -354,34 +300,18 @@ def chattering_section(results):
             rows.append([label, c] + [_f(m["CI"][u]) for u in INPUT_NAMES] +
                         [("∞" if m["SAT"][u] == float("inf") else f"{m['SAT'][u]:.1%}") for u in TORQUES])
     L += [_table(header, rows), ""]
-    word, det = chattering_verdict(results)
-    L += [f"**Eliminates chattering: {word}.** Largest torque index of AFOTISMC — S1 {det['S1']['afotismc']:.3g} /s "
-          f"(SMC {det['S1']['smc']:.3g}, FOGSMC {det['S1']['fogsmc']:.3g}; change {-det['S1']['vs_smc_pct']:+.1f} % vs "
-          f"SMC, {-det['S1']['vs_fogsmc_pct']:+.1f} % vs FOGSMC), S2 median {det['S2']['afotismc']:.3g} /s (SMC "
-          f"{det['S2']['smc']:.3g}, FOGSMC {det['S2']['fogsmc']:.3g}). Rule: *holds* = at most "
-          f"{CHATTER_THRESHOLD:g} /s on every torque and below both baselines, on S1 and the S2 medians; *partly* "
-          "= one of the two.", ""]
-    kh = results["S2"]["afotismc"].get("khat_max")
-    if kh is not None:
-        L += [f"AFOTISMC's adaptive gains stay bounded: the largest k̂ over S1–S2 is "
-              f"{max(kh, results['S1']['afotismc'].get('khat_max') or 0):.4g} (projection onto [0, k̂_max], "
-              "k̂_max from the actuator limits).", ""]
+    v, places = _claims.chattering_verdict(results)
+    rows = [[p] + [f"{d[c]:.3g}" if c in d else "—" for c in ("afotismc", "smc", "fogsmc")]
+            for p, d in places.items()]
+    L += ["Largest torque chattering index (/s) where the claim is judged:", "",
+          _table(["where", "AFOTISMC", "SMC", "FOGSMC"], rows), "",
+          f"**Eliminates chattering: {v.word}** — {v.detail}. Rule: *reproduces* only when AFOTISMC is at most "
+          f"{CHATTER_THRESHOLD:g} /s on every torque on S1, on the S2 median and on the S5 median of every "
+          "vehicle flown; otherwise *does not hold*, with the places it fails.", ""]
+    kv = _claims.khat_verdict(khat_places(results))
+    L += [f"**Adaptive gains bounded by the law: {kv.word}** — {kv.detail}. The projection onto [0, k̂_max] "
+          "(k̂_max from the actuator limits) is a safety net: time at it means the gain was held by the cap.", ""]
     return L
-
-
-def ground_degradation(s3):
-    """``IAE_z(ground effect on) / IAE_z(off)`` per controller."""
-    return {c: v["on"]["IAE"]["z"] / v["off"]["IAE"]["z"] for c, v in s3.items()}
-
-
-def _ground_verdict(s3):
-    d = ground_degradation(s3)
-    others = ", ".join(f"{c} ×{r:.3g}" for c, r in d.items() if c != "afotismc")
-    best = min(d, key=d.get) == "afotismc"
-    word = ("**holds**" if best and d["afotismc"] <= 1.1 else "**partly**" if best or d["afotismc"] <= 1.1
-            else "**does not hold**")
-    return (f"{word} — ground effect multiplies AFOTISMC's z IAE by ×{d['afotismc']:.3g} ({others}); holds = "
-            f"the smallest factor of all and within 10 %.")
 
 
 def _claimed(c):
@@ -391,21 +321,6 @@ def _claimed(c):
 
 def _changes(measured):
     return ", ".join(f"{k} {-v:+.1f} %".replace("-", "−") for k, v in measured)
-
-
-def _trend_verdict(s4):
-    a = sorted(s4, key=float)
-    z = [s4[k]["IAE"]["z"] for k in a]
-    e = [s4[k]["effort"] for k in a]
-    zdown = all(z[i + 1] <= z[i] for i in range(len(z) - 1))
-    edown = all(e[i + 1] <= e[i] for i in range(len(e) - 1))
-    if zdown and edown:
-        return "**holds** (both decrease monotonically)."
-    if (z[-1] < z[0]) and (e[-1] < e[0]):
-        return "**partly** (both lower at the largest α, not monotonically)."
-    if (z[-1] < z[0]) or (e[-1] < e[0]):
-        return "**partly** (" + ("altitude error" if z[-1] < z[0] else "energy") + " lower at the largest α only)."
-    return "**does not hold**."
 
 
 def _settings_section(plan, gain_set):
@@ -454,7 +369,7 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
          "(`--gain-set`).", ""]
     for g, res in sets.items():
         L += [f"Gain set `{g}`:", "", _metric_table(res), ""]
-        rows = [[cl.id, _claimed(cl.claimed), _changes(r["measured"]), f"{r['verdict']} ({r['gap_pp']:+.1f} pp)"]
+        rows = [[cl.id, _claimed(cl.claimed), _changes(r["measured"]), f"{r['verdict']} ({r['margin_pp']:+.1f} pp)"]
                 for cl, r in zip(CLAIMS, claims({"S1": res}, "S1"))]
         L += [_table(["claim", "paper", "measured change (S1)", "verdict"], rows), ""]
     return L
@@ -509,8 +424,8 @@ def s5_section(s5, plan: Plan):
          f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "
          f"{loop.noise.attitude:g} rad, {loop.noise.rates:g} rad/s (+ gyro bias walk {loop.noise.gyro_bias_rw:g} "
          f"rad/s/√s); {len(plan.s5_seeds)} seeds, {plan.s5_duration or 'full 28'} s. Each vehicle flies its own "
-         "shipped gains (tuned for that vehicle on the robust ensemble: S5 and S5-uncertain over two seeds, plus S1 "
-         "on the paper's vehicle). Medians over the seeds that did not diverge, and the worst seed; chattering = the "
+         "shipped gains (tuned for that vehicle on the robust ensemble: S5 and S5-uncertain over two seeds and "
+         "S5-fast; the paper's vehicle ships its S1 sets). Medians over the seeds that did not diverge, and the worst seed; chattering = the "
          "largest torque chattering index (full-range swings per second); at limit = the largest torque's fraction "
          "of time at its limit; k̂ at cap = the worst fraction of time an adaptive gain sits at its projection "
          "bound.", ""]
@@ -557,8 +472,8 @@ REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_
 
 def robust_runs(vehicle, seeds):
     """The (scenario, seed) runs of the robust-tuning ensemble of ``vehicle``: S5 and S5-uncertain for each
-    seed, and (paper's vehicle) S1 for the first."""
-    runs = [(s, seed) for s in ("S5", "S5-uncertain") for seed in seeds]
+    seed, S5-fast (a 1.6 m step, a 1.6 m/s circle) for the first, and (paper's vehicle) S1 for the first."""
+    runs = [(s, seed) for s in ("S5", "S5-uncertain") for seed in seeds] + [("S5-fast", seeds[0])]
     return tuple(([("S1", seeds[0])] if vehicle == "paper" else []) + runs)
 
 

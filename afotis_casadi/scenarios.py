@@ -56,6 +56,11 @@ SCENARIOS = {
     "S5-quiet": Scenario("S5-quiet", "S5 without sensor noise (motors, 500 Hz control, one period of delay)",
                          "AGILE", Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
                          loop=LoopSettings(0.002, 1, None)),
+    # S5 on a larger step and a faster circle (1.6 m, 1.6 m/s): the robust-tuning ensemble's member that keeps
+    # the gains from being tuned for one speed (derivations/08); the held-out set and rotorpy fly others
+    "S5-fast": Scenario("S5-fast", "S5 on AGILE_FAST (a 1.6 m step, a 1.6 m/s circle; robust tuning)", "AGILE_FAST",
+                        Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
+                        loop=LoopSettings(0.002, 1, TYPICAL)),
     # S5 with the model wrong: ±20 % mass and inertia (seeded, SPEC §6 parametric), for robust tuning; the
     # held-out validation (bench/validate_heldout.py) flies ±30 %
     "S5-uncertain": Scenario("S5-uncertain", "S5 with ±20 % mass and inertia uncertainty (seeded)", "AGILE",

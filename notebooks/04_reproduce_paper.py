@@ -38,7 +38,7 @@ with batch.Evaluator(workers=1 if QUICK else 2) as ev:
 for scen in ("S1", "S2"):
     for row in reproduce.claims(results, scen):
         meas = ", ".join(f"{k} {v:+.1f} %" for k, v in row["measured"])
-        print(f"{scen} {row['id']} {row['claim']:<55} {meas:<60} {row['verdict']} ({row['gap_pp']:+.1f} pp)")
+        print(f"{scen} {row['id']} {row['claim']:<55} {meas:<60} {row['verdict']} ({row['margin_pp']:+.1f} pp)")
 
 # %% [markdown]
 # ## Figures

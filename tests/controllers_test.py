@@ -243,14 +243,26 @@ def afotis_runs():
             sim.run(disturbances=scenarios.get("S2").with_seed(3))]
 
 
-def test_khat_nondecreasing_and_bounded(afotis_runs):
-    eps = controllers.get("afotismc").gains()["eps_pos"]
+def test_khat_bounded_below_its_cap_and_nondecreasing_without_leakage(afotis_runs):
+    """The shipped set (leakage > 0): k̂ starts at 0, stays ≥ 0, below the discrete boundary layer's stability
+    limit k̂h/ε < 2 and strictly below its projection cap (bounded by the law, not the cap), and it decreases
+    somewhere (the leakage acts). With the leakage off, k̂̇ = γa(|s| − ε_dz)₊ ≥ 0: never decreasing."""
+    c = controllers.get("afotismc")
+    g = c.gains()
+    assert g["leakage_att"] > 0 and g["leakage_pos"] > 0
+    caps = c.khat_caps(NOMINAL)
     for r in afotis_runs:
         for ch in controllers.CHANNELS:
             kh = r[f"khat_{ch}"]
-            assert np.all(np.diff(kh) >= 0) and kh[0] == 0.0
-            assert kh.max() < 2 * eps / H  # below the discrete boundary layer's stability limit k̂h/ε < 2
+            assert kh[0] == 0.0 and kh.min() >= 0.0
+            assert kh.max() < 2 * g["eps_pos"] / H
+            assert kh.max() < (1 - 1e-9) * caps[ch], ch
         assert max(r[f"khat_{ch}"].max() for ch in controllers.CHANNELS) > 0.1  # it does adapt
+        assert min(np.diff(r[f"khat_{ch}"]).min() for ch in controllers.CHANNELS) < 0
+    r = simulate.Simulator(c, references.r155()).run(duration=20.0, disturbances=scenarios.get("S1").with_seed(1),
+                                                     gains={"leakage_pos": 0.0, "leakage_att": 0.0})
+    for ch in controllers.CHANNELS:
+        assert np.all(np.diff(r[f"khat_{ch}"]) >= 0), ch
 
 
 def test_fogsmc_global_surface_starts_at_zero():
@@ -286,7 +298,9 @@ def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
     # objective they were tuned for (its weights are in the provenance)
     from afotis_casadi import batch
     tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
-    assert tuned.provenance["source"] == "tuned (ga)" and tuned.gains() != hand.gains()
+    # GA sets; AFOTISMC's adaptation settings then by CMA-ES on the same scenario (derivations/06)
+    assert tuned.provenance["source"] == ("tuned (cmaes)" if name == "afotismc" else "tuned (ga)")
+    assert tuned.gains() != hand.gains()
     problem = tuned.provenance["problem"]
     costs = []
     for c in (tuned, hand):

@@ -134,3 +134,29 @@ def test_cli_bad_input(capsys, args, needle):
     code = main(["lyapunov", "--controller", "fotismc", "--quiet", *args])
     err = capsys.readouterr().err
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("holds, box, expect", [
+    (1.0, None, "holds along the flight"),
+    (0.95, None, "holds except 5.0% of the time outside the layer (worst s·ṡ + η|s| = 3 at t = 90.000 s)"),
+    (0.9, None, "holds except 10.0%"),
+    (0.73, None, "violated 27.0% of the time"),
+    (1.0, -0.5, "holds along the flight (every step outside the layer); holds over the whole box"),
+    (1.0, 2.0, "violated somewhere in the box (max s·ṡ + η|s| = 2)"),
+])
+def test_channel_verdict_every_branch(holds, box, expect):
+    entry = {"holds_fraction": holds, "worst_violation": 3.0, "worst_time": 90.0}
+    assert expect in L.channel_verdict(entry, box)
+
+
+def test_lyapunov_plot_shows_the_worst_violation():
+    """The V̇ axis includes its largest value (the issue: a percentile range hid a 3.79e5 peak)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    c = controllers.get("fotismc")
+    r = simulate.Simulator(c, references.r155()).run(duration=2.0, disturbances=scenarios.get("S1").with_seed(0))
+    along = L.along_trajectory(r, c, 0.1, ["psi"])
+    fig = L.lyapunov_plot(r, along, "psi")
+    lo, hi = fig.axes[2].get_ylim()
+    vd = along["psi"]["Vdot"]
+    assert lo <= np.nanmin(vd) and np.nanmax(vd) <= hi

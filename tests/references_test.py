@@ -102,3 +102,22 @@ def test_waypoint_toml(tmp_path):
 def test_unknown_builtin():
     with pytest.raises(ReferenceError_, match="unknown reference 'R999'"):
         references.builtin("R999")
+
+
+def test_agile_defaults_are_agile_and_fast_variant_scales_step_and_speed():
+    """agile() at step 1, speed 1 is AGILE bit for bit; AGILE_FAST's step goes to (1.6, 0.8, 1.8) and its
+    circle runs at 1.6 m/s with 1.6² m/s² of centripetal acceleration on the same 1 m circle."""
+    t = np.linspace(0, 28, 2801)
+    base, fast = references.builtin("AGILE"), references.builtin("AGILE_FAST")
+    for a, b in zip(base.evaluate(t), references.agile().evaluate(t)):
+        assert np.array_equal(a, b)
+    r, rd, rdd = fast.evaluate([5.0, 12.0, 20.0])
+    assert np.allclose(r[0], [1.6, 0.8, 1.8, 0.0])
+    assert np.allclose(np.linalg.norm(rd[1:, :2], axis=1), 1.6)
+    assert np.allclose(np.linalg.norm(rdd[1:, :2], axis=1), 1.6 ** 2)
+    assert np.allclose(np.linalg.norm(r[1:, :2], axis=1), 1.0)
+    # the circle ends where the hover after it starts: no jump at 10 + 4π
+    tc = 10 + 4 * math.pi
+    before, _, _ = fast.evaluate([tc - 1e-9])
+    after, _, _ = fast.evaluate([tc])
+    assert np.allclose(before[0, :3], after[0, :3], atol=1e-7)

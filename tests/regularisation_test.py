@@ -150,9 +150,10 @@ def test_khat_caps_are_the_channel_authority():
 def test_robust_problem_ensemble_and_settings_inside_their_bounds():
     from afotis_casadi import reproduce
     paper = reproduce.robust_problem("afotismc", "paper", seed=3)
-    assert paper.cases == [("S1", 3), ("S5", 3), ("S5", 4), ("S5-uncertain", 3), ("S5-uncertain", 4)]
+    assert paper.cases == [("S1", 3), ("S5", 3), ("S5", 4), ("S5-uncertain", 3), ("S5-uncertain", 4),
+                           ("S5-fast", 3)]
     cf = reproduce.robust_problem("fotismc", "crazyflie", start={"fc_att": 1000.0, "lam1_att": 20.0})
-    assert [s for s, _ in cf.cases] == ["S5", "S5", "S5-uncertain", "S5-uncertain"]
+    assert [s for s, _ in cf.cases] == ["S5", "S5", "S5-uncertain", "S5-uncertain", "S5-fast"]
     g = cf.full_gains(cf.z_start)
     for n, (lo, hi) in reproduce.REGULARISATION_BOUNDS.items():
         if n in g:

@@ -76,13 +76,31 @@ def test_median_and_p95_are_those_of_the_samples(quick_report):
         assert v["p95"]["IAE"]["psi"] == pytest.approx(float(np.percentile(xs, 95)), rel=1e-12)
 
 
-def test_verdict_rules():
-    cl = reproduce.Claim("X", "t", "smc", "position", (12.0, 31.0))
-    assert reproduce.verdict(cl, [("p", 40.0)]) == ("holds", 28.0)
-    assert reproduce.verdict(cl, [("p", 5.0)]) == ("partly", -7.0)
-    assert reproduce.verdict(cl, [("p", -5.0)]) == ("does not hold", -17.0)
-    assert reproduce.verdict(cl, [("a", 20.0), ("b", -1.0)])[0] == "partly"
-    assert reproduce.reduction(47.0, 100.0) == pytest.approx(53.0)
+def test_report_results_json_and_code_give_the_same_verdicts(quick_report):
+    """Every claim's verdict in report.md is the one in results.json, which is the rule applied afresh to the
+    campaign's numbers in results.json."""
+    from afotis_casadi import claims
+    res = json.loads((quick_report / "results.json").read_text())
+    text = (quick_report / "report.md").read_text()
+    got = {(r["id"], r["scenario"]): r for r in res["conclusions"]["claims"]}
+    assert len(got) == 2 * len(claims.CLAIMS)
+    for scen in ("S1", "S2"):
+        for r in claims.judge(res, scen):
+            assert got[(r["id"], scen)]["verdict"] == r["verdict"]
+            assert got[(r["id"], scen)]["margin_pp"] == pytest.approx(r["margin_pp"], rel=1e-12)
+    for cl in claims.CLAIMS:
+        row = next(l for l in text.splitlines() if l.startswith(f"| {cl.id} |"))
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[4].startswith(f"**{got[(cl.id, 'S1')]['verdict']}**"), cells
+        assert cells[6].startswith(f"**{got[(cl.id, 'S2')]['verdict']}**"), cells
+    sc = res["conclusions"]["scenario_claims"]
+    chat, _ = claims.chattering_verdict(res)
+    assert sc["chattering"]["word"] == chat.word
+    assert f"**Eliminates chattering: {chat.word}**" in text
+    # the quick run flies S5 on the paper's vehicle, where the S1 sets chatter: the claim cannot be reproduced
+    assert res["S5"]["paper"]["afotismc"]["median"]["chatter_torque"] > 1.0
+    assert chat.word == "does not hold" and "S5 paper" in chat.detail
+    assert sc["khat"]["word"] == claims.khat_verdict(reproduce.khat_places(res)).word
 
 
 @pytest.mark.parametrize("vehicle, controller, seed", [("crazyflie", "fotismc", 1), ("hummingbird", "afotismc", 0),

@@ -248,3 +248,18 @@ def test_shipped_vehicle_gains_fly_s5_on_a_seed_not_tuned_on(vehicle):
         assert np.all(np.isfinite(r.x)) and np.max(np.abs(r.x[:, 3:5])) < 1.0
         if name == "afotismc":
             assert np.all(np.isfinite(r["khat_phi"]))
+
+
+@pytest.mark.parametrize("name", ["crazyflie", "hummingbird"])
+def test_real_vehicle_tilt_cap_leaves_authority_for_a_fast_circle_and_for_altitude(name):
+    """The real vehicles' tilt cap (0.8 rad, above SPEC §1's 0.5 for the paper's vehicle): the 2 m/s circle of
+    1 m that rotorpy flies needs ω²R plus the rotor drag K1/m·v of horizontal acceleration, which 0.5 rad's
+    g·tan(0.5) does not leave room to correct on the Hummingbird, while at 0.8 rad the thrust still holds
+    altitude: U1_max·cos(tilt_max) > m g."""
+    p = vehicles.params(name)
+    assert p.lim.tilt_max == 0.8 and vehicles.params("paper").lim.tilt_max == 0.5
+    need = 2.0 ** 2 / 1.0 + p.K1 / p.m * 2.0
+    assert need < p.g * math.tan(p.lim.tilt_max)
+    if name == "hummingbird":
+        assert need > 0.9 * p.g * math.tan(0.5)
+    assert p.lim.U1_max * math.cos(p.lim.tilt_max) > p.m * p.g

@@ -129,6 +129,7 @@ def cmd_lyapunov(args):
                                "maximiser": {n: (float(v) if np.ndim(v) == 0 else np.asarray(v).tolist())
                                              for n, v in wc.maximiser.items()},
                                "k_min_numeric": k_min, "k_analytic_rho_plus_eta": rho + eta}
+        entry["verdict"] = lyapunov.channel_verdict(entry, wc.value)
         report["channels"][ch] = entry
     if args.out is not None:
         from ..files import atomic_folder
@@ -142,15 +143,23 @@ def cmd_lyapunov(args):
     if args.json:
         print(json.dumps(report, indent=2, default=float))
     else:
-        print(f"{ctrl.name} on {scen.name} (seed {args.seed}), η = {eta:g}")
-        print(f"{'ch':<6} {'holds':>7} {'worst R':>9} {'at t':>8} {'t_reach':>8} {'bound':>8} {'ρ p99':>7} "
-              f"{'k':>7} {'max R box':>10} {'k_min':>7} {'ρ+η':>7}")
+        print(f"{ctrl.name} on {scen.name} (seed {args.seed}), η = {eta:g}: reaching condition s·ṡ ≤ −η|s|")
+        for ch, e in report["channels"].items():
+            print(f"  {ch:<6} {e['verdict']}")
+        print()
+        print(f"{'channel':<8} {'holds':>7} {'worst':>9} {'at t':>8} {'reach':>8} {'|s0|/η':>8} {'ρ':>7} "
+              f"{'k':>7} {'box max':>10} {'k_min':>7} {'ρ+η':>7}")
         for ch, e in report["channels"].items():
             w = e["worst_case"]
-            print(f"{ch:<6} {e['holds_fraction'] * 100:6.1f}% {e['worst_violation']:9.3g} "
+            print(f"{ch:<8} {e['holds_fraction'] * 100:6.1f}% {e['worst_violation']:9.3g} "
                   f"{(e['worst_time'] if e['worst_time'] is not None else float('nan')):8.3f} "
                   f"{e['reaching_time']:8.3f} {e['reaching_bound']:8.3g} {e['rho_measured_p99']:7.3f} {w['k']:7.3f} "
                   f"{w['max_R']:10.3g} {w['k_min_numeric']:7.3f} {w['k_analytic_rho_plus_eta']:7.3f}")
+        print("holds: share of the time outside the boundary layer where the condition holds; worst, at t: its "
+              "largest violation s·ṡ + η|s| and when; reach: time until |s| first enters the layer [s], "
+              "|s0|/η its bound; ρ: the lumped disturbance the surface saw (99th percentile); k: the switching "
+              "gain; box max: the largest s·ṡ + η|s| over the --box with |Δ| ≤ ρ (> 0 = violated); k_min: the "
+              "smallest gain without violation over the box; ρ+η: the analytic bound.")
         if args.out:
             print(f"wrote {args.out}/lyapunov.json and lyapunov_<channel>.png")
     return 0
