@@ -442,11 +442,13 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
 
 #: Tuned gains shipped with the package: ``<name>.json``, the default set (``--gain-set ga``, the name kept for
 #: compatibility: the GA's set, or the NLP's where it won the robust tuning — its provenance names the method
-#: and the command), and ``<name>.nlp.json`` (the paper vehicle's IPOPT route on S1), each with provenance.
+#: and the command), ``<name>.nlp.json`` (the paper vehicle's IPOPT route on S1) and ``<name>.iae.json`` (the
+#: paper vehicle's sets for the paper's own objective, S1 Σ IAE + 0.01 effort without a chattering term, GA
+#: at the paper's budget), each with provenance.
 #: Regenerate: ``afotis retune`` / ``afotis tune``.
 #: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
 TUNED_DIR = Path(__file__).parent / "data" / "tuned"
-TUNED_VARIANTS = ("ga", "nlp")
+TUNED_VARIANTS = ("ga", "nlp", "iae")
 
 
 def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:

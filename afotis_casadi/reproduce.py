@@ -198,6 +198,12 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
     qual = qualitative_verdicts(results)
     conclusions = {"rule": _claims.RULE, "claims": c1 + c2,
                    "scenario_claims": {k: dataclasses.asdict(v) for k, v in qual.items()}}
+    sets = results.get("S1_other_sets") or {}
+    if sets:
+        conclusions["claims_by_gain_set"] = {g: claims({"S1": res}, "S1") for g, res in sets.items()}
+    if "hand" in sets:
+        conclusions["baseline_flags"] = [{"controller": c, "channel": ch, "IAE": v, "hand_IAE": h}
+                                         for c, ch, v, h in baseline_flags(results["S1"], sets["hand"])]
     (out / "results.json").write_text(json.dumps({"plan": dataclasses.asdict(plan), "gain_set": gain_set,
                                                   "conclusions": conclusions, **results}, indent=2, default=float))
     L = [f"# Reproduction of the paper's evaluation — {'QUICK (shortened) run' if dataclasses.replace(plan, extra=()) != Plan.full() else 'full run'}",
@@ -215,6 +221,11 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
                      f"**{a['verdict']}** ({a['margin_pp']:+.1f} pp)", _changes(b["measured"]),
                      f"**{b['verdict']}** ({b['margin_pp']:+.1f} pp)"])
     L += [_table(["id", "claim", "paper", "S1 measured", "S1 verdict", "S2 median measured", "S2 verdict"], rows), ""]
+    for f in conclusions.get("baseline_flags", []):
+        L += [f"**Baseline check failed: {f['controller']} does not track {f['channel']}** (S1 IAE {f['IAE']:.4g} "
+              f"against {f['hand_IAE']:.4g} with its hand-set gains); the claims against it hold on an untracked "
+              "channel. Section *Baseline check*, and *S1 with the other gain sets* for the claims judged on the "
+              "sets tuned for the paper's objective.", ""]
     ge = results["S3"]["afotismc"]
     a_lo, a_hi = min(results["S4"], key=float), max(results["S4"], key=float)
     s4 = results["S4"]
@@ -230,8 +241,8 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
           f"*Chattering*; threshold {CHATTER_THRESHOLD:g} /s): " + _say(qual["chattering"]),
           "- *The adaptive gains stay bounded* (by the law, not by the projection cap): " + _say(qual["khat"]), ""]
     L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
-          _metric_table(results["S1"]), "", "![positions](figures/s1_positions.png)", "",
-          "![angles](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
+          _metric_table(results["S1"]), "", "![tracking errors: position and yaw](figures/s1_positions.png)", "",
+          "![attitude errors](figures/s1_angles.png)", "", "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
           "", "![inputs](figures/s1_inputs.png)", "", "![adaptation](figures/s1_adaptation.png)", ""]
     div = {c: v["diverged"] for c, v in results["S2"].items() if v["diverged"]}
     L += [f"## S2 — R155 with ±30 % mass/inertia uncertainty, Monte Carlo over {len(plan.s2_seeds)} seeds", "",
@@ -351,10 +362,11 @@ def _settings_section(plan, gain_set):
     return L
 
 
-def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
-    """Report section: S1 with the other gain sets (hand-set defaults, the other tuner), to show how much of
-    each comparison is tuning."""
-    others = [g for g in ("hand", "ga", "nlp") if g != gain_set]
+def other_sets(plan: Plan, evaluator, gain_set="ga") -> dict:
+    """S1 with every other gain set (``hand``, ``ga``, ``nlp``, ``iae``; those shipped for all four compared
+    controllers): ``{set: {controller: metrics}}``. It separates tuning from structure, and the hand-set run
+    is the reference of :func:`baseline_flags`."""
+    others = [g for g in ("hand", "ga", "nlp", "iae") if g != gain_set]
     sets = {}
     for g in others:
         if g != "hand" and any(controllers.tuned_gains(c, g) is None for c in COMPARED):
@@ -362,11 +374,48 @@ def gain_set_comparison(plan: Plan, evaluator, gain_set="ga"):
         jobs = [batch.Job.make(c, "S1", plan.seed, gains_of(c, g), duration=plan.s1_duration, jit=True)
                 for c in COMPARED]
         sets[g] = {c: _metrics(r) for c, r in zip(COMPARED, evaluator.map(jobs))}
+    return sets
+
+
+#: a baseline "does not track" a channel when its S1 IAE there is above this multiple of its hand-set value
+#: and above :data:`TRACK_FLOOR` (a tenth of a unit·s: below that every controller tracks)
+TRACK_FACTOR = 5.0
+TRACK_FLOOR = 0.1
+
+
+def baseline_flags(s1, hand) -> list:
+    """The sanity check of the compared baselines (SMC, FOGSMC) on S1: ``[(controller, channel, IAE, hand IAE)]``
+    for every channel whose IAE is above :data:`TRACK_FACTOR` × its hand-set value and :data:`TRACK_FLOOR`."""
+    out = []
+    for c in ("smc", "fogsmc"):
+        if c not in s1 or c not in hand:
+            continue
+        for ch in CHANNELS:
+            v, h = s1[c]["IAE"][ch], hand[c]["IAE"][ch]
+            if v > TRACK_FLOOR and v > TRACK_FACTOR * h:
+                out.append((c, ch, float(v), float(h)))
+    return out
+
+
+def other_sets_section(sets, results, gain_set="ga") -> list:
+    """Report lines: the baseline check, and S1 with the other gain sets with the claims judged on each."""
+    L = []
+    if "hand" in sets:
+        flags = baseline_flags(results["S1"], sets["hand"])
+        L += ["## Baseline check", "",
+              f"A baseline that does not track a channel makes any claim against it easy: here a channel is "
+              f"flagged when its S1 IAE is above {TRACK_FACTOR:g}× the same controller's hand-set value (and above "
+              f"{TRACK_FLOOR:g}).", ""]
+        L += ([f"- **{c} ({gain_set}) does not track {ch}**: IAE {v:.4g} against {h:.4g} with its hand-set gains "
+               f"(×{v / h:.3g}). The claims against {c} are judged on the other gain sets too (below)."
+               for c, ch, v, h in flags] or ["Every baseline tracks every channel within that bound."]) + [""]
     if not sets:
-        return []
-    L = ["## S1 with the other gain sets", "",
-         "The same S1 flight with other gains, to separate tuning from the controller structure "
-         "(`--gain-set`).", ""]
+        return L
+    L += ["## S1 with the other gain sets", "",
+          "The same S1 flight with other gains, to separate tuning from the controller structure "
+          "(`--gain-set`): `hand` = the hand-set defaults, `ga` = the default sets (S1 with a chattering term), "
+          "`nlp` = the NLP's S1 sets, `iae` = the paper's own objective (Σ IAE + 0.01 effort, no chattering "
+          "term, GA at the paper's budget).", ""]
     for g, res in sets.items():
         L += [f"Gain set `{g}`:", "", _metric_table(res), ""]
         rows = [[cl.id, _claimed(cl.claimed), _changes(r["measured"]), f"{r['verdict']} ({r['margin_pp']:+.1f} pp)"]

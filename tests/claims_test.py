@@ -111,3 +111,26 @@ def test_khat_verdict_counts_time_at_the_cap():
 def test_verdict_words_are_checked():
     with pytest.raises(ValueError, match="partly"):
         claims.Verdict("partly", None, "")
+
+
+def _iae(**kw):
+    base = {c: 0.05 for c in ("x", "y", "z", "phi", "theta", "psi")}
+    base.update(kw)
+    return {"IAE": base}
+
+
+def test_baseline_flags_name_untracked_channels_only():
+    from afotis_casadi import reproduce
+    hand = {"smc": _iae(psi=1.39), "fogsmc": _iae(), "afotismc": _iae()}
+    s1 = {"smc": _iae(psi=34.9, x=0.2), "fogsmc": _iae(z=0.09), "afotismc": _iae(psi=50.0)}
+    # SMC's ψ is 25× its hand-set value: flagged; its x is 4× (below the factor); FOGSMC's z is 1.8× but
+    # below the floor; AFOTISMC is not a baseline
+    assert reproduce.baseline_flags(s1, hand) == [("smc", "psi", 34.9, 1.39)]
+    assert reproduce.baseline_flags({"smc": _iae(x=0.3)}, {"smc": _iae(x=0.05)}) == [("smc", "x", 0.3, 0.05)]
+    assert reproduce.baseline_flags({"smc": _iae(x=0.09)}, {"smc": _iae(x=0.001)}) == []
+
+
+def test_gain_set_choices_are_the_shipped_variants_and_hand():
+    from afotis_casadi import controllers
+    from afotis_casadi.cli.common import GAIN_SETS
+    assert GAIN_SETS == (*controllers.TUNED_VARIANTS, "hand")

@@ -105,17 +105,23 @@ def test_float_closed_loop_is_stable_and_close(built, s1, name):
         assert np.all(rel <= 0.01), rel
     else:
         # The sign law's IAE is not defined to 1 % even in double: moving x(0) by 1e-9 or 1e-6 m changes its x
-        # IAE by up to ~300 % (its switching sequence is decided by s near 0; S1 SMC is chaotic in x, y).
+        # IAE by up to ~300 % (its switching sequence is decided by s near 0; S1 SMC is chaotic in x, y); how
+        # much depends on the gains (the shipped set gives a few to ten per cent).
         # Float32 must stay within that noise floor, measured here in the same run over a family of offsets,
         # and within 1 % where the floor is below it (z, ψ).
         sim = simulate.Simulator(controllers.get(name), ref, jit=True)
         base = sim.run(disturbances=dist)
         devs = []
-        for d in (1e-12, 1e-9, -1e-9, 1e-6, -1e-6):
-            x0 = ref.x0.copy()
-            x0[0] += d
-            moved = sim.run(disturbances=dist, x0=x0)
-            devs.append(np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1))
+        for i in (0, 1):  # float rounding perturbs every axis, every step: offsets of x(0) and y(0)
+            for d in (1e-12, 1e-9, -1e-9, 1e-6, -1e-6):
+                x0 = ref.x0.copy()
+                x0[i] += d
+                moved = sim.run(disturbances=dist, x0=x0)
+                devs.append(np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1))
+        # and the gains rounded to float32, what the float build bakes in
+        g32 = {k: float(np.float32(v)) for k, v in controllers.get(name).gains().items()}
+        moved = sim.run(disturbances=dist, gains=g32)
+        devs.append(np.abs(_iae(moved.t, moved.x, ref) / _iae(base.t, base.x, ref) - 1))
         floor = np.max(devs, axis=0)
         assert floor.max() > 0.01 and np.all(rel <= np.maximum(1.5 * floor, 0.01)), (rel, floor)
 

@@ -373,3 +373,23 @@ def test_gl_operator_choice_flies():
     c = controllers.get("afotismc", OperatorSettings(method="gl", memory=200))
     r = simulate.Simulator(c, references.l80()).run(duration=10.0)
     assert metrics.iae(r)["x"] < 0.5 and np.all(np.isfinite(r.x))
+
+
+def test_paper_objective_sets_shipped_and_smc_tracks_every_channel():
+    """Every compared controller has an `iae` set (the paper's objective, GA at its budget), and the SMC
+    baseline it gives, which is also the default SMC set, tracks: its S1 ψ IAE and Σ position IAE are within
+    2× of the best SMC set (hand, ga, nlp, iae), and no channel fails the report's baseline check."""
+    from afotis_casadi import batch, reproduce
+    for c in ("smc", "fogsmc", "fotismc", "afotismc"):
+        rec = controllers.tuned_gains(c, "iae")
+        assert rec["provenance"]["problem"]["chatter"] == 0.0 and rec["provenance"]["evaluations"] == 1250
+    assert controllers.get("smc").gains() == controllers.get("smc", tuned="iae").gains()
+    sets = ("hand", "ga", "nlp", "iae")
+    jobs = [batch.Job.make("smc", "S1", 0, reproduce.gains_of("smc", g), jit=True) for g in sets]
+    with batch.Evaluator(workers=2) as ev:
+        res = dict(zip(sets, ev.map(jobs)))
+    pos = {g: sum(r["IAE"][ch] for ch in controllers.POSITION) for g, r in res.items()}
+    psi = {g: r["IAE"]["psi"] for g, r in res.items()}
+    assert pos["iae"] <= 2 * min(pos.values()) and psi["iae"] <= 2 * min(psi.values())
+    metrics_of = {g: reproduce._metrics(r) for g, r in res.items()}
+    assert reproduce.baseline_flags({"smc": metrics_of["iae"]}, {"smc": metrics_of["hand"]}) == []

@@ -123,3 +123,35 @@ def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, c
     text = (quick_report / "report.md").read_text()
     assert "## S5 — real vehicles" in text
     assert any(l.startswith(f"| {vehicle} | {controller} |") for l in text.splitlines())
+
+
+def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
+    """The inputs figure's legend index is SPEC §8's (metrics.chattering), the min/max envelope bounds the
+    series it draws, and the S2 title says "no run diverged" when none did."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from afotis_casadi import controllers, metrics, references, report_figures, scenarios, simulate
+    from afotis_casadi.params import NOMINAL
+    r = simulate.Simulator(controllers.get("fogsmc"), references.r155()).run(
+        duration=3.0, disturbances=scenarios.get("S1").with_seed(0))
+    ch = metrics.chattering(r)
+    for i, u in enumerate(("U1", "U2", "U3", "U4")):
+        assert report_figures.chattering_index(r, u, NOMINAL.u_max()[i]) == pytest.approx(ch["index"][u], rel=1e-9)
+    fig, ax = plt.subplots()
+    report_figures._envelope(ax, r.t, np.asarray(r["U2"]), bins=100)
+    band = ax.collections[0].get_paths()[0].vertices[:, 1]
+    assert band.min() == pytest.approx(np.min(r["U2"][:len(r.t) // 100 * 100]))
+    assert band.max() == pytest.approx(np.max(r["U2"][:len(r.t) // 100 * 100]))
+    plt.close(fig)
+    s2 = {c: {"samples": {"IAE": {k: [1.0, 2.0] for k in ("x", "y", "z", "psi")},
+                          "ISI": {u: [1.0, 2.0] for u in ("U1", "U2", "U3", "U4")}}, "diverged": []}
+          for c in ("smc", "afotismc")}
+    titles = []
+    monkeypatch.setattr(report_figures, "_save", lambda fig, path: titles.append(fig._suptitle.get_text()) or
+                        plt.close(fig))
+    report_figures.distribution_figure(s2, tmp_path / "a.png")
+    s2["smc"]["diverged"] = [3, 7]
+    report_figures.distribution_figure(s2, tmp_path / "b.png")
+    assert "no run diverged" in titles[0] and "diverged runs left out: smc 2" in titles[1]

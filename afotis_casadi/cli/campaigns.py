@@ -8,6 +8,7 @@ from pathlib import Path
 from .. import designs
 from ..errors import ParameterError
 from .common import (
+    GAIN_SET_HELP, GAIN_SETS,
     _vehicle_options, _positive_int,
     _controller_option, _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds,
     _csv_list)
@@ -162,9 +163,7 @@ def _add_reproduce(sub):
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
     p.add_argument("--seeds", type=int, help="S2 Monte Carlo seeds (default 100; 4 with --quick)")
-    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
-                   help="gains: the shipped default set (ga: the GA's, or the NLP's where it won), the S1 "
-                        "NLP set, or hand-set defaults")
+    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"gains — {GAIN_SET_HELP}")
     p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
                                      "S1–S4 are the paper's vehicle")
     p.add_argument("--controllers", help="comma-separated controllers flown beside the paper's four in the S1, S2, "
@@ -205,7 +204,8 @@ def cmd_reproduce(args):
         say(f"reproduce: {'quick' if args.quick else 'full'} campaign on {ev.backend} ({ev.workers} workers)")
         results = reproduce.campaign(plan, ev, args.gain_set,
                                      progress=None if args.quiet else batch.progress_counter("runs"))
-        extra = reproduce.gain_set_comparison(plan, ev, args.gain_set)
+        results["S1_other_sets"] = reproduce.other_sets(plan, ev, args.gain_set)
+        extra = reproduce.other_sets_section(results["S1_other_sets"], results, args.gain_set)
         say("reproduce: S5, real vehicles")
         results["S5"] = reproduce.s5_campaign(plan, ev, args.gain_set,
                                               progress=None if args.quiet else batch.progress_counter("S5 runs"))
@@ -265,7 +265,7 @@ def _add_montecarlo(sub):
     p.add_argument("--seeds", type=_positive_int, required=True, help="number of seeds")
     p.add_argument("--first-seed", type=_nonneg_int, default=0, help="seeds first-seed … first-seed+N−1 (default 0)")
     p.add_argument("--duration", type=_positive_float, help="seconds of each run (default: the whole path)")
-    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga", help="base gains (default ga)")
+    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"base gains (default ga) — {GAIN_SET_HELP}")
     _vehicle_options(p)
     p.add_argument("--no-compile", action="store_true", help="run in CasADi's VM instead of the compiled loop")
     p.add_argument("--out", required=True, help="output folder (replaced atomically when the campaign is done)")

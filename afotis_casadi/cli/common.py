@@ -65,11 +65,17 @@ def _vehicle_params(args):
     return vehicles.params(args.vehicle, args.params)
 
 
+#: ``--gain-set`` values: the shipped variants (:data:`afotis_casadi.controllers.TUNED_VARIANTS`) and the
+#: hand-set defaults
+GAIN_SETS = ("ga", "nlp", "iae", "hand")
+GAIN_SET_HELP = ("ga: the shipped default set (the GA's, or the NLP's where it won; its provenance says); nlp: "
+                 "the paper vehicle's S1 NLP set; iae: the paper vehicle's sets for the paper's objective "
+                 "(S1 Σ IAE + 0.01 effort, no chattering term); hand: the hand-set defaults")
+
+
 def _gain_options(p):
-    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga",
-                   help="base gains: the shipped default set (ga: the GA's, or the NLP's where it won; its "
-                        "provenance says), the paper vehicle's S1 NLP set, or the hand-set defaults; "
-                        "--gains/--gain override individual values")
+    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga",
+                   help=f"base gains — {GAIN_SET_HELP}; --gains/--gain override individual values")
     p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
 

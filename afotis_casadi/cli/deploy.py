@@ -8,6 +8,7 @@ import numpy as np
 from .. import designs
 from ..errors import ParameterError
 from .common import (
+    GAIN_SET_HELP, GAIN_SETS,
     _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
     _controller, _parse_gains, load_gains_file)
 
@@ -82,7 +83,7 @@ def _add_lyapunov(sub):
     p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
     p.add_argument("--channel", help="one channel (default: all six)")
     p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
-    p.add_argument("--gain-set", choices=["ga", "nlp", "hand"], default="ga", help="base gains (default ga)")
+    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"base gains (default ga) — {GAIN_SET_HELP}")
     p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
     p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
     p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
