@@ -40,7 +40,7 @@ int main(void) {
         sp.position.x = v[12]; sp.position.y = v[13]; sp.position.z = v[14]; sp.attitude.yaw = v[15];
         sp.velocity.x = v[16]; sp.velocity.y = v[17]; sp.velocity.z = v[18]; sp.attitudeRate.yaw = v[19];
         sp.acceleration.x = v[20]; sp.acceleration.y = v[21]; sp.acceleration.z = v[22];
-        sp.mode.x = sp.mode.y = sp.mode.z = mode ? modeAbs : modeDisable;
+        sp.mode.x = sp.mode.y = sp.mode.z = sp.mode.yaw = mode ? modeAbs : modeDisable;
         {
             afotis_real x[12], r[12];
             afotis_cf_state(&st, &se, x);
@@ -56,6 +56,43 @@ int main(void) {
 """
 
 
+#: a flight of setpoints through controllerOutOfTree. One line in: roll pitch yaw (deg) x y z vx vy vz gx gy gz
+#: (deg/s) | xd yd zd yaw_d (deg) vxd vyd vzd yawrate_d (deg/s) axd ayd azd qx qy qz qw | mode x y z yaw quat,
+#: velocity_body, timestamp, tick. Out: thrust, torques, the adapter's step count
+MODES_DRIVER = r"""
+#include <stdio.h>
+#include <string.h>
+#include "controller.h"
+extern unsigned afotis_cf_steps;
+int main(void) {
+    state_t st; sensorData_t se; setpoint_t sp; control_t c;
+    float v[27]; int m[6]; unsigned stamp, tick; int i;
+    controllerOutOfTreeInit();
+    while (1) {
+        for (i = 0; i < 27; ++i) if (scanf("%f", v + i) != 1) return 0;
+        for (i = 0; i < 6; ++i) if (scanf("%d", m + i) != 1) return 0;
+        if (scanf("%u %u", &stamp, &tick) != 2) return 0;
+        memset(&st, 0, sizeof st); memset(&se, 0, sizeof se); memset(&sp, 0, sizeof sp); memset(&c, 0, sizeof c);
+        st.attitude.roll = v[0]; st.attitude.pitch = v[1]; st.attitude.yaw = v[2];
+        st.position.x = v[3]; st.position.y = v[4]; st.position.z = v[5];
+        st.velocity.x = v[6]; st.velocity.y = v[7]; st.velocity.z = v[8];
+        se.gyro.x = v[9]; se.gyro.y = v[10]; se.gyro.z = v[11];
+        sp.position.x = v[12]; sp.position.y = v[13]; sp.position.z = v[14]; sp.attitude.yaw = v[15];
+        sp.velocity.x = v[16]; sp.velocity.y = v[17]; sp.velocity.z = v[18]; sp.attitudeRate.yaw = v[19];
+        sp.acceleration.x = v[20]; sp.acceleration.y = v[21]; sp.acceleration.z = v[22];
+        sp.attitudeQuaternion.x = v[23]; sp.attitudeQuaternion.y = v[24]; sp.attitudeQuaternion.z = v[25];
+        sp.attitudeQuaternion.w = v[26];
+        sp.mode.x = (stab_mode_t)m[0]; sp.mode.y = (stab_mode_t)m[1]; sp.mode.z = (stab_mode_t)m[2];
+        sp.mode.yaw = (stab_mode_t)m[3]; sp.mode.quat = (stab_mode_t)m[4]; sp.velocity_body = m[5] != 0;
+        sp.timestamp = stamp;
+        controllerOutOfTree(&c, &sp, &se, &st, tick);
+        printf("%.9g %.9g %.9g %.9g %u\n", (double)c.thrustSi, (double)c.torqueX, (double)c.torqueY,
+               (double)c.torqueZ, afotis_cf_steps);
+    }
+}
+"""
+
+
 @pytest.fixture(scope="module")
 def app(tmp_path_factory):
     root = tmp_path_factory.mktemp("cf")
@@ -64,11 +101,13 @@ def app(tmp_path_factory):
     src = out / "src"
     (root / "driver.c").write_text(DRIVER)
     exe = root / "driver"
-    p = subprocess.run(["gcc", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-I", str(STANDIN),
-                        "-I", str(src), "-o", str(exe), str(root / "driver.c"), str(src / "afotis_cf_controller.c"),
-                        str(src / "afotis_ctrl.c"), str(src / "afotis_ctrl_casadi.c"), "-lm"],
-                       capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    (root / "modes.c").write_text(MODES_DRIVER)
+    for drv, exe_ in (("driver.c", exe), ("modes.c", root / "modes")):
+        p = subprocess.run(["gcc", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-I",
+                            str(STANDIN), "-I", str(src), "-o", str(exe_), str(root / drv),
+                            str(src / "afotis_cf_controller.c"), str(src / "afotis_ctrl.c"),
+                            str(src / "afotis_ctrl_casadi.c"), "-lm"], capture_output=True, text=True)
+        assert p.returncode == 0, p.stderr
     return out, exe
 
 
@@ -167,3 +206,102 @@ def test_adapter_cross_compiles_for_the_m4f(app, tmp_path):
                             "-I", str(STANDIN), "-I", str(out / "src"), "-c", str(out / "src" / src),
                             "-o", str(tmp_path / (src + ".o"))], capture_output=True, text=True)
         assert p.returncode == 0, p.stderr
+
+
+ABS, VEL, OFF = 1, 2, 0
+
+
+def _fly_modes(app, rows):
+    """Rows of dicts (state, setpoint, modes, stamp, tick) through the app: [(U, steps)]."""
+    out, _ = app
+    exe = out.parent / "modes"
+    lines = []
+    for r in rows:
+        st = np.r_[0.0, 0.0, r.get("yaw", 0.0), r.get("pos", [0.2, 0.0, 1.0]), r.get("vel", [0, 0, 0]), 0, 0, 0]
+        sp = np.r_[r.get("sp", [0.2, 0.0, 1.0]), r.get("sp_yaw", 0.0), r.get("sp_vel", [0, 0, 0]), r.get("sp_rate", 0.0),
+                   r.get("sp_acc", [0, 0, 0]), r.get("quat", [0, 0, 0, 1])]
+        m = r.get("modes", [ABS, ABS, ABS, ABS, OFF]) + [int(r.get("body", 0))]
+        lines.append(" ".join(repr(float(v)) for v in np.r_[st, sp]) + " " + " ".join(map(str, m))
+                     + f" {r.get('stamp', 0)} {r['tick']}")
+    res = subprocess.run([str(exe)], input="\n".join(lines) + "\n", capture_output=True, text=True,
+                         check=True).stdout
+    rows_out = [line.split() for line in res.splitlines()]
+    return [(np.array([float(v) for v in w[:4]]), int(w[4])) for w in rows_out]
+
+
+def _twin():
+    return codegen.CasadiController(controllers.get("afotismc", vehicle="crazyflie"),
+                                    params=vehicles.params("crazyflie"), h=0.002, moments="body")
+
+
+def _x(pos=(0.2, 0.0, 1.0), psi_deg=0.0, vel=(0, 0, 0)):
+    x = np.zeros(12)
+    x[0:3], x[5], x[6:9] = pos, math.radians(psi_deg), vel
+    return x
+
+
+def _ref(pos=(0.2, 0.0, 1.0), psi_deg=0.0, vel=(0, 0, 0), acc=(0, 0, 0), psi_rate=0.0):
+    return np.r_[pos, math.radians(psi_deg), vel, psi_rate, acc, 0.0]
+
+
+def _close(a, b):
+    return np.allclose(a, b, rtol=2e-4, atol=1e-7)
+
+
+def test_yaw_across_180_is_the_short_way_round(app):
+    """Vehicle at −178°, setpoint 180°: the controller sees a 2° error (ψ_d = −180°), not 358°; then the
+    vehicle crosses ±180° (179° → −179°) and ψ stays continuous (181°)."""
+    twin = _twin()
+    (U,), = [u for u, _ in _fly_modes(app, [{"yaw": -178.0, "sp_yaw": 180.0, "tick": 0}])],
+    assert _close(U, twin.step(_x(psi_deg=-178.0), _ref(psi_deg=-180.0))[0])
+    twin.init()
+    wrong = twin.step(_x(psi_deg=-178.0), _ref(psi_deg=180.0))[0]
+    assert abs(wrong[3]) > 5 * abs(U[3])  # what passing ψ_d through would command
+    twin.init()
+    res = _fly_modes(app, [{"yaw": 179.0, "sp_yaw": -179.0, "tick": 0}, {"yaw": -179.0, "sp_yaw": -179.0, "tick": 2}])
+    assert _close(res[0][0], twin.step(_x(psi_deg=179.0), _ref(psi_deg=181.0))[0])
+    assert _close(res[1][0], twin.step(_x(psi_deg=181.0), _ref(psi_deg=181.0))[0])
+
+
+def test_full_state_setpoint_takes_yaw_from_the_quaternion(app):
+    """cflib's send_full_state_setpoint: yaw 90° only in the quaternion (mode.quat absolute, mode.yaw off)."""
+    q = [0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)]
+    res = _fly_modes(app, [{"quat": q, "modes": [ABS, ABS, ABS, OFF, ABS], "tick": 0}])
+    assert _close(res[0][0], _twin().step(_x(), _ref(psi_deg=90.0))[0])
+
+
+def test_level_out_and_velocity_setpoints_keep_the_vehicle_up(app):
+    """The supervisor's level-out (x, y disabled, z kept) holds the position where it began, at rest, with
+    hover-like thrust, never zero; velocity setpoints integrate from where they began; z disabled is off."""
+    twin = _twin()
+    start = {"pos": [0.3, -0.1, 0.8], "sp": [0.3, -0.1, 0.8]}
+    rows = [{**start, "tick": 0},
+            {**start, "sp": [0.0, 0.0, 0.8], "modes": [OFF, OFF, ABS, VEL, OFF], "tick": 2},
+            {**start, "sp": [0.0, 0.0, 0.8], "modes": [OFF, OFF, ABS, VEL, OFF], "tick": 4},
+            {**start, "sp": [0.0, 0.0, 0.8], "sp_vel": [0.5, 0.0, 0.0], "modes": [VEL, VEL, ABS, VEL, OFF], "tick": 6},
+            {**start, "sp": [0.0, 0.0, 0.8], "sp_vel": [0.5, 0.0, 0.0], "modes": [VEL, VEL, ABS, VEL, OFF], "tick": 8},
+            {**start, "modes": [ABS, ABS, OFF, ABS, OFF], "tick": 10}]
+    res = _fly_modes(app, rows)
+    x = _x(pos=start["pos"])
+    want = [twin.step(x, _ref(pos=start["pos"]))[0], twin.step(x, _ref(pos=start["pos"]))[0],
+            twin.step(x, _ref(pos=start["pos"]))[0],
+            twin.step(x, _ref(pos=[0.3 + 0.5 * 0.002, -0.1, 0.8], vel=[0.5, 0, 0]))[0],
+            twin.step(x, _ref(pos=[0.3 + 1.0 * 0.002, -0.1, 0.8], vel=[0.5, 0, 0]))[0]]
+    for (U, _), w in zip(res, want):
+        assert _close(U, w) and U[0] > 0.5 * 0.03 * 9.81, (res, want)
+    assert np.all(res[5][0] == 0)  # stopped
+
+
+def test_setpoint_extrapolated_between_commander_updates_and_steps_a_period_apart(app):
+    """A 100 Hz stream holds a setpoint for 10 ticks: the adapter moves it along its velocity and acceleration
+    (r + v dt + a dt²/2 from the tick it arrived). Steps are a whole period apart from the first, whatever
+    tick that was (the first two used to be 1 ms apart)."""
+    twin = _twin()
+    sp = {"sp": [0.2, 0.0, 1.0], "sp_vel": [1.0, 0.0, 0.0], "sp_acc": [2.0, 0.0, 0.0], "stamp": 7}
+    res = _fly_modes(app, [{**sp, "tick": 1}, {**sp, "tick": 2}, {**sp, "tick": 3}, {**sp, "tick": 5}])
+    assert [s for _, s in res] == [1, 1, 2, 3]
+    assert np.array_equal(res[1][0], res[0][0])  # tick 2: one tick after the first step, held
+    x = _x()
+    for (U, _), dt in zip([res[0], res[2], res[3]], (0.0, 0.002, 0.004)):
+        r = _ref(pos=[0.2 + dt + dt * dt, 0.0, 1.0], vel=[1.0 + 2.0 * dt, 0, 0], acc=[2.0, 0, 0])
+        assert _close(U, twin.step(x, r)[0]), dt
