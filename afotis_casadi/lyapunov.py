@@ -336,7 +336,9 @@ def lyapunov_plot(result, report, channel):
     # symlog so that the worst point is on the axis and the typical values stay readable
     finite = np.abs(vd[np.isfinite(vd)])
     if finite.size and finite.max() > 0:
-        axes[2].set_yscale("symlog", linthresh=max(float(np.percentile(finite, 50)), 1e-12))
+        # linear up to the 95th percentile (or 1e-4 of the peak, so at most ~5 decades are logarithmic),
+        # logarithmic beyond: the peaks stay on the axis
+        axes[2].set_yscale("symlog", linthresh=max(float(np.percentile(finite, 95)), 1e-4 * float(finite.max())))
         i = int(np.nanargmax(vd))
         axes[2].plot(t[i], vd[i], "rv", ms=6, label=f"max V̇ = {vd[i]:.3g} at t = {t[i]:.2f} s")
         axes[2].legend(fontsize=8, loc="upper right")
@@ -348,7 +350,8 @@ def lyapunov_plot(result, report, channel):
     for a in axes:
         a.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Lyapunov check — {result.info.get('controller')}, channel {channel}: reaching condition "
-                 + channel_verdict(entry), fontsize=8)
+    import textwrap
+    fig.suptitle("\n".join(textwrap.wrap(f"Lyapunov check — {result.info.get('controller')}, channel {channel}: "
+                                         "reaching condition " + channel_verdict(entry), 110)), fontsize=8)
     fig.tight_layout()
     return fig

@@ -169,3 +169,27 @@ def test_gains_file_is_applied_and_validated(capsys, tmp_path):
     bad.write_text("{lam_pos: 3")
     code, _, err = run_cli(capsys, "simulate", "--gains", str(bad), "--duration", "0.5", "--quiet")
     assert code == 2 and "malformed JSON in gains file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_flight_warnings_name_the_input_and_why():
+    from afotis_casadi.cli.flight import flight_warnings
+    m = {"chattering": {"index": {"U1": 0.2, "U2": 1.5, "U3": 0.3, "U4": 0.9},
+                        "saturation": {"U1": 0.0, "U2": 0.0, "U3": 0.25, "U4": 0.1}}}
+    w = flight_warnings(m)
+    assert len(w) == 2
+    assert w[0].startswith("warning: U2 swings through its range 1.5 times a second")
+    assert w[1] == "warning: U3 is at its limit 25% of the time"
+    assert flight_warnings({"chattering": {"index": {"U1": 1.0}, "saturation": {"U1": 0.1}}}) == []
+
+
+def test_simulate_warns_when_a_flight_chatters_and_prints_significant_digits(capsys):
+    """The sign-law SMC at 1 kHz chatters: one stderr line per offending input; the Crazyflie's torques'
+    ISI (~1e-7) is printed with significant digits, not 0.0000."""
+    assert main(["simulate", "--controller", "smc", "--gain-set", "hand", "--duration", "2", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert any(l.startswith("warning: U2 swings") for l in cap.err.splitlines())
+    assert main(["simulate", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario", "S5",
+                 "--duration", "2", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    row = next(l for l in out.splitlines() if l.startswith("U2 "))
+    assert row.split()[1] != "0.0000" and float(row.split()[1]) > 0

@@ -9,7 +9,7 @@ from afotis_casadi.errors import ParameterError
 from afotis_casadi.fractional import OperatorSettings
 from afotis_casadi.params import NOMINAL
 from afotis_casadi.reaching import ReachingLaw
-from afotis_casadi.surfaces import Surface, sig
+from afotis_casadi.surfaces import Surface
 
 H = 1e-3
 GL = OperatorSettings(method="gl", memory=40)

@@ -155,9 +155,11 @@ def cmd_tune(args):
 
 
 def _add_reproduce(sub):
-    p = sub.add_parser("reproduce", help="rerun the paper's evaluation (S1–S4) and write report.md",
+    p = sub.add_parser("reproduce", help="rerun the paper's evaluation (S1–S4, and S5 on every vehicle) and write "
+                                         "report.md",
                        description="Fly SMC, FOGSMC, FOTISMC and AFOTISMC with their shipped tuned gains "
-                                   "through S1, S2 (Monte Carlo), S3 (ground effect off/on) and S4 (α sweep); "
+                                   "through S1, S2 (Monte Carlo), S3 (ground effect off/on), S4 (α sweep) and S5 (real "
+                                   "vehicles: noise, delay, motors); "
                                    "write DIR/report.md with tables, the paper's claims and verdicts, "
                                    "figures, results.json and the exact settings.")
     p.add_argument("--out", required=True, help="output folder")

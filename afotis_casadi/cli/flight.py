@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import argparse
 import json
+import sys
 import math
 
 from .. import designs
@@ -95,13 +96,33 @@ def simulate_from_args(args):
 
 def _table(metrics):
     lines = ["channel   IAE", "-------  --------"]
-    lines += [f"{c:<7}  {v:8.4f}" for c, v in metrics["IAE"].items()]
+    lines += [f"{c:<7}  {v:8.4g}" for c, v in metrics["IAE"].items()]
     ch = metrics["chattering"]
     lines += ["", "input     ISI          TV   chatter/s  at limit  >10 Hz",
               "-----  ----------  ----------  ---------  --------  ------"]
-    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4f}  {metrics['TV'][n]:10.4f}  {ch['index'][n]:9.3f}  "
+    lines += [f"{n:<5}  {metrics['ISI'][n]:10.4g}  {metrics['TV'][n]:10.4g}  {ch['index'][n]:9.4g}  "
               f"{ch['saturation'][n] * 100:7.2f}%  {ch['hf_power'][n] * 100:5.1f}%" for n in metrics["ISI"]]
     return "\n".join(lines)
+
+
+#: SPEC §8: a flyable controller's chattering index stays near or below 1 /s; more than this share of the
+#: time at a limit is an actuator held there
+CHATTER_WARNING, LIMIT_WARNING = 1.0, 0.10
+
+
+def flight_warnings(metrics) -> list:
+    """One line per input whose chattering index passes 1 /s or that spends more than 10 % of the flight at
+    its limit (an unflyable command, however good the IAE)."""
+    ch = metrics["chattering"]
+    out = []
+    for u, v in ch["index"].items():
+        sat = ch["saturation"][u]
+        if v > CHATTER_WARNING or sat > LIMIT_WARNING:
+            out.append(f"warning: {u} " + " and ".join(
+                w for w in ((f"swings through its range {v:.3g} times a second (chattering index > "
+                             f"{CHATTER_WARNING:g} /s)" if v > CHATTER_WARNING else ""),
+                            (f"is at its limit {sat:.0%} of the time" if sat > LIMIT_WARNING else "")) if w))
+    return out
 
 
 def _write_run(out, summary, result, args, plots):
@@ -129,6 +150,8 @@ def cmd_simulate(args):
     if args.out is not None:
         with atomic_folder(args.out) as out:
             _write_run(out, summary, result, args, plots)
+    for w in flight_warnings(summary):
+        print(w, file=sys.stderr)
     if args.json:
         print(json.dumps(summary, indent=2, default=str))
     else:
