@@ -200,7 +200,8 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
         raise ParameterError(f"--real must be double or float, got {real!r}")
     if not TEMPLATES.is_dir():
         raise CodegenError(f"C templates not found at {TEMPLATES} (a broken installation: reinstall afotis-casadi)")
-    out = Path(out_dir)
+    from .files import refuse_current_folder
+    out = refuse_current_folder(out_dir, "output folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
     check_target(target, real, h)

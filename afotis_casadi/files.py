@@ -85,12 +85,26 @@ def read_json(path, what, error=ParameterError):
 MARKER = ".afotis-output"
 
 
+def refuse_current_folder(out, what="--out") -> Path:
+    """Refuse an output folder that is the current folder or holds it: an output folder is replaced as a whole,
+    which would pull the folder the user works in from under their shell. Returns the path."""
+    out = Path(out)
+    try:
+        here = Path.cwd().resolve()
+    except OSError:
+        return out
+    if here == out.resolve() or out.resolve() in here.parents:
+        raise ParameterError(f"{what} {str(out)!r} is the current folder or holds it: name a folder to write, "
+                             f"e.g. {what} run1")
+    return out
+
+
 def check_output_folder(out, what="--out"):
     """Refuse an output path that is empty, an existing file, or a folder holding files afotis did not write
     (replacing it would delete them). Returns the path."""
     if out is None or not str(out).strip():
         raise ParameterError(f"{what} must name a folder, got {str(out)!r}")
-    out = Path(out)
+    out = refuse_current_folder(out, what)
     for parent in out.parents:
         if parent.exists():
             if not parent.is_dir():

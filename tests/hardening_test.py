@@ -246,3 +246,19 @@ def test_tune_codegen_build_and_simulate_jit_leave_the_working_folder_clean(tmp_
                            cwd=work, env=env, timeout=600)
         assert p.returncode == 0, p.stderr
     assert sorted(x.name for x in work.iterdir()) == ["c", "o", "s"]
+
+
+@pytest.mark.parametrize("cmd", [["simulate", "--controller", "smc", "--duration", "0.1", "--no-plots", "--quiet"],
+                                 ["codegen", "--controller", "smc"]])
+@pytest.mark.parametrize("out", [".", "./", "sub/.."])
+def test_out_as_the_current_folder_is_refused_and_leaves_nothing(tmp_path, capsys, monkeypatch, cmd, out):
+    """`--out .` in an empty folder used to fail with "Device or resource busy" after the flight and leave a
+    complete `..partial-*` folder behind: now one line before any work, and the folder stays empty."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    code, _, err = run_cli(capsys, *cmd, "--out", out)
+    _one_line(code, err, "is the current folder or holds it")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sub"]
+    # a folder inside the current one is written as before
+    code, _, err = run_cli(capsys, *cmd, "--out", "run1")
+    assert code == 0 and (tmp_path / "run1").is_dir(), err
