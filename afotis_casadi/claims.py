@@ -32,12 +32,11 @@ from __future__ import annotations
 import dataclasses
 
 from .controllers import CHANNELS, POSITION
+from .metrics import CHATTER_THRESHOLD
 from .plant import INPUT_NAMES
 
 #: an "up to X %" claim is reproduced by a reduction of at least NEAR · X
 NEAR = 0.8
-#: SPEC §8: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second
-CHATTER_THRESHOLD = 1.0
 TORQUES = ("U2", "U3", "U4")
 WORDS = ("reproduces", "smaller", "does not hold")
 

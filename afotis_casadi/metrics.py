@@ -48,6 +48,10 @@ def input_limits(result) -> np.ndarray:
     return np.array([lim[n] for n in ("U1_max", "U2_max", "U3_max", "U4_max")], dtype=float)
 
 
+#: SPEC §8: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second
+CHATTER_THRESHOLD = 1.0
+
+
 def chattering_index(U, h, u_max) -> np.ndarray:
     """``TV_j / (T · U_j,max)`` per column of ``U`` (``T = len(U) h``)."""
     U = np.asarray(U, dtype=float)

@@ -12,7 +12,7 @@ matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from . import plots  # noqa: E402
+from . import metrics, plots  # noqa: E402
 from .controllers import CHANNELS, POSITION  # noqa: E402
 from .params import NOMINAL  # noqa: E402
 from .plant import INPUT_NAMES  # noqa: E402
@@ -118,14 +118,7 @@ def _envelope(ax, t, y, bins=1500, **kw):
     return line
 
 
-def chattering_index(r, u, u_max):
-    """SPEC §8's index of input ``u`` of run ``r``: total variation per second in units of its limit."""
-    x = np.asarray(r[u])
-    T = r.t[-1] - r.t[0] + r.h
-    return float(np.sum(np.abs(np.diff(x))) / (T * u_max))
-
-
-def inputs_figure(s1, path, u_max, window=1.0):
+def inputs_figure(s1, path, window=1.0):
     """Each input over the whole flight (min/max envelopes) and over a ``window``-second zoom where the
     chattering shows, with every run's chattering index in the legend."""
     first = next(iter(s1.values()))
@@ -133,10 +126,10 @@ def inputs_figure(s1, path, u_max, window=1.0):
     t0 = min(40.0, round(0.5 * T) / 2)  # 40 s into R155, a quarter into a shortened run
     fig, axes = plt.subplots(len(INPUT_NAMES), 2, figsize=(12, 9), gridspec_kw={"width_ratios": (3, 1)})
     units = {"U1": "N", "U2": "N·m", "U3": "N·m", "U4": "N·m"}
+    ci = {name: metrics.chattering(r)["index"] for name, r in s1.items()}  # SPEC §8's index, once per run
     for i, u in enumerate(INPUT_NAMES):
         for name, r in s1.items():
-            ci = chattering_index(r, u, u_max[i])
-            line = _envelope(axes[i, 0], r.t, np.asarray(r[u]), label=f"{name} (CI {ci:.3g} /s)")
+            line = _envelope(axes[i, 0], r.t, np.asarray(r[u]), label=f"{name} (CI {ci[name][u]:.3g} /s)")
             sel = (r.t >= t0) & (r.t <= t0 + window)
             axes[i, 1].plot(r.t[sel], np.asarray(r[u])[sel], lw=0.7, color=line.get_color())
         for ax in axes[i]:
@@ -155,11 +148,11 @@ def errors_figure(s1, path, channels, title):
     """|tracking error| per channel on a log axis: curves that overlap in the states separate here."""
     units = {"x": "m", "y": "m", "z": "m", "phi": "rad", "theta": "rad", "psi": "rad"}
     fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(9, 2.1 * len(channels)))
+    iae = {name: metrics.iae(r) for name, r in s1.items()}
     for ax, ch in zip(np.atleast_1d(axes), channels):
         for name, r in s1.items():
             e = np.abs(np.asarray(r[f"e_{ch}"]))
-            iae = float(np.sum(e) * r.h)
-            _envelope(ax, r.t, np.maximum(e, 1e-7), label=f"{name} (IAE {iae:.3g})")
+            _envelope(ax, r.t, np.maximum(e, 1e-7), label=f"{name} (IAE {iae[name][ch]:.3g})")
         ax.set_yscale("log")
         ax.set_ylabel(f"|e_{ch}| [{units[ch]}]")
         ax.grid(alpha=0.3, which="both")
@@ -207,7 +200,7 @@ def all_figures(results, ser, figdir, plan):
             errors_figure(s1, figdir / "s1_angles.png", ("phi", "theta"),
                           "S1 attitude errors against the commanded angles (log scale)"),
             path2d_figure(s1, figdir / "s1_path2d.png"), _save(plots.path3d_plot(s1), figdir / "s1_path3d.png"),
-            inputs_figure(s1, figdir / "s1_inputs.png", NOMINAL.u_max())]
+            inputs_figure(s1, figdir / "s1_inputs.png")]
     if "afotismc" in s1:
         figs.append(adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png", caps))
     figs += [landing_figure(ser["S3"], figdir / "s3_landing.png"), alpha_figure(results["S4"], figdir / "s4_alpha.png"),

@@ -366,14 +366,13 @@ def other_sets(plan: Plan, evaluator, gain_set="ga") -> dict:
     """S1 with every other gain set (``hand``, ``ga``, ``nlp``, ``iae``; those shipped for all four compared
     controllers): ``{set: {controller: metrics}}``. It separates tuning from structure, and the hand-set run
     is the reference of :func:`baseline_flags`."""
-    others = [g for g in ("hand", "ga", "nlp", "iae") if g != gain_set]
-    sets = {}
-    for g in others:
-        if g != "hand" and any(controllers.tuned_gains(c, g) is None for c in COMPARED):
-            continue
-        jobs = [batch.Job.make(c, "S1", plan.seed, gains_of(c, g), duration=plan.s1_duration, jit=True)
-                for c in COMPARED]
-        sets[g] = {c: _metrics(r) for c, r in zip(COMPARED, evaluator.map(jobs))}
+    others = [g for g in ("hand", "ga", "nlp", "iae") if g != gain_set
+              and (g == "hand" or all(controllers.tuned_gains(c, g) is not None for c in COMPARED))]
+    keys = [(g, c) for g in others for c in COMPARED]
+    jobs = [batch.Job.make(c, "S1", plan.seed, gains_of(c, g), duration=plan.s1_duration, jit=True) for g, c in keys]
+    sets = {g: {} for g in others}
+    for (g, c), r in zip(keys, evaluator.map(jobs)):  # one batch: every worker busy
+        sets[g][c] = _metrics(r)
     return sets
 
 
@@ -500,7 +499,7 @@ def s5_section(s5, plan: Plan):
 # -- the shipped gains -------------------------------------------------------------------------------------
 
 #: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08);
-#: FOTISMC with w_c = 0.05, warm-started (see :func:`_warm_start`): at 0.1 from the defaults it missed the
+#: FOTISMC with w_c = 0.05, warm-started (see :func:`warm_start`): at 0.1 from the defaults it missed the
 #: position goal (Σ IAE 0.811, chattering ≤ 0.48 /s), at 0.1 warm-started it reached 0.706, at 0.05 0.696.
 PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05}}
 
@@ -561,7 +560,7 @@ def _shipped(name, out_dir, vehicle):
     return json.loads(path.read_text()) if path.exists() else controllers.tuned_gains(name, vehicle=vehicle)
 
 
-def _warm_start(name, out_dir, vehicle):
+def warm_start(name, out_dir, vehicle):
     """FOTISMC and AFOTISMC share the surface and reaching law (only ``k → k̂`` differs), so one starts from
     the other's tuned set: its shared gains centre the box and seed the first population.
 
@@ -600,7 +599,7 @@ def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None,
     ``<name>.json`` (GA), ``<name>.cmaes.json`` and ``<name>.nlp.json`` into ``out_dir`` (default: the
     package's shipped sets for ``vehicle``).
 
-    Every method starts from the same point (:func:`_warm_start` for FOTISMC/AFOTISMC, else the controller's
+    Every method starts from the same point (:func:`warm_start` for FOTISMC/AFOTISMC, else the controller's
     shipped set) and minimises the same cost, except that the NLP's has no time-at-saturation term (it is
     not differentiable; the chattering hinge stands in for it).
     """
@@ -614,7 +613,7 @@ def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None,
     ga_budget = ga_budget or ROBUST_TUNING["ga_budget"]
     for c in controllers_ or COMPARED:
         own = _shipped(c, out_dir, vehicle)
-        start = _warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
+        start = warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
         for m in methods:
             t0 = time.perf_counter()
             problem = robust_problem(c, vehicle, seed, start=start, saturation=0.0 if m == "nlp" else None)

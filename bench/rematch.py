@@ -50,7 +50,7 @@ def _start(name, vehicle, kind):
     if kind == "hand":
         return {}
     folder = controllers.tuned_path("x", vehicle=vehicle).parent
-    start = reproduce._warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
+    start = reproduce.warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
     return {k: v for k, v in (start or controllers.get(name, vehicle=vehicle).gains()).items()
             if not (k in reproduce.REGULARISATION_BOUNDS and not v > 0)}
 

@@ -16,10 +16,25 @@ from afotis_casadi.cli import main
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 STANDIN = __import__("pathlib").Path(__file__).parent / "crazyflie_standin"
 
-DRIVER = r"""
+#: the common part of the drivers: the first 23 numbers of a line into the firmware's structs
+FILL = r"""
 #include <stdio.h>
 #include <string.h>
 #include "controller.h"
+/* roll pitch yaw (deg) x y z vx vy vz gx gy gz (deg/s) | xd yd zd yaw_d vxd vyd vzd yawrate_d axd ayd azd */
+static void fill(const float *v, state_t *st, sensorData_t *se, setpoint_t *sp) {
+    memset(st, 0, sizeof *st); memset(se, 0, sizeof *se); memset(sp, 0, sizeof *sp);
+    st->attitude.roll = v[0]; st->attitude.pitch = v[1]; st->attitude.yaw = v[2];
+    st->position.x = v[3]; st->position.y = v[4]; st->position.z = v[5];
+    st->velocity.x = v[6]; st->velocity.y = v[7]; st->velocity.z = v[8];
+    se->gyro.x = v[9]; se->gyro.y = v[10]; se->gyro.z = v[11];
+    sp->position.x = v[12]; sp->position.y = v[13]; sp->position.z = v[14]; sp->attitude.yaw = v[15];
+    sp->velocity.x = v[16]; sp->velocity.y = v[17]; sp->velocity.z = v[18]; sp->attitudeRate.yaw = v[19];
+    sp->acceleration.x = v[20]; sp->acceleration.y = v[21]; sp->acceleration.z = v[22];
+}
+"""
+
+DRIVER = FILL + r"""
 #include "afotis_ctrl.h"
 void afotis_cf_state(const state_t *state, const sensorData_t *sensors, afotis_real x[12]);
 void afotis_cf_reference(const setpoint_t *sp, afotis_real ref[12]);
@@ -32,14 +47,8 @@ int main(void) {
     while (1) {
         for (i = 0; i < 23; ++i) if (scanf("%f", v + i) != 1) return 0;
         if (scanf("%d %u", &mode, &tick) != 2) return 0;
-        memset(&st, 0, sizeof st); memset(&se, 0, sizeof se); memset(&sp, 0, sizeof sp); memset(&c, 0, sizeof c);
-        st.attitude.roll = v[0]; st.attitude.pitch = v[1]; st.attitude.yaw = v[2];
-        st.position.x = v[3]; st.position.y = v[4]; st.position.z = v[5];
-        st.velocity.x = v[6]; st.velocity.y = v[7]; st.velocity.z = v[8];
-        se.gyro.x = v[9]; se.gyro.y = v[10]; se.gyro.z = v[11];
-        sp.position.x = v[12]; sp.position.y = v[13]; sp.position.z = v[14]; sp.attitude.yaw = v[15];
-        sp.velocity.x = v[16]; sp.velocity.y = v[17]; sp.velocity.z = v[18]; sp.attitudeRate.yaw = v[19];
-        sp.acceleration.x = v[20]; sp.acceleration.y = v[21]; sp.acceleration.z = v[22];
+        fill(v, &st, &se, &sp);
+        memset(&c, 0, sizeof c);
         sp.mode.x = sp.mode.y = sp.mode.z = sp.mode.yaw = mode ? modeAbs : modeDisable;
         {
             afotis_real x[12], r[12];
@@ -59,10 +68,7 @@ int main(void) {
 #: a flight of setpoints through controllerOutOfTree. One line in: roll pitch yaw (deg) x y z vx vy vz gx gy gz
 #: (deg/s) | xd yd zd yaw_d (deg) vxd vyd vzd yawrate_d (deg/s) axd ayd azd qx qy qz qw | mode x y z yaw quat,
 #: velocity_body, timestamp, tick. Out: thrust, torques, the adapter's step count
-MODES_DRIVER = r"""
-#include <stdio.h>
-#include <string.h>
-#include "controller.h"
+MODES_DRIVER = FILL + r"""
 extern unsigned afotis_cf_steps;
 int main(void) {
     state_t st; sensorData_t se; setpoint_t sp; control_t c;
@@ -72,14 +78,8 @@ int main(void) {
         for (i = 0; i < 27; ++i) if (scanf("%f", v + i) != 1) return 0;
         for (i = 0; i < 6; ++i) if (scanf("%d", m + i) != 1) return 0;
         if (scanf("%u %u", &stamp, &tick) != 2) return 0;
-        memset(&st, 0, sizeof st); memset(&se, 0, sizeof se); memset(&sp, 0, sizeof sp); memset(&c, 0, sizeof c);
-        st.attitude.roll = v[0]; st.attitude.pitch = v[1]; st.attitude.yaw = v[2];
-        st.position.x = v[3]; st.position.y = v[4]; st.position.z = v[5];
-        st.velocity.x = v[6]; st.velocity.y = v[7]; st.velocity.z = v[8];
-        se.gyro.x = v[9]; se.gyro.y = v[10]; se.gyro.z = v[11];
-        sp.position.x = v[12]; sp.position.y = v[13]; sp.position.z = v[14]; sp.attitude.yaw = v[15];
-        sp.velocity.x = v[16]; sp.velocity.y = v[17]; sp.velocity.z = v[18]; sp.attitudeRate.yaw = v[19];
-        sp.acceleration.x = v[20]; sp.acceleration.y = v[21]; sp.acceleration.z = v[22];
+        fill(v, &st, &se, &sp);
+        memset(&c, 0, sizeof c);
         sp.attitudeQuaternion.x = v[23]; sp.attitudeQuaternion.y = v[24]; sp.attitudeQuaternion.z = v[25];
         sp.attitudeQuaternion.w = v[26];
         sp.mode.x = (stab_mode_t)m[0]; sp.mode.y = (stab_mode_t)m[1]; sp.mode.z = (stab_mode_t)m[2];

@@ -126,19 +126,21 @@ def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, c
 
 
 def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
-    """The inputs figure's legend index is SPEC §8's (metrics.chattering), the min/max envelope bounds the
+    """The inputs figure's legend carries SPEC §8's index (metrics.chattering), the min/max envelope bounds the
     series it draws, and the S2 title says "no run diverged" when none did."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
     from afotis_casadi import controllers, metrics, references, report_figures, scenarios, simulate
-    from afotis_casadi.params import NOMINAL
     r = simulate.Simulator(controllers.get("fogsmc"), references.r155()).run(
         duration=3.0, disturbances=scenarios.get("S1").with_seed(0))
     ch = metrics.chattering(r)
-    for i, u in enumerate(("U1", "U2", "U3", "U4")):
-        assert report_figures.chattering_index(r, u, NOMINAL.u_max()[i]) == pytest.approx(ch["index"][u], rel=1e-9)
+    labels = []
+    monkeypatch.setattr(report_figures, "_save", lambda fig, path: labels.extend(
+        t.get_text() for a in fig.axes if a.get_legend() for t in a.get_legend().get_texts()) or plt.close(fig))
+    report_figures.inputs_figure({"fogsmc": r}, tmp_path / "inputs.png")
+    assert labels == [f"fogsmc (CI {ch['index'][u]:.3g} /s)" for u in ("U1", "U2", "U3", "U4")]
     fig, ax = plt.subplots()
     report_figures._envelope(ax, r.t, np.asarray(r["U2"]), bins=100)
     band = ax.collections[0].get_paths()[0].vertices[:, 1]

@@ -105,22 +105,22 @@ def _table(metrics):
     return "\n".join(lines)
 
 
-#: SPEC §8: a flyable controller's chattering index stays near or below 1 /s; more than this share of the
-#: time at a limit is an actuator held there
-CHATTER_WARNING, LIMIT_WARNING = 1.0, 0.10
+#: more than this share of the time at a limit is an actuator held there
+LIMIT_WARNING = 0.10
 
 
 def flight_warnings(metrics) -> list:
     """One line per input whose chattering index passes 1 /s or that spends more than 10 % of the flight at
     its limit (an unflyable command, however good the IAE)."""
+    from ..metrics import CHATTER_THRESHOLD
     ch = metrics["chattering"]
     out = []
     for u, v in ch["index"].items():
         sat = ch["saturation"][u]
-        if v > CHATTER_WARNING or sat > LIMIT_WARNING:
+        if v > CHATTER_THRESHOLD or sat > LIMIT_WARNING:
             out.append(f"warning: {u} " + " and ".join(
                 w for w in ((f"swings through its range {v:.3g} times a second (chattering index > "
-                             f"{CHATTER_WARNING:g} /s)" if v > CHATTER_WARNING else ""),
+                             f"{CHATTER_THRESHOLD:g} /s)" if v > CHATTER_THRESHOLD else ""),
                             (f"is at its limit {sat:.0%} of the time" if sat > LIMIT_WARNING else "")) if w))
     return out
 
