@@ -186,7 +186,7 @@ def check_target(target, real=None, h=None):
 
 
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
-             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host") -> Path:
+             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
     ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
@@ -195,6 +195,8 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     and, upper-cased, every macro, so several controllers link into one image. ``target="crazyflie"`` writes
     a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``, ``app-config``, ``README.md``,
     ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
+    ``preflight``: the record of :mod:`afotis_casadi.preflight` (``PreflightResult.to_dict()``, or
+    ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
     """
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")
@@ -209,17 +211,18 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     from .files import atomic_folder
     with atomic_folder(out, "output folder") as tmp:
         if target == "host":
-            _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
+            _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=preflight)
         else:
-            _write_crazyflie(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix)
+            _write_crazyflie(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight)
     return out
 
 
-def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix):
+def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=None):
     """The Crazyflie app folder: the controller's C in ``src/`` with the adapter, the OOT build files."""
     src = out / "src"
     src.mkdir()
-    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix, host_tools=False)
+    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix, host_tools=False,
+           preflight=preflight)
     (src / "controller.json").replace(out / "controller.json")
     meta = json.loads((out / "controller.json").read_text())
     divider = int(round(h * CRAZYFLIE_LOOP_HZ))
@@ -228,7 +231,7 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
     n_alloc = max(1, len(mem0))
     fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
                   divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
-                  struct_bytes=4 * (2 * n_alloc + 4))
+                  struct_bytes=4 * (2 * n_alloc + 4), preflight=preflight_text(preflight, markdown=True))
     tpl = TEMPLATES / "crazyflie"
     for name, target in (("Makefile.in", out / "Makefile"), ("Kbuild.in", out / "Kbuild"),
                          ("app-config.in", out / "app-config"), ("README.md.in", out / "README.md"),
@@ -461,7 +464,24 @@ def _bits(v, real):
 HOST_TOOLS = ("main.c.in", "fuzz.c.in", "Makefile.in")
 
 
-def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX, host_tools=True):
+def preflight_text(record, markdown=False) -> str:
+    """What the generated files say of the preflight (``record``: :mod:`afotis_casadi.preflight`'s)."""
+    if record is None:
+        return "not flown (generated through the Python API, without afotis codegen's preflight)"
+    if not record.get("flown"):
+        return "NOT FLOWN: generated with --no-preflight; nothing checked that this controller flies"
+    runs = [r for r in record["runs"] if r.get("chattering") is not None]
+    ci = max(r["chattering"] for r in runs)
+    sat = max(r["saturation"] for r in runs)
+    cases = ", ".join(dict.fromkeys(r["case"] for r in record["runs"]))
+    text = (f"passed — this code flown on its vehicle ({cases}; {len(record['runs'])} flights, control period "
+            f"{record['period']:g} s): no divergence, largest torque chattering index {ci:.3g} /s, torques at a "
+            f"limit at most {100 * sat:.3g} % of the time, k̂ never at its cap (numbers in controller.json)")
+    return ("**" + text.replace(" — ", "** — ", 1)) if markdown else text
+
+
+def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX, host_tools=True,
+           preflight=None):
     name = f"{prefix}ctrl_casadi"
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "int"})
     cg.add(f)
@@ -499,7 +519,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
                   uint_type="uint32_t" if real == "float" else "uint64_t",
                   exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000ull",
                   subnormal="1e-39" if real == "float" else "1e-309",
-                  extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "")
+                  extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "",
+                  preflight=preflight_text(preflight).replace("*/", "* /"))
     for tpl in TEMPLATES.glob("*.in"):
         if not host_tools and tpl.name in HOST_TOOLS:
             continue
@@ -512,6 +533,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
             "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
+    if preflight is not None:
+        meta["preflight"] = preflight
     from .designs import record
     if record(controller):
         meta["design"] = record(controller)
@@ -647,61 +670,3 @@ class CasadiController:
             return self.safe.copy(), 3
         self._mem[:] = self._mem_next
         return self._U.copy(), 0
-
-
-def closed_loop(compiled, reference, disturbances=None, duration=None, h=1e-3,
-                params: QuadParams = NOMINAL, ground=False, x0=None):
-    """Fly a controller (:class:`CompiledController` or :class:`CasadiController`) in closed loop with the
-    simulator's plant graph and disturbances.
-
-    Returns ``(t, states (N, 12), U (N, 4), status (N,))``; the plant step is evaluated through a CasADi
-    buffer and the controller through ctypes (or CasADi), one step at a time.
-    """
-    from . import simulate
-    from .disturbances import Disturbances
-    disturbances = disturbances or Disturbances()
-    duration = reference.duration if duration is None else duration
-    n = int(round(duration / h))
-    t = np.arange(n) * h
-    exo, drawn = simulate.exogenous(disturbances, t, params)
-    r, rd, rdd = reference.evaluate(t)
-    refs = np.ascontiguousarray(np.column_stack([r, rd, rdd]), dtype=compiled.dtype)
-    f = simulate.plant_step_function(h, ground)
-    buf, trigger = f.buffer()
-    x = np.array(reference.x0 if x0 is None else x0, dtype=float)
-    U = np.zeros(4)
-    e_row = np.zeros(16)
-    p_true = drawn.vector()
-    x_next = np.zeros(12)
-    for i, a in enumerate((x, U, e_row, p_true)):
-        buf.set_arg(i, memoryview(a))
-    buf.set_res(0, memoryview(x_next))
-    states, inputs, status = np.zeros((n, 12)), np.zeros((n, 4)), np.zeros(n, dtype=int)
-    compiled.init()
-    if isinstance(compiled, CompiledController):
-        xc = np.zeros(12, dtype=compiled.dtype)
-        Uc = np.zeros(4, dtype=compiled.dtype)
-        ptr = compiled._ptr
-        xp, Up = xc.ctypes.data_as(ptr), Uc.ctypes.data_as(ptr)
-        c_step, cbuf = compiled.c_step, compiled._buf
-
-        def control(k):
-            xc[:] = x
-            st = c_step(cbuf, xp, refs[k].ctypes.data_as(ptr), Up)
-            U[:] = Uc
-            return st
-    else:
-        def control(k):
-            u, st = compiled.step(x, refs[k])
-            U[:] = u
-            return st
-    for k in range(n):
-        states[k] = x
-        status[k] = control(k)
-        inputs[k] = U
-        e_row[:] = exo[k]
-        trigger()
-        x[:] = x_next
-        if not np.all(np.isfinite(x)):
-            raise ParameterError(f"compiled closed loop diverged at t = {t[k] + h:.3f} s")
-    return t, states, inputs, status

@@ -122,6 +122,23 @@ def body_moments(x, U, p):
     ``Ẇ = φ̇ ∂W/∂φ + θ̇ ∂W/∂θ``. Gyroscopic and drag terms of the model are left out: they act on the real
     vehicle too. Returns ``[U1, τx, τy, τz]``; at level attitude and rest it is the identity.
     """
+    inertia, W_inv, omega, f, W_dot_omega = _rigid_terms(x, p)
+    omega_dot = ca.mtimes(W_inv, f + U[1:4] / inertia - W_dot_omega)
+    tau = inertia * omega_dot + ca.cross(omega, inertia * omega)
+    return ca.vertcat(U[0], tau)
+
+
+def euler_torques(x, tau, p):
+    """The inverse of :func:`body_moments`: the SPEC §1 Euler-axis torques ``U2..U4`` under which the model
+    moves as a rigid body does under the body moments ``τ`` (``[U1, τx, τy, τz]`` in, ``[U1, U2, U3, U4]``
+    out): ``ω̇ = I⁻¹(τ − ω × Iω)``, ``U = I (W ω̇ + Ẇ ω − f(η̇))``, ``W = (W⁻¹)⁻¹`` by a linear solve."""
+    inertia, W_inv, omega, f, W_dot_omega = _rigid_terms(x, p)
+    omega_dot = (tau[1:4] - ca.cross(omega, inertia * omega)) / inertia
+    return ca.vertcat(tau[0], inertia * (ca.solve(W_inv, omega_dot) + W_dot_omega - f))
+
+
+def _rigid_terms(x, p):
+    """``(I, W⁻¹, ω, f(η̇), Ẇω)`` of :func:`body_moments` at state ``x``."""
     q = unpack(p)
     phi, theta = x[3], x[4]
     deta = x[9:12]
@@ -139,9 +156,7 @@ def body_moments(x, U, p):
                    deta[0] * deta[2] * (q["Iz"] - q["Ix"]) / q["Iy"],
                    deta[0] * deta[1] * (q["Ix"] - q["Iy"]) / q["Iz"])
     W_dot_omega = ca.mtimes(deta[0] * dW_dphi + deta[1] * dW_dth, omega)
-    omega_dot = ca.mtimes(W_inv, f + U[1:4] / inertia - W_dot_omega)
-    tau = inertia * omega_dot + ca.cross(omega, inertia * omega)
-    return ca.vertcat(U[0], tau)
+    return inertia, W_inv, omega, f, W_dot_omega
 
 
 def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None, omega_r=None, config="+"):

@@ -135,6 +135,41 @@ class LoopLayout:
         return f"held command[{j - self.i_hold}]"
 
 
+def vehicle_step(x, U, omega, exo, p_true, p_nom, h, params: QuadParams, ground=False, integrator="euler",
+                 smooth=None, moments="euler"):
+    """One plant step of the vehicle for the held command ``U``: ``(x_next, Ω_next, U_act)``.
+
+    With rotors (``omega`` given, ``params.motors``), the mixer turns ``U`` into speed commands for the
+    nominal vehicle, the rotors follow them with their lag and the true rotors make the wrench ``U_act``;
+    without, ``U_act = U`` and ``Ω_next`` is ``None``. ``moments="body"``: ``U`` holds body moments (what a
+    deployed controller commands, :func:`~afotis_casadi.plant.body_moments`), turned into the model's
+    Euler-axis torques by :func:`~afotis_casadi.plant.euler_torques` at the current state.
+    """
+    if omega is None:
+        U_act, omega_next, omega_r = U, None, None
+    else:
+        omega_cmd = actuators.motor_command(U, p_nom, params)
+        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
+        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
+        omega_r = plant.gyroscopic_speed(omega_mean)
+    U_model = plant.euler_torques(x, U_act, p_true) if moments == "body" else U_act
+    x_next = plant_step(x, U_model, exo, p_true, h, ground, integrator, smooth, omega_r, params.config)
+    return x_next, omega_next, U_act
+
+
+def vehicle_step_function(h, params: QuadParams, ground=False, integrator="euler", moments="euler"):
+    """:func:`vehicle_step` as a CasADi Function ``(x, U, Ω, exo, p_true, p_nom) → (x_next, Ω_next, U_act)``
+    (``Ω`` has 4 entries; ignored, and ``Ω_next = Ω``, for a vehicle without rotor dynamics)."""
+    check_step(h)
+    x, U, om = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT), ca.SX.sym("omega", 4)
+    exo, pt, pn = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM), ca.SX.sym("p_nom", plant.N_PARAM)
+    x_next, om_next, U_act = vehicle_step(x, U, om if params.motors else None, exo, pt, pn, h, params, ground,
+                                          integrator, moments=moments)
+    return ca.Function("vehicle_step", [x, U, om, exo, pt, pn],
+                       [ca.densify(x_next), ca.densify(om_next if om_next is not None else om), ca.densify(U_act)],
+                       ["x", "U", "omega", "exo", "p_true", "p_nom"], ["x_next", "omega_next", "U_act"])
+
+
 def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
                ground: bool = False, integrator: str = "euler", smooth: float | None = None,
                loop: LoopSettings = IDEAL):
@@ -182,21 +217,15 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
         U = ca.if_else(tick, arriving, hold)
         mem_next = ca.if_else(tick, mem_next, mem)
         hold_next = ca.vertcat(U, ca.if_else(tick, line_next, line))
+    omega = X[lay.i_omega:lay.i_omega + 4] if lay.motors else None
+    x_next, omega_next, U_act = vehicle_step(x, U, omega, exo[:N_EXO], p_true, p_nom, h, params, ground,
+                                             integrator, smooth)
     if lay.motors:
-        omega = X[lay.i_omega:lay.i_omega + 4]
-        omega_cmd = actuators.motor_command(U, p_nom, params)
-        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
-        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
-        omega_r = plant.gyroscopic_speed(omega_mean)
         extra_next.append(omega_next)
         extra_rec += [U_act, omega]
         extra_names += [f"{n}_act" for n in plant.INPUT_NAMES] + [f"Omega{i}" for i in range(1, 5)]
-    else:
-        U_act, omega_r = U, None
     if lay.sampled:
         extra_next.append(hold_next)
-
-    x_next = plant_step(x, U_act, exo[:N_EXO], p_true, h, ground, integrator, smooth, omega_r, params.config)
     Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values(), *extra_rec)
     step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
                        [ca.densify(ca.vertcat(x_next, mem_next, *extra_next)), ca.densify(Y)],

@@ -24,7 +24,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import codegen, controllers, references, scenarios
+from afotis_casadi import codegen, controllers, references, scenarios, sil
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 have_cc = shutil.which("gcc") is not None and shutil.which("make") is not None
@@ -51,11 +51,14 @@ ref, dist = references.r155(), scenarios.get("S1").with_seed(1)
 duration = 20.0 if QUICK else None
 if have_cc:
     cc = codegen.CompiledController(folder)
-    t, Xc, Uc, st = codegen.closed_loop(cc, ref, dist, duration=duration)
-    _, Xp, Up, _ = codegen.closed_loop(codegen.CasadiController(ctrl), ref, dist, duration=duration)
+    fc = sil.closed_loop(cc, ref, dist, duration=duration)
+    t, Xc, Uc, st = fc.t, fc.states, fc.inputs, fc.status
+    fp = sil.closed_loop(codegen.CasadiController(ctrl), ref, dist, duration=duration)
+    Xp, Up = fp.states, fp.inputs
     print("max |ΔU| double:", np.abs(Uc - Up).max(), "| rejected steps:", int(st.sum()))
     ff = codegen.generate(ctrl, work / "afotismc_float", real="float")
-    _, Xf, Uf, _ = codegen.closed_loop(codegen.CompiledController(ff), ref, dist, duration=duration)
+    fl = sil.closed_loop(codegen.CompiledController(ff), ref, dist, duration=duration)
+    Xf, Uf = fl.states, fl.inputs
     fig, ax = plt.subplots(2, 1, sharex=True)
     ax[0].plot(t, Xp[:, 0], label="CasADi"); ax[0].plot(t, Xf[:, 0], "--", label="C float32"); ax[0].legend()
     ax[1].plot(t, Uf[:, 1] - Up[:, 1]); ax[1].set_ylabel("ΔU2 float − double"); ax[1].set_xlabel("t [s]")

@@ -6,7 +6,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from afotis_casadi import codegen, controllers, references, scenarios, simulate
+from afotis_casadi import codegen, controllers, references, scenarios, sil, simulate
 from afotis_casadi.cli import main
 from afotis_casadi.errors import ParameterError
 from afotis_casadi.params import NOMINAL
@@ -75,8 +75,10 @@ def test_nonfinite_inputs_are_rejected_under_fast_math(tmp_path, real):
 def test_double_closed_loop_is_bit_identical(built, s1, name):
     ref, dist = s1
     c = controllers.get(name)
-    _, Xc, Uc, stc = codegen.closed_loop(codegen.CompiledController(built[(name, "double")]), ref, dist)
-    _, Xp, Up, stp = codegen.closed_loop(codegen.CasadiController(c), ref, dist)
+    fc = sil.closed_loop(codegen.CompiledController(built[(name, "double")]), ref, dist)
+    Xc, Uc, stc = fc.states, fc.inputs, fc.status
+    fp = sil.closed_loop(codegen.CasadiController(c), ref, dist)
+    Xp, Up, stp = fp.states, fp.inputs, fp.status
     assert Uc.shape == (155000, 4) and not stc.any() and not stp.any()
     assert np.max(np.abs(Uc - Up)) <= 1e-9
     # and the simulator's own controller (gains as graph inputs, constants not folded) gives the same
@@ -97,8 +99,9 @@ def _iae(t, X, ref):
 @pytest.mark.parametrize("name", NAMES)
 def test_float_closed_loop_is_stable_and_close(built, s1, name):
     ref, dist = s1
-    t, Xf, Uf, st = codegen.closed_loop(codegen.CompiledController(built[(name, "float")]), ref, dist)
-    _, Xd, _, _ = codegen.closed_loop(codegen.CasadiController(controllers.get(name)), ref, dist)
+    ff = sil.closed_loop(codegen.CompiledController(built[(name, "float")]), ref, dist)
+    t, Xf, Uf, st = ff.t, ff.states, ff.inputs, ff.status
+    Xd = sil.closed_loop(codegen.CasadiController(controllers.get(name)), ref, dist).states
     assert not st.any() and np.all(np.isfinite(Xf)) and np.abs(Xf[:, 3:5]).max() < 0.6
     rel = np.abs(_iae(t, Xf, ref) / _iae(t, Xd, ref) - 1)
     if name != "smc":

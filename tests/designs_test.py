@@ -52,7 +52,7 @@ def test_design_through_derive_codegen_tune_and_lyapunov(tmp_path, capsys):
     assert any(o["symbol"] == "int_e" and o["realisation"].endswith("exact") for o in rep["operators"])
 
     out = tmp_path / "c"
-    code, _, err = run_cli(capsys, "codegen", "--controller", FRACTIONAL, "--out", str(out), "--build")
+    code, _, err = run_cli(capsys, "codegen", "--controller", FRACTIONAL, "--out", str(out), "--build", "--no-preflight")
     assert code == 0, err
     assert json.loads((out / "controller.json").read_text())["design"]["factory"] == "make"
     compiled, model = codegen.CompiledController(out), codegen.CasadiController(controllers.get(FRACTIONAL))

@@ -147,7 +147,7 @@ def test_fuzz_parameter_files(params, tmp_path_factory, capsys):
     f.write_bytes(params)
     check(capsys, tmp, ["simulate", "--params", str(f), "--duration", "0.05", "--quiet", "--no-compile"])
     out = tmp / "c"
-    check(capsys, tmp, ["codegen", "--controller", "smc", "--params", str(f), "--out", str(out)], out)
+    check(capsys, tmp, ["codegen", "--controller", "smc", "--params", str(f), "--no-preflight", "--out", str(out)], out)
 
 
 @FUZZ
@@ -176,7 +176,7 @@ def _options():
 
 _BASE = {"simulate": ["--duration", "0.05", "--quiet", "--no-compile"],
          "fracop": ["--order", "0.5"], "derive": ["--controller", "smc", "--channel", "z"],
-         "codegen": ["--controller", "smc"],
+         "codegen": ["--controller", "smc", "--no-preflight"],
          "montecarlo": ["--controller", "smc", "--scenario", "S2", "--seeds", "2", "--quiet", "--duration", "0.05"]}
 _OPTIONS = _options()
 _words = st.sampled_from(["smc", "afotismc", "fogsmc", "S1", "S2", "S9", "crazyflie", "paper", "x", "psi", "gl",

@@ -240,7 +240,7 @@ def test_tune_codegen_build_and_simulate_jit_leave_the_working_folder_clean(tmp_
     work = tmp_path / "work"
     work.mkdir()
     for argv in (["tune", "--controller", "smc", "--horizon", "0.2", "--budget", "3", "--out", "o", "--quiet"],
-                 ["codegen", "--controller", "smc", "--build", "--out", "c"],
+                 ["codegen", "--controller", "smc", "--build", "--no-preflight", "--out", "c"],
                  ["simulate", "--jit", "--duration", "0.5", "--out", "s", "--quiet"]):
         p = subprocess.run([sys.executable, "-m", "afotis_casadi", *argv], capture_output=True, text=True,
                            cwd=work, env=env, timeout=600)
@@ -249,7 +249,7 @@ def test_tune_codegen_build_and_simulate_jit_leave_the_working_folder_clean(tmp_
 
 
 @pytest.mark.parametrize("cmd", [["simulate", "--controller", "smc", "--duration", "0.1", "--no-plots", "--quiet"],
-                                 ["codegen", "--controller", "smc"]])
+                                 ["codegen", "--controller", "smc", "--no-preflight"]])
 @pytest.mark.parametrize("out", [".", "./", "sub/.."])
 def test_out_as_the_current_folder_is_refused_and_leaves_nothing(tmp_path, capsys, monkeypatch, cmd, out):
     """`--out .` in an empty folder used to fail with "Device or resource busy" after the flight and leave a

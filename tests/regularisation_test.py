@@ -176,7 +176,7 @@ def test_fixed_settings_are_tuned_only_inside_given_bounds():
 @pytest.mark.parametrize("name", ["smc", "afotismc"])
 def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
     """Widths, filter cutoffs and ω_n > 0 baked into the C: the double build flies as the CasADi twin."""
-    from afotis_casadi import codegen
+    from afotis_casadi import codegen, sil
     c = controllers.get(name, tuned="hand")
     gains = {"eps_pos": 0.3, "eps_att": 0.05, "fc_pos": 12.0, "fc_att": 60.0, "wn_cmd": 18.0}
     if name == "afotismc":
@@ -184,8 +184,10 @@ def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
     folder = codegen.generate(c, tmp_path / name, gains=gains)
     codegen.build(folder, "shared")
     ref, dist = references.r155(), scenarios.get("S1").with_seed(2)
-    _, Xc, Uc, stc = codegen.closed_loop(codegen.CompiledController(folder), ref, dist, duration=8.0)
-    _, Xp, Up, stp = codegen.closed_loop(codegen.CasadiController(c, gains), ref, dist, duration=8.0)
+    fc = sil.closed_loop(codegen.CompiledController(folder), ref, dist, duration=8.0)
+    Xc, Uc, stc = fc.states, fc.inputs, fc.status
+    fp = sil.closed_loop(codegen.CasadiController(c, gains), ref, dist, duration=8.0)
+    Xp, Up, stp = fp.states, fp.inputs, fp.status
     assert not stc.any() and not stp.any()
     assert np.array_equal(Uc, Up) and np.array_equal(Xc, Xp)
     meta = __import__("json").loads((folder / "controller.json").read_text())

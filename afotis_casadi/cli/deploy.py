@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 
@@ -36,6 +37,13 @@ def _add_codegen(sub):
     p.set_defaults(vehicle=None)
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
     p.add_argument("--build", action="store_true", help="also run make (demo, static library; host target)")
+    p.add_argument("--no-preflight", action="store_true",
+                   help="skip the preflight: by default the generated C is first compiled and flown on its vehicle "
+                        "(S5 on seeds 0-2 for a vehicle with rotors, S1 for the paper's; hover, stop, velocity and "
+                        "yaw-through-180° cases) and nothing is written if it diverges, chatters (> 2 /s), sits at "
+                        "a limit (> 2 %%), has k̂ at its cap or wobbles in hover; skipping it is stated in the "
+                        "generated header, README and controller.json")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_codegen)
 
 
@@ -57,14 +65,31 @@ def cmd_codegen(args):
                                            else scenarios.get("S5").loop.control_period)
     moments = args.moments or vehicles.default_moments(args.vehicle)
     pre = codegen.check_prefix(args.prefix)
+    from ..files import refuse_current_folder
+    out_path = refuse_current_folder(args.out, "output folder")
+    if out_path.exists() and (not out_path.is_dir() or any(out_path.iterdir())):
+        raise ParameterError(f"output folder {str(out_path)!r} exists and is not empty")  # before the preflight
+    if args.no_preflight:
+        record = {"flown": False, "why": "--no-preflight"}
+    else:
+        from .. import preflight
+        # progress only on a terminal: piped stderr keeps to the one-line contract
+        say = (lambda msg: print(f"preflight: {msg}", file=sys.stderr, flush=True)) \
+            if not args.quiet and sys.stderr.isatty() else None
+        res = preflight.preflight(ctrl, gains, real=args.real, h=h, params=params, moments=moments, prefix=pre,
+                                  progress=say)
+        if not res.passed:
+            raise preflight.PreflightError(preflight.refusal(res))
+        record = res.to_dict()
     out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments,
-                           prefix=pre, target=args.target)
+                           prefix=pre, target=args.target, preflight=record)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
     print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
           f"{len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + (f"; built {pre}demo, lib{pre}ctrl.a" if args.build else ""))
+    print(f"preflight: {codegen.preflight_text(record)}")
     if args.target == "crazyflie":
         print(f"Crazyflie app: make -C {out} CRAZYFLIE_BASE=/path/to/crazyflie-firmware && make -C {out} cload "
               f"(see {out}/README.md)")
