@@ -41,6 +41,13 @@ POSITION = ("x", "y", "z")
 ATTITUDE = ("phi", "theta", "psi")
 CHANNELS = POSITION + ATTITUDE
 LOOP_SUFFIX = {"position": "pos", "attitude": "att"}
+#: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
+#: (default 1: the law of SPEC §4 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
+#: roll's and pitch's on every vehicle (0.2 on the paper's, 0.03 with the Crazyflie firmware's torque constant),
+#: so one set of attitude gains is either too hard on yaw under sensor noise or too soft on roll and pitch.
+#: Operator orders and exponents stay shared (the realised operators are built once per loop). Fixed settings
+#: (``tunable=False``): a tuner moves them only when asked.
+YAW_GAINS = ("lam", "lam1", "lam2", "k", "ks", "eps", "gamma_a", "dead_zone", "leakage")
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
 
 
@@ -163,11 +170,21 @@ class CascadeController:
                                        tunable=False,
                                        default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
                                                         "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
+        # ratios, fixed settings unless asked (tune --tune NAME_yaw,...); 1 = the attitude value
+        out += [(f"{g.name}_yaw", GainSpec(f"{g.name}_yaw", lower=0.0, closed_lower=g.closed_lower, tunable=False,
+                                           default=1.0, doc=f"ratio of the yaw channel's {g.name} to {g.name}_att "
+                                                            f"(ψ uses {g.name}_att · {g.name}_yaw)"))
+                for g in self.attitude.gain_specs() if g.name in YAW_GAINS]
         return out
 
     @property
     def gain_names(self):
         return tuple(n for n, _ in self.gain_specs())
+
+    @property
+    def yaw_gain_names(self):
+        """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
+        return tuple(f"{g.name}_yaw" for g in self.attitude.gain_specs() if g.name in YAW_GAINS)
 
     def gains(self, overrides=None) -> dict:
         """Validated gains: the defaults updated by ``overrides`` (unknown names are an error)."""
@@ -272,6 +289,8 @@ class CascadeController:
         cascade = {"fc_pos", "fc_att", "wn_cmd", "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
+        for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
+            ka[n[:-4]] = ca.vertcat(ka[n[:-4]], ka[n[:-4]], ka[n[:-4]] * k[n])
         m = self._split_memory(mem)
         r, rd, rdd = ref
         sensing_next = []

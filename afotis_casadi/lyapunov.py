@@ -103,8 +103,10 @@ def channel_conditions(controller: CascadeController, channel: str, eta: float, 
     g_all = controller.gains(gains)
     k_sym = ca.SX.sym("k")
     kk = {}
+    def of(name):  # the channel's value: ψ scales the attitude gain by its yaw ratio
+        return g_all[f"{name}_{suffix}"] * (g_all.get(f"{name}_yaw", 1.0) if channel == "psi" else 1.0)
     for gs in design.gain_specs():
-        kk[gs.name] = k_sym if gs.name == "k" else ca.SX(g_all[f"{gs.name}_{suffix}"])
+        kk[gs.name] = k_sym if gs.name == "k" else ca.SX(of(gs.name))
     law, ctx, mem, _, _ = design.symbolic_law((channel,), gains=kk, h=h)
     delta = ca.SX.sym("Delta")
     sdot = ca.substitute(law.sdot, ctx.u, law.u) + ca.mtimes(ca.jacobian(law.s, ctx.edot), delta)
@@ -121,13 +123,14 @@ def channel_conditions(controller: CascadeController, channel: str, eta: float, 
     V, Vdot = 0.5 * s ** 2, s * sdot
     adaptive = design.adaptation is not None
     if adaptive:
-        ga = g_all[f"gamma_a_{suffix}"]
+        ga = of("gamma_a")
         ks = k_star if k_star is not None else k_sym
         khat = variables["khat"]
         V = V + (khat - ks) ** 2 / (2 * ga)
         Vdot = Vdot + (khat - ks) * ca.fabs(s)
-    eps = g_all.get(f"eps_{suffix}", 0.0)
-    layer = max(eps, g_all.get(f"dead_zone_{suffix}", design.adaptation.dead_zone) if adaptive else 0.0, 1e-3)
+    eps = of("eps") if f"eps_{suffix}" in g_all else 0.0
+    layer = max(eps, of("dead_zone") if adaptive and f"dead_zone_{suffix}" in g_all else
+                (design.adaptation.dead_zone if adaptive else 0.0), 1e-3)
     return ChannelConditions(controller.name, channel, s, sdot, R, V, Vdot, variables, k_sym, layer, adaptive, g_val)
 
 

@@ -393,3 +393,38 @@ def test_paper_objective_sets_shipped_and_smc_tracks_every_channel():
     assert pos["iae"] <= 2 * min(pos.values()) and psi["iae"] <= 2 * min(psi.values())
     metrics_of = {g: reproduce._metrics(r) for g, r in res.items()}
     assert reproduce.baseline_flags({"smc": metrics_of["iae"]}, {"smc": metrics_of["hand"]}) == []
+
+
+@pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
+def test_yaw_gains_default_to_the_attitude_loop_and_act_on_psi_only(name):
+    """``<g>_yaw`` (a ratio) at 1 is SPEC §4's one gain per loop: a set that names no yaw ratio flies as one
+    whose attitude gains are given again as ψ's; a ratio ≠ 1 changes the yaw torque first and φ, θ's only
+    later, through the dynamics."""
+    c = controllers.get(name)
+    g = c.gains()
+    assert c.yaw_gain_names and all(g[n] == 1.0 for n in c.yaw_gain_names)
+    sim = simulate.Simulator(c, references.r155())
+    base = sim.run(duration=3.0)
+    first = c.yaw_gain_names[0]
+    moved = sim.run(duration=3.0, gains={first: 0.5})
+    d = np.abs(moved.U - base.U) > 0
+    k = int(np.argmax(d.any(axis=1)))
+    assert d.any() and list(np.nonzero(d[k])[0]) == [3]
+    # ψ uses att · ratio: the attitude value doubled and the ratio halved keep ψ's law, φ and θ's torques move
+    att = first[:-4] + "_att"
+    other = sim.run(duration=3.0, gains={att: 2 * g[att], first: 0.5})
+    d = np.abs(other.U - base.U) > 0
+    k = int(np.argmax(d.any(axis=1)))
+    assert d.any() and 3 not in np.nonzero(d[k])[0]
+    with pytest.raises(ParameterError, match=f"gain {first} = -1"):
+        c.gains({first: -1.0})
+
+
+def test_lyapunov_conditions_of_psi_use_the_yaw_gains():
+    from afotis_casadi import lyapunov
+    c = controllers.get("smc-sat")
+    g = c.gains()
+    wide = {"eps_yaw": 4.0}
+    psi = lyapunov.channel_conditions(c, "psi", 0.1, gains=wide)
+    phi = lyapunov.channel_conditions(c, "phi", 0.1, gains=wide)
+    assert psi.layer == pytest.approx(4 * g["eps_att"]) and phi.layer == pytest.approx(g["eps_att"])

@@ -148,7 +148,7 @@ def cmd_lyapunov(args):
         cond = lyapunov.channel_conditions(ctrl, ch, eta, h=sim.h * scen.loop.ratio(sim.h), params=params)
         loop = "pos" if ch in controllers.POSITION else "att"
         g = ctrl.gains()
-        k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0))
+        k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0)) * (g.get("k_yaw", 1.0) if ch == "psi" else 1.0)
         wc = lyapunov.worst_case(cond, k_now, rho, box, starts=args.starts, seed=args.seed)
         k_min = lyapunov.smallest_gain(cond, rho, box, starts=max(2, args.starts // 2), seed=args.seed)
         entry["worst_case"] = {"rho": rho, "k": k_now, "max_R": wc.value, "violation": wc.value > 0,
