@@ -68,8 +68,10 @@ def test_limits_follow_from_rotor_limits(name):
 
 def test_crazyflie_preset_values_and_overrides(tmp_path):
     p = vehicles.params("crazyflie")
-    assert (p.m, p.Ix, p.Iz, p.l, p.config, p.b, p.d, p.tau_m, p.omega_max) == \
-        (0.03, 1.43e-5, 2.89e-5, 0.043, "x", 2.3e-8, 7.8e-10, 0.072, 2500.0)
+    # rotorpy's Crazyflie but the arm and the yaw-torque constant, which are the firmware's (derivations/01)
+    assert (p.m, p.Ix, p.Iz, p.l, p.config, p.b, p.tau_m, p.omega_max) == \
+        (0.03, 1.43e-5, 2.89e-5, 0.046, "x", 2.3e-8, 0.072, 2500.0)
+    assert p.d / p.b == pytest.approx(0.0069928948992470565, rel=1e-6)
     f = tmp_path / "heavier.toml"
     f.write_text("m = 0.035\n")
     q = vehicles.params("crazyflie", f)
@@ -263,3 +265,26 @@ def test_real_vehicle_tilt_cap_leaves_authority_for_a_fast_circle_and_for_altitu
     if name == "hummingbird":
         assert need > 0.9 * p.g * math.tan(0.5)
     assert p.lim.U1_max * math.cos(p.lim.tilt_max) > p.m * p.g
+
+
+def test_the_crazyflie_preset_agrees_with_the_firmwares_power_distribution():
+    """The Crazyflie app's torques go through the firmware's powerDistributionForceTorque (transcribed here from
+    crazyflie-firmware src/modules/src/power_distribution_quadrotor.c, with ARM_LENGTH and THRUST2TORQUE of
+    platform_defaults_cf2.h, 2.1+ propellers): the rotor forces it makes, through the preset's own mixing
+    (rotors matched by their torque signs), give back the commanded thrust and torques."""
+    from afotis_casadi import plant
+    ARM_LENGTH, THRUST2TORQUE = 0.046, 0.0069928948992470565
+    p = vehicles.params("crazyflie")
+    mix = plant.mixing_function("x")[0]
+
+    def firmware_forces(T, tx, ty, tz):
+        arm = 0.707106781 * ARM_LENGTH
+        r, q, y, t = 0.25 / arm * tx, 0.25 / arm * ty, 0.25 * tz / THRUST2TORQUE, 0.25 * T
+        return np.array([t - r - q - y, t - r + q + y, t + r + q - y, t + r - q + y])
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        cmd = np.r_[rng.uniform(0.2, 0.5), rng.uniform(-1, 1, 3) * [2e-3, 2e-3, 5e-4]]
+        m1, m2, m3, m4 = firmware_forces(*cmd)
+        U = np.array(mix(np.array([m4, m1, m2, m3]) / p.b, p.vector())).ravel()
+        assert np.allclose(U, cmd, rtol=1e-6, atol=0), (U, cmd)
+    assert p.l == ARM_LENGTH and abs(p.d / p.b - THRUST2TORQUE) < 1e-6 * THRUST2TORQUE
