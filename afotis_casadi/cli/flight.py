@@ -170,14 +170,17 @@ def _state_names():
 
 def cmd_list(args):
     from .. import controllers, scenarios
-    print("controllers (gains of the paper's vehicle's default set; widths, cutoffs and dead zones 0 = off):")
+    print("controllers (gains of the paper's vehicle's default set; widths, cutoffs and dead zones 0 = off; "
+          "yaw ratios: ψ uses <name>_att · <name>_yaw, 1 = the attitude value):")
     for name in controllers.REGISTRY:
         c = controllers.get(name)
         print(f"  {name:<10} {c.description} [{c.provenance.get('source')}]")
         values = c.gains()
-        fixed = {n for n, gs in c.gain_specs() if not gs.tunable}
-        for label, names in (("gains", [n for n in c.gain_names if n not in fixed]),
-                             ("regularisation", [n for n in c.gain_names if n in fixed])):
+        yaw = set(c.yaw_gain_names)
+        fixed = {n for n, gs in c.gain_specs() if not gs.tunable} - yaw
+        for label, names in (("gains", [n for n in c.gain_names if n not in fixed | yaw]),
+                             ("regularisation", [n for n in c.gain_names if n in fixed]),
+                             ("yaw ratios", [n for n in c.gain_names if n in yaw])):
             print(f"  {'':<10} {label}: " + ", ".join(f"{n}={values[n]:.4g}" for n in names))
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():
