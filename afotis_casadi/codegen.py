@@ -185,6 +185,15 @@ def check_target(target, real=None, h=None):
     return target
 
 
+def check_output_folder(out_dir) -> Path:
+    """The output folder of :func:`generate`, refused if it is (or holds) the current folder or is not empty."""
+    from .files import refuse_current_folder
+    out = refuse_current_folder(out_dir, "output folder")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
+    return out
+
+
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
              params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
@@ -202,10 +211,7 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
         raise ParameterError(f"--real must be double or float, got {real!r}")
     if not TEMPLATES.is_dir():
         raise CodegenError(f"C templates not found at {TEMPLATES} (a broken installation: reinstall afotis-casadi)")
-    from .files import refuse_current_folder
-    out = refuse_current_folder(out_dir, "output folder")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
+    out = check_output_folder(out_dir)
     check_target(target, real, h)
     f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
     from .files import atomic_folder

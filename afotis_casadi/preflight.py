@@ -183,7 +183,7 @@ def fly(compiled, controller, params, period, moments="euler") -> PreflightResul
             if row["tilt_std"] > BOUNDS["hover_tilt_std"]:
                 failures.append(f"hover: the tilt wanders (σ {row['tilt_std']:.3g} rad over its last half, bound "
                                 f"{BOUNDS['hover_tilt_std']:g} rad): a limit cycle")
-        if case in ("hover", "stop", "velocity", "yaw180") and row["sink"] > BOUNDS["sink"]:
+        if case != scen_name and row["sink"] > BOUNDS["sink"]:  # the setpoint cases hold their altitude
             failures.append(f"{case}: sinks {row['sink']:.3g} m below its start (bound {BOUNDS['sink']:g} m)")
         if case == "yaw180":
             row["yaw_error"] = float(np.abs(fl.states[:, 5] - r_d[:, 3]).max())

@@ -65,10 +65,7 @@ def cmd_codegen(args):
                                            else scenarios.get("S5").loop.control_period)
     moments = args.moments or vehicles.default_moments(args.vehicle)
     pre = codegen.check_prefix(args.prefix)
-    from ..files import refuse_current_folder
-    out_path = refuse_current_folder(args.out, "output folder")
-    if out_path.exists() and (not out_path.is_dir() or any(out_path.iterdir())):
-        raise ParameterError(f"output folder {str(out_path)!r} exists and is not empty")  # before the preflight
+    codegen.check_output_folder(args.out)  # before the preflight's seconds of work
     if args.no_preflight:
         record = {"flown": False, "why": "--no-preflight"}
     else:
