@@ -45,6 +45,20 @@ def _is_symbolic(v):
 MAX_ORDER = 10.0
 
 
+def _is_zero(w):
+    """Whether a coefficient is a structural zero (a float 0 or a constant-zero CasADi expression)."""
+    if isinstance(w, (ca.SX, ca.MX, ca.DM)):
+        return w.is_zero()
+    return w == 0
+
+
+def _is_one(w):
+    """Whether a coefficient is exactly 1 (a float or a constant CasADi expression)."""
+    if isinstance(w, (ca.SX, ca.MX, ca.DM)):
+        return w.is_one()
+    return w == 1
+
+
 def _check_order(r):
     if _is_symbolic(r):
         return r
@@ -282,7 +296,7 @@ class _Block:
     """One first-order block in discrete form, with the map back to its continuous state.
 
     Discrete: ``y = cd x + dd v``, ``x⁺ = ad x + bd v``; continuous state ``ξ = m x + n v`` with
-    ``ξ̇ = a ξ + b v``, ``y = c ξ + d v``. ``kind`` is "section", "integrator" or "difference".
+    ``ξ̇ = a ξ + b v``, ``y = c ξ + d v``. ``kind`` is "section", "lowpass" (a strictly proper section), "integrator" or "difference".
     """
     kind: str
     a: float
@@ -360,10 +374,22 @@ class SectionOperator(Operator):
             self.gain, self.zeros, self.poles = 1.0, np.zeros(0), np.zeros(0)
         n_integrators = max(-self.n_int_part, 0)
         self.n_differences = max(self.n_int_part, 0)
+        pairs = list(zip(self.zeros, self.poles))
+        # The refined approximation has a zero at s = 0: an exact integrator in front of it would be cancelled
+        # (an unobservable state that grows with ∫u and costs float32 its resolution), so 1/s · s/(s + p) is
+        # built as the one block 1/(s + p) — the same transfer function (and, with Tustin, the same discrete one).
+        zero_at_0 = [i for i, (z, _) in enumerate(pairs) if not _is_symbolic(z) and z == 0]
+        self.cancelled = bool(n_integrators and zero_at_0)
+        lowpass = []
+        if self.cancelled:
+            n_integrators -= 1
+            lowpass = [_discretise(-pairs.pop(zero_at_0[0])[1], 1.0, 1.0, 0.0, self.h, self.discretisation,
+                                   "lowpass")]
         self.blocks = [_discretise(0.0, 1.0, 1.0, 0.0, self.h, self.discretisation, "integrator")
                        for _ in range(n_integrators)]
+        self.blocks += lowpass
         self.blocks += [_discretise(-p, 1.0, z - p, 1.0, self.h, self.discretisation, "section")
-                        for z, p in zip(self.zeros, self.poles)]
+                        for z, p in pairs]
         self.n_state = len(self.blocks) + self.n_differences
 
     @property
@@ -378,8 +404,11 @@ class SectionOperator(Operator):
     def describe(self):
         fmt = (lambda v: str(v)) if self.symbolic else (lambda v: f"{v:g}")
         parts = []
-        if self.n_int_part < 0:
-            parts.append(f"{-self.n_int_part} exact integrator(s)")
+        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        if n_int:
+            parts.append(f"{n_int} exact integrator(s)")
+        if self.cancelled:
+            parts.append("1/s merged with the approximation's zero at s = 0 into 1/(s + p)")
         if self.symbolic or self.fraction:
             parts.append(f"{self.method} s^{fmt(self.fraction)}, N = {self.N} ({len(self.zeros)} sections) on "
                          f"[{self.band[0]:g}, {self.band[1]:g}] rad/s")
@@ -388,18 +417,27 @@ class SectionOperator(Operator):
         return f"D^{fmt(self.order)} = " + (" → ".join(parts) if parts else "identity") + \
             f", {self.discretisation} at h = {self.h:g} s"
 
+    def _scaled_blocks(self):
+        """Per block ``(a_d, c_y, d_y, scale)`` of the form the step runs: the state ``z = x/scale`` with
+        ``scale = b_d·g`` (``g`` the approximation's gain where it enters, else 1), so ``z⁺ = a_d z + v`` and
+        ``y = c_y z + d_y v`` — one multiply fewer a block (two where the gain enters) than ``x⁺ = a_d x + b_d v``,
+        ``y = c_d x + d_d v``; the same outputs to rounding."""
+        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        out = []
+        for i, blk in enumerate(self.blocks):
+            g = self.gain if i == n_int else 1.0
+            scale = blk.bd * g
+            out.append((blk.ad, blk.cd * scale, blk.dd * g, scale))
+        return out
+
     def step(self, x, u):
         X, v = self._rows(x, u)
         rows = []
-        n_int = sum(b.kind == "integrator" for b in self.blocks)
-        for i, blk in enumerate(self.blocks):
-            if i == n_int:
-                v = self.gain * v
-            xi = X[i, :]
-            y = blk.cd * xi + blk.dd * v
-            rows.append(blk.ad * xi + blk.bd * v)
-            v = y
-        if n_int == len(self.blocks):
+        for i, (ad, cy, dy, _) in enumerate(self._scaled_blocks()):
+            zi = X[i, :]
+            rows.append(zi + v if _is_one(ad) else ad * zi + v)
+            v = cy * zi if _is_zero(dy) else cy * zi + dy * v
+        if self.blocks and sum(b.kind == "integrator" for b in self.blocks) == len(self.blocks):
             v = self.gain * v
         for j in range(self.n_differences):
             mem = X[len(self.blocks) + j, :]
@@ -410,12 +448,17 @@ class SectionOperator(Operator):
 
     @property
     def needs_udot(self):
-        return not any(b.kind == "integrator" for b in self.blocks) and self.n_differences == 0 and \
-            bool(self.blocks)
+        """True when the output has a direct term from ``u̇`` (the first block is biproper)."""
+        return self.n_differences == 0 and bool(self.blocks) and not _is_zero(self.derivative_weights()[2])
 
     def derivative(self, x, u, udot=None):
         """``ẏ`` by the chain rule through the blocks: integrator ``ξ̇ = v``; section
-        ``ξ̇ = −p ξ + v``, ``ẏ = (z − p) ξ̇ + v̇`` — with ``ξ`` the continuous state of each discrete block."""
+        ``ξ̇ = −p ξ + v``, ``ẏ = (z − p) ξ̇ + v̇`` — with ``ξ`` the continuous state of each discrete block.
+
+        ``ẏ`` is linear in the block states, the input and its derivative, so it is evaluated as
+        ``Σ wᵢ xᵢ + w_u u + w_u̇ u̇`` with the weights of :meth:`derivative_weights`: one multiply-add a
+        block instead of six on the MCU, the same value to rounding.
+        """
         if self.n_differences:
             raise ParameterError(f"the derivative rule of D^{self.order:g} would need higher input "
                                  "derivatives; orders > 1 are not supported by the derivation engine")
@@ -424,25 +467,42 @@ class SectionOperator(Operator):
             if udot is None:
                 raise ParameterError("the identity operator's derivative needs u̇")
             return self.gain * udot
-        dv = None if udot is None else ca.reshape(udot, 1, v.numel())
+        wx, wu, wudot = self.derivative_weights()
+        if not _is_zero(wudot) and udot is None:
+            raise ParameterError(f"the derivative of {self.describe()} needs u̇ (it is biproper)")
+        dy = wu * v
+        for i, w in enumerate(wx):
+            if not _is_zero(w):
+                dy = dy + w * X[i, :]
+        if not _is_zero(wudot):
+            dy = dy + wudot * ca.reshape(udot, 1, v.numel())
+        return dy.T
+
+    def derivative_weights(self):
+        """``(w_z, w_u, w_u̇)`` with ``ẏ = Σ w_z[i] z_i + w_u u + w_u̇ u̇``, ``z_i`` the states the step keeps.
+
+        Propagated through the cascade as coefficients of ``(x, u, u̇)``: a block with input ``v`` has the
+        discrete output ``c_d x + d_d v`` and the output derivative ``c a m x + c (a n + b) v + d v̇``.
+        """
+        nb = len(self.blocks)
         n_int = sum(b.kind == "integrator" for b in self.blocks)
+        V, Vu = [0.0] * nb, 1.0                  # v = Σ V[j] x_j + Vu u
+        D, Du, Dud = [0.0] * nb, 0.0, 1.0        # v̇ = Σ D[j] x_j + Du u + Dud u̇
         for i, blk in enumerate(self.blocks):
             if i == n_int:
-                v = self.gain * v
-                dv = None if dv is None else self.gain * dv
-            xi_disc = X[i, :]
-            xi = blk.m * xi_disc + blk.n * v
-            xi_dot = blk.a * xi + blk.b * v
-            if blk.d == 0:
-                dy = blk.c * xi_dot
-            else:
-                if dv is None:
-                    raise ParameterError(f"the derivative of {self.describe()} needs u̇ (it is biproper)")
-                dy = blk.c * xi_dot + blk.d * dv
-            v, dv = blk.cd * xi_disc + blk.dd * v, dy
-        if n_int == len(self.blocks):
-            dv = self.gain * dv
-        return dv.T
+                V, Vu = [self.gain * c for c in V], self.gain * Vu
+                D, Du, Dud = [self.gain * c for c in D], self.gain * Du, self.gain * Dud
+            k_x, k_v = blk.c * blk.a * blk.m, blk.c * (blk.a * blk.n + blk.b)
+            D = [k_v * cv + blk.d * cd for cv, cd in zip(V, D)]
+            D[i] = D[i] + k_x
+            Du, Dud = k_v * Vu + blk.d * Du, blk.d * Dud
+            V = [blk.dd * c for c in V]
+            V[i] = V[i] + blk.cd
+            Vu = blk.dd * Vu
+        if n_int == nb:
+            D, Du, Dud = [self.gain * c for c in D], self.gain * Du, self.gain * Dud
+        D = [c * blk[3] for c, blk in zip(D, self._scaled_blocks())]   # x_i = scale_i z_i
+        return D, Du, Dud
 
     def continuous_response(self, omega):
         """Response of the continuous realisation (before discretisation), exact integer parts included."""

@@ -107,8 +107,10 @@ class FractionalGlobalSurface(Surface):
 class FractionalTerminalIntegralSurface(Surface):
     """FOTISMC / AFOTISMC surface (SPEC §4.3): ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``.
 
-    ``D^{α−1} = I^{1−α}`` is realised integrator-first (SPEC §3 item 4), so its derivative rule
-    ``ẏ = C(Aξ + B sig^γ(e))`` needs no derivative of ``sig^γ(e)`` — the surface is nonsingular.
+    ``D^{α−1} = I^{1−α}`` is realised integrator-first (SPEC §3 item 4; with the refined approximation the
+    ``1/s`` and its zero at ``s = 0`` make one low-pass ``1/(s + p)``), so the first block is strictly proper
+    and the derivative rule ``ẏ = C(Aξ + B sig^γ(e))`` needs no derivative of ``sig^γ(e)`` — the surface is
+    nonsingular.
     """
     name = "fractional-terminal-integral"
     gains = (GainSpec("lam1", **POSITIVE, doc="λ1"), GainSpec("lam2", **POSITIVE, doc="λ2"),
@@ -124,7 +126,9 @@ class FractionalTerminalIntegralSurface(Surface):
         return [("op", self.settings.n_state(-1) * n, 0.0)]
 
     def operators(self):
-        return [f"D^(α−1) sig^γ(e) = I^(1−α): exact integrator, then {self.settings.describe()}"]
+        merged = (", the 1/s merged with the refined approximation's zero at s = 0 into 1/(s + p)"
+                  if self.settings.method == "refined" else ", exact integrator first")
+        return [f"D^(α−1) sig^γ(e) = I^(1−α) = (1/s)·s^α: {self.settings.describe()}{merged}"]
 
     def expression(self, ctx, k, mem):
         op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)

@@ -107,7 +107,7 @@ def test_fracop_json_reproduces_spec_target(capsys):
 def test_fracop_table_and_plot(capsys, tmp_path):
     code, out, _ = run_cli(capsys, "fracop", "--order", "-0.5", "--method", "refined", "--h", "0.001", "--plot",
                            str(tmp_path / "b.png"))
-    assert code == 0 and "1 exact integrator" in out and "inner [0.2, 5]" in out
+    assert code == 0 and "1/s merged with the approximation" in out and "inner [0.2, 5]" in out
     assert (tmp_path / "b.png").stat().st_size > 10_000
 
 

@@ -354,7 +354,7 @@ def test_adaptive_gain_needs_adaptive_reaching():
 def test_memory_is_exposed_by_name():
     c = controllers.get("afotismc")
     layout = dict(c.memory_layout())
-    n_op = 1 + 7  # integrator + 7 refined sections (N = 2) per channel
+    n_op = 7  # 7 refined sections (N = 2) per channel, the first with the integrator merged into it
     # the measurement filter: a Butterworth biquad (2 states) per filtered signal, 3 velocities + 3 rates
     assert layout == {"cmd_filter": 4, "omega_r": 1, "sensing": 2 * 6, "op_pos": 3 * n_op, "khat_pos": 3,
                       "op_att": 3 * n_op, "khat_att": 3}

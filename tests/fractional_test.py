@@ -197,8 +197,12 @@ def test_integer_orders_are_exact():
 
 
 def test_order_split_integrator_first():
-    op = F.operator(-0.5, "refined", H)
+    op = F.operator(-0.5, "oustaloup", H)
     assert op.blocks[0].kind == "integrator" and all(b.kind == "section" for b in op.blocks[1:])
+    # refined: the integrator meets the approximation's zero at s = 0 and the pair is one low-pass block
+    op = F.operator(-0.5, "refined", H)
+    assert op.cancelled and op.blocks[0].kind == "lowpass" and all(b.kind == "section" for b in op.blocks[1:])
+    assert op.n_state == len(op.zeros)  # one state fewer than integrator + sections
     w = np.logspace(-1, 1, 50)
     base = F.operator(0.5, "refined", H)
     assert np.allclose(op.continuous_response(w), base.continuous_response(w) / (1j * w), rtol=1e-12)
@@ -279,3 +283,35 @@ def test_symbolic_gl_weights():
     a = ca.SX.sym("a")
     w = ca.Function("w", [a], [F.grunwald_letnikov_weights(a, 20)])
     assert np.allclose(np.array(w(0.37)).ravel(), F.grunwald_letnikov_weights(0.37, 20), rtol=1e-13)
+
+
+@pytest.mark.parametrize("order", [-0.3, -0.5, -0.8])
+def test_merged_integrator_has_the_cascade_discrete_response(order):
+    """1/(s + p) for 1/s · s/(s + p): under Tustin the very same discrete transfer function as the exact
+    integrator followed by every refined section (the product of each block's own z-domain response)."""
+    op = F.operator(order, "refined", H)
+    w = np.logspace(-3, np.log10(0.9 * np.pi / H), 200)
+    zinv = np.exp(-1j * w * H)
+    cascade = (H / 2) * (1 + zinv) / (1 - zinv) * op.gain  # Tustin integrator
+    for z, p in zip(op.zeros, op.poles):
+        den = 1 + p * H / 2
+        b0, b1 = (1 + z * H / 2) / den, -(1 - z * H / 2) / den
+        a1 = -(1 - p * H / 2) / den
+        cascade = cascade * (b0 + b1 * zinv) / (1 + a1 * zinv)
+    assert np.allclose(op.frequency_response(w), cascade, rtol=1e-9)
+
+
+def test_merged_integral_keeps_bounded_states_under_a_constant_input():
+    """The refined I^{1−α} has a finite DC gain; with the integrator merged no state grows with ∫u: under
+    u = 1 the largest state after 300 s is within 30 % of the one after 150 s (an exact integrator in front
+    would double, and float32 would lose the steps of h·u it adds as it grows)."""
+    op = F.operator(-0.3, "refined", H)
+    n = int(300 / H)
+    roll = op.function().mapaccum(n)
+    X, Y = (np.asarray(v) for v in roll(np.zeros(op.n_state), np.ones((1, n))))
+    assert np.allclose(Y.ravel(), op.apply(np.ones(n)), rtol=1e-9, atol=1e-12)  # step = lfilter of the blocks
+    scale = np.array([b[3] for b in op._scaled_blocks()])
+    peak = lambda k: np.max(np.abs(X[:, :k] * scale[:, None]))
+    assert peak(n) < 1.3 * peak(n // 2)
+    dc = abs(op.continuous_response(np.array([1e-9]))[0])
+    assert 0.9 * dc < Y[0, -1] < dc  # rising to the DC gain (slowest pole 0.0126 rad/s)

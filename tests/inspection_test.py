@@ -30,7 +30,7 @@ def test_printed_law_is_the_derived_law(name, channel):
 def test_report_names_operators_and_counts():
     rep = inspection.law_report(controllers.get("afotismc"), "theta")
     op = rep["operators"][0]
-    assert op["symbol"] == "Ifrac_sig_e" and "exact integrator" in op["realisation"]
+    assert op["symbol"] == "Ifrac_sig_e" and "1/s merged" in op["realisation"]
     assert op["derivative_rule_ops"] > 0
     assert rep["dsdot_du"]["text"] == "g"
     assert rep["g"]["text"] == "1/Iy"
