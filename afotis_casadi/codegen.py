@@ -104,8 +104,9 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     # the sum of every output: non-finite iff an output is (or the sum overflows, which only a diverged law
     # reaches) — the wrapper's whole output check, one add per entry where the values are in registers
     check = ca.sum1(ca.vertcat(U, mem_next)) if nm else ca.sum1(U)
+    # cse: one evaluation of each repeated subexpression (e.g. sin ψ_d and cos ψ_d, used by two loops)
     f = ca.Function(f"{prefix}ctrl_casadi", [state, ref, mem, t], [ca.densify(U), ca.densify(mem_next), check],
-                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"])
+                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"], {"cse": True})
     return f, np.asarray(controller.initial_memory(), dtype=float), controller.memory_layout()
 
 

@@ -18,15 +18,16 @@ _WIDTH_FLOOR = 1e-100
 
 
 def sig(e, gamma, width=None):
-    """``sig^γ(e) = |e|^γ sign(e)``, with ``|e|`` floored at 1e-300 inside the power so AD never meets
-    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0).
+    """``sig^γ(e) = |e|^γ sign(e)``, with 1e-300 added to ``|e|`` inside the power so AD never meets
+    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0, and the sum is ``|e|`` for
+    ``|e| > 1e-284``; an add is one instruction on an MCU, a floor ``max`` four).
 
     ``width = δ`` gives the regularised law that flies (derivations/05, "Regularised sig"): the pure power for
     ``|e| ≥ δ`` and, inside, the odd cubic ``δ^γ [(3 − γ)/2 · e/δ + (γ − 1)/2 · (e/δ)³]`` that meets it with
     equal value and slope at ``|e| = δ`` (C¹), with slope ``(3 − γ)/2 · δ^{γ−1}`` at 0 instead of ``∞``.
     ``δ = 0`` is the pure law exactly.
     """
-    pure = ca.sign(e) * ca.fmax(ca.fabs(e), 1e-300) ** gamma
+    pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
     if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
         return pure
     d = ca.fmax(width, _WIDTH_FLOOR)

@@ -3,15 +3,16 @@
 Run: ``python bench/bench_m4f.py [--controllers smc,fogsmc,fotismc,afotismc] [--steps 200]`` (needs
 ``arm-none-eabi-gcc`` with newlib — Debian: ``gcc-arm-none-eabi libnewlib-arm-none-eabi`` — and the PyPI
 ``unicorn`` engine, in the ``bench`` extra). Each controller is generated in float, cross-compiled with
-``-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -O2 -fno-math-errno``, linked with the bare-metal
+``-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -fno-math-errno`` (the Crazyflie firmware's
+optimisation level; ``--opt -O2`` for another), linked with the bare-metal
 harness of ``codegen/m4f/`` (startup with FPU enable, linker script, bench loop over recorded S1 states),
 and run in Unicorn's Cortex-M4. The table gives the instructions per step (mean and max over the steps,
 counted while the bench's ``bench_in_step`` flag is set), the image's ``.text`` (controller plus the libm and
 libc it pulls in), ``.data``/``.bss``, ``sizeof(afotis_ctrl_t)`` and the deepest stack the run reached
 (the RAM below the stack top is painted and checked), and the largest difference between the emulated
 commands and the host's float build of the same code, relative to each command's limit.
-Targets: AFOTISMC and FOTISMC ≤ 3,000 instructions/step, SMC ≤ 1,000, ``.text`` ≤ 16 KiB, struct + stack
-≤ 2 KiB. Instructions are not cycles: at 168 MHz an M4F runs roughly 1–1.5 cycles per instruction here.
+Targets: AFOTISMC ≤ 2,000 instructions/step (not met: 2,346 at ``-Os``), SMC ≤ 1,000, ``.text`` ≤ 16 KiB,
+struct + stack ≤ 2 KiB. Instructions are not cycles: at 168 MHz an M4F runs roughly 1–1.5 cycles per instruction here.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ from afotis_casadi import codegen, controllers, references, scenarios, simulate
 from afotis_casadi.params import NOMINAL
 
 HARNESS = Path(__file__).resolve().parent.parent / "codegen" / "m4f"
-M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-fno-math-errno"]
+M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os", "-fno-math-errno"]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion"]
 FLASH, RAM, RAM_SIZE = 0x08000000, 0x20000000, 128 * 1024
 PAINT = 0xA5
@@ -145,7 +146,10 @@ def main():
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--real", choices=["float", "double"], default="float",
                     help="double shows what soft-float costs on an M4F (its FPU is single precision)")
+    ap.add_argument("--opt", default="-Os", choices=["-Os", "-O2", "-O3", "-O1"],
+                    help="optimisation level (default -Os, the Crazyflie firmware's)")
     a = ap.parse_args()
+    M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt]
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     gcc = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]

@@ -133,6 +133,7 @@ def test_app_folder_is_a_crazyflie_oot_build(app):
     assert "CONFIG_CONTROLLER_OOT=y" in (out / "app-config").read_text()
     assert "include $(CRAZYFLIE_BASE)/tools/make/oot.mk" in (out / "Makefile").read_text()
     objs = (out / "src" / "Kbuild").read_text().split()
+    assert "ccflags-y += -ffp-contract=off" in (out / "src" / "Kbuild").read_text()  # bit-identical in GNU C
     assert {"afotis_cf_controller.o", "afotis_ctrl.o", "afotis_ctrl_casadi.o", "afotis_cf_app.o"} <= set(objs)
     meta = json.loads((out / "controller.json").read_text())
     assert meta["real"] == "float" and meta["moments"] == "body" and meta["target"]["divider"] == 2

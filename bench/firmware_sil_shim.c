@@ -1,0 +1,106 @@
+/* firmware_sil_shim.c — bench/firmware_sil.py's bridge into a Crazyflie firmware checkout, compiled as a host
+ * library with the firmware's own controller, PID, filter and power-distribution sources and the generated
+ * out-of-tree app. One call fills state_t / sensorData_t / setpoint_t the way the Kalman estimator and the
+ * commander fill them, runs the selected controller at the stabilizer tick, and passes its control_t through
+ * the firmware's powerDistribution() and powerDistributionCap(); the PWM ratios become per-motor forces with
+ * the firmware's linear thrust model (CONFIG_ENABLE_THRUST_BAT_COMPENSATED: force = ratio * THRUST_MAX). */
+#include <math.h>
+#include <string.h>
+
+#include "math3d.h"
+#include "controller_brescianini.h"
+#include "controller_lee.h"
+#include "controller_mellinger.h"
+#include "controller_pid.h"
+#include "platform_defaults.h"
+#include "power_distribution.h"
+#include "stabilizer_types.h"
+
+void controllerOutOfTreeInit(void);
+void controllerOutOfTree(control_t *control, const setpoint_t *setpoint, const sensorData_t *sensors,
+                         const state_t *state, const stabilizerStep_t stabilizerStep);
+
+enum { SIL_PID, SIL_MELLINGER, SIL_BRESCIANINI, SIL_LEE, SIL_OOT };
+
+static const float RAD2DEG = 57.29577951308232f;
+/* the stabilizer's control_t lives across ticks: a controller that runs at a divided rate leaves it as it was */
+static control_t c;
+
+void sil_init(int which)
+{
+    memset(&c, 0, sizeof c);
+    switch (which) {
+    case SIL_PID: controllerPidInit(); break;
+    case SIL_MELLINGER: controllerMellingerFirmwareInit(); break;
+    case SIL_BRESCIANINI: controllerBrescianiniInit(); break;
+    case SIL_LEE: controllerLeeFirmwareInit(); break;
+    default: controllerOutOfTreeInit(); break;
+    }
+}
+
+/* s: x y z | vx vy vz (world) | qx qy qz qw | wx wy wz (body, rad/s) | ax ay az (world, m/s², gravity excluded)
+ * p: x y z | vx vy vz | ax ay az | roll pitch yaw (deg) | roll/pitch/yaw rates (deg/s) | qx qy qz qw
+ * m: modes of x y z roll pitch yaw quat (stab_mode_t), velocity_body
+ * out: the four motor forces (N, firmware motor order M1..M4), the control mode and the raw control_t words */
+int sil_step(int which, const float *s, const float *p, const int *m, unsigned stamp, unsigned tick, float f[4],
+             float raw[4])
+{
+    static state_t st;
+    static sensorData_t se;
+    static setpoint_t sp;
+    motors_thrust_uncapped_t unc;
+    motors_thrust_pwm_t pwm;
+    float qx = s[6], qy = s[7], qz = s[8], qw = s[9];
+    float roll = atan2f(2.0f * (qw * qx + qy * qz), 1.0f - 2.0f * (qx * qx + qy * qy));
+    float sp_ = 2.0f * (qw * qy - qz * qx);
+    float pitch = asinf(sp_ > 1.0f ? 1.0f : (sp_ < -1.0f ? -1.0f : sp_));
+    float yaw = atan2f(2.0f * (qw * qz + qx * qy), 1.0f - 2.0f * (qy * qy + qz * qz));
+    /* the body z axis in the world, for the accelerometer's specific force */
+    float bzx = 2.0f * (qx * qz + qw * qy), bzy = 2.0f * (qy * qz - qw * qx), bzz = 1.0f - 2.0f * (qx * qx + qy * qy);
+    int i;
+
+    memset(&st, 0, sizeof st);
+    memset(&se, 0, sizeof se);
+    memset(&sp, 0, sizeof sp);
+    /* as kalmanCoreExternalizeState: degrees, legacy (inverted) pitch, acc in G without gravity */
+    st.position.x = s[0]; st.position.y = s[1]; st.position.z = s[2];
+    st.velocity.x = s[3]; st.velocity.y = s[4]; st.velocity.z = s[5];
+    st.attitude.roll = roll * RAD2DEG; st.attitude.pitch = -pitch * RAD2DEG; st.attitude.yaw = yaw * RAD2DEG;
+    st.attitudeQuaternion.x = qx; st.attitudeQuaternion.y = qy; st.attitudeQuaternion.z = qz;
+    st.attitudeQuaternion.w = qw;
+    st.acc.x = s[13] / 9.81f; st.acc.y = s[14] / 9.81f; st.acc.z = s[15] / 9.81f;
+    st.position.timestamp = tick; st.attitude.timestamp = tick;
+    /* gyro in deg/s (body); accelerometer: specific force along the body z axis, in G */
+    se.gyro.x = s[10] * RAD2DEG; se.gyro.y = s[11] * RAD2DEG; se.gyro.z = s[12] * RAD2DEG;
+    se.acc.x = 0.0f; se.acc.y = 0.0f;
+    se.acc.z = (s[13] * bzx + s[14] * bzy + (s[15] + 9.81f) * bzz) / 9.81f;
+
+    sp.timestamp = stamp;
+    sp.position.x = p[0]; sp.position.y = p[1]; sp.position.z = p[2];
+    sp.velocity.x = p[3]; sp.velocity.y = p[4]; sp.velocity.z = p[5];
+    sp.acceleration.x = p[6]; sp.acceleration.y = p[7]; sp.acceleration.z = p[8];
+    sp.attitude.roll = p[9]; sp.attitude.pitch = p[10]; sp.attitude.yaw = p[11];
+    sp.attitudeRate.roll = p[12]; sp.attitudeRate.pitch = p[13]; sp.attitudeRate.yaw = p[14];
+    sp.attitudeQuaternion.x = p[15]; sp.attitudeQuaternion.y = p[16]; sp.attitudeQuaternion.z = p[17];
+    sp.attitudeQuaternion.w = p[18];
+    sp.mode.x = (stab_mode_t)m[0]; sp.mode.y = (stab_mode_t)m[1]; sp.mode.z = (stab_mode_t)m[2];
+    sp.mode.roll = (stab_mode_t)m[3]; sp.mode.pitch = (stab_mode_t)m[4]; sp.mode.yaw = (stab_mode_t)m[5];
+    sp.mode.quat = (stab_mode_t)m[6]; sp.velocity_body = m[7] != 0;
+
+    switch (which) {
+    case SIL_PID: controllerPid(&c, &sp, &se, &st, tick); break;
+    case SIL_MELLINGER: controllerMellingerFirmware(&c, &sp, &se, &st, tick); break;
+    case SIL_BRESCIANINI: controllerBrescianini(&c, &sp, &se, &st, tick); break;
+    case SIL_LEE: controllerLeeFirmware(&c, &sp, &se, &st, tick); break;
+    default: controllerOutOfTree(&c, &sp, &se, &st, tick); break;
+    }
+    if (c.controlMode == controlModeLegacy) {
+        raw[0] = c.thrust; raw[1] = c.roll; raw[2] = c.pitch; raw[3] = c.yaw;
+    } else {
+        raw[0] = c.thrustSi; raw[1] = c.torqueX; raw[2] = c.torqueY; raw[3] = c.torqueZ;
+    }
+    powerDistribution(&c, &unc);
+    powerDistributionCap(&unc, &pwm);
+    for (i = 0; i < 4; ++i) f[i] = (float)pwm.list[i] / 65535.0f * THRUST_MAX;
+    return (int)c.controlMode;
+}
