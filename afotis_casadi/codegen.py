@@ -101,9 +101,10 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
         tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
         U = body_moments(state, U, ca.SX(params.vector()))
         U = ca.vertcat(U[0], ca.fmin(ca.fmax(U[1:4], -tau_max), tau_max))
-    # the sum of every output: non-finite iff an output is (or the sum overflows, which only a diverged law
-    # reaches) — the wrapper's whole output check, one add per entry where the values are in registers
-    check = ca.sum1(ca.vertcat(U, mem_next)) if nm else ca.sum1(U)
+    # the sum of U here; the generated C adds each new memory entry as it stores it (accumulate_check), so
+    # the wrapper's test covers every output at one add an entry, where the value is still in a register.
+    # Non-finite iff an output is (or the sum overflows, which only a diverged law reaches).
+    check = ca.sum1(U)
     # cse: one evaluation of each repeated subexpression (e.g. sin ψ_d and cos ψ_d, used by two loops)
     f = ca.Function(f"{prefix}ctrl_casadi", [state, ref, mem, t], [ca.densify(U), ca.densify(mem_next), check],
                     ["state", "ref", "mem", "t"], ["U", "mem_next", "check"], {"cse": True})
@@ -268,6 +269,24 @@ def drop_null_checks(source: str) -> str:
     return re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", source)
 
 
+def accumulate_check(source: str, prefix: str) -> str:
+    """In the step ``casadi_f0``: add each new memory entry to the check as it is stored (``res[1][k]=a…;``)
+    and the total to the check output ``res[2][0]`` at the end, so the wrapper's finiteness test covers the
+    memory without reloading it (one add an entry; summing after the stores costs two)."""
+    head = re.search(r"static int casadi_f0\([^)]*\) \{\n", source)
+    if not head:
+        raise CodegenError("no casadi_f0 in the generated code (CasADi changed its output?)")
+    end = source.index("\n}\n", head.end())
+    body = source[head.end():end]
+    var = f"{prefix}chk"
+    body, n = re.subn(r"(res\[1\]\[\d+\]=(a\d+);)", lambda m: f"{m.group(1)} {var}+={m.group(2)};", body)
+    body, k = re.subn(r"res\[2\]\[0\]=(a\d+);\n(\s+return 0;)$", lambda m: f"res[2][0]={m.group(1)}+{var};\n"
+                      f"{m.group(2)}", body.rstrip()) if n else (body, 1)
+    if not k:
+        raise CodegenError("the check output is not the step's last statement (CasADi changed its output?)")
+    return source[:head.end()] + f"  casadi_real {var}=0;\n" + body + source[end:]
+
+
 def static_helpers(source: str) -> str:
     """CasADi's scalar helpers (``casadi_fmax``, ``casadi_sq``, …) as ``static inline``: nothing outside the
     file calls them, and the compiler may then inline every call and drop their external copies."""
@@ -288,7 +307,8 @@ def _work_sizes(source, name):
 #: with log2 from the atanh series of the mantissa in [√½, √2), y·e with its exact rounding error, 2^f from a
 #: degree-7 polynomial on [-½, ½]. Relative error against the exact power, measured in
 #: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.3e-7 seen),
-#: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y).
+#: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y). The
+#: controllers' case (x in [2^-126, 2^64), |y| ≤ 1, y a constant at the call) skips every range test.
 FAST_POWF = r"""
 #include <stdint.h>
 #include <string.h>
@@ -336,7 +356,37 @@ PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integ
   memcpy(&r, &w, sizeof r);
   return p * r * 5.42101086e-20f; /* 2^-64: results in the subnormal range */
 }
-static inline float PREFIXpowf(float x, float y)
+/* the common case with no range left to test: x in [2^-126, 2^64), |y| <= 1, so |t| <= 126 and 2^t is normal */
+PREFIXALWAYS_INLINE float PREFIXpow_core(float x, float y)
+{
+  uint32_t u, w;
+  int e, n;
+  float m, z, z2, l, t, f, p, r, ah, al;
+  memcpy(&u, &x, sizeof u);
+  e = (int)(u >> 23) - 127;
+  if ((u & 0x007fffffu) > 0x003504f3u) { u = (u & 0x007fffffu) | 0x3f000000u; e += 1; } /* m > √2: m/2 */
+  else u = (u & 0x007fffffu) | 0x3f800000u;
+  memcpy(&m, &u, sizeof m);
+  z = (m - 1.0f) / (m + 1.0f);
+  z2 = z * z;
+  l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
+  ah = y * (float)e;
+  al = fmaf(y, (float)e, -ah) + y * l;
+  t = ah + al;
+  r = t + 12582912.0f;
+  memcpy(&w, &r, sizeof w);
+  n = (int)(w & 0x007fffffu) - 0x00400000;
+  f = ((ah - (float)n) + al) * 0.693147181f;
+  p = 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
+      + f * (0.00138888892f + f * 0.000198412701f))))));
+  w = (uint32_t)(n + 127) << 23;
+  memcpy(&r, &w, sizeof r);
+  return p * r;
+}
+#if defined(__GNUC__)
+__attribute__((noinline, cold))
+#endif
+static float PREFIXpow_rest(float x, float y) /* every other case, out of line: the fast path stays small */
 {
   float inf = 3.40282347e+38f * 2.0f;
   uint32_t bits;
@@ -351,6 +401,14 @@ static inline float PREFIXpowf(float x, float y)
     float a = x < -3.40282347e+38f ? (y > 0.0f ? inf : 0.0f) : PREFIXpow_pos(-x, y);
     return ((int32_t)y & 1) ? -a : a;                       /* a negative base, integral y */
   }
+}
+PREFIXALWAYS_INLINE float PREFIXpowf(float x, float y)
+{
+  uint32_t bits;
+  memcpy(&bits, &x, sizeof bits);
+  if (bits - 0x00800000u < 0x5f000000u && y >= -1.0f && y <= 1.0f) /* x in [2^-126, 2^64); y is a constant */
+    return PREFIXpow_core(x, y);
+  return PREFIXpow_rest(x, y);
 }
 """
 
@@ -396,6 +454,31 @@ static inline float PREFIXtrig(float x, int want_cos)
 }
 static inline float PREFIXsinf(float x) { return PREFIXtrig(x, 0); }
 static inline float PREFIXcosf(float x) { return PREFIXtrig(x, 1); }
+static inline void PREFIXsincosf(float x, float *sn, float *cs) /* both from one reduction: sin = trig(x, 0) */
+{
+  float k, r, r2, s, c;
+  uint32_t b;
+  int q;
+  memcpy(&b, &x, sizeof b);
+  if ((b & 0x7fffffffu) >= 0x7f800000u) { *sn = *cs = x - x; return; }
+  k = x * 0.636619772f;
+  if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f;
+  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f));
+  r = fmaf(-k, 1.57079625f, x);
+  r = fmaf(-k, 7.54978942e-08f, r);
+  r = fmaf(-k, 5.39030253e-15f, r);
+  q = (int)((int32_t)k & 3);
+  r2 = r * r;
+  s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
+  c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
+      - r2 * 2.75573143e-07f))));
+  switch (q) {
+    case 0: *sn = s; *cs = c; break;
+    case 1: *sn = c; *cs = -s; break;
+    case 2: *sn = -s; *cs = -c; break;
+    default: *sn = -c; *cs = s; break;
+  }
+}
 """
 
 #: float32 atan2 and asin without libm: atan of a ratio in [0, 1] reduced by the nearest of tan(0),
@@ -447,9 +530,44 @@ static inline float PREFIXasinf(float x)
 """
 
 
+def pair_sincos(source: str, prefix: str) -> str:
+    """One ``sincosf`` for a ``sinf`` and a ``cosf`` of the same variable in the step (the second reads the
+    value the first computed): one argument reduction and no second pair of polynomials on the MCU. The
+    values are those of the separate calls, bit for bit (the same operations)."""
+    lines = source.split("\n")
+    call = re.compile(r"^(\s+)(a\d+)=" + prefix + r"(sin|cos)f\((a\d+)\);$")
+    assign = re.compile(r"^\s+(a\d+)=")
+    pending, pairs = {}, []
+    for i, ln in enumerate(lines):
+        m = call.match(ln)
+        if m:
+            arg, kind = m.group(4), m.group(3)
+            first = pending.get(arg)
+            if first is not None and first[1] != kind:
+                pairs.append((first[0], i))
+                pending.pop(arg)
+            else:
+                pending[arg] = (i, kind)
+        a = assign.match(ln)
+        if a:  # a reassigned argument ends its pending pair (the results are copies, free to be reused)
+            pending.pop(a.group(1), None)
+    if not pairs:
+        return source
+    for k, (i, j) in enumerate(pairs):
+        for n in (i, j):
+            ind, dest, kind, arg = call.match(lines[n]).groups()
+            var = f"{prefix}sc{k}_{kind}"
+            lines[n] = (f"{ind}{prefix}sincosf({arg}, &{prefix}sc{k}_sin, &{prefix}sc{k}_cos); {dest}={var};"
+                        if n == i else f"{ind}{dest}={var};")
+    text = "\n".join(lines)
+    decl = "".join(f"  casadi_real {prefix}sc{k}_sin, {prefix}sc{k}_cos;\n" for k in range(len(pairs)))
+    head = re.search(r"static int casadi_f0\([^)]*\) \{\n", text)
+    return text[:head.end()] + decl + text[head.end():]
+
+
 def fast_trig(source: str, prefix: str) -> str:
     """Use :data:`FAST_TRIG` and :data:`FAST_ATAN` for every ``sinf``/``cosf``/``atan2f``/``asinf`` of a float
-    rewrite (inserted after ``<math.h>``)."""
+    rewrite (inserted after ``<math.h>``), a sine and cosine of one value as one ``sincosf``."""
     pieces = []
     for names, code in (("sinf|cosf", FAST_TRIG), ("atan2f|asinf", FAST_ATAN)):
         call = re.compile(r"\b(" + names + r")\(")
@@ -458,6 +576,7 @@ def fast_trig(source: str, prefix: str) -> str:
             pieces.append(code)
     if not pieces:
         return source
+    source = pair_sincos(source, prefix)
     head = "#include <stdint.h>\n#include <string.h>\n" + "".join(pieces).replace("PREFIX", prefix)
     return source.replace("#include <math.h>\n", "#include <math.h>\n" + head, 1)
 
@@ -499,6 +618,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
         is_c = fname.endswith(".c")
         if is_c:
             text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text))))
+            if fname.endswith("ctrl_casadi.c"):
+                text = accumulate_check(text, prefix)
         if real == "float":
             text = to_float(text)
             if is_c:
@@ -673,7 +794,8 @@ class CasadiController:
                 return self.safe.copy(), 1 if v is state else 2
         self._x[:], self._r[:], self._t[0] = state, ref, step_time(k, self.h)
         self._trigger()
-        if not np.isfinite(self._check[0]):  # the C wrapper's test: the sum of U and the new memory
+        # the C wrapper's test: the sum of U and the new memory (the C adds the memory as it stores it)
+        if not (np.isfinite(self._check[0]) and np.all(np.isfinite(self._mem_next))):
             return self.safe.copy(), 3
         self._mem[:] = self._mem_next
         return self._U.copy(), 0

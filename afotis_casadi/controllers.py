@@ -113,7 +113,7 @@ class Design:
         signals = {"s": s}
         signals.update({name: sym for name, sym, _, _ in ctx.signals})  # operator outputs, σ(0)
         if self.adaptation:
-            updates["khat"] = self.adaptation.project(khat + h * self.adaptation.rate(s, k, khat), khat_max)
+            updates["khat"] = self.adaptation.update(khat, s, k, h, khat_max)
             signals["khat"] = khat
         return law, ctx, mem, updates, signals
 
@@ -352,7 +352,8 @@ class CascadeController:
         tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
         tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
         U = ca.vertcat(U1, tau)
-        _, omega_r = plant.inverse_mixing(U, p_nom, params.config)
+        # Ω_r only feeds the gyroscopic term Jr Ω_r: a vehicle modelled without rotor inertia does not need it
+        omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
 
         mem_next = [cf_next, omega_r] + sensing_next
         for loop, design, upd in (("position", self.position, mem_p), ("attitude", self.attitude, mem_a)):

@@ -58,7 +58,8 @@ class MeasurementFilter:
         return b0, 2 * b0, 2 * (K ** 2 - 1) * norm, (1 - math.sqrt(2) * K + K ** 2) * norm
 
     def step(self, z, u, fc, T):
-        """``(y, z⁺)``: the filtered signal now (``u`` itself when ``fc = 0``) and the next filter state."""
+        """``(y, z⁺)``: the filtered signal now (``u`` itself when ``fc = 0``) and the next filter state (0 while
+        the filter is off)."""
         n = u.numel()
         b0, b1, a1, a2 = self.coefficients(fc, T)
         z1 = z[0:n]
@@ -68,7 +69,10 @@ class MeasurementFilter:
         else:
             z2 = z[n:2 * n]
             z_next = ca.vertcat(b1 * u - a1 * y + z2, b0 * u - a2 * y)
-        return ca.if_else(fc > 0, y, u), z_next
+        # off (fc = 0): the state rests at 0, so a generated step with the filter off stores constants instead
+        # of updating a state nothing reads
+        on = fc > 0
+        return ca.if_else(on, y, u), ca.if_else(on, z_next, ca.SX.zeros(z_next.shape))
 
     def describe(self) -> str:
         return f"measurement low-pass: order {self.order} ({'Butterworth' if self.order == 2 else 'first order'}), Tustin"

@@ -24,8 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from afotis_casadi import codegen, controllers, references, scenarios, simulate
-from afotis_casadi.params import NOMINAL
+from afotis_casadi import codegen, controllers, references, scenarios, simulate, vehicles
 
 HARNESS = Path(__file__).resolve().parent.parent / "codegen" / "m4f"
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os", "-fno-math-errno"]
@@ -34,9 +33,17 @@ FLASH, RAM, RAM_SIZE = 0x08000000, 0x20000000, 128 * 1024
 PAINT = 0xA5
 
 
-def recorded_flight(name, n):
+def setup(name, vehicle="paper"):
+    """``(controller, params, h, moments)`` as ``afotis codegen --vehicle`` uses them."""
+    params = vehicles.params(vehicle)
+    h = 1e-3 if vehicle == "paper" else 2e-3
+    return controllers.get(name, vehicle=vehicle), params, h, vehicles.default_moments(vehicle)
+
+
+def recorded_flight(name, n, vehicle="paper"):
     """n (state, reference) rows of the controller's own S1 flight, spread over the whole run."""
-    sim = simulate.Simulator(controllers.get(name), references.r155())
+    ctrl, params, h, _ = setup(name, vehicle)
+    sim = simulate.Simulator(ctrl, references.r155(), params=params, h=h)
     r = sim.run(disturbances=scenarios.get("S1").with_seed(0))
     refs = sim.reference_samples(r.t.size)
     idx = np.r_[np.arange(n // 2), np.linspace(n // 2, r.t.size - 1, n - n // 2).astype(int)]
@@ -147,26 +154,30 @@ def main():
     ap.add_argument("--real", choices=["float", "double"], default="float",
                     help="double shows what soft-float costs on an M4F (its FPU is single precision)")
     ap.add_argument("--opt", default="-Os", choices=["-Os", "-O2", "-O3", "-O1"],
-                    help="optimisation level (default -Os, the Crazyflie firmware's)")
+                    help="optimisation level (default -Os, the Crazyflie firmware's; write --opt=-O2)")
+    ap.add_argument("--vehicle", default="paper", choices=vehicles.names(),
+                    help="the vehicle's shipped gains, period and moment convention, as afotis codegen --vehicle")
     a = ap.parse_args()
     M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt]
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     gcc = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
-    print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each; {a.real}")
+    print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each; {a.real}; "
+          f"vehicle {a.vehicle}")
     print(f"{'controller':<10} {'instr/step':>10} {'max':>6} {'image .text':>11} {'ctrl .text':>10} {'.data':>6} "
           f"{'.bss':>6} {'struct B':>8} {'stack B':>7} {'struct+stack':>12} {'max |ΔU|/U_max':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.controllers.split(","):
-            folder = codegen.generate(controllers.get(name), Path(tmp) / name, real=a.real)
-            states, refs = recorded_flight(name, a.steps)
+            ctrl, params, h, moments = setup(name, a.vehicle)
+            folder = codegen.generate(ctrl, Path(tmp) / name, real=a.real, h=h, params=params, moments=moments)
+            states, refs = recorded_flight(name, a.steps, a.vehicle)
             write_data(folder, states, refs)
             elf, sizes, syms = cross_compile(folder)
             per_step, U, status, depth = emulate(folder, syms, a.steps)
             codegen.build(folder, "shared")
             host = codegen.CompiledController(folder)
             Uh, st_h = zip(*(host.step(x, r) for x, r in zip(states, refs)))
-            dU = np.max(np.abs(U - np.array(Uh)) / NOMINAL.u_max())
+            dU = np.max(np.abs(U - np.array(Uh)) / params.u_max())
             assert list(status) == list(st_h), "statuses differ between the emulated and the host build"
             struct = syms["ctrl"][1]
             print(f"{name:<10} {per_step.mean():10.0f} {per_step.max():6d} {sizes['.text']:11d} "

@@ -421,6 +421,24 @@ def test_fast_powf_error_bound(tmp_path):
     assert f(inf, -1.0) == 0.0 and f(1e30, 10.0) == inf and f(1e-30, 10.0) == 0.0 and f(1.0, 7.3) == 1.0
 
 
+def test_sincos_pairs_equal_the_separate_calls_bit_for_bit(tmp_path):
+    """pair_sincos's one reduction gives exactly FAST_TRIG's sinf and cosf, over a wide range and the
+    quadrant boundaries; and in a step it pairs only a sine and cosine of an argument not reassigned between."""
+    lib = _float_math(tmp_path, codegen.FAST_TRIG, [("t_s", 1, "t_sinf(a0)"), ("t_c", 1, "t_cosf(a0)"),
+                                                     ("t_ps", 1, "({float s, c; t_sincosf(a0, &s, &c); s;})"),
+                                                     ("t_pc", 1, "({float s, c; t_sincosf(a0, &s, &c); c;})")])
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-1e4, 1e4, 4000), rng.uniform(-7, 7, 4000), np.arange(-8, 9) * np.pi / 4,
+                        [0.0, -0.0, np.inf, -np.inf, np.nan]]).astype(np.float32).tolist()
+    bits = lambda v: np.float32(v).view(np.uint32)
+    assert all(bits(lib.t_s(v)) == bits(lib.t_ps(v)) and bits(lib.t_c(v)) == bits(lib.t_pc(v)) for v in x
+               if not np.isnan(lib.t_s(v))) and all(np.isnan(lib.t_ps(v)) for v in x if np.isnan(lib.t_s(v)))
+    src = ("static int casadi_f0(const casadi_real** arg) {\n  a1=p_cosf(a0);\n  a2=p_sinf(a0);\n"
+           "  a3=p_sinf(a5);\n  a5=a3;\n  a4=p_cosf(a5);\n}")
+    out = codegen.pair_sincos(src, "p_")
+    assert out.count("p_sincosf(") == 1 and "p_sincosf(a0," in out and "a4=p_cosf(a5);" in out
+
+
 ARM = shutil.which("arm-none-eabi-gcc")
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-fno-math-errno", "-std=c99",
        "-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-pedantic"]
