@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ParameterError
-from .gains import GainSpec, NONNEGATIVE, POSITIVE
+from .gains import NONNEGATIVE, POSITIVE, GainSpec
 
 
 def _nonneg(name, v):

@@ -30,8 +30,12 @@ def sig(e, gamma, width=None):
     pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
     if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
         return pure
-    d = ca.fmax(width, _WIDTH_FLOOR)
-    x = ca.fmin(ca.fmax(e / d, -1), 1)
+    if isinstance(width, (ca.SX, ca.MX)) and not width.is_constant():
+        d = ca.fmax(width, _WIDTH_FLOOR)
+        x = ca.fmin(ca.fmax(e / d, -1), 1)  # a symbolic width may reach the floor: keep the cubic finite
+    else:  # a numeric width > 0: the cubic is only selected for |e/δ| < 1, and stays finite outside
+        d = width
+        x = e / d
     inner = d ** gamma * ((3 - gamma) / 2 * x + (gamma - 1) / 2 * x ** 3)
     return ca.if_else(ca.fabs(e) < width, inner, pure)
 

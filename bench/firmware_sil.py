@@ -22,11 +22,11 @@ PWM ratios are per-motor forces by the firmware's battery-compensated linear thr
 comes as the commander delivers it: updated every 10 ticks (100 Hz) with a millisecond timestamp, held in
 between.
 
-Cases (``CASES``): hover; a position step (1, 0.5, 0.5) m; a 1 m circle at 1 m/s with velocity and
+Cases (``CASES``): hover (from 0.17 m off); a position step (1, 0.5, 0.5) m; a 1 m circle at 1 m/s with velocity and
 acceleration feed-forward; yaw through ±180° (170° → 190°, the state wrapping at 180°); a full-state
 setpoint holding yaw 90° in its quaternion (``mode.quat`` absolute, ``mode.yaw`` off, as cflib's
 ``send_full_state_setpoint``); velocity setpoints (x/y velocity, z absolute, as cflib's MotionCommander);
-and the supervisor's level-out (x/y disabled, roll/pitch 0, yaw rate 0, z kept). Columns: Σ position IAE
+and the supervisor's level-out (x/y disabled, roll/pitch 0, yaw rate 0, z kept) entered at 0.5 m/s. Columns: Σ position IAE
 (m·s), largest position error, how far z fell below its start, how far yaw turned (yaw case) or its final
 error (full-state case), and the torque chattering index — total variation per second of the body torques
 the four motor forces make, in units of the vehicle's torque limits (the same basis for every controller,
@@ -101,33 +101,43 @@ def _level_out(t):
     return _sp(pos=(0, 0, 1), modes=(OFF, OFF, ABS, ABS, ABS, VEL, OFF, 0))
 
 
-#: name → (start position, start yaw (deg), duration (s), setpoint(t) → (floats, modes))
+#: name → (start position, start yaw (deg), duration (s), setpoint(t) → (floats, modes)[, start velocity])
 CASES = {
-    "hover": ((0, 0, 1), 0.0, 5.0, lambda t: _sp()),
+    "hover": ((0.1, -0.1, 0.9), 0.0, 5.0, lambda t: _sp()),
     "step": ((0, 0, 1), 0.0, 6.0, lambda t: _sp(pos=(1.0, 0.5, 1.5))),
     "circle": ((1, 0, 1), 0.0, 2 * math.pi + 2.0, _circle),
     "yaw180": ((0, 0, 1), 170.0, 5.0, _yaw180),
     "fullstate": ((0, 0, 1), 0.0, 5.0, lambda t: _sp(yaw=0.0, quat=_yaw_quat(90.0),
                                                       modes=(ABS, ABS, ABS, OFF, OFF, OFF, ABS, 0))),
     "velocity": ((0, 0, 1), 0.0, 4.0, _velocity),
-    "levelout": ((0, 0, 1), 0.0, 5.0, _level_out),
+    "levelout": ((0, 0, 1), 0.0, 5.0, _level_out, (0.5, 0.0, 0.0)),  # moving when the stream stops
 }
 
 
-def build(firmware: Path, app_src: Path, out: Path) -> ctypes.CDLL:
-    """The host library of the firmware's controllers, the app and the shim (see the module docstring)."""
-    gen = out / "generated"
-    gen.mkdir(parents=True, exist_ok=True)
-    (gen / "autoconf.h").write_text(AUTOCONF)
-    inc = [f"-I{firmware / d}" for d in FIRMWARE_INCLUDES] + [f"-I{gen}", f"-I{app_src}"]
-    srcs = [str(firmware / s) for s in FIRMWARE_SOURCES] + [str(HERE / "firmware_sil_shim.c")]
+def build(firmware: Path | None, app_src: Path, out: Path, standin: Path | None = None) -> ctypes.CDLL:
+    """The host library of the firmware's controllers, the app and the shim (see the module docstring).
+
+    ``standin``: instead of a firmware checkout, the struct stand-in folder (``tests/crazyflie_standin``):
+    the app alone, with the shim's copy of the firmware's force-torque mixer and cap (what CI can build).
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    srcs = [str(HERE / "firmware_sil_shim.c")]
     srcs += [str(p) for p in sorted(app_src.glob("*.c")) if not p.name.endswith("cf_app.c")]
+    if standin is not None:
+        inc, defs = [f"-I{standin}", f"-I{app_src}"], ["-DSIL_STANDIN"]
+    else:
+        gen = out / "generated"
+        gen.mkdir(parents=True, exist_ok=True)
+        (gen / "autoconf.h").write_text(AUTOCONF)
+        inc = [f"-I{firmware / d}" for d in FIRMWARE_INCLUDES] + [f"-I{gen}", f"-I{app_src}"]
+        srcs = [str(firmware / s) for s in FIRMWARE_SOURCES] + srcs
+        defs = ["-DUNIT_TEST_MODE", "-DCRAZYFLIE_FW"]
     so = out / "fw_sil.so"
     cmd = ["gcc", "-O2", "-shared", "-fPIC", "-fno-strict-aliasing", "-ffp-contract=off",
-           "-Wno-address-of-packed-member", "-DUNIT_TEST_MODE", "-DCRAZYFLIE_FW", *inc, *srcs, "-o", str(so), "-lm"]
-    p = subprocess.run(cmd, capture_output=True, text=True)
+           "-Wno-address-of-packed-member", *defs, *inc, *srcs, "-o", str(so), "-lm"]
+    p = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if p.returncode != 0:
-        raise SystemExit(f"building against {firmware} failed:\n{p.stderr[-3000:]}")
+        raise SystemExit(f"building against {firmware or standin} failed:\n{p.stderr[-3000:]}")
     lib = ctypes.CDLL(str(so))
     F = ctypes.POINTER(ctypes.c_float)
     lib.sil_step.argtypes = [ctypes.c_int, F, F, ctypes.POINTER(ctypes.c_int), ctypes.c_uint, ctypes.c_uint, F, F]
@@ -136,10 +146,12 @@ def build(firmware: Path, app_src: Path, out: Path) -> ctypes.CDLL:
     return lib
 
 
-def vehicle_params():
-    """rotorpy's Crazyflie with the firmware's arm and yaw-torque constant."""
-    from rotorpy.vehicles.crazyflie_params import quad_params
-    p = dict(quad_params)
+def vehicle_params(base=None):
+    """rotorpy's Crazyflie (or ``base``, a dict of the same keys) with the firmware's arm and yaw-torque
+    constant."""
+    if base is None:
+        from rotorpy.vehicles.crazyflie_params import quad_params as base
+    p = dict(base)
     c = ARM / math.sqrt(2)
     p["rotor_pos"] = {"r1": np.array([c, c, 0.0]), "r2": np.array([c, -c, 0.0]),
                       "r3": np.array([-c, -c, 0.0]), "r4": np.array([-c, c, 0.0])}
@@ -158,17 +170,48 @@ def body_torques(f):
                      THRUST2TORQUE * (-f[0] + f[1] - f[2] + f[3])])
 
 
-def fly(lib, which, case, params):
-    from rotorpy.vehicles.multirotor import Multirotor
+class RigidBody:
+    """A plain quadrotor for CI (no rotorpy there): rigid body with the vehicle's mass and inertia, rotor
+    speeds with a first-order lag ``tau_m`` towards the command, thrust ``k_η ω²`` and yaw moment
+    ``k_m ω²`` per rotor at ``rotor_pos`` — rotorpy's model without its rotor drag — integrated by
+    semi-implicit Euler at the tick. Same ``step(state, {"cmd_motor_speeds": …}, dt)`` as rotorpy's."""
+
+    def __init__(self, params, initial_state=None, control_abstraction="cmd_motor_speeds"):
+        self.p = params
+        self.I = np.diag([params["Ixx"], params["Iyy"], params["Izz"]])
+        self.r = np.array([params["rotor_pos"][k] for k in ("r1", "r2", "r3", "r4")])
+        self.dirs = np.asarray(params["rotor_directions"], float)
+
+    def step(self, state, control, dt):
+        from scipy.spatial.transform import Rotation
+        p = self.p
+        w_cmd = np.clip(control["cmd_motor_speeds"], p["rotor_speed_min"], p["rotor_speed_max"])
+        omega = state["rotor_speeds"] + dt / p["tau_m"] * (w_cmd - state["rotor_speeds"])
+        f = p["k_eta"] * omega ** 2
+        tau = np.cross(self.r, np.c_[np.zeros((4, 2)), f]).sum(axis=0)
+        tau[2] += np.sum(self.dirs * p["k_m"] * omega ** 2)
+        R = Rotation.from_quat(state["q"])
+        acc = R.apply([0.0, 0.0, f.sum()]) / p["mass"] - np.array([0.0, 0.0, 9.81])
+        w = state["w"]
+        w_new = w + dt * np.linalg.solve(self.I, tau - np.cross(w, self.I @ w))
+        v_new = state["v"] + dt * acc
+        q_new = (R * Rotation.from_rotvec(w_new * dt)).as_quat()
+        return {**state, "x": state["x"] + dt * v_new, "v": v_new, "q": q_new, "w": w_new, "rotor_speeds": omega}
+
+
+def fly(lib, which, case, params, plant=None):
+    """One case; ``plant``: a class like rotorpy's ``Multirotor`` (default) or :class:`RigidBody`."""
     from scipy.spatial.transform import Rotation
-    start, yaw0, T, setpoint = CASES[case]
+    if plant is None:
+        from rotorpy.vehicles.multirotor import Multirotor as plant
+    start, yaw0, T, setpoint, *v0 = CASES[case]
     omega_h = math.sqrt(params["mass"] * 9.81 / (4 * params["k_eta"]))
-    state = {"x": np.array(start, float), "v": np.zeros(3),
+    state = {"x": np.array(start, float), "v": np.array(v0[0] if v0 else (0.0, 0.0, 0.0), float),
              "q": Rotation.from_euler("z", yaw0, degrees=True).as_quat(), "w": np.zeros(3),
              "wind": np.zeros(3), "rotor_speeds": np.full(4, omega_h)}
-    quad = Multirotor(params, initial_state=state, control_abstraction="cmd_motor_speeds")
+    quad = plant(params, initial_state=state, control_abstraction="cmd_motor_speeds")
     lib.sil_init(which)
-    n = int(round(T / TICK))
+    n = round(T / TICK)
     s_buf, p_buf, m_buf = (ctypes.c_float * 16)(), (ctypes.c_float * 19)(), (ctypes.c_int * 8)()
     f_buf, raw = (ctypes.c_float * 4)(), (ctypes.c_float * 4)()
     pos_err, z, yaw, tau = np.zeros((n, 3)), np.zeros(n), np.zeros(n), np.zeros((n, 3))
@@ -180,7 +223,7 @@ def fly(lib, which, case, params):
             vals, modes = setpoint(t)
             p_buf[:] = [float(v) for v in vals]
             m_buf[:] = modes
-            stamp, ref = k, np.array(vals[:3])
+            stamp = k
         s_buf[:] = [*state["x"], *state["v"], *state["q"], *state["w"], *acc]
         lib.sil_step(which, s_buf, p_buf, m_buf, stamp, k, f_buf, raw)
         forces = np.maximum(np.array(f_buf[:]), 0.0)
@@ -208,7 +251,7 @@ def summarise(case, start, yaw0, pos_err, z, yaw, tau, diverged):
     T = max(len(z), 2) * TICK
     unwrapped = np.degrees(np.unwrap(np.radians(yaw)))
     rec = {"IAE_pos": float(np.sum(np.abs(pos_err)) * TICK), "max_error": float(np.max(np.linalg.norm(pos_err, axis=1))),
-           "sink": float(start[2] - np.min(z)), "diverged": diverged,
+           "final_error": float(np.linalg.norm(pos_err[-1])), "sink": float(start[2] - np.min(z)), "diverged": diverged,
            "chattering": float(np.max(np.sum(np.abs(np.diff(tau, axis=0)), axis=0) / (T * tau_max)))}
     if case == "yaw180":
         rec["yaw_turned"] = float(np.max(np.abs(unwrapped - yaw0)))
@@ -220,6 +263,7 @@ def summarise(case, start, yaw0, pos_err, z, yaw, tau, diverged):
 def generate_app(name, out):
     import contextlib
     import io
+
     from afotis_casadi.cli import main
     with contextlib.redirect_stdout(io.StringIO()) as said:
         code = main(["codegen", "--controller", name, "--target", "crazyflie", "--out", str(out), "--quiet"])
@@ -249,7 +293,7 @@ def main(argv=None):
     if any(c not in FIRMWARE for c in fws):
         raise SystemExit(f"--firmware-controllers: known {', '.join(FIRMWARE)}")
     commit = subprocess.run(["git", "-C", str(fw), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
+                            text=True, check=False).stdout.strip() or "unknown"
     params = vehicle_params()
     print(f"firmware {fw} ({commit}); {platform.machine()}, Python {platform.python_version()}; rotorpy "
           f"Crazyflie, arm {ARM} m, k_m/k_η {THRUST2TORQUE} m, 1 kHz ticks, setpoints at 100 Hz held")

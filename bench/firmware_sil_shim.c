@@ -7,6 +7,7 @@
 #include <math.h>
 #include <string.h>
 
+#ifndef SIL_STANDIN
 #include "math3d.h"
 #include "controller_brescianini.h"
 #include "controller_lee.h"
@@ -15,6 +16,42 @@
 #include "platform_defaults.h"
 #include "power_distribution.h"
 #include "stabilizer_types.h"
+#else
+/* CI: the struct stand-in (tests/crazyflie_standin/) and, for the firmware's power distribution, its
+ * force-torque mixer and cap as written in power_distribution_quadrotor.c (CF2.1 constants of
+ * platform_defaults_cf2.h); only the generated app can run */
+#include <stdint.h>
+#include "stabilizer_types.h"
+#define ARM_LENGTH 0.046f
+#define THRUST_MAX 0.12f
+#define THRUST2TORQUE 0.0069928948992470565f
+typedef union { int32_t list[4]; } motors_thrust_uncapped_t;
+typedef union { uint16_t list[4]; } motors_thrust_pwm_t;
+static void powerDistribution(const control_t *control, motors_thrust_uncapped_t *out)
+{
+    const float arm = 0.707106781f * ARM_LENGTH;
+    const float roll = 0.25f / arm * control->torqueX, pitch = 0.25f / arm * control->torqueY;
+    const float thrust = 0.25f * control->thrustSi, yaw = 0.25f * control->torqueZ / THRUST2TORQUE;
+    float f[4];
+    int i;
+    f[0] = thrust - roll - pitch - yaw;
+    f[1] = thrust - roll + pitch + yaw;
+    f[2] = thrust + roll + pitch - yaw;
+    f[3] = thrust + roll - pitch + yaw;
+    for (i = 0; i < 4; ++i) out->list[i] = (int32_t)((f[i] < 0.0f ? 0.0f : f[i]) / THRUST_MAX * UINT16_MAX);
+}
+static void powerDistributionCap(const motors_thrust_uncapped_t *in, motors_thrust_pwm_t *pwm)
+{
+    int32_t top = 0, reduction = 0;
+    int i;
+    for (i = 0; i < 4; ++i) if (in->list[i] > top) top = in->list[i];
+    if (top > UINT16_MAX) reduction = top - UINT16_MAX;
+    for (i = 0; i < 4; ++i) {
+        int32_t t = in->list[i] - reduction;
+        pwm->list[i] = (uint16_t)(t < 0 ? 0 : t);
+    }
+}
+#endif
 
 void controllerOutOfTreeInit(void);
 void controllerOutOfTree(control_t *control, const setpoint_t *setpoint, const sensorData_t *sensors,
@@ -30,10 +67,12 @@ void sil_init(int which)
 {
     memset(&c, 0, sizeof c);
     switch (which) {
+#ifndef SIL_STANDIN
     case SIL_PID: controllerPidInit(); break;
     case SIL_MELLINGER: controllerMellingerFirmwareInit(); break;
     case SIL_BRESCIANINI: controllerBrescianiniInit(); break;
     case SIL_LEE: controllerLeeFirmwareInit(); break;
+#endif
     default: controllerOutOfTreeInit(); break;
     }
 }
@@ -70,6 +109,7 @@ int sil_step(int which, const float *s, const float *p, const int *m, unsigned s
     st.attitudeQuaternion.w = qw;
     st.acc.x = s[13] / 9.81f; st.acc.y = s[14] / 9.81f; st.acc.z = s[15] / 9.81f;
     st.position.timestamp = tick; st.attitude.timestamp = tick;
+    (void)which;
     /* gyro in deg/s (body); accelerometer: specific force along the body z axis, in G */
     se.gyro.x = s[10] * RAD2DEG; se.gyro.y = s[11] * RAD2DEG; se.gyro.z = s[12] * RAD2DEG;
     se.acc.x = 0.0f; se.acc.y = 0.0f;
@@ -88,10 +128,12 @@ int sil_step(int which, const float *s, const float *p, const int *m, unsigned s
     sp.mode.quat = (stab_mode_t)m[6]; sp.velocity_body = m[7] != 0;
 
     switch (which) {
+#ifndef SIL_STANDIN
     case SIL_PID: controllerPid(&c, &sp, &se, &st, tick); break;
     case SIL_MELLINGER: controllerMellingerFirmware(&c, &sp, &se, &st, tick); break;
     case SIL_BRESCIANINI: controllerBrescianini(&c, &sp, &se, &st, tick); break;
     case SIL_LEE: controllerLeeFirmware(&c, &sp, &se, &st, tick); break;
+#endif
     default: controllerOutOfTree(&c, &sp, &se, &st, tick); break;
     }
     if (c.controlMode == controlModeLegacy) {

@@ -306,3 +306,35 @@ def test_setpoint_extrapolated_between_commander_updates_and_steps_a_period_apar
     for (U, _), dt in zip([res[0], res[2], res[3]], (0.0, 0.002, 0.004)):
         r = _ref(pos=[0.2 + dt + dt * dt, 0.0, 1.0], vel=[1.0 + 2.0 * dt, 0, 0], acc=[2.0, 0, 0])
         assert _close(U, twin.step(x, r)[0]), dt
+
+
+def _firmware_sil():
+    import importlib.util
+    path = STANDIN.parent.parent / "bench" / "firmware_sil.py"
+    spec = importlib.util.spec_from_file_location("firmware_sil", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_firmware_sil_cases_fly_through_the_stand_in(app, tmp_path):
+    """bench/firmware_sil.py's cases as CI can run them: the app's adapter and controller through the struct
+    stand-in, the firmware's force-torque mixer and cap (the shim's copy), the 100 Hz held setpoint stream and
+    1 kHz ticks, on a plain rigid body with the Crazyflie preset's mass, inertia, rotor constants and 72 ms
+    motor lag. The issue's bounds: yaw through ±180° turns < 30° and loses < 0.2 m; full-state yaw within 5°;
+    level-out and velocity setpoints keep z within 0.3 m; step and circle at most 2 /s of torque chattering."""
+    fs = _firmware_sil()
+    out, _ = app
+    lib = fs.build(None, out / "src", tmp_path / "build", standin=STANDIN)
+    q = vehicles.params("crazyflie")
+    params = fs.vehicle_params({"mass": q.m, "Ixx": q.Ix, "Iyy": q.Iy, "Izz": q.Iz, "k_eta": q.b, "k_m": q.d,
+                                "tau_m": q.tau_m, "rotor_speed_min": q.omega_min, "rotor_speed_max": q.omega_max,
+                                "rotor_directions": np.array([1, -1, 1, -1])})
+    runs = {case: fs.fly(lib, fs.OOT, case, params, plant=fs.RigidBody) for case in fs.CASES}
+    assert all(r["diverged"] is None for r in runs.values()), runs
+    assert runs["hover"]["final_error"] < 0.02 and runs["hover"]["max_error"] < 0.2  # from 0.17 m off
+    assert runs["yaw180"]["yaw_turned"] < 30 and runs["yaw180"]["sink"] < 0.2
+    assert runs["fullstate"]["yaw_error_end"] < 5
+    assert runs["levelout"]["sink"] < 0.3 and runs["velocity"]["sink"] < 0.3
+    assert runs["step"]["chattering"] <= 2 and runs["circle"]["chattering"] <= 2
+    assert runs["circle"]["IAE_pos"] < 0.5  # the firmware's Mellinger takes 0.52 m·s on rotorpy (README)
