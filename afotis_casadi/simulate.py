@@ -335,11 +335,21 @@ class SimulationResult:
     def h(self):
         return self.info["h"]
 
-    def save(self, path):
-        """Write all series to a compressed ``.npz`` (keys: t, x, record, names, info as JSON)."""
+    def save(self, path, every: int = 1, dtype=None):
+        """Write the series to a compressed ``.npz`` (keys: t, x, x_final, record, names, info as JSON).
+
+        ``every``: keep every n-th row; ``dtype``: e.g. ``np.float32`` for the state and record columns
+        (``t`` and ``x_final`` stay float64). ``info["saved"]`` says what was kept.
+        """
         import json
-        np.savez_compressed(path, t=self.t, x=self.x, x_final=self.x_final, record=self.record,
-                            names=np.array(self.names), info=json.dumps(self.info, default=str))
+        every = int(every)
+        if every < 1:
+            raise ParameterError(f"every must be >= 1, got {every!r}")
+        cast = (lambda a: a) if dtype is None else (lambda a: np.asarray(a, dtype=dtype))
+        info = {**self.info, "saved": {"every": every, "dtype": np.dtype(dtype or self.x.dtype).name}}
+        np.savez_compressed(path, t=self.t[::every], x=cast(self.x[::every]), x_final=self.x_final,
+                            record=cast(self.record[::every]), names=np.array(self.names),
+                            info=json.dumps(info, default=str))
 
 
 class Simulator:

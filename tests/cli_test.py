@@ -64,7 +64,7 @@ def test_subprocess_error_has_no_traceback(tmp_path, bad_files):
 def test_simulate_writes_consistent_outputs(capsys, tmp_path):
     out = tmp_path / "run"
     code, stdout, _ = run_cli(capsys, "simulate", "--scenario", "S1", "--controller", "smc-sat", "--duration", "3",
-                              "--seed", "2", "--out", str(out), "--json", "--quiet", "--csv")
+                              "--seed", "2", "--out", str(out), "--json", "--quiet", "--csv", "--record", "full")
     assert code == 0
     printed = json.loads(stdout)
     saved = json.loads((out / "metrics.json").read_text())
@@ -143,6 +143,35 @@ def test_derive_json_and_latex(capsys):
 def test_derive_bad_input(capsys, args, needle):
     code, _, err = run_cli(capsys, "derive", *args)
     assert code == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
+def test_light_record_is_the_full_one_decimated_with_the_same_metrics_and_figures(capsys, tmp_path):
+    """The default --record light keeps every 10th row at 1 kHz (100 samples/s) in float32: those rows equal
+    the full record's cast to float32, and metrics.json (computed from every step) is the same number for
+    number; the figures are drawn from every step in both."""
+    runs = {}
+    for rec in ("light", "full"):
+        out = tmp_path / rec
+        code, _, _ = run_cli(capsys, "simulate", "--scenario", "S2", "--controller", "afotismc", "--duration", "2",
+                             "--seed", "4", "--out", str(out), "--quiet", "--record", rec, "--csv")
+        assert code == 0
+        runs[rec] = out
+    light, full = (np.load(runs[r] / "timeseries.npz") for r in ("light", "full"))
+    assert light["t"].size == 200 and full["t"].size == 2000
+    assert light["x"].dtype == np.float32 and full["x"].dtype == np.float64
+    assert np.array_equal(light["t"], full["t"][::10])
+    assert np.array_equal(light["x"], full["x"][::10].astype(np.float32))
+    assert np.array_equal(light["record"], full["record"][::10].astype(np.float32))
+    assert np.array_equal(light["x_final"], full["x_final"])
+    assert json.loads(str(light["info"]))["saved"] == {"every": 10, "dtype": "float32"}
+    m = [json.loads((runs[r] / "metrics.json").read_text()) for r in ("light", "full")]
+    for key in ("IAE", "ISI", "TV", "chattering"):
+        assert m[0][key] == m[1][key]
+    assert np.loadtxt(runs["light"] / "timeseries.csv", delimiter=",", skiprows=1).shape[0] == 200
+    assert (runs["light"] / "timeseries.npz").stat().st_size < (runs["full"] / "timeseries.npz").stat().st_size / 5
+    for fig in ("position", "inputs"):
+        assert abs((runs["light"] / f"{fig}.png").stat().st_size - (runs["full"] / f"{fig}.png").stat().st_size) \
+            < 0.02 * (runs["full"] / f"{fig}.png").stat().st_size
 
 
 @pytest.mark.parametrize("controller", ["fogsmc", "fotismc", "afotismc"])

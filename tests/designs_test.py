@@ -33,7 +33,7 @@ def test_cli_flight_equals_the_python_api(tmp_path, capsys):
     """`afotis simulate --controller FILE.py:make` flies exactly what the Python API flies (1e-12)."""
     out = tmp_path / "sim"
     code, _, err = run_cli(capsys, "simulate", "--controller", FRACTIONAL, "--scenario", "S1", "--seed", "3",
-                           "--duration", "4", "--out", str(out), "--quiet")
+                           "--duration", "4", "--out", str(out), "--quiet", "--record", "full")
     assert code == 0, err
     data = np.load(out / "timeseries.npz", allow_pickle=False)
     c = controllers.get(FRACTIONAL)

@@ -48,6 +48,9 @@ def _add_simulate(sub):
     p.add_argument("--jit", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
     p.add_argument("--out", help="output folder (created; omitted = print only)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
+    p.add_argument("--record", choices=["light", "full"], default="light",
+                   help="what timeseries.npz/.csv keep — light (default): 100 samples/s in float32; full: every "
+                        "step in float64. Metrics and figures always use every step")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -125,14 +128,29 @@ def flight_warnings(metrics) -> list:
     return out
 
 
+#: the light record's rate (samples/s): every figure's detail at 155 s, a tenth of S1's rows at 1 kHz
+LIGHT_RATE = 100.0
+
+
+def saved_rows(result, args):
+    """``(every, dtype)`` of what the run's files keep: ``--record light`` 100 samples/s in float32 (a run
+    already decimated with ``--decimate`` is kept as it is), ``full`` every step in float64."""
+    import numpy as np
+    if getattr(args, "record", "full") == "full" or args.decimate != 1:
+        return 1, None
+    return max(1, round(1.0 / (LIGHT_RATE * float(result.info.get("h", args.h))))), np.float32
+
+
 def _write_run(out, summary, result, args, plots):
     (out / "metrics.json").write_text(json.dumps(summary, indent=2, default=str))
-    result.save(out / "timeseries.npz")
+    every, dtype = saved_rows(result, args)
+    result.save(out / "timeseries.npz", every=every, dtype=dtype)
     if args.csv:
         import numpy as np
         cols = ["t"] + [f"state_{n}" for n in _state_names()] + result.names
-        data = np.column_stack([result.t, result.x, result.record])
-        np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="")
+        data = np.column_stack([result.t, result.x, result.record])[::every]
+        np.savetxt(out / "timeseries.csv", data, delimiter=",", header=",".join(cols), comments="",
+                   fmt="%.9g" if dtype is not None else "%.18e")
     if not args.no_plots:
         plots.save_figures(result, out)
 
