@@ -182,6 +182,61 @@ def _inline_min_max(source):
         "return fmin(x, y);", f"return {FMIN_EXPR};")
 
 
+_SAMPLER = r"""
+/* afotis-casadi: a function of one scalar evaluated at n points, row k of out = its outputs at t[k] */
+int afotis_sample(long n, const casadi_real *t, casadi_real *out)
+{{
+  const casadi_real *arg[{sz_arg}];
+  casadi_real *res[{sz_res}];
+  casadi_int iw[{sz_iw} + 1];
+  casadi_real w[{sz_w} + 1];
+  long k;
+  for (k = 0; k < n; ++k) {{
+    arg[0] = t + k;
+{res}
+    if ({fname}(arg, res, iw, w, 0)) return 1;
+  }}
+  return 0;
+}}
+"""
+
+
+class Sampler:
+    """``f(t)`` (one scalar input, dense outputs) compiled with a loop over sample times, cached like the
+    rollouts: ``sample(t)`` is ``f.map(len(t))`` without the VM's cost per call (a reference over S1's
+    155,000 steps: about a second in the VM). The code is CasADi's own, so the numbers are the VM's."""
+
+    def __init__(self, f: ca.Function, flags=FLAGS):
+        if f.n_in() != 1 or f.nnz_in(0) != 1:
+            raise CompileError(f"{f.name()}: a sampler needs one scalar input")
+        t = f.mx_in(0)
+        f = ca.Function(f.name(), [t], [ca.densify(o) for o in f.call([t])]).expand()
+        self.widths = [f.nnz_out(i) for i in range(f.n_out())]
+        offsets = np.cumsum([0] + self.widths[:-1])
+        width = int(sum(self.widths))
+        cg = ca.CodeGenerator("afotis_sampler.c", {"with_header": False})
+        cg.add(f)
+        res = "\n".join(f"    res[{i}] = out + k * {width} + {o};" for i, o in enumerate(offsets))
+        source = _inline_min_max(cg.dump()) + _SAMPLER.format(sz_arg=f.sz_arg(), sz_res=f.sz_res(),
+                                                              sz_iw=f.sz_iw(), sz_w=f.sz_w(), res=res,
+                                                              fname=f.name())
+        lib = ctypes.CDLL(str(build_library(f"{f.name()}_sampler", source, flags)))
+        dp = ctypes.POINTER(ctypes.c_double)
+        self._fn = lib.afotis_sample
+        self._fn.restype = ctypes.c_int
+        self._fn.argtypes = [ctypes.c_long, dp, dp]
+        self._lib, self._dp, self.width = lib, dp, width
+
+    def sample(self, t):
+        """The outputs at the times ``t``: a list of arrays of shape (len(t), width of each output)."""
+        t = np.ascontiguousarray(t, dtype=float)
+        out = np.empty((t.size, self.width))
+        if self._fn(t.size, t.ctypes.data_as(self._dp), out.ctypes.data_as(self._dp)):
+            raise CompileError("the compiled sampler failed")
+        cuts = np.cumsum(self.widths)[:-1]
+        return np.split(out, cuts, axis=1)
+
+
 class Rollout:
     """The closed-loop step compiled with a C driver loop: ``run(n, x0, t, ref, exo, consts, X, Y)``.
 

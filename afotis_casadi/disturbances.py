@@ -12,7 +12,6 @@ import dataclasses
 import math
 
 import numpy as np
-import scipy.signal
 
 from .errors import ParameterError
 from .params import QuadParams
@@ -127,6 +126,7 @@ def dryden(t, rng, w20, altitude=2.0, airspeed=2.0) -> np.ndarray:
     σ whatever h (SPEC §6). The filters are designed at a fixed ``altitude`` and ``airspeed`` (a hovering
     quadrotor has no meaningful airspeed; defaults 2 m and 2 m/s).
     """
+    import scipy.signal  # here, not at import: it costs a CLI run about a second and a half
     import control
     t = np.asarray(t, dtype=float)
     if w20 < 0 or not math.isfinite(w20):

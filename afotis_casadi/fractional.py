@@ -21,13 +21,13 @@ Use :func:`operator` to build one and :func:`apply` to run one over a sampled Nu
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from numbers import Integral, Real
 
 import casadi as ca
 import numpy as np
-import scipy.signal
-from scipy.special import gamma
+
 
 from .errors import ParameterError
 
@@ -279,10 +279,11 @@ class GrunwaldLetnikov(Operator):
 
     def memory_error_bound(self, M=1.0):
         """Bound on the truncation error of a derivative of ``|f| ≤ M``: ``M (Lh)^{−r}/|Γ(1−r)|``."""
-        return M * (self.memory * self.h) ** (-self.order) / abs(gamma(1 - self.order))
+        return M * (self.memory * self.h) ** (-self.order) / abs(math.gamma(1 - self.order))
 
 
 def _gl_apply(order, signal, h, memory=None):
+    import scipy.signal  # here, not at import: it costs a CLI run about a second and a half
     f = np.asarray(signal, dtype=float)
     n = f.size
     L = n - 1 if memory is None else min(_check_memory(memory), n - 1)
@@ -522,6 +523,7 @@ class SectionOperator(Operator):
         return H * ((1 - zinv) / self.h) ** self.n_differences
 
     def apply(self, signal):
+        import scipy.signal
         self._numeric("apply")
         v = np.asarray(signal, dtype=float)
         n_int = sum(b.kind == "integrator" for b in self.blocks)
@@ -601,10 +603,16 @@ class OperatorSettings:
 
     def n_state(self, integer_part):
         """States per channel of the operator with this integer part (independent of the order's value)."""
-        return self.build(ca.SX.sym("r") + integer_part, 1e-3, integer_part).n_state
+        return _n_state(self, integer_part)
 
     def describe(self):
         if self.method == "gl":
             return f"Grünwald–Letnikov, memory L = {self.memory}"
         return (f"{self.method} Oustaloup, N = {self.N}, band [{self.band[0]:g}, {self.band[1]:g}] rad/s, "
                 f"{self.discretisation}" + (", (b/d)^r corrected" if self.correction else ""))
+
+
+@functools.lru_cache(maxsize=64)
+def _n_state(settings: OperatorSettings, integer_part: int) -> int:
+    # building the symbolic operator costs ~15 ms; a controller asks for this a dozen times
+    return settings.build(ca.SX.sym("r") + integer_part, 1e-3, integer_part).n_state

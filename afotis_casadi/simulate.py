@@ -423,7 +423,16 @@ class Simulator:
     def reference_samples(self, n_steps):
         """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
         if n_steps not in self._refs:
-            r, rd, rdd = self.reference.evaluate(np.arange(n_steps) * self.h)
+            t = np.arange(n_steps) * self.h
+            r = None
+            if self.jit:  # compiled (cached across processes): the VM's map costs ~1 s for S1
+                from .compiled import CompileError, Sampler
+                try:
+                    r, rd, rdd = Sampler(self.reference.function()).sample(t)
+                except CompileError:
+                    r = None
+            if r is None:
+                r, rd, rdd = self.reference.evaluate(t)
             self._refs[n_steps] = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
         return self._refs[n_steps]
 

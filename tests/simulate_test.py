@@ -206,7 +206,7 @@ def test_compiled_loop_is_bit_identical_to_the_vm(tmp_path, monkeypatch):
 
 
 def test_second_process_loads_the_cached_loop(tmp_path):
-    """`afotis simulate` twice: the second run finds the library the first compiled (no new library, and a
+    """`afotis simulate` twice: the second run finds the libraries the first compiled (no new library, and a
     fraction of the first's compile time), with the same numbers."""
     import json
     import os
@@ -216,15 +216,17 @@ def test_second_process_loads_the_cached_loop(tmp_path):
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     env = {**os.environ, "AFOTIS_CACHE_DIR": str(tmp_path / "cache")}
-    out = []
+    out, libs = [], []
     for _ in range(2):
         p = subprocess.run([sys.executable, "-m", "afotis_casadi", "simulate", "--controller", "fogsmc",
                             "--duration", "2", "--json", "--quiet"], capture_output=True, text=True, env=env,
                            cwd=tmp_path, timeout=300)
         assert p.returncode == 0, p.stderr
         out.append(json.loads(p.stdout))
-        libs = sorted((tmp_path / "cache").glob("*.so"))
-    assert len(libs) == 1 and out[0]["IAE"] == out[1]["IAE"]
+        libs.append(sorted(p.name for p in (tmp_path / "cache").glob("*.so")))
+    # the closed loop and the reference's sampler, compiled by the first run and only loaded by the second
+    assert libs[0] == libs[1] and len(libs[0]) == 2 and any("_sampler_" in n for n in libs[0])
+    assert out[0]["IAE"] == out[1]["IAE"]
     t1, t2 = out[0]["timing"], out[1]["timing"]
     assert t1["compiled"] and t2["compiled"] and t1["steps"] == t2["steps"] == 2000
     assert t2["compile_s"] < t1["compile_s"] / 3, (t1, t2)
@@ -269,3 +271,16 @@ def test_memory_check_counts_what_the_run_keeps(monkeypatch):
         sim.run(duration=n * sim.h)
     r = sim.run(duration=n * sim.h, record="metrics")
     assert r.full["U1"].size == n
+
+
+def test_compiled_reference_samples_equal_the_vm_bit_for_bit():
+    """The compiled sampler of a reference (what a compiled run uses) gives exactly CasADi's map, over all
+    of R155 at 1 ms and its breaks (piecewise switches, exp and trig pieces)."""
+    from afotis_casadi import compiled
+    if compiled.compiler() is None:
+        pytest.skip("no C compiler")
+    ref = references.r155()
+    t = np.concatenate([np.arange(155000) * 1e-3, np.array(ref.breaks, float)])
+    vm = ref.evaluate(t)
+    cc = compiled.Sampler(ref.function()).sample(t)
+    assert all(np.array_equal(a, b) for a, b in zip(vm, cc))

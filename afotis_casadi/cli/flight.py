@@ -156,7 +156,7 @@ def _write_run(out, summary, result, args, plots):
 
 
 def cmd_simulate(args):
-    from .. import metrics, plots
+    from .. import metrics
 
     from ..files import atomic_folder, check_output_folder
     if args.out is not None:
@@ -167,7 +167,7 @@ def cmd_simulate(args):
     summary["info"] = result.info
     if args.out is not None:
         with atomic_folder(args.out) as out:
-            _write_run(out, summary, result, args, plots)
+            _write_run(out, summary, result, args, None if args.no_plots else _plots())
     for w in flight_warnings(summary):
         print(w, file=sys.stderr)
     if args.json:
@@ -179,6 +179,11 @@ def cmd_simulate(args):
         if args.out:
             print(f"wrote {args.out}/metrics.json, timeseries.npz" + ("" if args.no_plots else ", figures"))
     return 0
+
+
+def _plots():
+    from .. import plots  # matplotlib: not imported for --no-plots
+    return plots
 
 
 def _state_names():
