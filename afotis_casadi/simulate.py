@@ -339,16 +339,22 @@ class SimulationResult:
         """Write the series to a compressed ``.npz`` (keys: t, x, x_final, record, names, info as JSON).
 
         ``every``: keep every n-th row; ``dtype``: e.g. ``np.float32`` for the state and record columns
-        (``t`` and ``x_final`` stay float64). ``info["saved"]`` says what was kept.
+        (``t`` and ``x_final`` stay float64; a record with values beyond that type stays float64).
+        ``info["saved"]`` says what was kept.
         """
         import json
         every = int(every)
         if every < 1:
             raise ParameterError(f"every must be >= 1, got {every!r}")
+        x, rec = self.x[::every], self.record[::every]
+        if dtype is not None:  # values a float32 cannot hold (a flight gone wild) keep the file in float64
+            top = np.finfo(dtype).max
+            if any(np.any(np.abs(a[np.isfinite(a)]) > top) for a in (x, rec)):
+                dtype = None
         cast = (lambda a: a) if dtype is None else (lambda a: np.asarray(a, dtype=dtype))
         info = {**self.info, "saved": {"every": every, "dtype": np.dtype(dtype or self.x.dtype).name}}
-        np.savez_compressed(path, t=self.t[::every], x=cast(self.x[::every]), x_final=self.x_final,
-                            record=cast(self.record[::every]), names=np.array(self.names),
+        np.savez_compressed(path, t=self.t[::every], x=cast(x), x_final=self.x_final,
+                            record=cast(rec), names=np.array(self.names),
                             info=json.dumps(info, default=str))
 
 

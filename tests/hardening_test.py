@@ -134,7 +134,7 @@ def test_two_writers_of_one_folder_leave_one_complete_output(tmp_path):
     for p in procs:
         assert p.wait(timeout=300) == 0, p.stderr.read()
     with np.load(out / "timeseries.npz") as d:  # a CRC error would raise here
-        assert d["x"].shape == (3000, 12)
+        assert d["x"].shape == (300, 12)  # the default light record: 100 samples/s
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 

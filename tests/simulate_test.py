@@ -284,3 +284,17 @@ def test_compiled_reference_samples_equal_the_vm_bit_for_bit():
     vm = ref.evaluate(t)
     cc = compiled.Sampler(ref.function()).sample(t)
     assert all(np.array_equal(a, b) for a, b in zip(vm, cc))
+
+
+def test_a_light_save_keeps_float64_when_float32_cannot_hold_the_values(tmp_path):
+    """A record with a value beyond float32 (a flight gone wild) is not cast to inf: the file stays float64
+    and says so; an ordinary one is float32."""
+    import json
+    r = simulate.Simulator(controllers.get("smc-sat"), references.r155()).run(duration=0.05)
+    r.save(tmp_path / "a.npz", every=10, dtype=np.float32)
+    r.record[3, 0] = 1e300
+    r.save(tmp_path / "b.npz", every=1, dtype=np.float32)
+    a, b = np.load(tmp_path / "a.npz"), np.load(tmp_path / "b.npz")
+    assert a["record"].dtype == np.float32 and json.loads(str(a["info"]))["saved"]["dtype"] == "float32"
+    assert b["record"].dtype == np.float64 and b["record"][3, 0] == 1e300
+    assert json.loads(str(b["info"]))["saved"] == {"every": 1, "dtype": "float64"}
