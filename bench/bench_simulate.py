@@ -5,7 +5,9 @@ table per controller: CasADi's VM, and the loop compiled with the C compiler (``
 CLI's default) with its compile time from a cold cache and the cached second start (a new Simulator in the
 same process: code generation and hashing only). Targets (issue 16): S1 (155,000 steps) AFOTISMC ≤ 0.10 s,
 SMC ≤ 0.05 s after the build. If rotorpy is installed (``pip install -e '.[bench]'``), its closed-loop simulation (SE3
-controller, 1 ms steps) is timed in the same run and every row shows its speed-up over it.
+controller, 1 ms steps) is timed in the same run and every row shows its speed-up over it. Last, what a user
+gets: ``afotis simulate --scenario S1 --no-plots --json`` as whole fresh processes (``--fresh N``, default 5):
+process wall, the ``run_s`` and ``build_s`` it reports, and its output's size.
 """
 import argparse
 import os
@@ -44,6 +46,36 @@ def bench(name, jit, repeat):
                 steps=res.t.size, compile=compile_s if jit else None, second=second)
 
 
+def bench_fresh_processes(name, n=5, cache=None):
+    """What a user gets: ``afotis simulate --scenario S1 --no-plots --json`` as ``n`` whole fresh processes
+    (the compile cache warmed by one run first): medians of the process wall time and of the ``run_s`` and
+    ``build_s`` each reports, and the size of its default (light) ``timeseries.npz``."""
+    import json
+    import subprocess
+    import sys
+    env = {**os.environ, **({"AFOTIS_CACHE_DIR": cache} if cache else {})}
+    walls, runs, builds, size = [], [], [], None
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(n + 1):
+            out = os.path.join(tmp, f"r{i}")
+            t0 = time.perf_counter()
+            p = subprocess.run([sys.executable, "-m", "afotis_casadi", "simulate", "--scenario", "S1", "--controller",
+                                name, "--no-plots", "--json", "--quiet", "--out", out], capture_output=True, text=True,
+                               env=env, cwd=tmp, check=False)
+            wall = time.perf_counter() - t0
+            if p.returncode != 0:
+                raise SystemExit(f"afotis simulate failed: {p.stderr.strip()[-500:]}")
+            if i == 0:  # warms the compile cache
+                continue
+            timing = json.loads(p.stdout)["timing"]
+            walls.append(wall)
+            runs.append(timing["run_s"])
+            builds.append(timing["build_s"])
+            size = os.path.getsize(os.path.join(out, "timeseries.npz"))
+    return dict(wall=statistics.median(walls), run=statistics.median(runs), build=statistics.median(builds),
+                walls=walls, size=size)
+
+
 def bench_rotorpy(t_final=3.0):
     """µs per simulated step of rotorpy's Environment (Multirotor + SE3Control, 1 ms steps), or None."""
     try:
@@ -69,6 +101,8 @@ def main():
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--controllers", default=",".join(controllers.REGISTRY))
     ap.add_argument("--no-jit", action="store_true")
+    ap.add_argument("--fresh", type=int, default=5, help="fresh processes per controller for the user's view")
+    ap.add_argument("--no-fresh", action="store_true", help="skip the fresh-process measurement")
     a = ap.parse_args()
     os.environ["AFOTIS_CACHE_DIR"] = tempfile.mkdtemp(prefix="afotis-bench-cache-")  # a cold cache
     rows = []
@@ -93,6 +127,14 @@ def main():
         print(f"rotorpy (Multirotor + SE3Control, 1 ms steps, same run): {rotorpy_us:.1f} µs/step")
     else:
         print("rotorpy not installed: pip install -e '.[bench]' to compare")
+    if not a.no_fresh:
+        print(f"\nas a user gets it: `afotis simulate --scenario S1 --no-plots --json --out DIR` as {a.fresh} fresh "
+              "processes (warm compile cache; medians)")
+        print(f"{'controller':<10} {'process s':>9} {'run_s':>7} {'build_s':>8} {'timeseries.npz':>15}  every process")
+        for name in a.controllers.split(","):
+            f = bench_fresh_processes(name, a.fresh, os.environ["AFOTIS_CACHE_DIR"])
+            print(f"{name:<10} {f['wall']:9.2f} {f['run']:7.3f} {f['build']:8.3f} {f['size'] / 1e6:12.1f} MB  "
+                  + ", ".join(f"{w:.2f}" for w in f["walls"]))
 
 
 if __name__ == "__main__":
