@@ -90,11 +90,17 @@ class AdaptiveGain:
         leak = k.get("leakage", self.leakage)
         return k["gamma_a"] * ca.fmax(ca.fabs(s) - dz, 0) - leak * (khat - self.k0)
 
+    def text(self):
+        """The law in plain text, in the gains' names (each set carries its own dead zone and leakage)."""
+        out = "khat' = gamma_a*max(|s| - dead_zone, 0)"
+        out += f" - leakage*(khat - {self.k0:g})" if self.k0 else " - leakage*khat"
+        if self.k_max is not None:
+            out += ", 0 <= khat <= khat_max"
+        return out
+
     def latex(self):
-        out = r"\dot{\hat k} = \gamma_a |s|" if not self.dead_zone else \
-            rf"\dot{{\hat k}} = \gamma_a \max(|s| - {self.dead_zone:g}, 0)"
-        if self.leakage:
-            out += rf" - {self.leakage:g}\,(\hat k - {self.k0:g})"
+        out = r"\dot{\hat k} = \gamma_a \max(|s| - \varepsilon_{dz}, 0) - \sigma_k " + (
+            rf"(\hat k - {self.k0:g})" if self.k0 else r"\hat k")
         if self.k_max is not None:
             out += r",\ 0 \le \hat k \le \hat k_{max}"
         return out

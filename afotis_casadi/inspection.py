@@ -65,11 +65,18 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         "gains": [f"{gs.name}_{LOOP_SUFFIX[loop]}" for gs in design.gain_specs()],
         "surface": both(law.s), "sdot": both(law.sdot), "dsdot_du": both(law.b), "u_eq": both(law.u_eq),
         "u": both(law.u), "f": both(f), "g": both(g), "operators": operators, "operation_counts": counts,
-        "reaching_law": design.reaching.latex(),
+        "reaching_law": _both_forms(design.reaching),
     }
     if design.adaptation:
-        report["adaptation"] = design.adaptation.latex()
+        report["adaptation"] = _both_forms(design.adaptation)
     return report
+
+
+def _both_forms(piece):
+    """``{"text", "latex"}`` of a reaching law or adaptation law (a design's own piece may offer only
+    ``latex()``: then both are that)."""
+    tex = piece.latex() if hasattr(piece, "latex") else str(piece)
+    return {"text": piece.text() if hasattr(piece, "text") else tex, "latex": tex}
 
 
 def format_report(rep, latex=False):
@@ -78,9 +85,9 @@ def format_report(rep, latex=False):
              f"{', '.join(rep['gains'])})", rep["description"], ""]
     for label, k in (("s", "surface"), ("ṡ", "sdot"), ("∂ṡ/∂u", "dsdot_du"), ("u_eq", "u_eq"), ("u", "u")):
         lines.append(f"{label:<6} = {rep[k][key]}")
-    lines += ["", f"reaching law: {rep['reaching_law']}"]
+    lines += ["", f"reaching law: {rep['reaching_law'][key]}"]
     if "adaptation" in rep:
-        lines.append(f"adaptation:   {rep['adaptation']}")
+        lines.append(f"adaptation:   {rep['adaptation'][key]}")
     lines += ["", "where", f"  f = {rep['f'][key]}", f"  g = {rep['g'][key]}"]
     for op in rep["operators"]:
         if "derivative_symbol" in op:

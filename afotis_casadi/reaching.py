@@ -62,6 +62,11 @@ class ReachingLaw:
             out = out - k["ks"] * s
         return out
 
+    def text(self):
+        """The law in plain text, in the gains' names (``eps``, ``ks``, ``k`` or ``khat``)."""
+        sw = {"sign": "sign_eps(s)", "sat": "sat(s/eps)", "tanh": "tanh(s/eps)"}[self.kind]
+        return "sdot_des = " + ("-ks*s " if self.linear else "") + f"- {'khat' if self.adaptive else 'k'}*{sw}"
+
     def latex(self):
         sw = {"sign": r"\operatorname{sign}_{\varepsilon}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
               "tanh": r"\tanh(s/\varepsilon)"}[self.kind]

@@ -34,7 +34,9 @@ def test_report_names_operators_and_counts():
     assert op["derivative_rule_ops"] > 0
     assert rep["dsdot_du"]["text"] == "g"
     assert rep["g"]["text"] == "1/Iy"
-    assert "khat" in rep["u"]["text"] and "gamma_a" in rep["adaptation"]
+    assert "khat" in rep["u"]["text"] and "gamma_a" in rep["adaptation"]["text"]
+    assert "\\" not in rep["adaptation"]["text"] + rep["reaching_law"]["text"]  # plain mode is plain text
+    assert rep["adaptation"]["latex"].startswith("\\dot{\\hat k}")
     assert rep["operation_counts"]["u_realised_loop_of_3"] > rep["operation_counts"]["u"]
 
 
