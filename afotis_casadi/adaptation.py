@@ -99,8 +99,8 @@ class AdaptiveGain:
         return out
 
     def latex(self):
-        out = r"\dot{\hat k} = \gamma_a \max(|s| - \varepsilon_{dz}, 0) - \sigma_k " + (
+        out = r"\dot{\hat k} = \gamma_a \max(|s| - \varepsilon_{\mathrm{dz}}, 0) - \sigma_k " + (
             rf"(\hat k - {self.k0:g})" if self.k0 else r"\hat k")
         if self.k_max is not None:
-            out += r",\ 0 \le \hat k \le \hat k_{max}"
+            out += r",\ 0 \le \hat k \le \hat k_{\mathrm{max}}"
         return out

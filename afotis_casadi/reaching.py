@@ -71,4 +71,4 @@ class ReachingLaw:
         sw = {"sign": r"\operatorname{sign}_{\varepsilon}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
               "tanh": r"\tanh(s/\varepsilon)"}[self.kind]
         k = r"\hat k" if self.adaptive else "k"
-        return (r"\dot s_{des} = " + (r"-k_s s " if self.linear else "") + rf"- {k}\," + sw)
+        return (r"\dot s_{\mathrm{des}} = " + (r"-k_s s " if self.linear else "") + rf"- {k}\," + sw)

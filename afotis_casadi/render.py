@@ -29,7 +29,8 @@ _NAMES = {"edot": r"\dot e", "qdd_d": r"\ddot q_d", "lam": r"\lambda", "lam1": r
           "alpha": r"\alpha", "beta": r"\beta", "gamma": r"\gamma", "gamma_a": r"\gamma_a", "eps": r"\varepsilon",
           "ks": "k_s", "khat": r"\hat k", "sigma0": r"\sigma(0)", "Dalpha_e": r"D^{\alpha} e",
           "d_Dalpha_e": r"\tfrac{d}{dt} D^{\alpha} e", "Ifrac_sig_e": r"D^{\alpha-1}\mathrm{sig}^{\gamma}(e)",
-          "d_Ifrac_sig_e": r"\tfrac{d}{dt} D^{\alpha-1}\mathrm{sig}^{\gamma}(e)"}
+          "d_Ifrac_sig_e": r"\tfrac{d}{dt} D^{\alpha-1}\mathrm{sig}^{\gamma}(e)",
+          "dead_zone": r"\varepsilon_{\mathrm{dz}}", "leakage": r"\sigma_k"}
 
 
 def to_sympy(exprs, symbols=None):
@@ -67,12 +68,43 @@ def to_sympy(exprs, symbols=None):
 def latex(expr):
     """LaTeX of an SX or sympy expression, with the project's symbol names (λ1, ė, k̂, …)."""
     e = to_sympy(expr) if isinstance(expr, (ca.SX, ca.DM)) else expr
-    return sp.latex(e, symbol_names={s: _NAMES.get(s.name, _subscript(s.name)) for s in e.free_symbols})
+    return sp.latex(e, symbol_names={s: latex_name(s.name) for s in e.free_symbols})
 
 
-def _subscript(name):
-    base, _, idx = name.partition("_")
-    return f"{base}_{{{idx}}}" if idx and base else name
+_GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", "iota", "kappa", "lambda", "mu",
+          "nu", "xi", "pi", "rho", "sigma", "tau", "upsilon", "phi", "chi", "psi", "omega", "Gamma", "Delta",
+          "Theta", "Lambda", "Xi", "Pi", "Sigma", "Phi", "Psi", "Omega"}
+
+
+def latex_name(name: str) -> str:
+    """LaTeX for a symbol name: the project's own (``lam1`` → λ₁, ``edot`` → ė, …), Greek words (``kappa``,
+    ``Omega_r``), a plant parameter or constant with a trailing index (``Iy`` → I_y, ``K5`` → K_5), an Euler
+    rate ``dphi`` → φ̇, a time derivative ``d_y`` → d/dt y, an integral ``int_e`` → ∫e dt; anything else
+    upright, so no raw identifier is set in math italics."""
+    if name in _NAMES:
+        return _NAMES[name]
+    if name.startswith("d_int_") and len(name) > 6:  # d/dt ∫y dt = y
+        return latex_name(name[6:])
+    if name.startswith("d_") and len(name) > 2:
+        return r"\tfrac{d}{dt} " + latex_name(name[2:])
+    if name.startswith("int_") and len(name) > 4:
+        return r"\textstyle\int " + latex_name(name[4:]) + r"\,dt"
+    if name in ("dphi", "dtheta", "dpsi"):
+        return rf"\dot\{name[1:]}"
+    if name in _GREEK:
+        return "\\" + name
+    base, sep, idx = name.partition("_")
+    if sep and base and idx:
+        head = latex_name(base)
+        head = f"{{{head}}}" if "_" in head else head  # U1_max: {U_{1}}_{max}, never a double subscript
+        return f"{head}_{{{idx if len(idx) == 1 or idx.isdigit() else latex_name(idx)}}}"
+    import re
+    m = re.fullmatch(r"([A-Za-z])([A-Za-z0-9])", name)  # Ix, Jr, K5: one letter and its index
+    if m:
+        return f"{m.group(1)}_{{{m.group(2)}}}"
+    if len(name) == 1:
+        return name
+    return r"\mathrm{" + name.replace("_", r"\_") + "}"
 
 
 def text(expr):

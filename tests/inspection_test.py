@@ -93,3 +93,40 @@ def test_generated_blocks_in_derivations_match_the_engine(doc, name):
 
     for key in ("u_eq", "u"):
         assert sp.simplify(parse(quoted[key].strip()) - parse(rep[key]["text"])) == 0, key
+
+
+def _raw_identifiers(tex):
+    """Alphabetic runs of two or more letters left once LaTeX commands and \\mathrm{…} are taken out: a raw
+    identifier set in math italics (``Jr``, ``dtheta``); empty for complete LaTeX."""
+    import re
+    tex = re.sub(r"\\(mathrm|operatorname|text|begin|end)\{[^{}]*\}", " ", tex)
+    tex = re.sub(r"\\tfrac\{d\}\{dt\}|\\,dt", " ", tex)  # d/dt and the differential of an integral
+    tex = re.sub(r"\\[A-Za-z]+", " ", tex)
+    return re.findall(r"[A-Za-z]{2,}", tex)
+
+
+_EXAMPLES = __import__("pathlib").Path(__file__).parent.parent / "examples" / "designs"
+
+
+@pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc", f"{_EXAMPLES / 'integral_smc.py'}:make",
+                                  f"{_EXAMPLES / 'fractional_integral_smc.py'}:make"])
+def test_latex_report_is_complete_latex(name):
+    """Every line of `derive --latex` for every channel: balanced braces and \\left/\\right, and no raw
+    identifier (plant symbols, Euler rates, a design's own gains all converted)."""
+    for ch in ("x", "z", "theta", "psi"):
+        rep = inspection.law_report(controllers.get(name), ch)
+        text = inspection.format_report(rep, latex=True)
+        for line in text.splitlines():
+            if not line.strip() or not any(line.startswith(p) for p in ("s ", "ṡ", "∂", "u", "  f =", "  g =",
+                                                                          "reaching", "adaptation")):
+                continue
+            tex = line.split(":", 1)[1] if line.startswith(("reaching", "adaptation")) else line.split("=", 1)[1]
+            assert tex.count("{") == tex.count("}") and tex.count(r"\left") == tex.count(r"\right"), line
+            assert not _raw_identifiers(tex), (name, ch, line, _raw_identifiers(tex))
+
+
+def test_latex_names_of_a_designs_own_symbols():
+    from afotis_casadi.render import latex_name
+    assert latex_name("kappa") == r"\kappa" and latex_name("nu_pos") == r"\nu_{\mathrm{pos}}"
+    assert latex_name("d_int_e") == "e" and latex_name("int_e") == r"\textstyle\int e\,dt"
+    assert latex_name("U1_max") == r"{U_{1}}_{\mathrm{max}}" and latex_name("Jr") == "J_{r}"
