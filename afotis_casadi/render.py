@@ -5,6 +5,8 @@ what is printed is exactly what is evaluated. sympy is used only here, for rende
 """
 from __future__ import annotations
 
+import re
+
 import casadi as ca
 import sympy as sp
 
@@ -98,7 +100,6 @@ def latex_name(name: str) -> str:
         head = latex_name(base)
         head = f"{{{head}}}" if "_" in head else head  # U1_max: {U_{1}}_{max}, never a double subscript
         return f"{head}_{{{idx if len(idx) == 1 or idx.isdigit() else latex_name(idx)}}}"
-    import re
     m = re.fullmatch(r"([A-Za-z])([A-Za-z0-9])", name)  # Ix, Jr, K5: one letter and its index
     if m:
         return f"{m.group(1)}_{{{m.group(2)}}}"
