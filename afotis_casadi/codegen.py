@@ -317,36 +317,48 @@ FAST_POWF = r"""
 #else
 #define PREFIXALWAYS_INLINE static inline
 #endif
-PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integer tests where possible */
+/* t = y log2 x for x's bits u with exponent e (unbiased), as t = ah + al: ah = y e rounded, al its rounding
+   error (one fused multiply-add, a VFMA on an M4F) plus y log2 m, so t = y (e + l) stays exact enough */
+PREFIXALWAYS_INLINE float PREFIXpow_log2(uint32_t u, int e, float y, float *ah, float *al)
 {
-  uint32_t u, w;
-  int e, n;
-  float m, z, z2, l, t, f, p, r, ah, al;
-  memcpy(&u, &x, sizeof u);
-  e = 0;
-  if (u < 0x00800000u) { x *= 8388608.0f; memcpy(&u, &x, sizeof u); e = -23; } /* subnormal: scale by 2^23 */
-  e += (int)(u >> 23) - 127;
+  float m, z, z2, l;
   if ((u & 0x007fffffu) > 0x003504f3u) { u = (u & 0x007fffffu) | 0x3f000000u; e += 1; } /* m > √2: m/2 */
   else u = (u & 0x007fffffu) | 0x3f800000u;
   memcpy(&m, &u, sizeof m);
   z = (m - 1.0f) / (m + 1.0f);
   z2 = z * z;
   l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
-  /* y e and its rounding error (one fused multiply-add, a VFMA on an M4F) keep t = y (e + l) exact enough */
-  ah = y * (float)e;
-  al = fmaf(y, (float)e, -ah) + y * l;
-  t = ah + al;
+  *ah = y * (float)e;
+  *al = fmaf(y, (float)e, -*ah) + y * l;
+  return *ah + *al;
+}
+/* 2^t = 2^n p with n the nearest integer to t and p = 2^f, |f| <= 1/2 */
+PREFIXALWAYS_INLINE float PREFIXpow_exp2(float t, float ah, float al, int *n)
+{
+  uint32_t w;
+  float r = t + 12582912.0f, f;                              /* adding 3 2^22 rounds t to the nearest integer, */
+  memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
+  *n = (int)(w & 0x007fffffu) - 0x00400000;                  /* cannot fold (t + c) - c into t) */
+  f = ((ah - (float)*n) + al) * 0.693147181f;
+  return 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
+         + f * (0.00138888892f + f * 0.000198412701f))))));
+}
+PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integer tests where possible */
+{
+  uint32_t u, w;
+  int e, n;
+  float t, p, r, ah, al;
+  memcpy(&u, &x, sizeof u);
+  e = 0;
+  if (u < 0x00800000u) { x *= 8388608.0f; memcpy(&u, &x, sizeof u); e = -23; } /* subnormal: scale by 2^23 */
+  e += (int)(u >> 23) - 127;
+  t = PREFIXpow_log2(u, e, y, &ah, &al);
   memcpy(&w, &t, sizeof w);
   if ((w & 0x7fffffffu) >= 0x43160000u) {                   /* |t| >= 150 or NaN (bit tests: -ffast-math) */
     if ((w & 0x7fffffffu) > 0x7f800000u) return t;
     return (w >> 31) ? 0.0f : 3.40282347e+38f * 2.0f;       /* underflow: 0; overflow: +Inf */
   }
-  r = t + 12582912.0f;                                       /* adding 3 2^22 rounds t to the nearest integer, */
-  memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
-  n = (int)(w & 0x007fffffu) - 0x00400000;                   /* cannot fold (t + c) - c into t) */
-  f = ((ah - (float)n) + al) * 0.693147181f;
-  p = 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
-      + f * (0.00138888892f + f * 0.000198412701f))))));
+  p = PREFIXpow_exp2(t, ah, al, &n);
   if (n > 127) {                                             /* t just below 128 stays finite */
     if (n > 128) return 3.40282347e+38f * 2.0f;
     n = 127; p *= 2.0f;
@@ -360,25 +372,11 @@ PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integ
 PREFIXALWAYS_INLINE float PREFIXpow_core(float x, float y)
 {
   uint32_t u, w;
-  int e, n;
-  float m, z, z2, l, t, f, p, r, ah, al;
+  int n;
+  float t, p, r, ah, al;
   memcpy(&u, &x, sizeof u);
-  e = (int)(u >> 23) - 127;
-  if ((u & 0x007fffffu) > 0x003504f3u) { u = (u & 0x007fffffu) | 0x3f000000u; e += 1; } /* m > √2: m/2 */
-  else u = (u & 0x007fffffu) | 0x3f800000u;
-  memcpy(&m, &u, sizeof m);
-  z = (m - 1.0f) / (m + 1.0f);
-  z2 = z * z;
-  l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
-  ah = y * (float)e;
-  al = fmaf(y, (float)e, -ah) + y * l;
-  t = ah + al;
-  r = t + 12582912.0f;
-  memcpy(&w, &r, sizeof w);
-  n = (int)(w & 0x007fffffu) - 0x00400000;
-  f = ((ah - (float)n) + al) * 0.693147181f;
-  p = 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
-      + f * (0.00138888892f + f * 0.000198412701f))))));
+  t = PREFIXpow_log2(u, (int)(u >> 23) - 127, y, &ah, &al);
+  p = PREFIXpow_exp2(t, ah, al, &n);
   w = (uint32_t)(n + 127) << 23;
   memcpy(&r, &w, sizeof r);
   return p * r;
