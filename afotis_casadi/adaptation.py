@@ -54,12 +54,6 @@ class AdaptiveGain:
             k_max = float(k_max)
         self.k_max = k_max
 
-    def project(self, khat_next, limit_bound=None):
-        """``min(max(k̂⁺, 0), k̂_max)``; ``limit_bound`` is the cascade's per-channel bound for ``"limits"``."""
-        out = ca.fmax(khat_next, 0)  # a no-op without leakage (k̂⁺ ≥ k̂ ≥ 0)
-        bound = limit_bound if self.k_max == "limits" else self.k_max
-        return out if bound is None else ca.fmin(out, bound)
-
     def update(self, khat, s, k, h, limit_bound=None):
         """``k̂⁺``: explicit Euler of :meth:`rate` at period ``h``, projected onto ``[0, k̂_max]``.
 
@@ -67,28 +61,27 @@ class AdaptiveGain:
         the lower bound holds by construction and needs no ``max`` (a numeric ``hσk > 1``, which would
         overshoot 0, is refused; a symbolic ``σk`` keeps the ``max``).
         """
-        dz = k.get("dead_zone", self.dead_zone)
-        leak = k.get("leakage", self.leakage)
-        grow = k["gamma_a"] * ca.fmax(ca.fabs(s) - dz, 0)
-        symbolic = isinstance(leak, (ca.SX, ca.MX)) and not leak.is_constant()
-        if not symbolic:
+        grow, leak = self._growth(s, k), k.get("leakage", self.leakage)
+        out = (1 - h * leak) * khat + h * (grow + leak * self.k0)
+        if isinstance(leak, (ca.SX, ca.MX)) and not leak.is_constant():
+            out = ca.fmax(out, 0)
+        else:
             worst = float(np.max(np.asarray(ca.evalf(leak) if isinstance(leak, (ca.SX, ca.MX)) else leak, float)))
             if h * worst > 1:
                 raise ParameterError(f"leakage = {worst:g} 1/s with the control period {h:g} s gives h·leakage = "
                                      f"{h * worst:g} > 1: k̂ would overshoot 0 (use leakage <= {1 / h:g})")
-            out = (1 - h * leak) * khat + h * (grow + leak * self.k0)
-        else:
-            out = ca.fmax((1 - h * leak) * khat + h * (grow + leak * self.k0), 0)
         bound = limit_bound if self.k_max == "limits" else self.k_max
         return out if bound is None else ca.fmin(out, bound)
 
     def memory(self, n):
         return [("khat", n, self.k0)]
 
+    def _growth(self, s, k):
+        return k["gamma_a"] * ca.fmax(ca.fabs(s) - k.get("dead_zone", self.dead_zone), 0)
+
     def rate(self, s, k, khat):
-        dz = k.get("dead_zone", self.dead_zone)
-        leak = k.get("leakage", self.leakage)
-        return k["gamma_a"] * ca.fmax(ca.fabs(s) - dz, 0) - leak * (khat - self.k0)
+        """``k̂̇ = γa (|s| − ε_dz)₊ − σk (k̂ − k0)``."""
+        return self._growth(s, k) - k.get("leakage", self.leakage) * (khat - self.k0)
 
     def text(self):
         """The law in plain text, in the gains' names (each set carries its own dead zone and leakage)."""

@@ -28,7 +28,6 @@ from numbers import Integral, Real
 import casadi as ca
 import numpy as np
 
-
 from .errors import ParameterError
 
 METHODS = ("gl", "oustaloup", "refined")
@@ -297,7 +296,8 @@ class _Block:
     """One first-order block in discrete form, with the map back to its continuous state.
 
     Discrete: ``y = cd x + dd v``, ``x⁺ = ad x + bd v``; continuous state ``ξ = m x + n v`` with
-    ``ξ̇ = a ξ + b v``, ``y = c ξ + d v``. ``kind`` is "section", "lowpass" (a strictly proper section), "integrator" or "difference".
+    ``ξ̇ = a ξ + b v``, ``y = c ξ + d v``. ``kind`` is "section", "lowpass" (a strictly proper section),
+    "integrator" or "difference".
     """
     kind: str
     a: float
@@ -391,6 +391,7 @@ class SectionOperator(Operator):
         self.blocks += lowpass
         self.blocks += [_discretise(-p, 1.0, z - p, 1.0, self.h, self.discretisation, "section")
                         for z, p in pairs]
+        self.n_integrators = n_integrators
         self.n_state = len(self.blocks) + self.n_differences
 
     @property
@@ -405,7 +406,7 @@ class SectionOperator(Operator):
     def describe(self):
         fmt = (lambda v: str(v)) if self.symbolic else (lambda v: f"{v:g}")
         parts = []
-        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        n_int = self.n_integrators
         if n_int:
             parts.append(f"{n_int} exact integrator(s)")
         if self.cancelled:
@@ -423,7 +424,7 @@ class SectionOperator(Operator):
         ``scale = b_d·g`` (``g`` the approximation's gain where it enters, else 1), so ``z⁺ = a_d z + v`` and
         ``y = c_y z + d_y v`` — one multiply fewer a block (two where the gain enters) than ``x⁺ = a_d x + b_d v``,
         ``y = c_d x + d_d v``; the same outputs to rounding."""
-        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        n_int = self.n_integrators
         out = []
         for i, blk in enumerate(self.blocks):
             g = self.gain if i == n_int else 1.0
@@ -438,7 +439,7 @@ class SectionOperator(Operator):
             zi = X[i, :]
             rows.append(zi + v if _is_one(ad) else ad * zi + v)
             v = cy * zi if _is_zero(dy) else cy * zi + dy * v
-        if self.blocks and sum(b.kind == "integrator" for b in self.blocks) == len(self.blocks):
+        if self.blocks and self.n_integrators == len(self.blocks):
             v = self.gain * v
         for j in range(self.n_differences):
             mem = X[len(self.blocks) + j, :]
@@ -486,7 +487,7 @@ class SectionOperator(Operator):
         discrete output ``c_d x + d_d v`` and the output derivative ``c a m x + c (a n + b) v + d v̇``.
         """
         nb = len(self.blocks)
-        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        n_int = self.n_integrators
         V, Vu = [0.0] * nb, 1.0                  # v = Σ V[j] x_j + Vu u
         D, Du, Dud = [0.0] * nb, 0.0, 1.0        # v̇ = Σ D[j] x_j + Du u + Dud u̇
         for i, blk in enumerate(self.blocks):
@@ -526,7 +527,7 @@ class SectionOperator(Operator):
         import scipy.signal
         self._numeric("apply")
         v = np.asarray(signal, dtype=float)
-        n_int = sum(b.kind == "integrator" for b in self.blocks)
+        n_int = self.n_integrators
         for i, blk in enumerate(self.blocks):
             if i == n_int:
                 v = self.gain * v

@@ -136,9 +136,9 @@ def saved_rows(result, args):
     """``(every, dtype)`` of what the run's files keep: ``--record light`` 100 samples/s in float32 (a run
     already decimated with ``--decimate`` is kept as it is), ``full`` every step in float64."""
     import numpy as np
-    if getattr(args, "record", "full") == "full" or args.decimate != 1:
+    if args.record == "full" or args.decimate != 1:
         return 1, None
-    return max(1, round(1.0 / (LIGHT_RATE * float(result.info.get("h", args.h))))), np.float32
+    return max(1, round(1.0 / (LIGHT_RATE * result.h))), np.float32
 
 
 def _write_run(out, summary, result, args, plots):
