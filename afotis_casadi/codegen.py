@@ -27,6 +27,7 @@ import numpy as np
 
 from . import __version__
 from .controllers import CascadeController
+from .csource import drop_null_checks, inline_min_max, static_helpers
 from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
 from .plant import body_moments
@@ -248,27 +249,6 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
         target.write_text((tpl / name).read_text().format(**fields))
 
 
-#: fmax/fmin of the generated controller: one comparison each. Equal to C99's (and glibc's, ties of ±0
-#: included) whenever x is not NaN; a NaN x stays NaN where C99 would return y — so a NaN inside the law
-#: reaches the output check and the step is rejected rather than hidden by a saturation.
-FMAX_CTRL = "y>x ? y : x"
-FMIN_CTRL = "y<x ? y : x"
-
-
-def inline_min_max(source: str) -> str:
-    """CasADi's fmax/fmin helpers as one comparison each (:data:`FMAX_CTRL`), no libm call."""
-    return source.replace("return fmax(x, y);", f"return {FMAX_CTRL};").replace(
-        "return fmin(x, y);", f"return {FMIN_CTRL};")
-
-
-def drop_null_checks(source: str) -> str:
-    """``arg[i]? arg[i][j] : 0`` → ``arg[i][j]`` and ``if (res[i]!=0) res[i][j]=…`` → ``res[i][j]=…``: the
-    wrapper always passes every input and output, and the ~150 tests (each reloading the pointer) cost a
-    tenth of a step on a Cortex-M4. Same values whenever the pointers are non-null."""
-    source = re.sub(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0", r"arg[\1][\2]", source)
-    return re.sub(r"if \(res\[(\d+)\]!=0\) (res\[\1\]\[\d+\]=)", r"\2", source)
-
-
 def accumulate_check(source: str, prefix: str) -> str:
     """In the step ``casadi_f0``: add each new memory entry to the check as it is stored (``res[1][k]=a…;``)
     and the total to the check output ``res[2][0]`` at the end, so the wrapper's finiteness test covers the
@@ -286,11 +266,6 @@ def accumulate_check(source: str, prefix: str) -> str:
         raise CodegenError("the check output is not the step's last statement (CasADi changed its output?)")
     return source[:head.end()] + f"  casadi_real {var}=0;\n" + body + source[end:]
 
-
-def static_helpers(source: str) -> str:
-    """CasADi's scalar helpers (``casadi_fmax``, ``casadi_sq``, …) as ``static inline``: nothing outside the
-    file calls them, and the compiler may then inline every call and drop their external copies."""
-    return re.sub(r"^casadi_real casadi_", "static inline casadi_real casadi_", source, flags=re.M)
 
 
 def _work_sizes(source, name):
@@ -615,7 +590,7 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
         text = p.read_text()
         is_c = fname.endswith(".c")
         if is_c:
-            text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text))))
+            text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text), exact=False)))
             if fname.endswith("ctrl_casadi.c"):
                 text = accumulate_check(text, prefix)
         if real == "float":

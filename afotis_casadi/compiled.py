@@ -24,6 +24,7 @@ import ctypes
 import casadi as ca
 import numpy as np
 
+from .csource import lean
 from .errors import AfotisError
 
 # Value-safe flags: errno only (sqrt becomes one instruction); CasADi's exported helpers (casadi_fabs, ...)
@@ -166,20 +167,50 @@ int afotis_rollout(long n, const casadi_real* x0, const casadi_real* t, const ca
   free(w);
   return status;
 }}
+/* The same loop keeping less: at global step g = k0 + k, the state before the step and the step's record
+   row when g % every == 0 (every > 0; rows g / every - first of X_kept, Y_kept), and columns cols[0..nc) of
+   every record row (row k of Y_cols). The state after the last step, or the first state that fails the
+   check (status 3, *bad = k), is left in x_last. Only what is kept is touched: no full-rate rows. */
+int afotis_rollout_kept(long n, long k0, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
+                        const casadi_real* exo, const casadi_real* const* consts, long every, long first,
+                        const long* cols, long nc, casadi_real* X_kept, casadi_real* Y_kept,
+                        casadi_real* Y_cols, casadi_real* x_last, casadi_real tilt_limit, long* bad) {{
+  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({sz_iw} + 1));
+  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 3 * {nx} + {ny} + 1));
+  casadi_real *cur, *nxt, *tmp, *y;
+  const casadi_real* arg[{sz_arg} + 1];
+  casadi_real* res[{sz_res} + 1];
+  long k, g, j;
+  int i, status = 0;
+  if (!iw || !w) {{ free(iw); free(w); return 2; }}
+  cur = w + {sz_w};
+  nxt = cur + {nx};
+  y = nxt + {nx};
+  for (i = 0; i < {nx}; ++i) cur[i] = x0[i];
+  for (k = 0; k < n && !status; ++k) {{
+    g = k0 + k;
+    arg[0] = cur;
+    arg[1] = t + k;
+    arg[2] = ref + k * {nr};
+    arg[3] = exo + k * {ne};
+    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
+    res[0] = nxt;
+    res[1] = y;
+    status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
+    if (every > 0 && g % every == 0) {{
+      for (i = 0; i < {nx}; ++i) X_kept[(g / every - first) * {nx} + i] = cur[i];
+      for (i = 0; i < {ny}; ++i) Y_kept[(g / every - first) * {ny} + i] = y[i];
+    }}
+    for (j = 0; j < nc; ++j) Y_cols[k * nc + j] = y[cols[j]];
+    if (!status && !afotis_row_ok(nxt, tilt_limit)) {{ *bad = k; status = 3; }}
+    tmp = cur; cur = nxt; nxt = tmp;
+  }}
+  for (i = 0; i < {nx}; ++i) x_last[i] = cur[i];
+  free(iw);
+  free(w);
+  return status;
+}}
 """
-
-
-# fmax/fmin as expressions (C99: a NaN argument gives the other one), so the compiler inlines them instead of
-# calling libm ~50 times a step; CasADi's helpers call fmax/fmin in C99 mode. Equal to glibc's bit for bit but
-# where IEEE 754 leaves the choice open (which zero of fmax(0, -0); which NaN of two), checked in
-# tests/simulate_test.py; the bit-identity test over S1 covers the rest.
-FMAX_EXPR = "x>y ? x : y>x ? y : x==y ? x : x!=x ? y : x"
-FMIN_EXPR = "x<y ? x : y<x ? y : x==y ? x : x!=x ? y : x"
-
-
-def _inline_min_max(source):
-    return source.replace("return fmax(x, y);", f"return {FMAX_EXPR};").replace(
-        "return fmin(x, y);", f"return {FMIN_EXPR};")
 
 
 _SAMPLER = r"""
@@ -217,7 +248,7 @@ class Sampler:
         cg = ca.CodeGenerator("afotis_sampler.c", {"with_header": False})
         cg.add(f)
         res = "\n".join(f"    res[{i}] = out + k * {width} + {o};" for i, o in enumerate(offsets))
-        source = _inline_min_max(cg.dump()) + _SAMPLER.format(sz_arg=f.sz_arg(), sz_res=f.sz_res(),
+        source = lean(cg.dump()) + _SAMPLER.format(sz_arg=f.sz_arg(), sz_res=f.sz_res(),
                                                               sz_iw=f.sz_iw(), sz_w=f.sz_w(), res=res,
                                                               fname=f.name())
         lib = ctypes.CDLL(str(build_library(f"{f.name()}_sampler", source, flags)))
@@ -255,7 +286,7 @@ class Rollout:
         sizes = dict(n_in=step.n_in(), sz_iw=step.sz_iw(), sz_w=step.sz_w(), sz_arg=step.sz_arg(),
                      sz_res=step.sz_res(), nx=step.nnz_in(0), nr=step.nnz_in(2), ne=step.nnz_in(3),
                      ny=step.nnz_out(1), fname=step.name(), tilt0=tilt.start, tilt1=tilt.stop)
-        source = _inline_min_max(cg.dump()) + _DRIVER.format(**sizes)
+        source = lean(cg.dump()) + _DRIVER.format(**sizes)
         self.library = build_library(f"{step.name()}_rollout", source, flags)
         self.n_const = step.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
@@ -264,9 +295,36 @@ class Rollout:
         self._fn.restype = ctypes.c_int
         self._fn.argtypes = [ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), dp, dp, ctypes.c_double,
                              ctypes.POINTER(ctypes.c_long)]
+        lp = ctypes.POINTER(ctypes.c_long)
+        self._kept = lib.afotis_rollout_kept
+        self._kept.restype = ctypes.c_int
+        self._kept.argtypes = [ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), ctypes.c_long,
+                               ctypes.c_long, lp, ctypes.c_long, dp, dp, dp, dp, ctypes.c_double, lp]
         self._dp, self._lib, self._tilt_limit = dp, lib, float(tilt_limit)
         #: code generation, compile (or cache lookup) and load, seconds
         self.compile_s = time.perf_counter() - t0
+
+    def run_kept(self, n, k0, x0, t, ref, exo, consts, every, first, cols, X_kept, Y_kept, Y_cols, x_last):
+        """``n`` steps from global step ``k0`` keeping, for every step ``g = k0 + k`` with ``g % every == 0``
+        (``every`` > 0), the state before it and its record in rows ``g // every - first`` of ``X_kept`` and
+        ``Y_kept``, and record columns ``cols`` of every step in row ``k`` of ``Y_cols``. ``x_last`` gets the
+        state after the last step; returns ``None`` or the index ``k`` whose new state (then in ``x_last``)
+        failed the check."""
+        for a in (x0, t, ref, exo, X_kept, Y_kept, Y_cols, x_last, *consts):
+            if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
+                raise ValueError("rollout arrays must be C-contiguous float64")
+        ptr = lambda a: a.ctypes.data_as(self._dp)
+        cs = (self._dp * self.n_const)(*[ptr(c) for c in consts])
+        cols = np.ascontiguousarray(cols, dtype=np.int64)
+        bad = ctypes.c_long(-1)
+        status = self._kept(n, k0, ptr(x0), ptr(t), ptr(ref), ptr(exo), cs, every, first,
+                            cols.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), cols.size, ptr(X_kept),
+                            ptr(Y_kept), ptr(Y_cols), ptr(x_last), self._tilt_limit, ctypes.byref(bad))
+        if status == 3:
+            return int(bad.value)
+        if status:
+            raise CompileError("the compiled closed-loop step reported an error")
+        return None
 
     def run(self, n, x0, t, ref, exo, consts, X, Y):
         for a in (x0, t, ref, exo, X, Y, *consts):
@@ -385,7 +443,7 @@ class AdjointRollout:
                      nr=f.nnz_in(2), ne=f.nnz_in(3), nc=self.nc, fname="afotis_f", bname="afotis_vjp",
                      tilt0=tilt.start, tilt1=tilt.stop)
         self._tilt_limit = float(tilt_limit)
-        source = _inline_min_max(cg.dump()) + _ADJOINT_DRIVER.format(**sizes)
+        source = lean(cg.dump()) + _ADJOINT_DRIVER.format(**sizes)
         self.library = build_library("afotis_adjoint", source, flags)
         self.nx, self.n_const = nx, f.n_in() - 4
         lib = ctypes.CDLL(str(self.library))

@@ -6,6 +6,8 @@ cascade: ``f`` and ``g`` from the plant of SPEC §1, each operator's realisation
 """
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 
 from . import plant, render
@@ -34,6 +36,7 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
     loop = "position" if channel in POSITION else "attitude"
     design = controller.position if loop == "position" else controller.attitude
     law, ctx, mem, updates, _ = design.symbolic_law((channel,), h=h, opaque=True)
+    law, exact = _exact_rules(law, ctx, mem)
     f, g = channel_model(channel)
 
     def both(expr):
@@ -44,11 +47,14 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         rule = ctx.rules.get(name)
         entry = {"symbol": name, "value_ops": ca.Function("v", [ca.vertcat(*ca.symvar(ca.SX(value)))],
                                                           [value]).n_instructions() if ca.symvar(ca.SX(value)) else 0}
-        if rule is not None:
+        if name in exact:
+            entry["derivative_exact"] = both(exact[name])
+        elif rule is not None:
             entry["derivative_symbol"] = str(rule[0])
             entry["derivative_rule_ops"] = ca.Function("r", [ca.vertcat(*ca.symvar(rule[1]))], [rule[1]]).n_instructions()
         operators.append(entry)
     builtin = [o for o in operators if "derivative_symbol" in o and o["symbol"] not in ctx.realisations]
+    definition = {"text": design.surface.text(), "latex": design.surface.latex()}
     for desc, entry in zip(design.surface.operators(), builtin):
         entry["realisation"] = desc
     for entry in operators:  # operators a surface asked for with ctx.fractional
@@ -65,11 +71,26 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         "gains": [f"{gs.name}_{LOOP_SUFFIX[loop]}" for gs in design.gain_specs()],
         "surface": both(law.s), "sdot": both(law.sdot), "dsdot_du": both(law.b), "u_eq": both(law.u_eq),
         "u": both(law.u), "f": both(f), "g": both(g), "operators": operators, "operation_counts": counts,
-        "reaching_law": _both_forms(design.reaching),
+        "reaching_law": _both_forms(design.reaching), "definition": definition,
     }
     if design.adaptation:
         report["adaptation"] = _both_forms(design.adaptation)
     return report
+
+
+def _exact_rules(law, ctx, mem):
+    """``(law, {signal: ẏ})``: the law with the derivative symbol ``d_<y>`` of every signal whose derivation
+    rule reads no operator memory (the exact integrator: d/dt ∫e dt = e) replaced by that rule, so the
+    printed law says ``e`` where it would say ``d_int_e``."""
+    state = ca.vertcat(*[ca.vec(v) for v in mem.values()]) if mem else ca.SX(0, 1)
+    exact = {name: rule for name, (sym, rule) in ctx.rules.items()
+             if state.numel() == 0 or not ca.depends_on(ca.SX(rule), state)}
+    if not exact:
+        return law, {}
+    syms = [ctx.rules[n][0] for n in exact]
+    vals = [ca.SX(exact[n]) for n in exact]
+    sub = lambda e: ca.substitute([e], syms, vals)[0]
+    return dataclasses.replace(law, **{f.name: sub(getattr(law, f.name)) for f in dataclasses.fields(law)}), exact
 
 
 def _both_forms(piece):
@@ -79,22 +100,38 @@ def _both_forms(piece):
     return {"text": piece.text() if hasattr(piece, "text") else tex, "latex": tex}
 
 
+#: the report's left-hand sides, plain and LaTeX
+_LHS = (("s", r"s", "surface"), ("ṡ", r"\dot s", "sdot"), ("∂ṡ/∂u", r"\partial \dot s / \partial u", "dsdot_du"),
+        ("u_eq", r"u_{\mathrm{eq}}", "u_eq"), ("u", r"u", "u"))
+
+
 def format_report(rep, latex=False):
+    """The report as text: plain (sympy's one-line form) or, with ``latex``, every expression as inline
+    LaTeX math ``$…$`` (the prose around it plain)."""
     key = "latex" if latex else "text"
+    m = (lambda tex: f"${tex}$") if latex else (lambda txt: txt)
     lines = [f"{rep['controller']} — channel {rep['channel']} ({rep['loop']} loop; common gains "
              f"{', '.join(rep['gains'])})", rep["description"], ""]
-    for label, k in (("s", "surface"), ("ṡ", "sdot"), ("∂ṡ/∂u", "dsdot_du"), ("u_eq", "u_eq"), ("u", "u")):
-        lines.append(f"{label:<6} = {rep[k][key]}")
-    lines += ["", f"reaching law: {rep['reaching_law'][key]}"]
+    definition = rep.get("definition", {}).get(key)
+    if definition:
+        lines += [f"surface (as declared): {m(definition)}", ""]
+    for plain, tex, k in _LHS:
+        lines.append(f"${tex} = {rep[k][key]}$" if latex else f"{plain:<6} = {rep[k][key]}")
+    lines += ["", f"reaching law: {m(rep['reaching_law'][key])}"]
     if "adaptation" in rep:
-        lines.append(f"adaptation:   {rep['adaptation'][key]}")
-    lines += ["", "where", f"  f = {rep['f'][key]}", f"  g = {rep['g'][key]}"]
+        lines.append(f"adaptation:   {m(rep['adaptation'][key])}")
+    lines += ["", "where", f"  {m('f = ' + rep['f'][key])}", f"  {m('g = ' + rep['g'][key])}"]
     for op in rep["operators"]:
-        if "derivative_symbol" in op:
-            lines.append(f"  {op['symbol']}: {op.get('realisation', '')}; {op['derivative_symbol']} = its "
-                         f"derivation rule (SPEC §3), {op['derivative_rule_ops']} operations")
+        sym = m(render.latex_name(op["symbol"])) if latex else op["symbol"]
+        if "derivative_exact" in op:
+            lines.append(f"  {sym}: {op.get('realisation', '')}; its derivative is "
+                         f"{m(op['derivative_exact'][key])} exactly")
+        elif "derivative_symbol" in op:
+            dsym = m(render.latex_name(op["derivative_symbol"])) if latex else op["derivative_symbol"]
+            lines.append(f"  {sym}: {op.get('realisation', '')}; {dsym} = its derivation rule (derivations/02), "
+                         f"{op['derivative_rule_ops']} operations")
         else:
-            lines.append(f"  {op['symbol']}: captured at the first step, constant ({op['value_ops']} operations)")
+            lines.append(f"  {sym}: captured at the first step, constant ({op['value_ops']} operations)")
     c = rep["operation_counts"]
     lines += ["", "operation counts: " + ", ".join(f"{k} {v}" for k, v in c.items())]
     return "\n".join(lines)

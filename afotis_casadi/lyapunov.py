@@ -91,13 +91,24 @@ def _loop(controller, channel):
     return ("pos", controller.position) if channel in POSITION else ("att", controller.attitude)
 
 
+#: the most starts of a worst-case NLP (each is one IPOPT solve)
+MAX_STARTS = 1000
+#: the largest η accepted: a margin beyond any switching gain a quadrotor's channel can have
+MAX_ETA = 1e6
+
+
+def check_eta(eta):
+    """Refuse an η of the reaching condition that is not a finite number in [0, :data:`MAX_ETA`]."""
+    if isinstance(eta, bool) or not (isinstance(eta, (int, float)) and math.isfinite(eta) and 0 <= eta <= MAX_ETA):
+        raise ParameterError(f"eta must be a finite number in [0, {MAX_ETA:g}], got {eta!r}")
+
+
 def channel_conditions(controller: CascadeController, channel: str, eta: float, gains=None, k_star=None,
                        h=1e-3, params=None) -> ChannelConditions:
     """V, V̇ and R = s ṡ + η|s| for one channel, with Δ an explicit input (module docstring)."""
     from .params import NOMINAL
     _check_channel(channel)
-    if not (isinstance(eta, (int, float)) and math.isfinite(eta) and eta >= 0):
-        raise ParameterError(f"eta must be a finite number >= 0, got {eta!r}")
+    check_eta(eta)
     params = params or NOMINAL
     suffix, design = _loop(controller, channel)
     g_all = controller.gains(gains)

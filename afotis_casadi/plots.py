@@ -32,12 +32,19 @@ def _title(runs, what):
     return f"{what} — {names}" if what else f"{names} — {first.info.get('reference')}"
 
 
+def legend_above(ax, ncol, fontsize=8):
+    """The legend in a row above ``ax``, outside the data: it hides no curve, and matplotlib's ``"best"``
+    placement, which tests every point of every line (seconds over 155,000-step runs), is not needed."""
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=ncol, fontsize=fontsize, frameon=False,
+              borderaxespad=0.2)
+
+
 def states_plot(result, channels=POSITION + ("psi",), title=None):
     """Each state of ``channels`` against its reference; ``result`` may be ``{label: result}`` to overlay
     several runs (the dashed reference is the first run's: for φ, θ its command-filter output)."""
     runs = _runs(result)
     first = next(iter(runs.values()))
-    fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(9, 2.0 * len(channels)))
+    fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(9, 2.0 * len(channels)), layout="constrained")
     for ax, ch in zip(np.atleast_1d(axes), channels):
         ref = _reference_of(ch)
         ax.plot(first.t, first[ref], "k--", lw=1, label="reference" if ref.endswith("_d") else
@@ -46,10 +53,9 @@ def states_plot(result, channels=POSITION + ("psi",), title=None):
             ax.plot(r.t, r[ch], lw=1.0, label=label)
         ax.set_ylabel(_LABEL[ch])
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].legend(loc="best", ncol=5, fontsize=8)
+    legend_above(np.atleast_1d(axes)[0], ncol=5)
     np.atleast_1d(axes)[-1].set_xlabel("t [s]")
     fig.suptitle(title or _title(runs, ""))
-    fig.tight_layout()
     return fig
 
 
@@ -62,21 +68,20 @@ def path3d_plot(result):
     """3-D path against the reference path (one run or ``{label: result}``)."""
     runs = _runs(result)
     first = next(iter(runs.values()))
-    fig = plt.figure(figsize=(6.5, 5.5))
+    fig = plt.figure(figsize=(6.5, 5.5), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     ax.plot(first["x_d"], first["y_d"], first["z_d"], "k--", lw=1, label="reference")
     for label, r in runs.items():
         ax.plot(r["x"], r["y"], r["z"], lw=1.0, label=label)
     ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
+    ax.legend(loc="upper left", fontsize=8)  # a fixed corner: "best" would test every point
     return fig
 
 
 def inputs_plot(result):
     """The four control inputs U1..U4 (one run or ``{label: result}``)."""
     runs = _runs(result)
-    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 7.5))
+    fig, axes = plt.subplots(4, 1, sharex=True, figsize=(9, 7.5), layout="constrained")
     units = ["U1 [N]", "U2 [N·m]", "U3 [N·m]", "U4 [N·m]"]
     for j, ax in enumerate(axes):
         for label, r in runs.items():
@@ -84,10 +89,9 @@ def inputs_plot(result):
         ax.set_ylabel(units[j])
         ax.grid(alpha=0.3)
     if len(runs) > 1:
-        axes[0].legend(ncol=4, fontsize=8)
+        legend_above(axes[0], ncol=4)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(_title(runs, "control inputs"))
-    fig.tight_layout()
     return fig
 
 
@@ -96,18 +100,17 @@ def sliding_plot(result):
     names = [n for n in result.names if n.startswith("s_")]
     khat = [n for n in result.names if n.startswith("khat_")]
     rows = 2 if khat else 1
-    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 3 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(8, 3 * rows), squeeze=False, layout="constrained")
     for n in names:
         axes[0, 0].plot(result.t, result[n], lw=0.7, label=n)
     axes[0, 0].set_ylabel("s")
-    axes[0, 0].legend(fontsize=7, ncol=6)
+    legend_above(axes[0, 0], ncol=6, fontsize=7)
     for n in khat:
         axes[1, 0].plot(result.t, result[n], lw=1, label=n)
     if khat:
         axes[1, 0].set_ylabel("k̂")
-        axes[1, 0].legend(fontsize=7, ncol=6)
+        legend_above(axes[1, 0], ncol=6, fontsize=7)
     axes[-1, 0].set_xlabel("t [s]")
-    fig.tight_layout()
     return fig
 
 

@@ -81,18 +81,18 @@ _GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", 
 def latex_name(name: str) -> str:
     """LaTeX for a symbol name: the project's own (``lam1`` → λ₁, ``edot`` → ė, …), Greek words (``kappa``,
     ``Omega_r``), a plant parameter or constant with a trailing index (``Iy`` → I_y, ``K5`` → K_5), an Euler
-    rate ``dphi`` → φ̇, a time derivative ``d_y`` → d/dt y, an integral ``int_e`` → ∫e dt; anything else
+    rate ``dphi`` → φ̇, a time derivative ``d_y`` → d/dt y (``d_int_e`` → d/dt ∫e dt), an integral ``int_e`` → ∫e dt; anything else
     upright, so no raw identifier is set in math italics."""
     if name in _NAMES:
         return _NAMES[name]
-    if name.startswith("d_int_") and len(name) > 6:  # d/dt ∫y dt = y
-        return latex_name(name[6:])
     if name.startswith("d_") and len(name) > 2:
         return r"\tfrac{d}{dt} " + latex_name(name[2:])
     if name.startswith("int_") and len(name) > 4:
         return r"\textstyle\int " + latex_name(name[4:]) + r"\,dt"
     if name in ("dphi", "dtheta", "dpsi"):
         return rf"\dot\{name[1:]}"
+    if name in ("dx", "dy", "dz"):  # the plant's velocity states
+        return rf"\dot {name[1]}"
     if name in _GREEK:
         return "\\" + name
     base, sep, idx = name.partition("_")

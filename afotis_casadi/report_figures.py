@@ -36,7 +36,7 @@ def path2d_figure(runs, path):
     ax.set_ylabel("y [m]")
     ax.axis("equal")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    plots.legend_above(ax, ncol=3)
     return _save(fig, path)
 
 
@@ -51,7 +51,7 @@ def adaptation_figure(run, path, caps=None):
         ax.set_ylabel(f"k̂ [{unit}]")
         ax.set_yscale("symlog", linthresh=0.1)  # the caps differ by 20× (ψ against φ, θ)
         ax.grid(alpha=0.3)
-        ax.legend(ncol=6, fontsize=7)
+        plots.legend_above(ax, ncol=6, fontsize=7)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("S1: AFOTISMC's adaptive switching gains (dotted: projection caps)")
     return _save(fig, path)
@@ -84,7 +84,7 @@ def landing_figure(s3, path):
         axes[3, j].set_xlabel("t [s]")
         for ax in axes[:, j]:
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
+    plots.legend_above(axes[0, 0], ncol=4)
     return _save(fig, path)
 
 

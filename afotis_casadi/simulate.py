@@ -34,6 +34,7 @@ from . import actuators, plant
 from .controllers import CascadeController, CHANNELS
 from .disturbances import Disturbances
 from .errors import ParameterError, SimulationDiverged
+from .hoisting import hoist_parameters
 from .loop import IDEAL, LoopSettings
 from .params import QuadParams, NOMINAL, PARAM_NAMES
 from .references import Reference, REF_NAMES
@@ -233,22 +234,6 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     return step, record_names(controller, signals.keys()) + extra_names, lay
 
 
-def hoist_parameters(step):
-    """Split ``step(X, t, ref, exo, p_true, p_nom, gains)`` into ``step_h(…, θ)`` and
-    ``θ = Θ(p_true, p_nom, gains)`` with CasADi's ``extract_parametric``: the sub-graphs that depend
-    only on parameters and gains are computed once per rollout instead of once per step."""
-    ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    outs = step.call(ins)
-    par = ca.vertcat(*ins[4:])
-    outs_h, syms, parametric = ca.extract_parametric(outs, par)
-    theta = ca.vertcat(*syms) if syms else ca.SX(0, 1)
-    theta_expr = ca.vertcat(*parametric) if parametric else ca.SX(0, 1)
-    step_h = ca.Function("closed_loop_step_hoisted", ins + [theta], outs_h, step.name_in() + ["theta"],
-                         step.name_out())
-    theta_fn = ca.Function("theta", ins[4:], [theta_expr], step.name_in()[4:], ["theta"])
-    return step_h, theta_fn
-
-
 #: the largest step accepted: a quadrotor's attitude loop needs tens of samples per 100 ms
 MAX_STEP = 0.02
 #: the smallest: 1 MHz, beyond any flight controller's loop (and far above float32's resolution of time)
@@ -296,6 +281,8 @@ class SimulationResult:
     info: dict
     full: dict | None = None
     n_steps: int | None = None
+    #: the steps between two rows of ``t``/``x``/``record`` (1: every step)
+    stride: int = 1
 
     def series(self, name):
         """Signal ``name`` at every step: the full-rate metric column of a decimated run, else the record."""
@@ -352,7 +339,7 @@ class SimulationResult:
             if any(np.any(np.abs(a[np.isfinite(a)]) > top) for a in (x, rec)):
                 dtype = None
         cast = (lambda a: a) if dtype is None else (lambda a: np.asarray(a, dtype=dtype))
-        info = {**self.info, "saved": {"every": every, "dtype": np.dtype(dtype or self.x.dtype).name}}
+        info = {**self.info, "saved": {"every": every * self.stride, "dtype": np.dtype(dtype or self.x.dtype).name}}
         np.savez_compressed(path, t=self.t[::every], x=cast(x), x_final=self.x_final,
                             record=cast(rec), names=np.array(self.names),
                             info=json.dumps(info, default=str))
@@ -523,15 +510,31 @@ class Simulator:
         if every == 1:  # row k of xs/rec is step k; the chunks are written straight into them
             xs, rec = np.empty((n_steps + 1, X.size)), np.empty((n_steps, len(self.names)))
             full = None
-        else:  # chunks go to reused buffers; kept: every N-th row, and the metric columns at every step
-            xs_c, rec_c = self._chunk_buffers(X.size)
+        else:  # kept: every N-th row, and the metric columns at every step (the VM's chunks: reused buffers)
+            if fast is None:
+                xs_c, rec_c = self._chunk_buffers(X.size)
             keep = self._metric_columns()
             cols = np.empty((n_steps, len(keep)))
             n_out = 0 if every is None else -(-n_steps // every)
             xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
         x_now = X
+        kept = fast is not None and every != 1
+        if kept:  # the C loop keeps the rows and columns itself: no full-rate rows are ever written
+            keep_c = np.asarray(keep, dtype=np.int64)
+            x_last = np.empty(X.size)
+            kx, kr = (xs, rec) if every is not None else (np.empty((1, X.size)), np.empty((1, len(self.names))))
         for start in range(0, n_steps, self.chunk):
             n = min(self.chunk, n_steps - start)
+            if kept:
+                ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
+                bad = fast.run_kept(n, start, *ins, consts + [theta], every or 0, 0, keep_c, kx, kr,
+                                    cols[start:start + n], x_last)
+                if bad is not None:
+                    _check_divergence(x_last[None, :], t[start + bad:start + bad + 1] + self.h, self.layout)
+                x_now = x_last.copy()
+                if progress:
+                    progress((start + n) / n_steps)
+                continue
             if every == 1:
                 xs[start] = x_now
                 out_x, out_r = xs[start + 1:start + 1 + n], rec[start:start + n]
@@ -577,7 +580,7 @@ class Simulator:
         return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
                                 record=rec, names=list(self.names),
                                 memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info,
-                                full=full, n_steps=n_steps)
+                                full=full, n_steps=n_steps, stride=every or 1)
 
     def _metric_columns(self):
         """Indices of the record columns the metrics read at every step (inputs, errors, s, k̂)."""

@@ -58,6 +58,11 @@ class Surface:
         return []
 
     def latex(self):
+        """The surface's definition in LaTeX (``""``: none); ``afotis derive --latex`` shows it."""
+        return ""
+
+    def text(self):
+        """The surface's definition in plain text (``""``: none); ``afotis derive`` shows it."""
         return ""
 
 
@@ -71,6 +76,9 @@ class LinearSurface(Surface):
 
     def latex(self):
         return r"s = \dot e + \lambda e"
+
+    def text(self):
+        return "s = ė + λ e"
 
 
 class FractionalGlobalSurface(Surface):
@@ -107,6 +115,9 @@ class FractionalGlobalSurface(Surface):
 
     def latex(self):
         return r"S = \dot e + \lambda D^{\alpha} e - \sigma(0) e^{-\beta t}"
+
+    def text(self):
+        return "S = ė + λ D^α e − σ(0) exp(−β t)"
 
 
 class FractionalTerminalIntegralSurface(Surface):
@@ -145,3 +156,6 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def latex(self):
         return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}_{\delta}(e)\right]"
+
+    def text(self):
+        return "s = ė + λ1 e + λ2 D^(α−1)[sig^γ_δ(e)]"

@@ -172,6 +172,17 @@ def test_light_record_is_the_full_one_decimated_with_the_same_metrics_and_figure
     for fig in ("position", "inputs"):
         assert abs((runs["light"] / f"{fig}.png").stat().st_size - (runs["full"] / f"{fig}.png").stat().st_size) \
             < 0.02 * (runs["full"] / f"{fig}.png").stat().st_size
+    # without figures the run keeps only the saved rows (and the metric columns): the same file and metrics
+    out = tmp_path / "bare"
+    code, _, _ = run_cli(capsys, "simulate", "--scenario", "S2", "--controller", "afotismc", "--duration", "2",
+                         "--seed", "4", "--out", str(out), "--quiet", "--no-plots")
+    assert code == 0
+    bare = np.load(out / "timeseries.npz")
+    for key in ("t", "x", "record", "x_final", "names"):
+        assert np.array_equal(bare[key], light[key]) and bare[key].dtype == light[key].dtype
+    assert json.loads(str(bare["info"]))["saved"] == {"every": 10, "dtype": "float32"}
+    mb = json.loads((out / "metrics.json").read_text())
+    assert all(mb[key] == m[0][key] for key in ("IAE", "ISI", "TV", "chattering", "reaching_time"))
 
 
 @pytest.mark.parametrize("controller", ["fogsmc", "fotismc", "afotismc"])

@@ -170,14 +170,22 @@ def _options():
     for name in _BASE:
         acts = sub.choices[name]._actions
         out[name] = sorted(o for a in acts if a.option_strings and a.nargs != 0 and a.dest not in ("out", "help")
-                           for o in a.option_strings if o.startswith("--"))
+                           for o in a.option_strings if o.startswith("--") and o not in _RESOURCES.get(name, ()))
     return out
+
+
+#: options whose large values legitimately mean a long run (a budget, a wall, a flight's length, workers):
+#: not fuzzed, so a request for a long run is not mistaken for a hang
+_RESOURCES = {"tune": {"--budget", "--wall", "--workers", "--dask", "--horizon", "--pop-size"},
+              "lyapunov": {"--duration"}}
 
 
 _BASE = {"simulate": ["--duration", "0.05", "--quiet", "--no-compile"],
          "fracop": ["--order", "0.5"], "derive": ["--controller", "smc", "--channel", "z"],
          "codegen": ["--controller", "smc", "--no-preflight"],
-         "montecarlo": ["--controller", "smc", "--scenario", "S2", "--seeds", "2", "--quiet", "--duration", "0.05"]}
+         "montecarlo": ["--controller", "smc", "--scenario", "S2", "--seeds", "2", "--quiet", "--duration", "0.05"],
+         "lyapunov": ["--controller", "smc", "--channel", "z", "--duration", "0.05", "--starts", "1", "--quiet"],
+         "tune": ["--controller", "smc", "--horizon", "0.05", "--budget", "3", "--quiet"]}
 _OPTIONS = _options()
 _words = st.sampled_from(["smc", "afotismc", "fogsmc", "S1", "S2", "S9", "crazyflie", "paper", "x", "psi", "gl",
                           "oustaloup", "float", "double", "body", "euler", "dryden", "none", "typical", "rk4",
@@ -197,7 +205,54 @@ def test_fuzz_command_line_values(command, data, tmp_path_factory, capsys):
         if flag in ("--band", "--judge"):
             argv.append(data.draw(_number_text))
     out = None
-    if command in ("codegen", "montecarlo"):
+    if command in ("codegen", "montecarlo", "tune", "lyapunov"):
         out = tmp / "o"
         argv += ["--out", str(out)]
     check(capsys, tmp, argv, out)
+
+
+_gain_keys = st.sampled_from(["lam1_pos", "lam2_att", "alpha_att", "gamma_pos", "delta_att", "eps_att", "k_pos",
+                              "lam_pos", "kappa_pos", "bogus", "", "gains", "provenance"])
+
+
+@st.composite
+def gains_files(draw):
+    """JSON gains files: objects of known, foreign (another design's) and unknown names with values of every
+    kind, a ``{"gains": {…}}`` wrapper now and then; else a JSON array, a bare number or raw bytes."""
+    import json
+    kind = draw(st.integers(0, 19))
+    if kind == 0:
+        return draw(st.binary(max_size=40))
+    if kind == 1:
+        return json.dumps(draw(st.one_of(st.lists(_floats, max_size=3), _floats, st.text(max_size=4)))).encode()
+    body = {draw(_gain_keys): draw(st.one_of(_floats, _ints, st.text(max_size=3), st.booleans(), st.none(),
+                                             st.lists(_floats, max_size=2)))
+            for _ in range(draw(st.integers(0, 3)))}
+    if draw(st.booleans()):
+        body = {"gains": body}
+    return json.dumps(body).encode()  # NaN and Infinity as JSON's non-standard tokens, as Python writes them
+
+
+@st.composite
+def box_files(draw):
+    """lyapunov --box TOML: known and unknown entries, intervals of every kind, rho and eta of every kind."""
+    keys = st.sampled_from(["e", "edot", "mem", "f", "qdd_d", "khat", "rho", "eta", "bogus"])
+    lines = []
+    for k in draw(st.lists(keys, max_size=4, unique=True)):
+        v = draw(st.one_of(_floats, st.lists(_floats, min_size=0, max_size=3), st.text(max_size=3)))
+        lines.append(f"{k} = {_toml_value(v)}")
+    return ("\n".join(lines) + "\n").encode()
+
+
+@FUZZ
+@given(gains=gains_files(), box=box_files(), controller=st.sampled_from(["afotismc", "smc"]))
+def test_fuzz_gains_and_box_files(gains, box, controller, tmp_path_factory, capsys):
+    tmp = tmp_path_factory.mktemp("g")
+    g, b = tmp / "g.json", tmp / "box.toml"
+    g.write_bytes(gains)
+    b.write_bytes(box)
+    out = tmp / "s"
+    check(capsys, tmp, ["simulate", "--controller", controller, "--gains", str(g), "--duration", "0.05", "--quiet",
+                        "--no-compile", "--no-plots", "--out", str(out)], out)
+    check(capsys, tmp, ["lyapunov", "--controller", "smc", "--channel", "z", "--duration", "0.05", "--starts", "1",
+                        "--quiet", "--box", str(b)])

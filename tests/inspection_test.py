@@ -111,22 +111,44 @@ _EXAMPLES = __import__("pathlib").Path(__file__).parent.parent / "examples" / "d
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc", f"{_EXAMPLES / 'integral_smc.py'}:make",
                                   f"{_EXAMPLES / 'fractional_integral_smc.py'}:make"])
 def test_latex_report_is_complete_latex(name):
-    """Every line of `derive --latex` for every channel: balanced braces and \\left/\\right, and no raw
-    identifier (plant symbols, Euler rates, a design's own gains all converted)."""
+    """`derive --latex` for every channel: every expression is inline math ``$…$`` (the surface, ṡ, ∂ṡ/∂u,
+    u_eq, u, the reaching law, f, g, the operator symbols), each with balanced braces and \\left/\\right and no
+    raw identifier (plant symbols, Euler rates, a design's own gains all converted)."""
+    import re
     for ch in ("x", "z", "theta", "psi"):
         rep = inspection.law_report(controllers.get(name), ch)
         text = inspection.format_report(rep, latex=True)
-        for line in text.splitlines():
-            if not line.strip() or not any(line.startswith(p) for p in ("s ", "ṡ", "∂", "u", "  f =", "  g =",
-                                                                          "reaching", "adaptation")):
-                continue
-            tex = line.split(":", 1)[1] if line.startswith(("reaching", "adaptation")) else line.split("=", 1)[1]
-            assert tex.count("{") == tex.count("}") and tex.count(r"\left") == tex.count(r"\right"), line
-            assert not _raw_identifiers(tex), (name, ch, line, _raw_identifiers(tex))
+        assert text.count("$") % 2 == 0
+        maths = re.findall(r"\$([^$]*)\$", text)
+        lhs = [m.split("=", 1)[0].strip() for m in maths if "=" in m]
+        for need in ("s", r"\dot s", r"\partial \dot s / \partial u", r"u_{\mathrm{eq}}", "u", "f", "g",
+                     r"\dot s_{\mathrm{des}}"):
+            assert need in lhs, (name, ch, need)
+        for tex in maths:
+            assert tex.count("{") == tex.count("}") and tex.count(r"\left") == tex.count(r"\right"), tex
+            assert not _raw_identifiers(tex), (name, ch, tex, _raw_identifiers(tex))
+
+
+def test_derive_uses_a_designs_own_definition_and_the_exact_integrators_rule():
+    """A design's ``latex()`` is shown in --latex (its ``text()``, where it has one, in plain mode); the
+    derivative of an exact integral is its integrand in both modes (no ``d_int_e`` left), and the printed
+    law is still the engine's with d/dt ∫e dt = e."""
+    c = controllers.get(f"{_EXAMPLES / 'integral_smc.py'}:make")
+    rep = inspection.law_report(c, "x")
+    tex = inspection.format_report(rep, latex=True)
+    plain = inspection.format_report(rep)
+    assert "surface (as declared): $" + c.position.surface.latex() + "$" in tex
+    assert "d_int_e" not in plain and "d_int_e" not in tex and "int_e" in plain
+    sdot = sp.sympify(rep["sdot"]["text"])
+    e, kappa = sp.Symbol("e"), sp.Symbol("kappa")
+    assert sp.simplify(sp.diff(sdot, kappa) - e) == 0  # κ ∫e contributes κ e to ṡ
+    fot = inspection.format_report(inspection.law_report(controllers.get("fotismc"), "x"))
+    assert "surface (as declared): s = ė + λ1 e + λ2 D^(α−1)[sig^γ_δ(e)]" in fot
+    assert "d_Ifrac_sig_e" in fot  # a realised operator keeps its named rule
 
 
 def test_latex_names_of_a_designs_own_symbols():
     from afotis_casadi.render import latex_name
     assert latex_name("kappa") == r"\kappa" and latex_name("nu_pos") == r"\nu_{\mathrm{pos}}"
-    assert latex_name("d_int_e") == "e" and latex_name("int_e") == r"\textstyle\int e\,dt"
+    assert latex_name("int_e") == r"\textstyle\int e\,dt" and latex_name("dx") == r"\dot x"
     assert latex_name("U1_max") == r"{U_{1}}_{\mathrm{max}}" and latex_name("Jr") == "J_{r}"

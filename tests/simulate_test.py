@@ -99,14 +99,14 @@ def test_inlined_fmax_fmin_equal_libm_bit_for_bit(tmp_path, monkeypatch):
     fmax(0, −0) may be either zero (glibc's own answer differs between a direct call and a call through a
     pointer) and two NaNs give a NaN of either payload."""
     import ctypes
-    from afotis_casadi import compiled
+    from afotis_casadi import compiled, csource
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
     src = "#include <math.h>\n" + "".join(
         f"double {n}_lib(double x, double y) {{ return {n}(x, y); }}\n"
         f"double {n}_expr(double x, double y) {{ return {e}; }}\n"
-        for n, e in (("fmax", compiled.FMAX_EXPR), ("fmin", compiled.FMIN_EXPR)))
+        for n, e in (("fmax", csource.FMAX_EXACT), ("fmin", csource.FMIN_EXACT)))
     lib = ctypes.CDLL(str(compiled.build_library("minmax_check", src)))
     special = [0.0, -0.0, 1.0, -1.0, np.nan, -np.nan, np.inf, -np.inf, 5e-324, -5e-324, 1e308]
     rng = np.random.default_rng(0)
@@ -298,3 +298,59 @@ def test_a_light_save_keeps_float64_when_float32_cannot_hold_the_values(tmp_path
     assert a["record"].dtype == np.float32 and json.loads(str(a["info"]))["saved"]["dtype"] == "float32"
     assert b["record"].dtype == np.float64 and b["record"][3, 0] == 1e300
     assert json.loads(str(b["info"]))["saved"] == {"every": 1, "dtype": "float64"}
+
+
+def _divisions(f, first_constant=4):
+    """(divisions by a state-dependent value, divisions of a state-dependent value by one that depends only
+    on inputs first_constant… and constants) of an SX Function, read from its instruction list
+    (independent of the pass under test)."""
+    import casadi as ca
+    fixed, by_state, by_constant = {}, 0, 0
+    for k in range(f.n_instructions()):
+        op, i, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
+        if op == ca.OP_INPUT:
+            fixed[o[0]] = i[0] >= first_constant
+        elif op == ca.OP_CONST:
+            fixed[o[0]] = True
+        elif op != ca.OP_OUTPUT:
+            if op == ca.OP_DIV:
+                by_state += not fixed[i[1]]
+                by_constant += fixed[i[1]] and not fixed[i[0]]
+            fixed[o[0]] = all(fixed[j] for j in i)
+    return by_state, by_constant
+
+
+@pytest.mark.parametrize("name", ["afotismc", "fogsmc"])
+def test_hoisted_step_divides_by_no_constant_and_flies_the_same_law(name):
+    """Every division by a parameter or gain leaves the step (a multiplication by a hoisted reciprocal), and
+    the hoisted step equals the step it came from to a rounding: on random states and on a 2 s flight."""
+    import casadi as ca
+    from afotis_casadi import hoisting, vehicles
+    from afotis_casadi.loop import LoopSettings, TYPICAL
+    sim = simulate.Simulator(controllers.get(name, tuned="hand"), references.r155(),
+                             params=vehicles.params("crazyflie"), loop=LoopSettings(0.002, 1, TYPICAL))
+    before = _divisions(sim.step)
+    after = _divisions(sim._step_hoisted, first_constant=7)  # θ is input 7
+    assert before[1] >= 20 and after[1] == 0
+    assert after[0] == before[0]  # the divisions by states are left as they are
+    rng = np.random.default_rng(1)
+    x0 = sim.initial_state()
+    args = [x0 + 0.05 * rng.standard_normal(x0.size), 0.3, rng.standard_normal(12),
+            0.1 * rng.standard_normal(sim.step.size1_in(3)), sim.params.vector(), sim.params.vector(),
+            sim.controller.gain_vector(None, period=0.002)]
+    plain = [np.asarray(v).ravel() for v in sim.step(*args)]
+    hoisted = [np.asarray(v).ravel() for v in sim._step_hoisted(*args, sim._theta(*args[4:]))]
+    for a, b in zip(plain, hoisted):
+        assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(a).max()))
+    # a flight: the VM's plain step against the hoisted (compiled) loop
+    n = 2000
+    dist = scenarios.get("S1").with_seed(2)
+    run = sim.run(duration=n * sim.h, disturbances=dist)
+    t = np.arange(n) * sim.h
+    exo, drawn = sim.exogenous(dist, t)
+    acc = sim.step.mapaccum("plain", n)
+    X, _ = acc(sim.initial_state(), t[None, :], sim.reference_samples(n).T, exo.T, drawn.vector(),
+               sim.params.vector(), sim.controller.gain_vector(None, period=0.002))
+    assert np.abs(np.asarray(X)[:12, :-1].T - run.x[1:]).max() < 1e-9
+    a = ca.MX.sym("a")  # a graph that is not SX is left as it is
+    assert hoisting.reciprocal_divisions(ca.Function("m", [a, ca.MX.sym("b")], [a / 3]), 1)[2] == []

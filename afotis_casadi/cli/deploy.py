@@ -129,8 +129,9 @@ def cmd_lyapunov(args):
     eta = args.eta if args.eta is not None else (eta_file if eta_file is not None else 0.1)
     rho_given = args.rho if args.rho is not None else rho_file
     lyapunov.check_box(box, rho_given if rho_given is not None else 0.0)
-    if args.starts < 1:
-        raise ParameterError(f"--starts must be >= 1, got {args.starts}")
+    lyapunov.check_eta(eta)  # before the flight, not after it
+    if not 1 <= args.starts <= lyapunov.MAX_STARTS:
+        raise ParameterError(f"--starts must lie in [1, {lyapunov.MAX_STARTS}], got {args.starts}")
     scen = scenarios.get(args.scenario)
     sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect, params=params,
                              loop=scen.loop)

@@ -89,7 +89,7 @@ def simulate_from_args(args):
                              integrator=args.integrator, jit=not args.no_compile, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
-                     record="full" if args.decimate == 1 else args.decimate,
+                     record=run_record(args, sim.h),
                      info={"scenario": scen.name, "seed": args.seed, "wind": args.wind, "gain_set": args.gain_set,
                            "gains_source": ctrl.provenance.get("source"), "vehicle": args.vehicle,
                            **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})})
@@ -132,13 +132,30 @@ def flight_warnings(metrics) -> list:
 LIGHT_RATE = 100.0
 
 
+def light_every(h):
+    """The stride of the light record at step ``h``: 100 samples/s (every 10th step at 1 kHz)."""
+    return max(1, round(1.0 / (LIGHT_RATE * h)))
+
+
+def run_record(args, h):
+    """What the run keeps (:meth:`Simulator.run`'s ``record``): ``--decimate N`` N; a light record without
+    figures only the rows it saves (and the metric columns at every step), so no full-rate rows are ever
+    written; else every step (the figures are drawn from every step)."""
+    if args.decimate != 1:
+        return args.decimate
+    if args.record == "light" and args.no_plots:
+        return light_every(h)
+    return "full"
+
+
 def saved_rows(result, args):
-    """``(every, dtype)`` of what the run's files keep: ``--record light`` 100 samples/s in float32 (a run
-    already decimated with ``--decimate`` is kept as it is), ``full`` every step in float64."""
+    """``(every, dtype)`` of what the run's files keep, of the rows the result holds: ``--record light``
+    100 samples/s in float32 (rows already kept that way, or decimated with ``--decimate``, as they are),
+    ``full`` every step in float64."""
     import numpy as np
     if args.record == "full" or args.decimate != 1:
         return 1, None
-    return max(1, round(1.0 / (LIGHT_RATE * result.h))), np.float32
+    return (1 if result.stride > 1 else light_every(result.h)), np.float32
 
 
 def _write_run(out, summary, result, args, plots):

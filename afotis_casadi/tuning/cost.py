@@ -162,7 +162,7 @@ def _cost_functions(simulator, n, eps_abs, effort, names, block, chatter=0.0, ch
     """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop in CasADi's VM (nested
     ``mapaccum``, reverse mode), built once per simulator and settings: the disturbance realisation is data,
     so the runs of a multi-seed problem share one graph."""
-    from ..simulate import hoist_parameters
+    from ..hoisting import hoist_parameters
     cache = _COST_FUNCTIONS.setdefault(simulator, {})
     key = (n, eps_abs, effort, names, block, chatter, chatter_limit)
     if key in cache:
@@ -196,7 +196,8 @@ class _CompiledCost:
 
     def __init__(self, simulator, n, eps_abs, effort, chatter, chatter_limit):
         from ..compiled import AdjointRollout
-        from ..simulate import _TILT_LIMIT, hoist_parameters
+        from ..hoisting import hoist_parameters
+        from ..simulate import _TILT_LIMIT
         aug, self.final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
         aug_h, self.theta = hoist_parameters(aug)
         # a run simulate calls diverged (non-finite, or tilted past π/2) has no cost here: NaN

@@ -278,6 +278,11 @@ def screening_points(n, count, seed):
     return qmc.Sobol(n, scramble=True, seed=seed).random(count)
 
 
+#: the most IPOPT starts and screened points one tune takes (each costs at least one closed-loop run)
+MAX_STARTS = 1000
+MAX_SCREEN = 100_000
+
+
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
              ipopt_options=None, screen=0, wall=None) -> TuningResult:
     """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
@@ -310,9 +315,13 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     if wall is not None and (isinstance(wall, bool) or not isinstance(wall, (int, float))
                              or not math.isfinite(wall) or wall <= 0):
         raise ParameterError(f"wall must be a number of seconds > 0, got {wall!r}")
-    for label, v, lo in (("starts", starts, 1), ("screen", screen, 0)):
+    for label, v, lo, cap in (("starts", starts, 1, MAX_STARTS), ("screen", screen, 0, MAX_SCREEN)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ParameterError(f"{label} must be an integer >= {lo}, got {v!r}")
+        if v > min(cap, budget):  # each start and each screened point costs at least one evaluation
+            raise ParameterError(f"{label} = {v} exceeds {'the budget' if budget < cap else 'the limit'} "
+                                 f"({min(cap, int(budget))}): every {label[:-1] if label == 'starts' else 'point'} "
+                                 f"costs at least one closed-loop evaluation")
     check_nlp(problem)
     t_start = time.perf_counter()
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
