@@ -7,7 +7,8 @@ same process: code generation and hashing only). Targets (issue 16): S1 (155,000
 SMC ≤ 0.05 s after the build. If rotorpy is installed (``pip install -e '.[bench]'``), its closed-loop simulation (SE3
 controller, 1 ms steps) is timed in the same run and every row shows its speed-up over it. Last, what a user
 gets: ``afotis simulate --scenario S1 --no-plots --json`` as whole fresh processes (``--fresh N``, default 5):
-process wall, the ``run_s`` and ``build_s`` it reports, and its output's size.
+process wall, the ``run_s`` and ``build_s`` it reports, and its output's size; and the same command with its
+figures (up to 3 processes).
 """
 import argparse
 import os
@@ -46,10 +47,11 @@ def bench(name, jit, repeat):
                 steps=res.t.size, compile=compile_s if jit else None, second=second)
 
 
-def bench_fresh_processes(name, n=5, cache=None):
-    """What a user gets: ``afotis simulate --scenario S1 --no-plots --json`` as ``n`` whole fresh processes
-    (the compile cache warmed by one run first): medians of the process wall time and of the ``run_s`` and
-    ``build_s`` each reports, and the size of its default (light) ``timeseries.npz``."""
+def bench_fresh_processes(name, n=5, cache=None, plots=False):
+    """What a user gets: ``afotis simulate --scenario S1 --no-plots --json`` (``plots``: with its five
+    figures) as ``n`` whole fresh processes (the compile cache warmed by one run first): medians of the
+    process wall time and of the ``run_s`` and ``build_s`` each reports, and the size of its default (light)
+    ``timeseries.npz``."""
     import json
     import subprocess
     import sys
@@ -60,7 +62,8 @@ def bench_fresh_processes(name, n=5, cache=None):
             out = os.path.join(tmp, f"r{i}")
             t0 = time.perf_counter()
             p = subprocess.run([sys.executable, "-m", "afotis_casadi", "simulate", "--scenario", "S1", "--controller",
-                                name, "--no-plots", "--json", "--quiet", "--out", out], capture_output=True, text=True,
+                                name, *([] if plots else ["--no-plots"]), "--json", "--quiet", "--out", out],
+                               capture_output=True, text=True,
                                env=env, cwd=tmp, check=False)
             wall = time.perf_counter() - t0
             if p.returncode != 0:
@@ -130,11 +133,16 @@ def main():
     if not a.no_fresh:
         print(f"\nas a user gets it: `afotis simulate --scenario S1 --no-plots --json --out DIR` as {a.fresh} fresh "
               "processes (warm compile cache; medians)")
-        print(f"{'controller':<10} {'process s':>9} {'run_s':>7} {'build_s':>8} {'timeseries.npz':>15}  every process")
+        print(f"{'controller':<10} {'process s':>9} {'run_s':>7} {'build_s':>8} {'timeseries.npz':>15} "
+              f"{'with figures s':>14} {'its run_s':>9}  every process (without figures)")
+        n_fig = max(1, min(3, a.fresh))
         for name in a.controllers.split(","):
             f = bench_fresh_processes(name, a.fresh, os.environ["AFOTIS_CACHE_DIR"])
-            print(f"{name:<10} {f['wall']:9.2f} {f['run']:7.3f} {f['build']:8.3f} {f['size'] / 1e6:12.1f} MB  "
-                  + ", ".join(f"{w:.2f}" for w in f["walls"]))
+            g = bench_fresh_processes(name, n_fig, os.environ["AFOTIS_CACHE_DIR"], plots=True)
+            print(f"{name:<10} {f['wall']:9.2f} {f['run']:7.3f} {f['build']:8.3f} {f['size'] / 1e6:12.1f} MB "
+                  f"{g['wall']:14.2f} {g['run']:9.3f}  " + ", ".join(f"{w:.2f}" for w in f["walls"]))
+        print(f"(with figures: {n_fig} fresh processes; a run with figures keeps every step for them, one "
+              "without keeps only the saved rows)")
 
 
 if __name__ == "__main__":
