@@ -6,9 +6,13 @@ boundary-layer switches. :func:`hoist_parameters` computes them once per rollout
 gains)``, and gives the step ``θ`` as an extra input. :func:`reciprocal_divisions` first turns every
 division by such a constant, ``a / b``, into ``a · r`` with ``r = 1/b`` one of the hoisted values: a
 multiplication instead of a division in every step (46 divisions a step for AFOTISMC, ~6 % of the
-simulation loop). The result differs from ``a / b`` by at most one rounding, so the hoisted step flies the
-same law as the step it came from (test: 1e-10 over S1); the compiled loop and CasADi's VM evaluate the
-very same hoisted graph, bit for bit.
+simulation loop), and every power ``x^y`` of a base known positive from the operations that made it (sig's
+``|e| + 1e-300``) into ``exp(y log x)``, a third of libm's ``pow`` (the six powers were a quarter of the
+loop). A reciprocal differs from ``a / b`` by at most one rounding, ``exp(y log x)`` from ``x^y`` by about
+``|y log x|`` roundings (a few for any error a flight meets), so the hoisted step flies the same law as the
+step it came from (tests: 1e-13 on random states, 1e-9 over a 2 s flight with noise and delay); the compiled
+loop and CasADi's VM evaluate the very same hoisted graph, bit for bit. The generated embedded C
+(:mod:`afotis_casadi.codegen`) is built from the controller's own graph, not from this one.
 """
 from __future__ import annotations
 
@@ -18,10 +22,27 @@ import casadi as ca
 FIRST_CONSTANT = 4
 
 
+#: unary operations whose value is >= 0 (exp: > 0) whatever their argument (NaN aside)
+_NONNEGATIVE = {ca.OP_FABS, ca.OP_SQ, ca.OP_SQRT, ca.OP_EXP}
+
+
+def _sign_of(op, sa, sb):
+    """1 (> 0), 0 (>= 0) or None (unknown) for a binary operation of operands known that way."""
+    if sa is None and sb is None:
+        return None
+    if op == ca.OP_ADD and sa is not None and sb is not None:
+        return max(sa, sb)
+    if op == ca.OP_MUL and sa is not None and sb is not None:
+        return min(sa, sb)
+    if op == ca.OP_FMAX:
+        return max(v for v in (sa, sb) if v is not None)
+    return None
+
+
 def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
     """``(inputs, outputs, r, r_of)``: ``f``'s graph rebuilt on fresh ``inputs`` with every ``a / b`` whose
     divisor depends only on inputs ``first_constant…`` and constants (and whose dividend does not) written
-    ``a · r_j``; ``r`` are new symbols, one per distinct divisor, and ``r_of`` their values ``1 / b`` in the
+    ``a · r_j``, and every ``x^y`` of a known-positive, non-constant ``x`` written ``exp(y log x)``; ``r`` are new symbols, one per distinct divisor, and ``r_of`` their values ``1 / b`` in the
     constant inputs. A function that is not an SX graph comes back unchanged (``r`` empty)."""
     ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     if not f.is_a("SXFunction"):
@@ -29,6 +50,7 @@ def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
     nz = [ca.vertsplit(ca.vec(s)) if s.nnz() else [] for s in ins]
     outs = [[ca.SX(0)] * f.nnz_out(j) for j in range(f.n_out())]
     w, fixed, recip = {}, {}, {}
+    sign = {}  # 1: known > 0, 0: known >= 0 (from the operations that made the value), absent: unknown
     for k in range(f.n_instructions()):
         op, i, o = f.instruction_id(k), f.instruction_input(k), f.instruction_output(k)
         if op == ca.OP_INPUT:
@@ -36,18 +58,30 @@ def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
         elif op == ca.OP_OUTPUT:
             outs[o[0]][o[1]] = w[i[0]]
         elif op == ca.OP_CONST:
-            w[o[0]], fixed[o[0]] = ca.SX(f.instruction_constant(k)), True
+            c = f.instruction_constant(k)
+            w[o[0]], fixed[o[0]] = ca.SX(c), True
+            if c >= 0:
+                sign[o[0]] = int(c > 0)
         elif len(i) == 1:
             w[o[0]], fixed[o[0]] = ca.SX.unary(op, w[i[0]]), fixed[i[0]]
+            if op in _NONNEGATIVE:
+                sign[o[0]] = 1 if op == ca.OP_EXP else 0
         elif len(i) == 2:
             a, b = w[i[0]], w[i[1]]
+            sa, sb = sign.get(i[0]), sign.get(i[1])
             if op == ca.OP_DIV and fixed[i[1]] and not fixed[i[0]]:
                 # a fresh symbol: CasADi would fold a * (1/b) straight back into a / b
                 r = recip.setdefault(b.element_hash(), (ca.SX.sym(f"r{len(recip)}"), 1 / b))[0]
                 w[o[0]] = a * r
+            elif op == ca.OP_POW and sa == 1 and not fixed[i[0]]:
+                # x^y of an x > 0 (sig's |e| + 1e-300): exp(y log x), a third of libm's pow
+                w[o[0]] = ca.exp(b * ca.log(a))
             else:
                 w[o[0]] = ca.SX.binary(op, a, b)
             fixed[o[0]] = fixed[i[0]] and fixed[i[1]]
+            s_out = _sign_of(op, sa, sb)
+            if s_out is not None:
+                sign[o[0]] = s_out
         else:  # an operation of another arity (an embedded call): leave the graph as it is
             return ins, f.call(ins), [], []
     outputs = []

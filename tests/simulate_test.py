@@ -354,3 +354,25 @@ def test_hoisted_step_divides_by_no_constant_and_flies_the_same_law(name):
     assert np.abs(np.asarray(X)[:12, :-1].T - run.x[1:]).max() < 1e-9
     a = ca.MX.sym("a")  # a graph that is not SX is left as it is
     assert hoisting.reciprocal_divisions(ca.Function("m", [a, ca.MX.sym("b")], [a / 3]), 1)[2] == []
+
+
+def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
+    """x^γ becomes exp(γ log x) only where x is known positive from the operations that made it (sig's
+    |e| + 1e-300); a base of unknown sign keeps the power (exp(γ log x) would be NaN for x < 0)."""
+    import casadi as ca
+    from afotis_casadi import hoisting
+    x, g = ca.SX.sym("x"), ca.SX.sym("g")
+    f = ca.Function("f", [x, g], [(ca.fabs(x) + 1e-300) ** g, x ** g, ca.fmax(x, 0.5) ** g])
+    ins, outs, _, _ = hoisting.reciprocal_divisions(f, first_constant=1)
+    h = ca.Function("h", ins, outs)
+    ops = [h.instruction_id(k) for k in range(h.n_instructions())]
+    assert ops.count(ca.OP_POW) == 1 and ops.count(ca.OP_LOG) == 2  # x ** g kept; the positive bases moved
+    for xv, gv in ((0.3, 0.7), (-0.3, 0.7), (2.0, 3.0), (-2.0, 3.0), (0.0, 0.5), (1e-9, 0.6)):
+        a, b = [np.asarray(v).ravel() for v in f(xv, gv)], [np.asarray(v).ravel() for v in h(xv, gv)]
+        base = abs(xv) + 1e-300
+        bound = 4 * (abs(gv * np.log(base)) + 2) * np.finfo(float).eps  # exp(y log x): |y log x| roundings
+        for u, v in zip(a, b):
+            assert np.allclose(u, v, rtol=bound, atol=0) or (np.isnan(u).all() and np.isnan(v).all())
+    sim = simulate.Simulator(controllers.get("afotismc", tuned="hand"), references.r155())
+    hops = [sim._step_hoisted.instruction_id(k) for k in range(sim._step_hoisted.n_instructions())]
+    assert ca.OP_POW not in hops and hops.count(ca.OP_LOG) == 6  # sig^γ of six channels
