@@ -169,11 +169,12 @@ int afotis_rollout(long n, const casadi_real* x0, const casadi_real* t, const ca
 }}
 /* The same loop keeping less: at global step g = k0 + k, the state before the step and the step's record
    row when g % every == 0 (every > 0; rows g / every - first of X_kept, Y_kept), and columns cols[0..nc) of
-   every record row (row k of Y_cols). The state after the last step, or the first state that fails the
-   check (status 3, *bad = k), is left in x_last. Only what is kept is touched: no full-rate rows. */
+   every record row (column k of Y_cols, whose rows are ld apart: one contiguous series a column). The
+   state after the last step, or the first state that fails the check (status 3, *bad = k), is left in
+   x_last. Only what is kept is touched: no full-rate rows. */
 int afotis_rollout_kept(long n, long k0, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
                         const casadi_real* exo, const casadi_real* const* consts, long every, long first,
-                        const long* cols, long nc, casadi_real* X_kept, casadi_real* Y_kept,
+                        const long* cols, long nc, long ld, casadi_real* X_kept, casadi_real* Y_kept,
                         casadi_real* Y_cols, casadi_real* x_last, casadi_real tilt_limit, long* bad) {{
   casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({sz_iw} + 1));
   casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 3 * {nx} + {ny} + 1));
@@ -201,7 +202,7 @@ int afotis_rollout_kept(long n, long k0, const casadi_real* x0, const casadi_rea
       for (i = 0; i < {nx}; ++i) X_kept[(g / every - first) * {nx} + i] = cur[i];
       for (i = 0; i < {ny}; ++i) Y_kept[(g / every - first) * {ny} + i] = y[i];
     }}
-    for (j = 0; j < nc; ++j) Y_cols[k * nc + j] = y[cols[j]];
+    for (j = 0; j < nc; ++j) Y_cols[j * ld + k] = y[cols[j]];
     if (!status && !afotis_row_ok(nxt, tilt_limit)) {{ *bad = k; status = 3; }}
     tmp = cur; cur = nxt; nxt = tmp;
   }}
@@ -299,7 +300,7 @@ class Rollout:
         self._kept = lib.afotis_rollout_kept
         self._kept.restype = ctypes.c_int
         self._kept.argtypes = [ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), ctypes.c_long,
-                               ctypes.c_long, lp, ctypes.c_long, dp, dp, dp, dp, ctypes.c_double, lp]
+                               ctypes.c_long, lp, ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.c_double, lp]
         self._dp, self._lib, self._tilt_limit = dp, lib, float(tilt_limit)
         #: code generation, compile (or cache lookup) and load, seconds
         self.compile_s = time.perf_counter() - t0
@@ -307,18 +308,23 @@ class Rollout:
     def run_kept(self, n, k0, x0, t, ref, exo, consts, every, first, cols, X_kept, Y_kept, Y_cols, x_last):
         """``n`` steps from global step ``k0`` keeping, for every step ``g = k0 + k`` with ``g % every == 0``
         (``every`` > 0), the state before it and its record in rows ``g // every - first`` of ``X_kept`` and
-        ``Y_kept``, and record columns ``cols`` of every step in row ``k`` of ``Y_cols``. ``x_last`` gets the
-        state after the last step; returns ``None`` or the index ``k`` whose new state (then in ``x_last``)
-        failed the check."""
-        for a in (x0, t, ref, exo, X_kept, Y_kept, Y_cols, x_last, *consts):
+        ``Y_kept``, and record columns ``cols`` of every step in column ``k`` of ``Y_cols`` (shape
+        ``(len(cols), ≥ n)``, e.g. a column slice of a C-ordered array: each series contiguous). ``x_last``
+        gets the state after the last step; returns ``None`` or the index ``k`` whose new state (then in
+        ``x_last``) failed the check."""
+        for a in (x0, t, ref, exo, X_kept, Y_kept, x_last, *consts):
             if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
                 raise ValueError("rollout arrays must be C-contiguous float64")
+        if Y_cols.dtype != np.float64 or Y_cols.strides[1] != 8 or Y_cols.shape[1] < n or \
+                Y_cols.shape[0] != len(cols):
+            raise ValueError("Y_cols must be float64 (len(cols), >= n) with contiguous rows")
         ptr = lambda a: a.ctypes.data_as(self._dp)
         cs = (self._dp * self.n_const)(*[ptr(c) for c in consts])
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         bad = ctypes.c_long(-1)
         status = self._kept(n, k0, ptr(x0), ptr(t), ptr(ref), ptr(exo), cs, every, first,
-                            cols.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), cols.size, ptr(X_kept),
+                            cols.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), cols.size,
+                            Y_cols.strides[0] // 8 if cols.size else 0, ptr(X_kept),
                             ptr(Y_kept), ptr(Y_cols), ptr(x_last), self._tilt_limit, ctypes.byref(bad))
         if status == 3:
             return int(bad.value)

@@ -306,7 +306,8 @@ class SimulationResult:
 
     @functools.cached_property
     def U(self):
-        """(N, 4) inputs at every step (a copy, made once: every metric reads it)."""
+        """(N, 4) inputs at every step (a C-ordered copy, made once: every metric reads it, and sums in
+        the same order whether the run was decimated or not)."""
         if self.full is not None:
             return np.column_stack([self.full[n] for n in plant.INPUT_NAMES])
         return np.ascontiguousarray(self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]])
@@ -395,6 +396,20 @@ class Simulator:
         if lay.noise:
             cols.append(self.loop.noise.realise(t.size, self.h, disturbances.seed))
         return (np.ascontiguousarray(np.column_stack(cols)) if len(cols) > 1 else exo), drawn
+
+    def _exogenous_cached(self, disturbances, n_steps, t):
+        """:meth:`exogenous` for the run's steps, kept for the last two draws: a tuner flies many gain sets
+        through one scenario and seed, and realising its gusts and noise again each time was a sixth of a
+        run. The arrays are read-only (every run reads them; none writes them)."""
+        key = (repr(disturbances), n_steps)  # its fields hold dicts: the exact repr is the key
+        cache = self.__dict__.setdefault("_exo_cache", {})
+        if key not in cache:
+            exo, drawn = self.exogenous(disturbances, t)
+            exo.flags.writeable = False
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[key] = (exo, drawn)
+        return cache[key]
 
     def initial_state(self, x0=None):
         """``X(0)``: the plant state (default: the reference's), the controller's initial memory, rotors at the
@@ -495,7 +510,7 @@ class Simulator:
                                  f"(--decimate N) or only what the metrics read (record='metrics')")
         gvec = self.controller.gain_vector(gains, period=self.h * self.loop.ratio(self.h))
         t = np.arange(n_steps) * self.h
-        exo, drawn = self.exogenous(disturbances, t)
+        exo, drawn = self._exogenous_cached(disturbances, n_steps, t)
         p_true = (true_params or drawn).vector()
         X = self.initial_state(x0)
         p_nom = self.params.vector()
@@ -514,7 +529,7 @@ class Simulator:
             if fast is None:
                 xs_c, rec_c = self._chunk_buffers(X.size)
             keep = self._metric_columns()
-            cols = np.empty((n_steps, len(keep)))
+            cols = np.empty((len(keep), n_steps))  # a contiguous series a column: the metrics read them so
             n_out = 0 if every is None else -(-n_steps // every)
             xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
         x_now = X
@@ -528,7 +543,7 @@ class Simulator:
             if kept:
                 ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
                 bad = fast.run_kept(n, start, *ins, consts + [theta], every or 0, 0, keep_c, kx, kr,
-                                    cols[start:start + n], x_last)
+                                    cols[:, start:start + n], x_last)
                 if bad is not None:
                     _check_divergence(x_last[None, :], t[start + bad:start + bad + 1] + self.h, self.layout)
                 x_now = x_last.copy()
@@ -551,7 +566,7 @@ class Simulator:
                 self._evaluate(n, ins + consts, [out_x, out_r])
                 _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
             if every != 1:
-                cols[start:start + n] = out_r[:, keep]
+                cols[:, start:start + n] = out_r[:, keep].T
                 if every is not None:
                     first = -(-start // every) * every  # first kept step in this chunk
                     ks = np.arange(first, start + n, every)
@@ -562,7 +577,7 @@ class Simulator:
                 progress((start + n) / n_steps)
         xs[-1] = x_now
         if every != 1:
-            full = {self.names[i]: cols[:, j] for j, i in enumerate(keep)}
+            full = {self.names[i]: cols[j] for j, i in enumerate(keep)}
             t = t[::every] if every is not None else t[:0]
         self.timing.update(run_s=time.perf_counter() - t_run, steps=n_steps)
         run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
