@@ -149,7 +149,7 @@ def run_job(job: Job) -> dict:
                 "khat_at_cap": None, "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
     iae = metrics.iae(r)
     eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
-    ch = metrics.chattering(r)
+    ch = metrics.chattering(r, spectrum=False)  # the index and the time at a limit; no FFT per run
     khat = [n for n in r.names if n.startswith("khat_")]
     at_cap = khat_at_cap(r, sim.controller.khat_caps(sim.params)) if khat else 0.0
     return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,

@@ -78,14 +78,16 @@ def high_frequency_fraction(U, h, cutoff=10.0) -> np.ndarray:
     return np.where(total > 0, high / np.where(total > 0, total, 1), 0.0)
 
 
-def chattering(result, cutoff=10.0) -> dict:
-    """``{"index", "saturation", "hf_power", "cutoff_hz"}`` per input (module docstring)."""
+def chattering(result, cutoff=10.0, spectrum=True) -> dict:
+    """``{"index", "saturation", "hf_power", "cutoff_hz"}`` per input (module docstring); without
+    ``spectrum`` only the index and the saturation (no FFT: what a tuner's cost reads)."""
     U, lim = result.U, input_limits(result)
     names = list(INPUT_NAMES)
-    return {"index": dict(zip(names, chattering_index(U, result.h, lim).tolist())),
-            "saturation": dict(zip(names, saturation_fraction(U, lim).tolist())),
-            "hf_power": dict(zip(names, high_frequency_fraction(U, result.h, cutoff).tolist())),
-            "cutoff_hz": cutoff}
+    out = {"index": dict(zip(names, chattering_index(U, result.h, lim).tolist())),
+           "saturation": dict(zip(names, saturation_fraction(U, lim).tolist()))}
+    if spectrum:
+        out.update(hf_power=dict(zip(names, high_frequency_fraction(U, result.h, cutoff).tolist())), cutoff_hz=cutoff)
+    return out
 
 
 def reaching_time(t, s, tol) -> float:
