@@ -146,7 +146,8 @@ def run_job(job: Job) -> dict:
                     true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, record="metrics")
     except SimulationDiverged as exc:
         return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
-                "khat_at_cap": None, "reaching_time": None, "diverged": str(exc), "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
+                "khat_at_cap": None, "reaching_time": None, "diverged": str(exc),
+                "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
     iae = metrics.iae(r)
     eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
     ch = metrics.chattering(r, spectrum=False)  # the index and the time at a limit; no FFT per run
@@ -190,7 +191,8 @@ class Evaluator:
             import concurrent.futures
             import multiprocessing
             # spawn: a fresh interpreter per worker, never a fork of a process holding CasADi or threads
-            self._pool = concurrent.futures.ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = concurrent.futures.ProcessPoolExecutor(workers,
+                                                                mp_context=multiprocessing.get_context("spawn"))
             self.backend = "processes"
         else:
             self.backend = "serial"

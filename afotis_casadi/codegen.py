@@ -11,8 +11,9 @@ is 5.8e8 years at 1 kHz, and a float clock summing ``h`` would drift).
 external symbol, type, macro and file carries the prefix): ``afotis_ctrl_casadi.c/.h`` (CasADi
 ``CodeGenerator``), ``afotis_ctrl.h`` (the ``afotis_ctrl_t`` struct, statically allocatable),
 ``afotis_ctrl.c`` (validation, safe command, memory commit), ``main.c`` (CSV demo), ``fuzz.c`` (seeded fuzz
-driver), a ``Makefile`` and ``controller.json`` (what was generated). ``real="float"`` rewrites the generated code to float literals
-and float math (``sinf``, ``sqrtf``, …) — checked by compiling with ``-Wdouble-promotion -Wfloat-conversion``.
+driver), a ``Makefile`` and ``controller.json`` (what was generated). ``real="float"`` rewrites the
+generated code to float literals and float math (``sinf``, ``sqrtf``, …) — checked by compiling with
+``-Wdouble-promotion -Wfloat-conversion``.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ from .csource import drop_null_checks, inline_min_max, static_helpers
 from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
 from .plant import body_moments
+
 
 def _templates() -> Path:
     """The C templates: inside the installed package (a wheel), or ``codegen/templates`` of a source tree."""
@@ -610,7 +612,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
     fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
                   p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
                   w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
-                  input_max_lit=lit(INPUT_MAX), abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
+                  input_max_lit=lit(INPUT_MAX),
+                  abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
                   input_max_bits=f"{_bits(INPUT_MAX, real):#x}{u}", sign_shift=31 if real == "float" else 63,
                   memory_layout=", ".join(f"{n}[{s}]" for n, s in layout) or "none",
                   mem0=", ".join(lit(v) for v in mem0) or lit(0),

@@ -2,7 +2,8 @@
 
 :class:`Rollout` writes a closed-loop step with CasADi's ``CodeGenerator``, adds a C loop around it and
 compiles both to a shared library with ``cc -O3 -march=native -shared -fPIC`` (:data:`FLAGS`; no ``-ffast-math``
-and no FMA contraction: the compiled loop must be bit-identical to the VM), loaded with ctypes. The library is cached under the user's cache folder (``platformdirs``;
+and no FMA contraction: the compiled loop must be bit-identical to the VM), loaded with ctypes. The library
+is cached under the user's cache folder (``platformdirs``;
 ``AFOTIS_CACHE_DIR`` overrides it), keyed by the SHA-256 of the generated source, the compiler's identity
 and the flags, so a second process with the same graph pays no compile. Building happens in a private
 temporary folder inside the cache and the library is renamed into place, so an interrupted compile or two
@@ -11,6 +12,7 @@ working directory.
 """
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import os
 import shutil
@@ -18,8 +20,6 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
-
-import ctypes
 
 import casadi as ca
 import numpy as np

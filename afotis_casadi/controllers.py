@@ -26,13 +26,13 @@ import casadi as ca
 import numpy as np
 
 from . import plant
+from .adaptation import AdaptiveGain
 from .channel import ChannelContext
 from .derive import derive
 from .errors import ParameterError
-from .params import QuadParams
-from .adaptation import AdaptiveGain
 from .fractional import OperatorSettings
-from .gains import GainSpec, POSITIVE
+from .gains import POSITIVE, GainSpec
+from .params import QuadParams
 from .reaching import ReachingLaw
 from .sensing import MeasurementFilter, check_cutoff
 from .surfaces import FractionalGlobalSurface, FractionalTerminalIntegralSurface, LinearSurface, Surface
@@ -356,7 +356,7 @@ class CascadeController:
         omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
 
         mem_next = [cf_next, omega_r] + sensing_next
-        for loop, design, upd in (("position", self.position, mem_p), ("attitude", self.attitude, mem_a)):
+        for design, upd in ((self.position, mem_p), (self.attitude, mem_a)):
             mem_next += [upd[name] for name, _, _ in design.memory(3)]
         mem_next = ca.vertcat(*mem_next)
         errors = ca.vertcat(bind_p["e"], bind_a["e"])

@@ -126,8 +126,8 @@ def dryden(t, rng, w20, altitude=2.0, airspeed=2.0) -> np.ndarray:
     σ whatever h (SPEC §6). The filters are designed at a fixed ``altitude`` and ``airspeed`` (a hovering
     quadrotor has no meaningful airspeed; defaults 2 m and 2 m/s).
     """
-    import scipy.signal  # here, not at import: it costs a CLI run about a second and a half
     import control
+    import scipy.signal  # here, not at import: it costs a CLI run about a second and a half
     t = np.asarray(t, dtype=float)
     if w20 < 0 or not math.isfinite(w20):
         raise ParameterError(f"wind speed W20 must be a finite number >= 0, got {w20!r}")

@@ -58,7 +58,7 @@ def _check_numbers(data, path, what, error, depth=0):
     if depth > 200:
         raise error(f"{what} file {str(path)!r} is nested too deeply")
     if isinstance(data, dict):
-        for k, v in data.items():
+        for v in data.values():
             _check_numbers(v, path, what, error, depth + 1)
     elif isinstance(data, list):
         for v in data:

@@ -33,7 +33,8 @@ class GainSpec:
         high_ok = value <= self.upper if self.closed_upper else value < self.upper
         if not low_ok or not high_ok:
             lo, hi = "[" if self.closed_lower else "(", "]" if self.closed_upper else ")"
-            raise ParameterError(f"gain {label} = {value!r} is outside its domain {lo}{self.lower:g}, {self.upper:g}{hi}")
+            raise ParameterError(f"gain {label} = {value!r} is outside its domain "
+                                 f"{lo}{self.lower:g}, {self.upper:g}{hi}")
         return float(value)
 
 

@@ -42,7 +42,8 @@ def _sign_of(op, sa, sb):
 def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
     """``(inputs, outputs, r, r_of)``: ``f``'s graph rebuilt on fresh ``inputs`` with every ``a / b`` whose
     divisor depends only on inputs ``first_constant…`` and constants (and whose dividend does not) written
-    ``a · r_j``, and every ``x^y`` of a known-positive, non-constant ``x`` written ``exp(y log x)``; ``r`` are new symbols, one per distinct divisor, and ``r_of`` their values ``1 / b`` in the
+    ``a · r_j``, and every ``x^y`` of a known-positive, non-constant ``x`` written ``exp(y log x)``; ``r``
+    are new symbols, one per distinct divisor, and ``r_of`` their values ``1 / b`` in the
     constant inputs. A function that is not an SX graph comes back unchanged (``r`` empty)."""
     ins = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
     if not f.is_a("SXFunction"):

@@ -43,7 +43,7 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         return {"text": render.text(expr), "latex": render.latex(expr)}
 
     operators = []
-    for name, sym, deriv, value in ctx.signals:
+    for name, _sym, _deriv, value in ctx.signals:
         rule = ctx.rules.get(name)
         entry = {"symbol": name, "value_ops": ca.Function("v", [ca.vertcat(*ca.symvar(ca.SX(value)))],
                                                           [value]).n_instructions() if ca.symvar(ca.SX(value)) else 0}
@@ -51,7 +51,8 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
             entry["derivative_exact"] = both(exact[name])
         elif rule is not None:
             entry["derivative_symbol"] = str(rule[0])
-            entry["derivative_rule_ops"] = ca.Function("r", [ca.vertcat(*ca.symvar(rule[1]))], [rule[1]]).n_instructions()
+            entry["derivative_rule_ops"] = ca.Function("r", [ca.vertcat(*ca.symvar(rule[1]))],
+                                                       [rule[1]]).n_instructions()
         operators.append(entry)
     builtin = [o for o in operators if "derivative_symbol" in o and o["symbol"] not in ctx.realisations]
     definition = {"text": design.surface.text(), "latex": design.surface.latex()}

@@ -181,7 +181,7 @@ def worst_case(cond: ChannelConditions, k, rho, box=None, starts=8, seed=0, tol=
     rng = np.random.default_rng(seed)
     Rf = ca.Function("R", [w, cond.k_switch], [R, s])
     best, best_x, solved = -np.inf, None, 0
-    for i in range(starts):
+    for _ in range(starts):
         x0 = lo + (hi - lo) * rng.uniform(size=lo.size)
         # a hair outside the layer: at |s| = ε exactly sat(s/ε) has its kink
         sol = solver(x0=x0, p=k, lbx=lo, ubx=hi, lbg=(cond.layer * (1 + 1e-4)) ** 2, ubg=np.inf)
@@ -260,7 +260,8 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
         sdot = np.diff(s) / h
         s0 = s[:-1]
         eps = g_all.get(f"eps_{suffix}", 0.0)
-        layer = max(eps, g_all.get(f"dead_zone_{suffix}", design.adaptation.dead_zone) if design.adaptation else 0.0, 1e-3)
+        dead = g_all.get(f"dead_zone_{suffix}", design.adaptation.dead_zone) if design.adaptation else 0.0
+        layer = max(eps, dead, 1e-3)
         R = s0 * sdot + eta * np.abs(s0)
         outside = np.abs(s0) > layer
         # lumped disturbance seen by the surface: measured ṡ minus the reaching law's value

@@ -72,7 +72,8 @@ def summarise(rows) -> dict:
     metric is undefined, e.g. a sliding variable that never reached its layer, is left out of that metric);
     ``diverged``: ``[{"seed", "message"}]``; ``runs``: the number of rows."""
     ok = [r for r in rows if not r["diverged"]]
-    out = {"runs": len(rows), "diverged": [{"seed": r["seed"], "message": r["diverged"]} for r in rows if r["diverged"]],
+    out = {"runs": len(rows),
+           "diverged": [{"seed": r["seed"], "message": r["diverged"]} for r in rows if r["diverged"]],
            "metrics": {}}
     for c in COLUMNS:
         v = np.array([r[c] for r in ok], dtype=float)
@@ -107,8 +108,9 @@ def write(out_dir, rows, summary, info, plots=True) -> Path:
                 w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
         (tmp / "summary.json").write_text(json.dumps({**info, **summary}, indent=2, default=float))
         if plots:
-            from .plots import montecarlo_plot
             import matplotlib.pyplot as plt
+
+            from .plots import montecarlo_plot
             for name, fig in montecarlo_plot(rows, title=f"{info.get('controller')} on {info.get('scenario')}").items():
                 fig.savefig(tmp / f"{name}.png", dpi=100)
                 plt.close(fig)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+
 import numpy as np
 
 from .errors import ParameterError
@@ -147,7 +148,8 @@ class QuadParams:
         hover = self.m * self.g
         if self.omega_max is not None and 4 * self.b * self.omega_max ** 2 <= hover:
             raise ParameterError(f"parameters cannot hover: m g = {hover:.6g} N but four rotors at omega_max = "
-                                 f"{self.omega_max:g} rad/s give 4 b omega_max^2 = {4 * self.b * self.omega_max ** 2:.6g} N")
+                                 f"{self.omega_max:g} rad/s give 4 b omega_max^2 = "
+                                 f"{4 * self.b * self.omega_max ** 2:.6g} N")
         if 4 * self.b * self.omega_min ** 2 >= hover:
             raise ParameterError(f"parameters cannot hover: four rotors at omega_min = {self.omega_min:g} rad/s "
                                  f"already give {4 * self.b * self.omega_min ** 2:.6g} N >= m g = {hover:.6g} N")

@@ -8,8 +8,8 @@
   and parametric draws — on seeds 0, 1, 2, with the code's period as the control period;
 * the paper's vehicle (no rotor model; its sets are tuned on S1): S1 (seed 0: without sensor noise S1's
   seeds give the same flight);
-* and the setpoint cases a flight controller meets, in the same loop (its sensor noise, no wind): ``hover`` (hold where it
-  starts), ``stop`` (moving at 1 m/s when the setpoint becomes "hold here", the Crazyflie's level-out), a
+* and the setpoint cases a flight controller meets, in the same loop (its sensor noise, no wind): ``hover``
+  (hold where it starts), ``stop`` (moving at 1 m/s when the setpoint becomes "hold here", the Crazyflie's level-out), a
   ``velocity`` ramp (0.5 m/s for 4 s, then hold) and ``yaw180`` (ψd through 180°, 170° → 190°, as the
   Crazyflie adapter unwraps it).
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .gains import GainSpec, NONNEGATIVE, POSITIVE
+from .gains import NONNEGATIVE, POSITIVE, GainSpec
 
 SWITCHES = ("sign", "sat", "tanh")
 

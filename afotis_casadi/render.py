@@ -81,7 +81,8 @@ _GREEK = {"alpha", "beta", "gamma", "delta", "epsilon", "zeta", "eta", "theta", 
 def latex_name(name: str) -> str:
     """LaTeX for a symbol name: the project's own (``lam1`` → λ₁, ``edot`` → ė, …), Greek words (``kappa``,
     ``Omega_r``), a plant parameter or constant with a trailing index (``Iy`` → I_y, ``K5`` → K_5), an Euler
-    rate ``dphi`` → φ̇, a time derivative ``d_y`` → d/dt y (``d_int_e`` → d/dt ∫e dt), an integral ``int_e`` → ∫e dt; anything else
+    rate ``dphi`` → φ̇, a time derivative ``d_y`` → d/dt y (``d_int_e`` → d/dt ∫e dt), an integral
+    ``int_e`` → ∫e dt; anything else
     upright, so no raw identifier is set in math italics."""
     if name in _NAMES:
         return _NAMES[name]

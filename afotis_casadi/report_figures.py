@@ -18,7 +18,6 @@ from .params import NOMINAL  # noqa: E402
 from .plant import INPUT_NAMES  # noqa: E402
 
 
-
 def _save(fig, path):
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from .disturbances import Disturbances, R155_WINDOWS
+from .disturbances import R155_WINDOWS, Disturbances
 from .errors import ParameterError
 from .loop import IDEAL, TYPICAL, LoopSettings
 

@@ -23,7 +23,7 @@ import math
 import casadi as ca
 
 from .errors import ParameterError
-from .gains import GainSpec, NONNEGATIVE
+from .gains import NONNEGATIVE, GainSpec
 
 ORDERS = (1, 2)
 
@@ -75,7 +75,8 @@ class MeasurementFilter:
         return ca.if_else(on, y, u), ca.if_else(on, z_next, ca.SX.zeros(z_next.shape))
 
     def describe(self) -> str:
-        return f"measurement low-pass: order {self.order} ({'Butterworth' if self.order == 2 else 'first order'}), Tustin"
+        kind = "Butterworth" if self.order == 2 else "first order"
+        return f"measurement low-pass: order {self.order} ({kind}), Tustin"
 
 
 def check_cutoff(name: str, fc: float, period: float):

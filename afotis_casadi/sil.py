@@ -57,8 +57,8 @@ def closed_loop(controller, reference, disturbances: Disturbances | None = None,
     """Fly ``controller`` on ``reference`` through ``loop`` (module docstring); plant step ``h``.
 
     ``moments``: what the controller's ``U2..U4`` are (its ``controller.json``'s); body moments act on the model
-    through :func:`~afotis_casadi.plant.euler_torques`. A state that becomes non-finite, or a tilt beyond 90°, stops the flight with
-    :class:`~afotis_casadi.errors.SimulationDiverged` naming when and which state.
+    through :func:`~afotis_casadi.plant.euler_torques`. A state that becomes non-finite, or a tilt beyond 90°,
+    stops the flight with :class:`~afotis_casadi.errors.SimulationDiverged` naming when and which state.
     """
     from . import simulate
     from .codegen import CompiledController

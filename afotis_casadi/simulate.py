@@ -31,13 +31,13 @@ import casadi as ca
 import numpy as np
 
 from . import actuators, plant
-from .controllers import CascadeController, CHANNELS
+from .controllers import CHANNELS, CascadeController
 from .disturbances import Disturbances
 from .errors import ParameterError, SimulationDiverged
 from .hoisting import hoist_parameters
 from .loop import IDEAL, LoopSettings
-from .params import QuadParams, NOMINAL, PARAM_NAMES
-from .references import Reference, REF_NAMES
+from .params import NOMINAL, PARAM_NAMES, QuadParams
+from .references import REF_NAMES, Reference
 
 N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
@@ -648,6 +648,7 @@ def _jit(step):
     """Compile ``step`` (and the derivatives CasADi asks of it) with CasADi's ``shell`` JIT, its files in a
     private temporary folder (:func:`afotis_casadi.compiled.jit_directory`)."""
     import shutil
+
     from .compiled import jit_directory
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")

@@ -10,8 +10,7 @@ from __future__ import annotations
 import casadi as ca
 
 from .fractional import OperatorSettings
-from .gains import GainSpec, NONNEGATIVE, POSITIVE, UNIT_OPEN
-
+from .gains import NONNEGATIVE, POSITIVE, UNIT_OPEN, GainSpec
 
 #: floor of a width inside the regularised branch, so that branch stays finite (and its gradient too) at 0
 _WIDTH_FLOOR = 1e-100

@@ -4,7 +4,8 @@ Each preset is a TOML file in ``afotis_casadi/data/vehicles/`` with the SPEC sym
 (``config``, ``tau_m``, ``omega_min``, ``omega_max``) and an ``[about]`` table citing its sources. Actuator
 limits are not typed in a preset: they follow from the rotor-speed range and the mixing
 (:attr:`afotis_casadi.params.QuadParams.lim`). The exception is the tilt cap of the real vehicles, a
-``[limits] tilt_max`` of 0.8 rad (derivations/08, "Robust tuning"). A user's ``--params`` file is applied on top of a preset.
+``[limits] tilt_max`` of 0.8 rad (derivations/08, "Robust tuning"). A user's ``--params`` file is applied on
+top of a preset.
 """
 from __future__ import annotations
 

@@ -13,7 +13,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 from afotis_casadi import codegen, controllers, references, scenarios, simulate
 
 

@@ -105,8 +105,7 @@ def cross_compile(folder):
 def emulate(folder, syms, n):
     """Run the image in Unicorn's Cortex-M4: (instructions per step array, commands (n, 4), statuses,
     deepest stack in bytes)."""
-    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_HOOK_INTR, UC_HOOK_MEM_WRITE, UC_MODE_MCLASS, \
-        UC_MODE_THUMB, Uc
+    from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_HOOK_INTR, UC_HOOK_MEM_WRITE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
     from unicorn import arm_const as arm
     image = (folder / "bench.bin").read_bytes()
     uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)

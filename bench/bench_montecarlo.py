@@ -64,8 +64,9 @@ def main():
                                   str(a.seeds), "--workers", "2", "--quiet", "--out", f"{tmp}/big"])
         print(f"{a.seeds} × S2 AFOTISMC (full R155), 2 processes: {wall:.1f} s wall "
               f"({wall / a.seeds * 1e3:.0f} ms per run), peak RSS {peak / 2 ** 30:.2f} GiB, exit {rc}")
-    from afotis_casadi import batch, montecarlo
     import distributed
+
+    from afotis_casadi import batch, montecarlo
     seeds = range(a.small)
     rows = []
     t0 = time.perf_counter()

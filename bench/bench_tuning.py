@@ -50,8 +50,8 @@ def gradient_cost(horizon=155.0, vehicle="crazyflie"):
         build = time.perf_counter() - t0
         x = rc.x0_gains
         rc(x), rc.value_and_gradient(x)  # first calls load the compiled code
-        tf = min(_time(lambda: rc(x)) for _ in range(3))
-        tg = min(_time(lambda: rc.value_and_gradient(x)) for _ in range(3))
+        tf = min(_time(lambda rc=rc, x=x: rc(x)) for _ in range(3))
+        tg = min(_time(lambda rc=rc, x=x: rc.value_and_gradient(x)) for _ in range(3))
         print(f"{name:<10} {build:7.2f} {tf:7.3f} {tg:11.3f} {tg / tf:6.2f}")
 
 

@@ -49,7 +49,7 @@ def check(vehicle, name, scenario, points=3, seed=0):
         _, ad = rc.value_and_gradient(x)
         errs = []
         for i in range(x.size):
-            def central(h):
+            def central(h, x=x, i=i):
                 xp, xm = x.copy(), x.copy()
                 xp[i] += h
                 xm[i] -= h

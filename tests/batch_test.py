@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from afotis_casadi import batch, metrics, references, scenarios, simulate, controllers
+from afotis_casadi import batch, controllers, metrics, references, scenarios, simulate
 from afotis_casadi.errors import ParameterError
 
 JOBS = [batch.Job.make("smc", "S1", seed, duration=0.5, effort=0.01) for seed in range(3)] + \

@@ -4,9 +4,9 @@ import shutil
 
 import numpy as np
 import pytest
+from cli_test import run_cli  # the CLI runner shared by the CLI tests
 
 from afotis_casadi import codegen, controllers, scenarios, simulate, vehicles
-from cli_test import run_cli  # the CLI runner shared by the CLI tests
 
 
 def test_simulate_s5_on_a_vehicle_reports_the_loop_and_chattering(capsys):

@@ -76,9 +76,9 @@ def test_double_closed_loop_is_bit_identical(built, s1, name):
     ref, dist = s1
     c = controllers.get(name)
     fc = sil.closed_loop(codegen.CompiledController(built[(name, "double")]), ref, dist)
-    Xc, Uc, stc = fc.states, fc.inputs, fc.status
+    Uc, stc = fc.inputs, fc.status
     fp = sil.closed_loop(codegen.CasadiController(c), ref, dist)
-    Xp, Up, stp = fp.states, fp.inputs, fp.status
+    Up, stp = fp.inputs, fp.status
     assert Uc.shape == (155000, 4) and not stc.any() and not stp.any()
     assert np.max(np.abs(Uc - Up)) <= 1e-9
     # and the simulator's own controller (gains as graph inputs, constants not folded) gives the same
@@ -100,7 +100,7 @@ def _iae(t, X, ref):
 def test_float_closed_loop_is_stable_and_close(built, s1, name):
     ref, dist = s1
     ff = sil.closed_loop(codegen.CompiledController(built[(name, "float")]), ref, dist)
-    t, Xf, Uf, st = ff.t, ff.states, ff.inputs, ff.status
+    t, Xf, st = ff.t, ff.states, ff.status
     Xd = sil.closed_loop(codegen.CasadiController(controllers.get(name)), ref, dist).states
     assert not st.any() and np.all(np.isfinite(Xf)) and np.abs(Xf[:, 3:5]).max() < 0.6
     rel = np.abs(_iae(t, Xf, ref) / _iae(t, Xd, ref) - 1)

@@ -6,13 +6,12 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
+from cli_test import run_cli
+from controllers_test import _away_from_corners, _reaching_residual, _unsaturated
 
 from afotis_casadi import codegen, controllers, references, scenarios, simulate
 from afotis_casadi.channel import ChannelContext
 from afotis_casadi.errors import ParameterError
-
-from cli_test import run_cli
-from controllers_test import _away_from_corners, _reaching_residual, _unsaturated
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "designs"
 INTEGRAL = f"{EXAMPLES / 'integral_smc.py'}:make"

@@ -158,6 +158,7 @@ def test_integral_derivative_rule_needs_no_udot():
 @pytest.mark.parametrize("N", [1, 2, 3, 4, 5, 6])
 def test_cascade_bounded_for_200_s(method, N):
     import control
+
     from afotis_casadi import frequency
     t = np.arange(0, 200, H)
     op = F.operator(0.5, method, H, N=N)

@@ -12,9 +12,9 @@ import signal
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, event, given, settings, strategies as st  # noqa: E402
-
 from cli_test import run_cli  # noqa: E402
+from hypothesis import HealthCheck, event, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 EXAMPLES = int(os.environ.get("AFOTIS_FUZZ_EXAMPLES", "150"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
@@ -164,6 +164,7 @@ def test_fuzz_references_and_steps(ref, h, tmp_path_factory, capsys):
 def _options():
     """Each fuzzed command's value-taking options, read from the CLI's own parser."""
     import argparse
+
     from afotis_casadi.cli import build_parser
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     out = {}

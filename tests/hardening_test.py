@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import pytest
-
 from cli_test import run_cli
 
 

@@ -4,7 +4,8 @@ import json
 import numpy as np
 import pytest
 
-from afotis_casadi import controllers, lyapunov as L, references, scenarios, simulate
+from afotis_casadi import controllers, references, scenarios, simulate
+from afotis_casadi import lyapunov as L
 from afotis_casadi.cli import main
 from afotis_casadi.errors import ParameterError
 

@@ -4,10 +4,9 @@ import math
 
 import numpy as np
 import pytest
-
-from afotis_casadi import batch, montecarlo, references, scenarios, simulate, controllers
-
 from cli_test import run_cli
+
+from afotis_casadi import batch, controllers, montecarlo, references, scenarios, simulate
 
 SEEDS = (3, 4, 5, 6)
 

@@ -8,7 +8,6 @@ import pytest
 from afotis_casadi import reproduce
 from afotis_casadi.cli import main
 
-
 #: a user's design flown beside the paper's four (issue 17)
 DESIGN = f"{Path(__file__).resolve().parent.parent / 'examples' / 'designs' / 'integral_smc.py'}:make"
 
@@ -70,7 +69,7 @@ def test_report_tables_show_the_campaign_numbers(quick_report, capsys):
 def test_median_and_p95_are_those_of_the_samples(quick_report):
     import numpy as np
     res = json.loads((quick_report / "results.json").read_text())
-    for c, v in res["S2"].items():
+    for v in res["S2"].values():
         xs = v["samples"]["IAE"]["psi"]
         assert v["median"]["IAE"]["psi"] == pytest.approx(float(np.median(xs)), rel=1e-12)
         assert v["p95"]["IAE"]["psi"] == pytest.approx(float(np.percentile(xs, 95)), rel=1e-12)
@@ -132,6 +131,7 @@ def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+
     from afotis_casadi import controllers, metrics, references, report_figures, scenarios, simulate
     r = simulate.Simulator(controllers.get("fogsmc"), references.r155()).run(
         duration=3.0, disturbances=scenarios.get("S1").with_seed(0))

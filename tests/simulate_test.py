@@ -99,6 +99,7 @@ def test_inlined_fmax_fmin_equal_libm_bit_for_bit(tmp_path, monkeypatch):
     fmax(0, −0) may be either zero (glibc's own answer differs between a direct call and a call through a
     pointer) and two NaNs give a NaN of either payload."""
     import ctypes
+
     from afotis_casadi import compiled, csource
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
@@ -212,6 +213,7 @@ def test_second_process_loads_the_cached_loop(tmp_path):
     import os
     import subprocess
     import sys
+
     from afotis_casadi import compiled
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
@@ -325,8 +327,9 @@ def test_hoisted_step_divides_by_no_constant_and_flies_the_same_law(name):
     """Every division by a parameter or gain leaves the step (a multiplication by a hoisted reciprocal), and
     the hoisted step equals the step it came from to a rounding: on random states and on a 2 s flight."""
     import casadi as ca
+
     from afotis_casadi import hoisting, vehicles
-    from afotis_casadi.loop import LoopSettings, TYPICAL
+    from afotis_casadi.loop import TYPICAL, LoopSettings
     sim = simulate.Simulator(controllers.get(name, tuned="hand"), references.r155(),
                              params=vehicles.params("crazyflie"), loop=LoopSettings(0.002, 1, TYPICAL))
     before = _divisions(sim.step)
@@ -360,6 +363,7 @@ def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
     """x^γ becomes exp(γ log x) only where x is known positive from the operations that made it (sig's
     |e| + 1e-300); a base of unknown sign keeps the power (exp(γ log x) would be NaN for x < 0)."""
     import casadi as ca
+
     from afotis_casadi import hoisting
     x, g = ca.SX.sym("x"), ca.SX.sym("g")
     f = ca.Function("f", [x, g], [(ca.fabs(x) + 1e-300) ** g, x ** g, ca.fmax(x, 0.5) ** g])

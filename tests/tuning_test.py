@@ -126,6 +126,7 @@ def test_continuous_dead_zone_is_lipschitz_and_is_the_paper_law_at_zero_width():
     """γa (|s| − ε_dz)₊: 0 inside, continuous at |s| = ε_dz (the indicator form jumps by γa ε_dz there),
     slope bounded by γa, and γa |s| at ε_dz = 0."""
     import casadi as ca
+
     from afotis_casadi.adaptation import AdaptiveGain
     s, dz, ga = ca.SX.sym("s"), ca.SX.sym("dz"), ca.SX.sym("ga")
     f = ca.Function("r", [s, dz, ga], [AdaptiveGain().rate(s, {"gamma_a": ga, "dead_zone": dz, "leakage": 0.0}, 0.0)])

@@ -9,7 +9,7 @@ import scipy.integrate
 
 from afotis_casadi import actuators, controllers, plant, references, scenarios, simulate, vehicles
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.loop import LoopSettings, SensorNoise, TYPICAL
+from afotis_casadi.loop import TYPICAL, LoopSettings, SensorNoise
 from afotis_casadi.params import NOMINAL, rotor_geometry
 
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 import sys
 
 from ..errors import AfotisError
-from .common import _Parser
-from .flight import _add_simulate, _add_fracop, _add_derive, cmd_list
-from .deploy import _add_codegen, _add_lyapunov
 from .campaigns import _add_montecarlo, _add_reproduce, _add_retune, _add_tune
+from .common import _Parser
+from .deploy import _add_codegen, _add_lyapunov
+from .flight import _add_derive, _add_fracop, _add_simulate, cmd_list
 
 
 def build_parser():

@@ -8,10 +8,19 @@ from pathlib import Path
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    GAIN_SET_HELP, GAIN_SETS,
-    _vehicle_options, _positive_int,
-    _controller_option, _positive_float, _nonneg_int, load_gains_file, _batch_options, _say, _parse_bounds,
-    _csv_list)
+    GAIN_SET_HELP,
+    GAIN_SETS,
+    _batch_options,
+    _controller_option,
+    _csv_list,
+    _nonneg_int,
+    _parse_bounds,
+    _positive_float,
+    _positive_int,
+    _say,
+    _vehicle_options,
+    load_gains_file,
+)
 
 
 def _add_tune(sub):
@@ -92,7 +101,6 @@ def _tune_problem(args, key, ctrl, start, seeds):
 
 def cmd_tune(args):
     from .. import batch, controllers, tuning
-
     from ..files import check_output_folder
     out = check_output_folder(args.out)
     seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
@@ -179,6 +187,7 @@ def _add_reproduce(sub):
 
 def cmd_reproduce(args):
     import time
+
     from .. import batch, reproduce
 
     t0 = time.perf_counter()
@@ -281,6 +290,7 @@ def _add_montecarlo(sub):
 
 def cmd_montecarlo(args):
     import time
+
     from .. import batch, controllers, montecarlo, scenarios, vehicles
     if args.params is not None:
         raise ParameterError("montecarlo flies the vehicle presets (--vehicle); --params is not supported here")

@@ -9,9 +9,18 @@ import numpy as np
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    GAIN_SET_HELP, GAIN_SETS,
-    _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
-    _controller, _parse_gains, load_gains_file)
+    GAIN_SET_HELP,
+    GAIN_SETS,
+    _controller,
+    _controller_option,
+    _gain_options,
+    _nonneg_int,
+    _parse_gains,
+    _positive_float,
+    _vehicle_options,
+    _vehicle_params,
+    load_gains_file,
+)
 
 
 def _add_codegen(sub):
@@ -156,8 +165,9 @@ def cmd_lyapunov(args):
         entry["verdict"] = lyapunov.channel_verdict(entry, wc.value)
         report["channels"][ch] = entry
     if args.out is not None:
-        from ..files import atomic_folder
         import matplotlib.pyplot as plt
+
+        from ..files import atomic_folder
         with atomic_folder(args.out) as out:
             (out / "lyapunov.json").write_text(json.dumps(report, indent=2, default=float))
             for ch in channels:

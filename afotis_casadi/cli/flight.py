@@ -1,18 +1,26 @@
 """`afotis simulate`, `list`, `fracop`, `derive`: flying and inspecting one controller."""
 from __future__ import annotations
 
-import dataclasses
 import argparse
+import dataclasses
 import json
-import sys
 import math
+import sys
 
 from .. import designs
 from ..errors import ParameterError
 from .common import (
+    _controller,
+    _controller_option,
+    _gain_options,
+    _nonneg_int,
+    _parse_gains,
+    _positive_float,
     _positive_int,
-    _controller_option, _positive_float, _nonneg_int, _vehicle_options, _vehicle_params, _gain_options,
-    _controller, _parse_gains, load_gains_file)
+    _vehicle_options,
+    _vehicle_params,
+    load_gains_file,
+)
 
 
 def _add_simulate(sub):
@@ -174,7 +182,6 @@ def _write_run(out, summary, result, args, plots):
 
 def cmd_simulate(args):
     from .. import metrics
-
     from ..files import atomic_folder, check_output_folder
     if args.out is not None:
         check_output_folder(args.out)  # before the flight, not after it

@@ -9,7 +9,6 @@ import numpy as np
 from ..controllers import CascadeController
 from ..errors import ParameterError
 
-
 #: Default box around a gain default ``d`` on (0, ∞): ``[d/DECADE, d·DECADE]``.
 DECADE = 10.0
 #: Default box for gains with domain (0, 1) (fractional orders α, terminal exponents γ).
@@ -69,7 +68,8 @@ def gain_box(controller: CascadeController, names=None, bounds=None) -> GainBox:
     for n in names:
         if not specs[n].tunable and n not in bounds:  # a fixed setting is tuned only inside bounds given for it
             raise ParameterError(f"gain {n} of {controller.name} is not tunable (a fixed setting such as a "
-                                 f"boundary-layer width) unless --bound gives it a range; tunable: {', '.join(tunable)}")
+                                 f"boundary-layer width) unless --bound gives it a range; tunable: "
+                                 f"{', '.join(tunable)}")
     for n in bounds:
         if n not in names:
             raise ParameterError(f"bounds given for {n!r}, which is not among the tuned gains ({', '.join(names)})")

@@ -9,7 +9,6 @@ from .. import batch
 from ..errors import ParameterError
 from .problem import TuningProblem, TuningResult, _check_budget, true_costs
 
-
 # -- genetic baseline --------------------------------------------------------------------------------------
 
 def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=None, progress=None) -> TuningResult:

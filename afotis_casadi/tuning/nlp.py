@@ -373,8 +373,9 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         # the start point is evaluated already: the result is never worse than it
         obj.best = (cost_default, np.asarray(z_default, dtype=float)) if k == 0 and start_flies \
             else (math.inf, None)
+        started = [time.perf_counter() - t_start]  # this start's beginning, for the wall stop
 
-        def on_iteration(z, f, k=k, allowance=allowance):
+        def on_iteration(z, f, k=k, allowance=allowance, started=started):
             used = obj.evaluations() + n_screen
             history.append({"evaluations": used, "wall": time.perf_counter() - t_start, "cost": f, "start": k})
             if progress:
@@ -388,7 +389,6 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                     return True
             return used + _per_iteration(obj) * n_cases > allowance
 
-        started = [time.perf_counter() - t_start]
         x = ca.MX.sym("z", n)
         value = _Value(obj, n)
         iteration = _Iteration(n, on_iteration)

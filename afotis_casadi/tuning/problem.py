@@ -13,7 +13,6 @@ from .. import batch
 from ..errors import ParameterError
 from .box import gain_box
 
-
 # -- problem and result ------------------------------------------------------------------------------------
 
 AGGREGATES = ("sum", "mean", "max")
@@ -112,7 +111,8 @@ class TuningProblem:
                 for s, seed in self.cases]
 
     def as_dict(self):
-        return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios), "seeds": list(self.seeds),
+        return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios),
+                "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
                 "eps_abs": self.eps_abs, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
