@@ -31,9 +31,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from .controllers import CHANNELS, POSITION
 from .metrics import CHATTER_THRESHOLD
-from .plant import INPUT_NAMES
+from .names import CHANNELS, INPUT_NAMES, POSITION
 
 #: an "up to X %" claim is reproduced by a reduction of at least NEAR · X
 NEAR = 0.8

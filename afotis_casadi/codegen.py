@@ -90,7 +90,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     (:func:`afotis_casadi.plant.body_moments`, SPEC §11), clipped to the same torque limits.
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
-    from .simulate import check_step
+    from .loop import check_step
     check_step(h)
     check_moments(moments)
     check_prefix(prefix)

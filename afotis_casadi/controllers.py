@@ -32,15 +32,12 @@ from .derive import derive
 from .errors import ParameterError
 from .fractional import OperatorSettings
 from .gains import POSITIVE, GainSpec
+from .names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
 from .params import QuadParams
 from .reaching import ReachingLaw
 from .sensing import MeasurementFilter, check_cutoff
 from .surfaces import FractionalGlobalSurface, FractionalTerminalIntegralSurface, LinearSurface, Surface
 
-POSITION = ("x", "y", "z")
-ATTITUDE = ("phi", "theta", "psi")
-CHANNELS = POSITION + ATTITUDE
-LOOP_SUFFIX = {"position": "pos", "attitude": "att"}
 #: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
 #: (default 1: the law of SPEC §4 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
 #: roll's and pitch's on every vehicle (0.2 on the paper's, 0.03 with the Crazyflie firmware's torque constant),

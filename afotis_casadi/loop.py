@@ -21,6 +21,23 @@ import numpy as np
 
 from .errors import ParameterError
 
+#: the largest step accepted: a quadrotor's attitude loop needs tens of samples per 100 ms
+MAX_STEP = 0.02
+#: the smallest: 1 MHz, beyond any flight controller's loop (and far above float32's resolution of time)
+MIN_STEP = 1e-6
+
+
+def check_step(h):
+    """Refuse a step size outside ``[MIN_STEP, MAX_STEP]`` (or not a finite number)."""
+    if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
+        raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
+    if h > MAX_STEP:
+        raise ParameterError(f"step size h = {h!r} s is too coarse for a quadrotor's attitude dynamics "
+                             f"(at most {MAX_STEP:g} s)")
+    if h < MIN_STEP:
+        raise ParameterError(f"step size h = {h!r} s is below {MIN_STEP:g} s (a 1 MHz loop), the finest "
+                             f"supported")
+
 
 def _sigma(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:

@@ -28,7 +28,7 @@ DEFAULT_BOX = {"e": (-1.0, 1.0), "edot": (-2.0, 2.0), "mem": (-1.0, 1.0), "f": (
                "khat": (0.0, 10.0)}
 
 
-def _check_channel(channel):
+def check_channel(channel):
     if channel not in CHANNELS:
         raise ParameterError(f"unknown channel {channel!r} (known: {', '.join(CHANNELS)})")
     return channel
@@ -107,7 +107,7 @@ def channel_conditions(controller: CascadeController, channel: str, eta: float, 
                        h=1e-3, params=None) -> ChannelConditions:
     """V, V̇ and R = s ṡ + η|s| for one channel, with Δ an explicit input (module docstring)."""
     from .params import NOMINAL
-    _check_channel(channel)
+    check_channel(channel)
     check_eta(eta)
     params = params or NOMINAL
     suffix, design = _loop(controller, channel)
@@ -254,7 +254,7 @@ def along_trajectory(result, controller: CascadeController, eta, channels=CHANNE
     g_all = controller.gains(gains)
     out = {}
     for ch in channels:
-        _check_channel(ch)
+        check_channel(ch)
         suffix, design = _loop(controller, ch)
         s = result[f"s_{ch}"]
         sdot = np.diff(s) / h

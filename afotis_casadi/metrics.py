@@ -17,8 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .controllers import CHANNELS
-from .plant import INPUT_NAMES
+from .names import CHANNELS, INPUT_NAMES
 
 
 def iae(result) -> dict:

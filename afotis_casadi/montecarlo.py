@@ -18,9 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from . import batch
-from .controllers import CHANNELS
 from .errors import ParameterError
-from .plant import INPUT_NAMES
+from .names import CHANNELS, INPUT_NAMES
 
 #: the metrics of a row, in ``results.csv`` column order (besides ``seed`` and ``diverged``)
 COLUMNS = ([f"IAE_{c}" for c in CHANNELS] + ["IAE_position"] + [f"ISI_{u}" for u in INPUT_NAMES]

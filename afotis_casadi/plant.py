@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import casadi as ca
 
+from .names import DIST_NAMES, INPUT_NAMES, STATE_NAMES  # noqa: F401 (re-exported)
 from .params import PARAM_NAMES
 
-STATE_NAMES = ("x", "y", "z", "phi", "theta", "psi", "dx", "dy", "dz", "dphi", "dtheta", "dpsi")
-INPUT_NAMES = ("U1", "U2", "U3", "U4")
-DIST_NAMES = ("dx", "dy", "dz", "dphi", "dtheta", "dpsi")
 N_STATE, N_INPUT, N_PARAM = 12, 4, len(PARAM_NAMES)
 
 # Keeps sqrt differentiable at zero rotor speed (value error below 1e-9 rad/s).

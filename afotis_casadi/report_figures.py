@@ -13,9 +13,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from . import metrics, plots  # noqa: E402
-from .controllers import CHANNELS, POSITION  # noqa: E402
+from .names import CHANNELS, INPUT_NAMES, POSITION  # noqa: E402
 from .params import NOMINAL  # noqa: E402
-from .plant import INPUT_NAMES  # noqa: E402
 
 
 def _save(fig, path):

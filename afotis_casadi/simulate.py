@@ -35,14 +35,14 @@ from .controllers import CHANNELS, CascadeController
 from .disturbances import Disturbances
 from .errors import ParameterError, SimulationDiverged
 from .hoisting import hoist_parameters
-from .loop import IDEAL, LoopSettings
+from .loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
 from .params import NOMINAL, PARAM_NAMES, QuadParams
 from .references import REF_NAMES, Reference
 
 N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
 _K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
-_TILT_LIMIT = math.pi / 2
+TILT_LIMIT = math.pi / 2
 
 
 def record_names(controller: CascadeController, signal_names):
@@ -232,24 +232,6 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
                        [ca.densify(ca.vertcat(x_next, mem_next, *extra_next)), ca.densify(Y)],
                        ["X", "t", "ref", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
     return step, record_names(controller, signals.keys()) + extra_names, lay
-
-
-#: the largest step accepted: a quadrotor's attitude loop needs tens of samples per 100 ms
-MAX_STEP = 0.02
-#: the smallest: 1 MHz, beyond any flight controller's loop (and far above float32's resolution of time)
-MIN_STEP = 1e-6
-
-
-def check_step(h):
-    """Refuse a step size outside ``[MIN_STEP, MAX_STEP]`` (or not a finite number)."""
-    if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h) or h <= 0:
-        raise ParameterError(f"step size h must be a finite number > 0, got {h!r}")
-    if h > MAX_STEP:
-        raise ParameterError(f"step size h = {h!r} s is too coarse for a quadrotor's attitude dynamics "
-                             f"(at most {MAX_STEP:g} s)")
-    if h < MIN_STEP:
-        raise ParameterError(f"step size h = {h!r} s is below {MIN_STEP:g} s (a 1 MHz loop), the finest "
-                             f"supported")
 
 
 def _available_memory():
@@ -451,7 +433,7 @@ class Simulator:
         if self.jit and self._compiled is None:
             from .compiled import CompileError, Rollout
             try:
-                self._compiled = Rollout(self._step_hoisted, tilt=slice(3, 5), tilt_limit=_TILT_LIMIT)
+                self._compiled = Rollout(self._step_hoisted, tilt=slice(3, 5), tilt_limit=TILT_LIMIT)
                 self.timing["compile_s"] = self._compiled.compile_s
             except CompileError as exc:
                 sys.stderr.write(f"afotis: note: running in CasADi's VM ({exc})\n")
@@ -632,12 +614,12 @@ def _record_every(record):
 
 def _check_divergence(Xs, t_after, layout=None):
     # a row sum is non-finite iff an entry is (or the entries are ~1e308, diverged anyway): one pass
-    bad_rows = ~np.isfinite(Xs.sum(axis=1)) | (np.abs(Xs[:, 3:5]) > _TILT_LIMIT).any(axis=1)
+    bad_rows = ~np.isfinite(Xs.sum(axis=1)) | (np.abs(Xs[:, 3:5]) > TILT_LIMIT).any(axis=1)
     rows = np.nonzero(bad_rows)[0]
     if rows.size:
         k = rows[0]
         bad = ~np.isfinite(Xs[k])
-        bad[3:5] |= np.abs(Xs[k, 3:5]) > _TILT_LIMIT
+        bad[3:5] |= np.abs(Xs[k, 3:5]) > TILT_LIMIT
         j = int(np.nonzero(bad)[0][0]) if bad.any() else int(np.argmax(np.abs(Xs[k])))
         layout = layout or LoopLayout(Xs.shape[1] - plant.N_STATE, False, False, 0, False)
         name = layout.state_name(j)

@@ -66,3 +66,16 @@ def test_saturation_fraction_and_high_frequency_power():
                          np.sin(2 * np.pi * 2 * t) + np.sin(2 * np.pi * 50 * t), np.ones(2000)])
     hf = metrics.high_frequency_fraction(V, h, cutoff=10.0)
     assert hf[0] < 1e-20 and abs(hf[1] - 1) < 1e-12 and abs(hf[2] - 0.5) < 1e-12 and hf[3] == 0
+
+
+def test_metrics_reports_and_figures_import_no_symbolic_layer():
+    """The NumPy layers (metrics, Monte Carlo, claims, figures) read only the shared names: importing them
+    loads neither CasADi nor the controllers (checked in a fresh interpreter)."""
+    import subprocess
+    import sys
+    code = ("import sys\nimport afotis_casadi.metrics, afotis_casadi.montecarlo, afotis_casadi.claims, "
+            "afotis_casadi.plots, afotis_casadi.report_figures\n"
+            "bad = [m for m in ('casadi', 'afotis_casadi.controllers', 'afotis_casadi.plant') if m in sys.modules]\n"
+            "print(','.join(bad))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "", p.stdout + p.stderr

@@ -155,7 +155,7 @@ def cmd_tune(args):
               f"({problem.aggregate}), horizon {args.horizon or 'full'}, from {source}: cost "
               f"{result.cost_default:.6g} (start) -> {result.cost:.6g}, {result.evaluations:.1f} evaluations, "
               f"{result.wall:.1f} s")
-        defaults = problem._controller.gains()
+        defaults = problem.cascade.gains()
         for n in problem.box.names:
             lo, hi = problem.box.as_dict()[n]
             print(f"  {n:<14} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")

@@ -133,7 +133,7 @@ def cmd_lyapunov(args):
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
     channels = [args.channel] if args.channel else list(controllers.CHANNELS)
     for ch in channels:
-        lyapunov._check_channel(ch)
+        lyapunov.check_channel(ch)
     box, rho_file, eta_file = lyapunov.load_box(args.box) if args.box else ({}, None, None)
     eta = args.eta if args.eta is not None else (eta_file if eta_file is not None else 0.1)
     rho_given = args.rho if args.rho is not None else rho_file

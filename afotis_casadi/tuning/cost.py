@@ -197,11 +197,11 @@ class _CompiledCost:
     def __init__(self, simulator, n, eps_abs, effort, chatter, chatter_limit):
         from ..compiled import AdjointRollout
         from ..hoisting import hoist_parameters
-        from ..simulate import _TILT_LIMIT
+        from ..simulate import TILT_LIMIT
         aug, self.final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
         aug_h, self.theta = hoist_parameters(aug)
         # a run simulate calls diverged (non-finite, or tilted past π/2) has no cost here: NaN
-        self.adjoint = AdjointRollout(aug_h, diff=(2, 3), tilt=slice(3, 5), tilt_limit=_TILT_LIMIT)
+        self.adjoint = AdjointRollout(aug_h, diff=(2, 3), tilt=slice(3, 5), tilt_limit=TILT_LIMIT)
         pt, pn = ca.SX.sym("p_true", aug.size1_in(4)), ca.SX.sym("p_nom", aug.size1_in(5))
         g = ca.SX.sym("gains", aug.size1_in(6))
         th = self.theta(pt, pn, g)

@@ -38,8 +38,8 @@ def check_nlp(problem: TuningProblem):
         raise ParameterError(f"the NLP route does not take the time-at-saturation term (saturation weight "
                              f"{problem.saturation:g}: a fraction of time is piecewise constant in the gains): "
                              f"use --method ga or --method cmaes, or --saturation 0")
-    values = problem._controller.gains()
-    bad = nondifferentiable(problem._controller, values, problem.box)
+    values = problem.cascade.gains()
+    bad = nondifferentiable(problem.cascade, values, problem.box)
     if bad:
         raise ParameterError(
             f"the NLP differentiates the law that flies, and {problem.controller}'s has "
@@ -61,7 +61,7 @@ class _Objective:
         from .. import references, scenarios, simulate, vehicles
         self.problem = problem
         params = vehicles.params(problem.vehicle)
-        ctrl = problem._controller
+        ctrl = problem.cascade
         sims, self.costs = {}, []
         t0 = time.perf_counter()
         for s, seed in problem.cases:

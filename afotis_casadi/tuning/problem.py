@@ -62,6 +62,11 @@ class TuningProblem:
     runs: tuple | None = None
     chatter_limit: float | None = None
 
+    @property
+    def cascade(self):
+        """The controller this problem tunes: its hand-set defaults updated with the start gains."""
+        return self._controller
+
     def __post_init__(self):
         from .. import controllers, scenarios, vehicles
         vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
@@ -71,7 +76,7 @@ class TuningProblem:
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
                 raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
         # hand-set defaults, not the shipped tuned gains: re-tuning must not depend on a previous tuning
-        self._controller = controllers.get(self.controller, tuned=False)
+        self._controller = controllers.get(self.controller, tuned=False)  # public as .cascade
         self._controller.defaults.update(self._controller.gains(self.start))
         self.scenarios = tuple(self.scenarios)
         self.seeds = tuple(int(s) for s in self.seeds)
