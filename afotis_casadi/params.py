@@ -36,7 +36,7 @@ _POSITIVE = {"m", "g", "l", "Ix", "Iy", "Iz", "b", "d", "R"}
 
 #: Plausible ranges (SI units) of a multirotor from a 1 g toy to a 10 t heavy lifter, on any body from a
 #: comet to Jupiter. Values outside are refused: they are typing errors (a unit slip, a missing exponent),
-#: and the simulation would only overflow. The rule is written in the README ("Plausible parameters").
+#: and the simulation would only overflow. The rule is written in docs/files.md ("Plausible parameters").
 PLAUSIBLE = {"m": (1e-3, 1e4), "g": (0.1, 100.0), "l": (1e-3, 20.0), "Ix": (1e-9, 1e5), "Iy": (1e-9, 1e5),
              "Iz": (1e-9, 1e5), "Jr": (0.0, 10.0), "b": (1e-12, 10.0), "d": (1e-15, 10.0), "R": (1e-3, 20.0),
              **{f"K{i}": (0.0, 1e3) for i in range(1, 7)},
@@ -51,7 +51,7 @@ def _check_plausible(name, value, key=None):
     lo, hi = PLAUSIBLE[key or name]
     if not lo <= value <= hi:
         raise ParameterError(f"parameter {name} = {value!r} is outside its plausible range [{lo:g}, {hi:g}] "
-                             f"(SI units; see README, 'Plausible parameters')")
+                             f"(SI units; see docs/files.md, 'Plausible parameters')")
     return value
 
 
