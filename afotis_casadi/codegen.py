@@ -56,13 +56,13 @@ class CodegenError(AfotisError):
 
 
 MOMENTS = ("euler", "body")
-_MOMENTS_DOC = {"euler": "Euler-axis torques of SPEC 1 (the simulator's plant)",
+_MOMENTS_DOC = {"euler": "Euler-axis torques of the plant (the simulator's; afotis-casadi derivations/01)",
                 "body": "body-frame moments for a rigid airframe (plant.body_moments)"}
 
 
 def check_moments(moments):
     if moments not in MOMENTS:
-        raise ParameterError(f"moments must be 'euler' (SPEC §1 Euler-axis torques) or 'body' (rigid-body "
+        raise ParameterError(f"moments must be 'euler' (the plant's Euler-axis torques) or 'body' (rigid-body "
                              f"moments), got {moments!r}")
     return moments
 

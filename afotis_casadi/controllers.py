@@ -385,7 +385,7 @@ def smc(kind="sign") -> CascadeController:
     name = "smc" if kind == "sign" else f"smc-{kind}"
     return CascadeController(name=name, position=Design(LinearSurface(), ReachingLaw(kind)),
                              attitude=Design(LinearSurface(), ReachingLaw(kind)), defaults=defaults,
-                             description=f"conventional SMC, {kind} switching (SPEC §4.1)",
+                             description=f"conventional SMC, {kind} switching (derivations/03)",
                              sensing=MeasurementFilter())
 
 
@@ -405,7 +405,7 @@ def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController
     defaults = {"lam_pos": 4.0, "alpha_pos": 0.1, "beta_pos": 5.0, "k_pos": 1.5, "ks_pos": 1.0,
                 "lam_att": 15.0, "alpha_att": 0.1, "beta_att": 5.0, "k_att": 4.0, "ks_att": 5.0}
     return CascadeController("fogsmc", design(), design(), defaults,
-                             description=f"fractional global SMC (SPEC §4.2); {settings.describe()}",
+                             description=f"fractional global SMC (derivations/04); {settings.describe()}",
                              sensing=MeasurementFilter())
 
 
@@ -423,7 +423,7 @@ def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeControlle
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True))
     defaults = {**_FTIS_DEFAULTS, "k_pos": 1.5, "k_att": 1.0}
     return CascadeController("fotismc", design(), design(), defaults,
-                             description=f"fractional terminal integral SMC, known bound (SPEC §4.3); "
+                             description=f"fractional terminal integral SMC, known bound (derivations/05); "
                                          f"{settings.describe()}", sensing=MeasurementFilter())
 
 
@@ -449,7 +449,7 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
                             AdaptiveGain(dead_zone, leakage, k0, k_max=k_max))
     defaults = {**_FTIS_DEFAULTS, "gamma_a_pos": 1.0, "gamma_a_att": 0.5}
     return CascadeController("afotismc", design(), design(), defaults,
-                             description=f"adaptive fractional terminal integral SMC (SPEC §4.4); "
+                             description=f"adaptive fractional terminal integral SMC (derivations/06); "
                                          f"{settings.describe()}", sensing=MeasurementFilter())
 
 

@@ -215,7 +215,7 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=
          "(see *Settings* for the exact command). Every verdict is also in `results.json` (`conclusions`).", ""]
     if wall is not None:
         L += [f"Wall time: {wall:.1f} s.", ""]
-    L += ["## Claims (SPEC §10) — AFOTISMC's % change against the baseline", "",
+    L += ["## Claims (derivations/09) — AFOTISMC's % change against the baseline", "",
           "Changes as the paper states them: negative = AFOTISMC lower. Rule: " + _claims.RULE, ""]
     rows = []
     for a, b in zip(c1, c2):
@@ -304,9 +304,9 @@ def _say(v) -> str:
 
 def chattering_section(results):
     """Report lines: chattering index and time at the limit per controller × scenario, and the verdict."""
-    L = ["## Chattering (SPEC §8) — and the claim \"eliminates chattering\" (SPEC §10)", "",
+    L = ["## Chattering (derivations/09) — and the claim \"eliminates chattering\"", "",
          "Chattering index = total variation per second in units of the input's limit (full-range swings per "
-         f"second); threshold for *flyable*: {CHATTER_THRESHOLD:g} /s (SPEC §8). At limit = fraction of time at "
+         f"second); threshold for *flyable*: {CHATTER_THRESHOLD:g} /s. At limit = fraction of time at "
          "the limit. S2: medians over the seeds. S5 (real vehicles): section *S5*.", ""]
     header = ["scenario", "controller"] + [f"index {u}" for u in INPUT_NAMES] + [f"at limit {u}" for u in TORQUES]
     rows = []
@@ -348,9 +348,9 @@ def _settings_section(plan, gain_set):
          f"- Plan: S1/S2 duration {plan.s1_duration or 'full (155 s)'}, S2 seeds "
          f"{plan.s2_seeds[0]}…{plan.s2_seeds[-1]} ({len(plan.s2_seeds)}), S3/S4 duration "
          f"{plan.s3_duration or 'full (40 s)'}, seed {plan.seed}, α {list(plan.alphas)}.",
-         "- Integration: explicit Euler, h = 1 ms (SPEC §7); runs JIT-compiled (bit-identical to the VM).",
+         "- Integration: explicit Euler, h = 1 ms (derivations/01); runs JIT-compiled (bit-identical to the VM).",
          f"- Fractional operators: {OperatorSettings().describe()}.",
-         "- Parameters (SPEC §1): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
+         "- Parameters (the paper's vehicle, derivations/01): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
                                                 if isinstance(v, float)) + ".",
          f"- Versions: Python {platform.python_version()}, CasADi {casadi.__version__}, {platform.machine()}.",
          f"- Gain set: `{gain_set}`.", ""]
@@ -474,7 +474,7 @@ def s5_section(s5, plan: Plan):
     """Report lines for :func:`s5_campaign`'s results."""
     from . import scenarios
     loop = scenarios.get("S5").loop
-    L = ["## S5 — real vehicles (SPEC §11)", "",
+    L = ["## S5 — real vehicles (docs/vehicles.md)", "",
          "The AGILE path (a waypoint step, a 1 m/s circle, a yaw step; 28 s) with gusts and drag variation, each "
          f"vehicle's motors, control every {loop.control_period * 1e3:g} ms "
          f"with {loop.delay} period of delay, sensor noise σ = {loop.noise.position:g} m, {loop.noise.velocity:g} m/s, "

@@ -37,9 +37,9 @@ _WIND = dict(wind_like=True, windows=R155_WINDOWS)
 AGILE_WINDOWS = {"x": ((4.0, 8.0), (16.0, 23.0)), "y": ((10.0, 20.0),)}
 
 SCENARIOS = {
-    "S1": Scenario("S1", "R155, wind-like gusts + drag variation (SPEC §7)", "R155",
+    "S1": Scenario("S1", "R155, wind-like gusts + drag variation (derivations/09)", "R155",
                    Disturbances(**_WIND, drag_variation=True)),
-    "S2": Scenario("S2", "R155, wind-like gusts + 30 % mass/inertia uncertainty (SPEC §7)", "R155",
+    "S2": Scenario("S2", "R155, wind-like gusts + 30 % mass/inertia uncertainty (derivations/09)", "R155",
                    Disturbances(**_WIND, parametric=0.3)),
     "S3": Scenario("S3", "LAND, wind-like disturbances, ground effect off (--ground-effect turns it on)", "LAND",
                    Disturbances(wind_like=True)),
@@ -48,7 +48,7 @@ SCENARIOS = {
     # and drag variation, flown with the vehicle's motors, 500 Hz control, one period of delay and typical
     # mocap + IMU noise
     "S5": Scenario("S5", "realistic: AGILE (steps, circle, yaw step) + gusts + drag variation, vehicle motors, "
-                         "500 Hz control, one period of delay, mocap + IMU noise (SPEC §11)", "AGILE",
+                         "500 Hz control, one period of delay, mocap + IMU noise (docs/vehicles.md)", "AGILE",
                    Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
                    loop=LoopSettings(0.002, 1, TYPICAL)),
     # S5 without the sensor noise: what the vehicle's dynamics alone (motors, sampling, delay) make of the

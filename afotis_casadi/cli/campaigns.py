@@ -25,7 +25,7 @@ from .common import (
 
 def _add_tune(sub):
     p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA",
-                       description="Tune a controller's gains (SPEC §9). The default objective, flight, is the one "
+                       description="Tune a controller's gains (derivations/08). The default objective, flight, is the one "
                                    "the shipped sets are tuned on: the mean over S5 and S5-uncertain (two seeds; "
                                    "and S1 on the paper's vehicle) of Σ IAE + w·effort + chattering terms, with "
                                    "the regularisation settings tuned too. --objective paper is S1's Σ IAE + "
@@ -38,7 +38,7 @@ def _add_tune(sub):
     _controller_option(p)
     p.add_argument("--objective", choices=["flight", "paper"], default="flight",
                    help="flight (default): the robust ensemble the shipped sets are tuned on; paper: S1, "
-                        "Σ IAE + w·effort (SPEC §9)")
+                        "Σ IAE + w·effort (derivations/08)")
     p.add_argument("--scenario", help="scenario, or a comma-separated list (replaces the objective's runs)")
     p.add_argument("--method", choices=["nlp", "ga", "cmaes"], default="nlp")
     p.add_argument("--from", dest="start_from", choices=["tuned", "hand"], default="tuned",

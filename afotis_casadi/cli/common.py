@@ -53,9 +53,9 @@ def _controller_option(p, default=None):
 def _vehicle_options(p):
     from ..vehicles import names
     p.add_argument("--vehicle", default="paper",
-                   help=f"vehicle preset: {', '.join(names())} (default paper; SPEC §1, §11)")
+                   help=f"vehicle preset: {', '.join(names())} (default paper; docs/vehicles.md)")
     p.add_argument("--params", help="TOML file of plant parameters applied on top of the vehicle preset "
-                                    "(SPEC §1 symbols, rotor fields, [limits] table)")
+                                    "(the plant's symbols, rotor fields, [limits] table; docs/files.md)")
 
 
 def _vehicle_params(args):

@@ -35,8 +35,8 @@ def _add_codegen(sub):
                                            "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
     _vehicle_options(p)
     p.add_argument("--moments", choices=["euler", "body"],
-                   help="what U2..U4 are: SPEC §1's Euler-axis torques (default for the paper's vehicle) or the "
-                        "body moments a rigid airframe needs (default for the real vehicles; SPEC §11)")
+                   help="what U2..U4 are: the plant's Euler-axis torques (default for the paper's vehicle) or the "
+                        "body moments a rigid airframe needs (default for the real vehicles; docs/codegen.md)")
     p.add_argument("--prefix", default="afotis_", metavar="NAME_",
                    help="prefix of every external C symbol, type and file (macros: upper case), so several "
                         "controllers link into one image (default afotis_)")

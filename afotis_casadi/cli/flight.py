@@ -25,7 +25,7 @@ from .common import (
 
 def _add_simulate(sub):
     p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
-                       description="Fly a controller through a scenario (SPEC §7); writes metrics.json, "
+                       description="Fly a controller through a scenario (docs/simulate.md); writes metrics.json, "
                                    "timeseries.npz and PNG figures into --out.")
     p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
     _controller_option(p, default="smc")
@@ -242,7 +242,7 @@ def cmd_list(args):
 def _add_fracop(sub):
     p = sub.add_parser("fracop", help="frequency-response error of a fractional operator against (jω)^r",
                        description="Error table (max and RMS, full band and inner decade) of a realisation "
-                                   "of D^r against the ideal (jω)^r (SPEC §3).")
+                                   "of D^r against the ideal (jω)^r (derivations/02).")
     p.add_argument("--order", type=float, required=True, help="order r (negative = integral)")
     p.add_argument("--method", default="refined", help="gl, oustaloup or refined (default refined)")
     p.add_argument("--N", type=int, default=2, help="Oustaloup order N (2N+1 pairs; default 2)")
@@ -289,7 +289,7 @@ def cmd_fracop(args):
 def _add_derive(sub):
     p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
                        description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
-                                   "them (SPEC §4), the operators involved and operation counts.")
+                                   "them (derivations/03–06), the operators involved and operation counts.")
     _controller_option(p)
     p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
     p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
