@@ -350,8 +350,8 @@ def _settings_section(plan, gain_set):
          f"{plan.s3_duration or 'full (40 s)'}, seed {plan.seed}, α {list(plan.alphas)}.",
          "- Integration: explicit Euler, h = 1 ms (derivations/01); runs JIT-compiled (bit-identical to the VM).",
          f"- Fractional operators: {OperatorSettings().describe()}.",
-         "- Parameters (the paper's vehicle, derivations/01): " + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items()
-                                                if isinstance(v, float)) + ".",
+         "- Parameters (the paper's vehicle, derivations/01): "
+         + ", ".join(f"{k} = {v:g}" for k, v in dataclasses.asdict(NOMINAL).items() if isinstance(v, float)) + ".",
          f"- Versions: Python {platform.python_version()}, CasADi {casadi.__version__}, {platform.machine()}.",
          f"- Gain set: `{gain_set}`.", ""]
     for c in plan.controllers:

@@ -25,9 +25,9 @@ from .common import (
 
 def _add_tune(sub):
     p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA",
-                       description="Tune a controller's gains (derivations/08). The default objective, flight, is the one "
-                                   "the shipped sets are tuned on: the mean over S5 and S5-uncertain (two seeds; "
-                                   "and S1 on the paper's vehicle) of Σ IAE + w·effort + chattering terms, with "
+                       description="Tune a controller's gains (derivations/08). The default objective, flight, is "
+                                   "the one the shipped sets are tuned on: the mean over S5 and S5-uncertain (two "
+                                   "seeds; and S1 on the paper's vehicle) of Σ IAE + w·effort + chattering terms, with "
                                    "the regularisation settings tuned too. --objective paper is S1's Σ IAE + "
                                    "w·effort; --scenario picks runs yourself. nlp: IPOPT with exact gradients of "
                                    "the law that flies; cmaes: CMA-ES; ga: pymoo's genetic algorithm (both on "
