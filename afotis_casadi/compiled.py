@@ -130,11 +130,14 @@ def build_library(name: str, source: str, flags=FLAGS, native=True):
 _DRIVER = r"""
 #include <stdlib.h>
 #include <float.h>
-/* afotis-casadi: n steps of the closed loop, one call of the CasADi-generated step per step, states and
-   records written in place (row k = step k); inputs that do not change over the run are passed once.
-   The loop stops at the first state row with a non-finite entry or a tilt entry beyond tilt_limit
-   (*bad = its index, status 3), so a diverged run costs no further steps and Python needs no pass over
-   the rows to find it. */
+/* afotis-casadi: n steps of the closed loop, one call of the CasADi-generated step per step; inputs that do
+   not change over the run are passed once. At global step g = k0 + k it keeps the state before the step
+   and the step's record row when g % every == 0 (every > 0: rows g / every of X_kept and Y_kept; every = 1
+   keeps every step), and columns cols[0..nc) of every record row (column k of Y_cols, whose rows are ld
+   apart: one contiguous series a column). Nothing else is written, so a decimated run touches no
+   full-rate rows. The loop stops at the first state with a non-finite entry or a tilt entry beyond
+   tilt_limit (*bad = k, status 3; that state is left in x_last), so a diverged run costs no further steps
+   and Python needs no pass over the rows to find it; otherwise x_last is the state after the last step. */
 #define AFOTIS_NI {n_in}
 static int afotis_row_ok(const casadi_real* x, casadi_real tilt_limit) {{
   int i, ok = 1;
@@ -142,42 +145,12 @@ static int afotis_row_ok(const casadi_real* x, casadi_real tilt_limit) {{
   for (i = {tilt0}; i < {tilt1}; ++i) ok &= (x[i] >= -tilt_limit) & (x[i] <= tilt_limit);
   return ok;
 }}
-int afotis_rollout(long n, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
-                   const casadi_real* exo, const casadi_real* const* consts, casadi_real* X, casadi_real* Y,
-                   casadi_real tilt_limit, long* bad) {{
+int afotis_rollout(long n, long k0, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
+                   const casadi_real* exo, const casadi_real* const* consts, long every, const long* cols,
+                   long nc, long ld, casadi_real* X_kept, casadi_real* Y_kept, casadi_real* Y_cols,
+                   casadi_real* x_last, casadi_real tilt_limit, long* bad) {{
   casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({sz_iw} + 1));
-  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 1));
-  const casadi_real* arg[{sz_arg} + 1];
-  casadi_real* res[{sz_res} + 1];
-  long k;
-  int i, status = 0;
-  if (!iw || !w) {{ free(iw); free(w); return 2; }}
-  for (k = 0; k < n && !status; ++k) {{
-    arg[0] = k ? X + (k - 1) * {nx} : x0;
-    arg[1] = t + k;
-    arg[2] = ref + k * {nr};
-    arg[3] = exo + k * {ne};
-    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
-    res[0] = X + k * {nx};
-    res[1] = Y + k * {ny};
-    status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
-    if (!status && !afotis_row_ok(res[0], tilt_limit)) {{ *bad = k; status = 3; }}
-  }}
-  free(iw);
-  free(w);
-  return status;
-}}
-/* The same loop keeping less: at global step g = k0 + k, the state before the step and the step's record
-   row when g % every == 0 (every > 0; rows g / every - first of X_kept, Y_kept), and columns cols[0..nc) of
-   every record row (column k of Y_cols, whose rows are ld apart: one contiguous series a column). The
-   state after the last step, or the first state that fails the check (status 3, *bad = k), is left in
-   x_last. Only what is kept is touched: no full-rate rows. */
-int afotis_rollout_kept(long n, long k0, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
-                        const casadi_real* exo, const casadi_real* const* consts, long every, long first,
-                        const long* cols, long nc, long ld, casadi_real* X_kept, casadi_real* Y_kept,
-                        casadi_real* Y_cols, casadi_real* x_last, casadi_real tilt_limit, long* bad) {{
-  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({sz_iw} + 1));
-  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 3 * {nx} + {ny} + 1));
+  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 2 * {nx} + {ny} + 1));
   casadi_real *cur, *nxt, *tmp, *y;
   const casadi_real* arg[{sz_arg} + 1];
   casadi_real* res[{sz_res} + 1];
@@ -199,8 +172,8 @@ int afotis_rollout_kept(long n, long k0, const casadi_real* x0, const casadi_rea
     res[1] = y;
     status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
     if (every > 0 && g % every == 0) {{
-      for (i = 0; i < {nx}; ++i) X_kept[(g / every - first) * {nx} + i] = cur[i];
-      for (i = 0; i < {ny}; ++i) Y_kept[(g / every - first) * {ny} + i] = y[i];
+      for (i = 0; i < {nx}; ++i) X_kept[(g / every) * {nx} + i] = cur[i];
+      for (i = 0; i < {ny}; ++i) Y_kept[(g / every) * {ny} + i] = y[i];
     }}
     for (j = 0; j < nc; ++j) Y_cols[j * ld + k] = y[cols[j]];
     if (!status && !afotis_row_ok(nxt, tilt_limit)) {{ *bad = k; status = 3; }}
@@ -270,14 +243,15 @@ class Sampler:
 
 
 class Rollout:
-    """The closed-loop step compiled with a C driver loop: ``run(n, x0, t, ref, exo, consts, X, Y)``.
+    """The closed-loop step compiled with a C driver loop: :meth:`run`.
 
     The step's inputs are ``(x, t, ref, exo, *consts)`` and outputs ``(x_next, y)``; arrays are C-ordered
-    float64 with one row per step. ``run`` returns ``None``, or the index of the first state row with a
-    non-finite entry or an entry ``tilt`` (a slice of the state) beyond ``tilt_limit`` in magnitude; the
-    loop stops there. The step's code is CasADi's own (``CodeGenerator``), so the numbers are
-    those of the VM; only the loop around it is ours (CasADi's ``mapaccum`` code copies every constant input
-    and output at each level of its hierarchy, 9× slower than the step itself for AFOTISMC).
+    float64 with one row per step. The loop keeps what the caller asks (every N-th state and record row,
+    chosen record columns at every step) and stops at the first state with a non-finite entry or an entry
+    ``tilt`` (a slice of the state) beyond ``tilt_limit`` in magnitude. The step's code is CasADi's own
+    (``CodeGenerator``), so the numbers are those of the VM; only the loop around it is ours (CasADi's
+    ``mapaccum`` code copies every constant input and output at each level of its hierarchy, 9× slower
+    than the step itself for AFOTISMC).
     """
 
     def __init__(self, step: ca.Function, flags=FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
@@ -292,55 +266,36 @@ class Rollout:
         self.n_const = step.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
         dp = ctypes.POINTER(ctypes.c_double)
+        lp = ctypes.POINTER(ctypes.c_long)
         self._fn = lib.afotis_rollout
         self._fn.restype = ctypes.c_int
-        self._fn.argtypes = [ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), dp, dp, ctypes.c_double,
-                             ctypes.POINTER(ctypes.c_long)]
-        lp = ctypes.POINTER(ctypes.c_long)
-        self._kept = lib.afotis_rollout_kept
-        self._kept.restype = ctypes.c_int
-        self._kept.argtypes = [ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), ctypes.c_long,
-                               ctypes.c_long, lp, ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.c_double, lp]
+        self._fn.argtypes = [ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.POINTER(dp), ctypes.c_long,
+                             lp, ctypes.c_long, ctypes.c_long, dp, dp, dp, dp, ctypes.c_double, lp]
         self._dp, self._lib, self._tilt_limit = dp, lib, float(tilt_limit)
         #: code generation, compile (or cache lookup) and load, seconds
         self.compile_s = time.perf_counter() - t0
 
-    def run_kept(self, n, k0, x0, t, ref, exo, consts, every, first, cols, X_kept, Y_kept, Y_cols, x_last):
+    def run(self, n, k0, x0, t, ref, exo, consts, every, cols, X_kept, Y_kept, Y_cols, x_last):
         """``n`` steps from global step ``k0`` keeping, for every step ``g = k0 + k`` with ``g % every == 0``
-        (``every`` > 0), the state before it and its record in rows ``g // every - first`` of ``X_kept`` and
-        ``Y_kept``, and record columns ``cols`` of every step in column ``k`` of ``Y_cols`` (shape
-        ``(len(cols), ≥ n)``, e.g. a column slice of a C-ordered array: each series contiguous). ``x_last``
-        gets the state after the last step; returns ``None`` or the index ``k`` whose new state (then in
-        ``x_last``) failed the check."""
+        (``every`` > 0; 0 keeps no rows), the state before it and its record in rows ``g // every`` of
+        ``X_kept`` and ``Y_kept``, and record columns ``cols`` of every step in column ``k`` of ``Y_cols``
+        (shape ``(len(cols), ≥ n)``, e.g. a column slice of a C-ordered array: each series contiguous).
+        ``x_last`` gets the state after the last step; returns ``None`` or the index ``k`` whose new state
+        (then in ``x_last``) failed the check."""
         for a in (x0, t, ref, exo, X_kept, Y_kept, x_last, *consts):
             if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
                 raise ValueError("rollout arrays must be C-contiguous float64")
-        if Y_cols.dtype != np.float64 or Y_cols.strides[1] != 8 or Y_cols.shape[1] < n or \
-                Y_cols.shape[0] != len(cols):
+        if Y_cols.shape[0] != len(cols) or (len(cols) and (Y_cols.dtype != np.float64 or Y_cols.strides[1] != 8
+                                                          or Y_cols.shape[1] < n)):
             raise ValueError("Y_cols must be float64 (len(cols), >= n) with contiguous rows")
         ptr = lambda a: a.ctypes.data_as(self._dp)
         cs = (self._dp * self.n_const)(*[ptr(c) for c in consts])
         cols = np.ascontiguousarray(cols, dtype=np.int64)
         bad = ctypes.c_long(-1)
-        status = self._kept(n, k0, ptr(x0), ptr(t), ptr(ref), ptr(exo), cs, every, first,
-                            cols.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), cols.size,
-                            Y_cols.strides[0] // 8 if cols.size else 0, ptr(X_kept),
-                            ptr(Y_kept), ptr(Y_cols), ptr(x_last), self._tilt_limit, ctypes.byref(bad))
-        if status == 3:
-            return int(bad.value)
-        if status:
-            raise CompileError("the compiled closed-loop step reported an error")
-        return None
-
-    def run(self, n, x0, t, ref, exo, consts, X, Y):
-        for a in (x0, t, ref, exo, X, Y, *consts):
-            if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
-                raise ValueError("rollout arrays must be C-contiguous float64")
-        ptr = lambda a: a.ctypes.data_as(self._dp)
-        cs = (self._dp * self.n_const)(*[ptr(c) for c in consts])
-        bad = ctypes.c_long(-1)
-        status = self._fn(n, ptr(x0), ptr(t), ptr(ref), ptr(exo), cs, ptr(X), ptr(Y), self._tilt_limit,
-                          ctypes.byref(bad))
+        status = self._fn(n, k0, ptr(x0), ptr(t), ptr(ref), ptr(exo), cs, every,
+                          cols.ctypes.data_as(ctypes.POINTER(ctypes.c_long)), cols.size,
+                          Y_cols.strides[0] // 8 if cols.size else 0, ptr(X_kept), ptr(Y_kept), ptr(Y_cols),
+                          ptr(x_last), self._tilt_limit, ctypes.byref(bad))
         if status == 3:
             return int(bad.value)
         if status:

@@ -3,7 +3,7 @@
 A step ``(X, t, ref, exo, p_true, p_nom, gains) → (X⁺, Y)`` has sub-graphs that depend only on the last
 three inputs (parameters and gains): Oustaloup coefficients of a tunable α, inverse inertias, the
 boundary-layer switches. :func:`hoist_parameters` computes them once per rollout, as ``θ = Θ(p_true, p_nom,
-gains)``, and gives the step ``θ`` as an extra input. :func:`reciprocal_divisions` first turns every
+gains)``, and gives the step ``θ`` as an extra input. :func:`strength_reduced` first turns every
 division by such a constant, ``a / b``, into ``a · r`` with ``r = 1/b`` one of the hoisted values: a
 multiplication instead of a division in every step (46 divisions a step for AFOTISMC, ~6 % of the
 simulation loop), and every power ``x^y`` of a base known positive from the operations that made it (sig's
@@ -39,7 +39,7 @@ def _sign_of(op, sa, sb):
     return None
 
 
-def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
+def strength_reduced(f: ca.Function, first_constant: int = FIRST_CONSTANT):
     """``(inputs, outputs, r, r_of)``: ``f``'s graph rebuilt on fresh ``inputs`` with every ``a / b`` whose
     divisor depends only on inputs ``first_constant…`` and constants (and whose dividend does not) written
     ``a · r_j``, and every ``x^y`` of a known-positive, non-constant ``x`` written ``exp(y log x)``; ``r``
@@ -95,9 +95,9 @@ def reciprocal_divisions(f: ca.Function, first_constant: int = FIRST_CONSTANT):
 def hoist_parameters(step: ca.Function):
     """Split ``step(X, t, ref, exo, p_true, p_nom, gains)`` into ``step_h(…, θ)`` and
     ``θ = Θ(p_true, p_nom, gains)``: CasADi's ``extract_parametric`` takes the sub-graphs that depend only
-    on parameters and gains out of the step, and the reciprocals of :func:`reciprocal_divisions` join them,
+    on parameters and gains out of the step, and the reciprocals of :func:`strength_reduced` join them,
     so each is computed once per rollout instead of once per step."""
-    ins, outs, r, r_of = reciprocal_divisions(step)
+    ins, outs, r, r_of = strength_reduced(step)
     par = ca.vertcat(*ins[FIRST_CONSTANT:])
     outs_h, syms, parametric = ca.extract_parametric(outs, par)
     theta = ca.vertcat(*syms, *r)

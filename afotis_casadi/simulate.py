@@ -348,6 +348,7 @@ class Simulator:
         if self.chunk < 1:
             raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
         self._rollouts, self._buffers, self._refs, self._compiled = {}, {}, {}, None
+        self._exo_cache = {}
         self.build_time = time.perf_counter() - t0
         #: build, compile (of the rolled-out loop, when ``jit``) and run times of the last :meth:`run`
         self.timing = {"build_s": self.build_time, "compile_s": 0.0, "run_s": 0.0, "steps": 0}
@@ -384,7 +385,7 @@ class Simulator:
         through one scenario and seed, and realising its gusts and noise again each time was a sixth of a
         run. The arrays are read-only (every run reads them; none writes them)."""
         key = (repr(disturbances), n_steps)  # its fields hold dicts: the exact repr is the key
-        cache = self.__dict__.setdefault("_exo_cache", {})
+        cache = self._exo_cache
         if key not in cache:
             exo, drawn = self.exogenous(disturbances, t)
             exo.flags.writeable = False
@@ -504,60 +505,47 @@ class Simulator:
         t_run = time.perf_counter()
         if fast is not None:
             theta = np.ascontiguousarray(np.asarray(self._theta(*consts), dtype=float).ravel())
-        if every == 1:  # row k of xs/rec is step k; the chunks are written straight into them
-            xs, rec = np.empty((n_steps + 1, X.size)), np.empty((n_steps, len(self.names)))
-            full = None
-        else:  # kept: every N-th row, and the metric columns at every step (the VM's chunks: reused buffers)
-            if fast is None:
-                xs_c, rec_c = self._chunk_buffers(X.size)
-            keep = self._metric_columns()
-            cols = np.empty((len(keep), n_steps))  # a contiguous series a column: the metrics read them so
-            n_out = 0 if every is None else -(-n_steps // every)
-            xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
+        keep = self._metric_columns() if every != 1 else []
+        cols = np.empty((len(keep), n_steps))  # a contiguous series a column: the metrics read them so
+        n_out = n_steps if every == 1 else 0 if every is None else -(-n_steps // every)
+        xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
         x_now = X
-        kept = fast is not None and every != 1
-        if kept:  # the C loop keeps the rows and columns itself: no full-rate rows are ever written
-            keep_c = np.asarray(keep, dtype=np.int64)
-            x_last = np.empty(X.size)
+        if fast is not None:  # the C loop keeps the rows and columns itself and stops at a diverged state
+            keep_c, x_last = np.asarray(keep, dtype=np.int64), np.empty(X.size)
             kx, kr = (xs, rec) if every is not None else (np.empty((1, X.size)), np.empty((1, len(self.names))))
+        else:  # CasADi's VM writes whole chunks: into the result for every step, else into reused buffers
+            xs_c, rec_c = (None, None) if every == 1 else self._chunk_buffers(X.size)
         for start in range(0, n_steps, self.chunk):
             n = min(self.chunk, n_steps - start)
-            if kept:
-                ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
-                bad = fast.run_kept(n, start, *ins, consts + [theta], every or 0, 0, keep_c, kx, kr,
-                                    cols[:, start:start + n], x_last)
+            ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
+            if fast is not None:
+                bad = fast.run(n, start, *ins, consts + [theta], every or 0, keep_c, kx, kr,
+                               cols[:, start:start + n], x_last)
                 if bad is not None:
                     _check_divergence(x_last[None, :], t[start + bad:start + bad + 1] + self.h, self.layout)
                 x_now = x_last.copy()
-                if progress:
-                    progress((start + n) / n_steps)
-                continue
-            if every == 1:
-                xs[start] = x_now
-                out_x, out_r = xs[start + 1:start + 1 + n], rec[start:start + n]
             else:
-                xs_c[0] = x_now
-                out_x, out_r = xs_c[1:n + 1], rec_c[:n]
-            ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
-            # (for CasADi, column-major, an n×N output is the C-ordered (N, n) block)
-            if fast is not None:  # the C loop watches the states itself and stops at a diverged one
-                bad = fast.run(n, *ins, consts + [theta], out_x, out_r)
-                if bad is not None:
-                    _check_divergence(out_x[:bad + 1], t[start:start + bad + 1] + self.h, self.layout)
-            else:
+                if every == 1:
+                    xs[start] = x_now
+                    out_x, out_r = xs[start + 1:start + 1 + n], rec[start:start + n]
+                else:
+                    xs_c[0] = x_now
+                    out_x, out_r = xs_c[1:n + 1], rec_c[:n]
+                # (for CasADi, column-major, an n×N output is the C-ordered (N, n) block)
                 self._evaluate(n, ins + consts, [out_x, out_r])
                 _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
-            if every != 1:
-                cols[:, start:start + n] = out_r[:, keep].T
-                if every is not None:
-                    first = -(-start // every) * every  # first kept step in this chunk
-                    ks = np.arange(first, start + n, every)
-                    xs[ks // every] = xs_c[ks - start]
-                    rec[ks // every] = rec_c[ks - start]
-            x_now = out_x[n - 1].copy()
+                if every != 1:
+                    cols[:, start:start + n] = out_r[:, keep].T
+                    if every is not None:
+                        first = -(-start // every) * every  # first kept step in this chunk
+                        ks = np.arange(first, start + n, every)
+                        xs[ks // every] = xs_c[ks - start]
+                        rec[ks // every] = rec_c[ks - start]
+                x_now = out_x[n - 1].copy()
             if progress:
                 progress((start + n) / n_steps)
         xs[-1] = x_now
+        full = None
         if every != 1:
             full = {self.names[i]: cols[j] for j, i in enumerate(keep)}
             t = t[::every] if every is not None else t[:0]

@@ -356,7 +356,7 @@ def test_hoisted_step_divides_by_no_constant_and_flies_the_same_law(name):
                sim.params.vector(), sim.controller.gain_vector(None, period=0.002))
     assert np.abs(np.asarray(X)[:12, :-1].T - run.x[1:]).max() < 1e-9
     a = ca.MX.sym("a")  # a graph that is not SX is left as it is
-    assert hoisting.reciprocal_divisions(ca.Function("m", [a, ca.MX.sym("b")], [a / 3]), 1)[2] == []
+    assert hoisting.strength_reduced(ca.Function("m", [a, ca.MX.sym("b")], [a / 3]), 1)[2] == []
 
 
 def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
@@ -367,7 +367,7 @@ def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
     from afotis_casadi import hoisting
     x, g = ca.SX.sym("x"), ca.SX.sym("g")
     f = ca.Function("f", [x, g], [(ca.fabs(x) + 1e-300) ** g, x ** g, ca.fmax(x, 0.5) ** g])
-    ins, outs, _, _ = hoisting.reciprocal_divisions(f, first_constant=1)
+    ins, outs, _, _ = hoisting.strength_reduced(f, first_constant=1)
     h = ca.Function("h", ins, outs)
     ops = [h.instruction_id(k) for k in range(h.n_instructions())]
     assert ops.count(ca.OP_POW) == 1 and ops.count(ca.OP_LOG) == 2  # x ** g kept; the positive bases moved
