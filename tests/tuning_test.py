@@ -1,5 +1,6 @@
 """Gain tuning (SPEC §9): rolled-out cost and gradient, search box, NLP and GA tuners."""
 import json
+import re
 
 import numpy as np
 import pytest
@@ -320,3 +321,18 @@ def test_nlp_is_deterministic_and_threads_give_the_serial_numbers():
         c = tuning.tune_nlp(tuning.TuningProblem("fotismc", **kw), budget=40, evaluator=ev)
     assert a.gains == b.gains == c.gains and a.cost == b.cost == c.cost and a.evaluations == c.evaluations
     assert a.cost < a.cost_default
+
+
+def test_multistart_counts_are_bounded_by_the_budget():
+    """Each start and each screened point costs a run: more of them than the budget (or than the caps) is
+    refused in one message naming the value; the command line's names carry its prefix."""
+    from afotis_casadi.tuning.nlp import MAX_STARTS, check_multistart
+    check_multistart(3, 10, budget=50)
+    for starts, screen, budget, needle in ((0, 0, 50, "starts must lie in [1, 50]"),
+                                           (51, 0, 50, "got 51"), (1, 51, 50, "screen must lie in [0, 50]"),
+                                           (MAX_STARTS + 1, 0, 10 ** 9, f"[1, {MAX_STARTS}]"),
+                                           (True, 0, 50, "got True"), (2.0, 0, 50, "got 2.0")):
+        with pytest.raises(ParameterError, match=re.escape(needle)):
+            check_multistart(starts, screen, budget)
+    with pytest.raises(ParameterError, match=re.escape("--starts must lie")):
+        check_multistart(0, 0, 50, prefix="--")

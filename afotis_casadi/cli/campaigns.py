@@ -108,11 +108,8 @@ def cmd_tune(args):
         raise ParameterError(f"--seeds must be non-negative integers, got {args.seeds!r}")
     budget = args.budget if args.budget is not None else (600 if args.method == "nlp" else 1250)
     tuning._check_budget(budget)
-    from ..tuning.nlp import MAX_SCREEN, MAX_STARTS
-    for label, v, lo, cap in (("--starts", args.starts, 1, MAX_STARTS), ("--screen", args.screen, 0, MAX_SCREEN)):
-        if not lo <= v <= min(cap, budget):  # each costs at least one closed-loop evaluation of the budget
-            raise ParameterError(f"{label} must lie in [{lo}, {min(cap, int(budget))}] (at most the budget and "
-                                 f"{cap:,}), got {v}")
+    from ..tuning.nlp import check_multistart
+    check_multistart(args.starts, args.screen, budget, prefix="--")
     if args.pop_size is not None and args.pop_size < 2:
         raise ParameterError(f"--pop-size must be >= 2, got {args.pop_size}")
     hand = controllers.get(args.controller, tuned=False)

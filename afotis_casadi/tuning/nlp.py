@@ -283,6 +283,17 @@ MAX_STARTS = 1000
 MAX_SCREEN = 100_000
 
 
+def check_multistart(starts, screen, budget, prefix=""):
+    """Refuse ``starts`` outside ``[1, min(budget, MAX_STARTS)]`` or ``screen`` outside ``[0, min(budget,
+    MAX_SCREEN)]``: each start and each screened point costs at least one closed-loop run of the budget.
+    ``prefix`` is put before the names in the message (``"--"`` for the command line)."""
+    for label, v, lo, cap in (("starts", starts, 1, MAX_STARTS), ("screen", screen, 0, MAX_SCREEN)):
+        top = min(cap, int(budget))
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= top:
+            raise ParameterError(f"{prefix}{label} must lie in [{lo}, {top}] (at most the budget and {cap:,}), "
+                                 f"got {v!r}")
+
+
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
              ipopt_options=None, screen=0, wall=None) -> TuningResult:
     """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
@@ -315,13 +326,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     if wall is not None and (isinstance(wall, bool) or not isinstance(wall, (int, float))
                              or not math.isfinite(wall) or wall <= 0):
         raise ParameterError(f"wall must be a number of seconds > 0, got {wall!r}")
-    for label, v, lo, cap in (("starts", starts, 1, MAX_STARTS), ("screen", screen, 0, MAX_SCREEN)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise ParameterError(f"{label} must be an integer >= {lo}, got {v!r}")
-        if v > min(cap, budget):  # each start and each screened point costs at least one evaluation
-            raise ParameterError(f"{label} = {v} exceeds {'the budget' if budget < cap else 'the limit'} "
-                                 f"({min(cap, int(budget))}): every {label[:-1] if label == 'starts' else 'point'} "
-                                 f"costs at least one closed-loop evaluation")
+    check_multistart(starts, screen, budget)
     check_nlp(problem)
     t_start = time.perf_counter()
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
@@ -373,7 +378,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         # the start point is evaluated already: the result is never worse than it
         obj.best = (cost_default, np.asarray(z_default, dtype=float)) if k == 0 and start_flies \
             else (math.inf, None)
-        started = [time.perf_counter() - t_start]  # this start's beginning, for the wall stop
+        started = time.perf_counter() - t_start  # this start's beginning, for the wall stop
 
         def on_iteration(z, f, k=k, allowance=allowance, started=started):
             used = obj.evaluations() + n_screen
@@ -383,7 +388,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
             if wall is not None:  # stop cleanly when the next iteration (its mean so far) passes the deadline
                 now = time.perf_counter()
-                per_iteration = (now - t_start - started[0]) / max(1, sum(1 for h in history if h["start"] == k))
+                per_iteration = (now - t_start - started) / max(1, sum(1 for h in history if h["start"] == k))
                 if now + per_iteration > obj.deadline:
                     obj.timed_out = True
                     return True
@@ -400,8 +405,8 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         obj.exhausted = obj.timed_out = False
         obj.limit = allowance - n_screen
         if wall is not None:  # this start's share of what is left, less the final check (about 2 costs)
-            left = wall - started[0]
-            obj.deadline = t_start + started[0] + left / (len(z_starts) - k) - 2 * t_one
+            left = wall - started
+            obj.deadline = t_start + started + left / (len(z_starts) - k) - 2 * t_one
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
