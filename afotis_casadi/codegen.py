@@ -28,7 +28,7 @@ import numpy as np
 
 from . import __version__
 from .controllers import CascadeController
-from .csource import drop_null_checks, inline_min_max, static_helpers
+from .csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
 from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
 from .plant import body_moments
@@ -110,7 +110,8 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     check = ca.sum1(U)
     # cse: one evaluation of each repeated subexpression (e.g. sin ψ_d and cos ψ_d, used by two loops)
     f = ca.Function(f"{prefix}ctrl_casadi", [state, ref, mem, t], [ca.densify(U), ca.densify(mem_next), check],
-                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"], {"cse": True})
+                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"],
+                    {"cse": True, "live_variables": False})  # single assignment: csource.scheduled reorders it
     return f, np.asarray(controller.initial_memory(), dtype=float), controller.memory_layout()
 
 
@@ -281,9 +282,10 @@ def _work_sizes(source, name):
 
 
 #: float32 x^y without libm's powf (about 240 instructions on a Cortex-M4F, and 2.5 KB of code): 2^(y log2 x)
-#: with log2 from the atanh series of the mantissa in [√½, √2), y·e with its exact rounding error, 2^f from a
-#: degree-7 polynomial on [-½, ½]. Relative error against the exact power, measured in
-#: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.3e-7 seen),
+#: with log2 of the mantissa m in [√½, √2) an odd minimax polynomial in z = (m − 1)/(m + 1) (three terms,
+#: |error| ≤ 3e-8), y·e with its exact rounding error, 2^f from a degree-6 minimax polynomial on [-½, ½]
+#: (relative error ≤ 2e-9). Relative error against the exact power, measured in
+#: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.6e-7 seen),
 #: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y). The
 #: controllers' case (x in [2^-126, 2^64), |y| ≤ 1, y a constant at the call) skips every range test.
 FAST_POWF = r"""
@@ -304,7 +306,7 @@ PREFIXALWAYS_INLINE float PREFIXpow_log2(uint32_t u, int e, float y, float *ah, 
   memcpy(&m, &u, sizeof m);
   z = (m - 1.0f) / (m + 1.0f);
   z2 = z * z;
-  l = z * (2.88539008f + z2 * (0.961796694f + z2 * (0.577078016f + z2 * (0.412198583f + z2 * 0.320598898f))));
+  l = z * (2.88539124f + z2 * (0.961470783f + z2 * 0.598973930f)); /* minimax: |error| <= 3e-8 for m in [√½, √2) */
   *ah = y * (float)e;
   *al = fmaf(y, (float)e, -*ah) + y * l;
   return *ah + *al;
@@ -316,9 +318,9 @@ PREFIXALWAYS_INLINE float PREFIXpow_exp2(float t, float ah, float al, int *n)
   float r = t + 12582912.0f, f;                              /* adding 3 2^22 rounds t to the nearest integer, */
   memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
   *n = (int)(w & 0x007fffffu) - 0x00400000;                  /* cannot fold (t + c) - c into t) */
-  f = ((ah - (float)*n) + al) * 0.693147181f;
-  return 1.0f + f * (1.0f + f * (0.5f + f * (0.166666672f + f * (0.0416666679f + f * (0.00833333377f
-         + f * (0.00138888892f + f * 0.000198412701f))))));
+  f = (ah - (float)*n) + al;                                 /* |f| <= 1/2; 2^f by a minimax polynomial: */
+  return 1.0f + f * (0.693147182f + f * (0.240226477f + f * (0.0555033237f + f * (0.00961843692f   /* 2e-9 */
+         + f * (0.00133988750f + f * 0.000153533620f)))));
 }
 PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integer tests where possible */
 {
@@ -402,25 +404,37 @@ def fast_powf(source: str, prefix: str) -> str:
 #: argument, measured in tests/codegen_test.py over |x| ≤ 1e6 (the wrapper's input bound): ≤ 1.5e-7 (8e-8
 #: seen), about one float32 rounding. NaN and ±Inf give NaN.
 FAST_TRIG = r"""
-static inline float PREFIXtrig(float x, int want_cos)
+/* x = q π/2 + r with |r| <= π/4; returns q mod 4, or -1 for NaN and ±Inf */
+static inline int PREFIXreduce(float x, float *r)
 {
-  float k, r, r2, s, c;
+  float k;
   uint32_t b;
-  int q;
   memcpy(&b, &x, sizeof b);
-  if ((b & 0x7fffffffu) >= 0x7f800000u) return x - x;  /* NaN, ±Inf: NaN (a bit test: -ffast-math) */
+  if ((b & 0x7fffffffu) < 0x3f47ae14u) { *r = x; return 0; } /* |x| < 0.78f: k is 0 below, so r = x exactly */
+  if ((b & 0x7fffffffu) >= 0x7f800000u) return -1;     /* NaN, ±Inf (a bit test: -ffast-math) */
   k = x * 0.636619772f;                                /* 2/π */
   if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f; /* |x| beyond 2^24 quadrants: no phase left */
   k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f)); /* (in range before the conversion) */
-  r = fmaf(-k, 1.57079625f, x);                       /* π/2 in three float parts, largest first */
-  r = fmaf(-k, 7.54978942e-08f, r);
-  r = fmaf(-k, 5.39030253e-15f, r);
-  q = (int)((int32_t)k & 3) + want_cos;
-  r2 = r * r;
-  s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
-  c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
-      - r2 * 2.75573143e-07f))));
-  switch (q & 3) {
+  *r = fmaf(-k, 1.57079625f, x);                      /* π/2 in three float parts, largest first */
+  *r = fmaf(-k, 7.54978942e-08f, *r);
+  *r = fmaf(-k, 5.39030253e-15f, *r);
+  return (int)((int32_t)k & 3);
+}
+/* sin r and cos r for |r| <= π/4 */
+static inline void PREFIXsincos_r(float r, float *s, float *c)
+{
+  float r2 = r * r;
+  *s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
+  *c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
+       - r2 * 2.75573143e-07f))));
+}
+static inline float PREFIXtrig(float x, int want_cos)
+{
+  float r, s, c;
+  int q = PREFIXreduce(x, &r);
+  if (q < 0) return x - x;
+  PREFIXsincos_r(r, &s, &c);
+  switch ((q + want_cos) & 3) {
     case 0: return s;
     case 1: return c;
     case 2: return -s;
@@ -431,22 +445,10 @@ static inline float PREFIXsinf(float x) { return PREFIXtrig(x, 0); }
 static inline float PREFIXcosf(float x) { return PREFIXtrig(x, 1); }
 static inline void PREFIXsincosf(float x, float *sn, float *cs) /* both from one reduction: sin = trig(x, 0) */
 {
-  float k, r, r2, s, c;
-  uint32_t b;
-  int q;
-  memcpy(&b, &x, sizeof b);
-  if ((b & 0x7fffffffu) >= 0x7f800000u) { *sn = *cs = x - x; return; }
-  k = x * 0.636619772f;
-  if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f;
-  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f));
-  r = fmaf(-k, 1.57079625f, x);
-  r = fmaf(-k, 7.54978942e-08f, r);
-  r = fmaf(-k, 5.39030253e-15f, r);
-  q = (int)((int32_t)k & 3);
-  r2 = r * r;
-  s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
-  c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
-      - r2 * 2.75573143e-07f))));
+  float r, s, c;
+  int q = PREFIXreduce(x, &r);
+  if (q < 0) { *sn = *cs = x - x; return; }
+  PREFIXsincos_r(r, &s, &c);
   switch (q) {
     case 0: *sn = s; *cs = c; break;
     case 1: *sn = c; *cs = -s; break;
@@ -467,8 +469,11 @@ static inline float PREFIXatan01(float z) /* z in [0, 1]; the branches on its bi
   float c, t, u, u2;
   uint32_t b;
   memcpy(&b, &z, sizeof b);
-  if (b < 0x3e4bafafu) { c = 0.0f; t = 0.0f; }                          /* z < tan(π/16) */
-  else if (b < 0x3f2b0dc1u) { c = 0.392699082f; t = 0.414213562f; }     /* z < tan(3π/16): π/8, tan(π/8) */
+  if (b < 0x3e4bafafu) {                               /* z < tan(π/16): the value of c = t = 0 below, exactly */
+    u2 = z * z;
+    return z + z * u2 * (-0.333333343f + u2 * (0.200000003f + u2 * (-0.142857149f + u2 * 0.111111112f)));
+  }
+  if (b < 0x3f2b0dc1u) { c = 0.392699082f; t = 0.414213562f; }          /* z < tan(3π/16): π/8, tan(π/8) */
   else { c = 0.785398163f; t = 1.0f; }                                  /* π/4, tan(π/4) */
   u = (z - t) / (1.0f + z * t);
   u2 = u * u;
@@ -481,6 +486,10 @@ static inline float PREFIXatan2f(float y, float x)
   memcpy(&by, &y, sizeof by);
   memcpy(&bx, &x, sizeof bx);
   ay = by & 0x7fffffffu;
+  if (bx - 1u < 0x7f7fffffu && ay <= bx) {                              /* 0 < x finite, |y| <= x: the */
+    a = PREFIXatan01(fabsf(y) / x);                                     /* common case, as below */
+    return (by >> 31) ? -a : a;
+  }
   ax = bx & 0x7fffffffu;
   if (ay > 0x7f800000u || ax > 0x7f800000u) return x + y;              /* NaN */
   memcpy(&fy, &ay, sizeof fy);
@@ -591,6 +600,8 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
         p = out / fname
         text = p.read_text()
         is_c = fname.endswith(".c")
+        if fname.endswith("ctrl_casadi.c"):
+            text = scheduled(fused_selects(text), last_output=2)
         if is_c:
             text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text), exact=False)))
             if fname.endswith("ctrl_casadi.c"):
@@ -624,7 +635,10 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
                   exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000ull",
                   subnormal="1e-39" if real == "float" else "1e-309",
                   extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "",
-                  preflight=preflight_text(preflight).replace("*/", "* /"))
+                  preflight=preflight_text(preflight).replace("*/", "* /"),
+                  # a law that does not read t (all but FOGSMC) skips the counter's conversion each step
+                  time_line=f"t = {prefix}ctrl_time(c);" if f.which_depends("t", ["U", "mem_next"])[0]
+                  else "t = 0; /* this law does not read t */")
     for tpl in TEMPLATES.glob("*.in"):
         if not host_tools and tpl.name in HOST_TOOLS:
             continue

@@ -24,7 +24,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .csource import lean
+from .csource import fused_selects, lean, scheduled
 from .errors import AfotisError
 
 # Value-safe flags: errno only (sqrt becomes one instruction); CasADi's exported helpers (casadi_fabs, ...)
@@ -33,6 +33,10 @@ from .errors import AfotisError
 # "native" expands to, so a cache folder shared by different machines never hands one another's code.
 FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-ffp-contract=off")
 NATIVE = "-march=native"
+#: with NATIVE where the compiler takes it (x86): no fused multiply-add instructions at all. GCC 12's SLP
+#: vectorizer fuses a multiply with an add/sub pair into vfmsubadd despite -ffp-contract=off (seen on the
+#: scheduled AFOTISMC step: one ulp off the VM at step 298 of S1).
+NO_FMA = "-mno-fma"
 #: the adjoint's flags: -O1 compiles the step and its vector-Jacobian product in a third of -O3's time (5 s
 #: against 14 s for FOTISMC on S5) for an 11 % slower gradient; the numbers are the same (no fast-math, no
 #: contraction)
@@ -93,6 +97,8 @@ def _compiler_identity(cc):
         code, probe = _run([cc, NATIVE, "-E", "-v", "-x", "c", os.devnull])
         lines = [ln for ln in probe.splitlines() if "cc1" in ln or "-target-cpu" in ln]
         native = " ".join(ln.split(os.devnull)[-1] for ln in lines) if code == 0 and lines else None
+        if native is not None and _run([cc, NATIVE, NO_FMA, "-E", "-x", "c", os.devnull])[0] == 0:
+            native += " " + NO_FMA
         _IDENTITY[cc] = (f"{shutil.which(cc)} {version.splitlines()[0] if version else ''}", native)
     return _IDENTITY[cc]
 
@@ -105,7 +111,7 @@ def build_library(name: str, source: str, flags=FLAGS, native=True):
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
     identity, target = _compiler_identity(cc)
     if native and target is not None:
-        flags = (*flags, NATIVE)
+        flags = (*flags, NATIVE, *([NO_FMA] if target.endswith(" " + NO_FMA) else []))
     key = hashlib.sha256("\0".join([source, identity, target or "", *flags]).encode()).hexdigest()[:32]
     folder = cache_dir()
     lib = folder / f"{name}_{key}.so"
@@ -249,19 +255,26 @@ class Rollout:
     float64 with one row per step. The loop keeps what the caller asks (every N-th state and record row,
     chosen record columns at every step) and stops at the first state with a non-finite entry or an entry
     ``tilt`` (a slice of the state) beyond ``tilt_limit`` in magnitude. The step's code is CasADi's own
-    (``CodeGenerator``), so the numbers are those of the VM; only the loop around it is ours (CasADi's
+    (``CodeGenerator``), with its statements reordered to keep fewer values live and each ``if_else`` one
+    conditional (:func:`~afotis_casadi.csource.scheduled`, :func:`~afotis_casadi.csource.fused_selects`: the
+    same operations on the same operands), so the numbers are those of the VM; only the loop around it is ours (CasADi's
     ``mapaccum`` code copies every constant input and output at each level of its hierarchy, 9× slower
     than the step itself for AFOTISMC).
     """
 
     def __init__(self, step: ca.Function, flags=FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
         t0 = time.perf_counter()
+        sx = step.is_a("SXFunction")
+        if sx:  # the same graph with one variable per operation, so csource.scheduled may reorder it
+            step = ca.Function(step.name(), step.sx_in(), step.call(step.sx_in()), step.name_in(),
+                               step.name_out(), {"live_variables": False})
         cg = ca.CodeGenerator("afotis_rollout.c", {"with_header": False})
         cg.add(step)
         sizes = dict(n_in=step.n_in(), sz_iw=step.sz_iw(), sz_w=step.sz_w(), sz_arg=step.sz_arg(),
                      sz_res=step.sz_res(), nx=step.nnz_in(0), nr=step.nnz_in(2), ne=step.nnz_in(3),
                      ny=step.nnz_out(1), fname=step.name(), tilt0=tilt.start, tilt1=tilt.stop)
-        source = lean(cg.dump()) + _DRIVER.format(**sizes)
+        code = cg.dump()
+        source = lean(scheduled(fused_selects(code)) if sx else code) + _DRIVER.format(**sizes)
         self.library = build_library(f"{step.name()}_rollout", source, flags)
         self.n_const = step.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
