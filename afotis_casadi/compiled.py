@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -37,6 +38,8 @@ NATIVE = "-march=native"
 #: vectorizer fuses a multiply with an add/sub pair into vfmsubadd despite -ffp-contract=off (seen on the
 #: scheduled AFOTISMC step: one ulp off the VM at step 298 of S1).
 NO_FMA = "-mno-fma"
+#: part of the cache key of rewritten sources: raise it when a rewrite in csource changes its output
+REWRITES_VERSION = 1
 #: the adjoint's flags: -O1 compiles the step and its vector-Jacobian product in a third of -O3's time (5 s
 #: against 14 s for FOTISMC on S5) for an 11 % slower gradient; the numbers are the same (no fast-math, no
 #: contraction)
@@ -103,23 +106,26 @@ def _compiler_identity(cc):
     return _IDENTITY[cc]
 
 
-def build_library(name: str, source: str, flags=FLAGS, native=True):
+def build_library(name: str, source: str, flags=FLAGS, native=True, rewrite=None):
     """The path of the cached shared library of C ``source`` (compiled now if it is not in the cache), built
-    with ``flags`` and, if ``native`` and the compiler supports it, for this machine's instruction set."""
+    with ``flags`` and, if ``native`` and the compiler supports it, for this machine's instruction set.
+    ``rewrite(source)``, if given, is the text compiled; the cache key is ``source`` and the rewrite's
+    qualified name, so a cached library costs no rewrite (the scheduler takes 0.03–0.1 s)."""
     cc = compiler()
     if cc is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
     identity, target = _compiler_identity(cc)
     if native and target is not None:
         flags = (*flags, NATIVE, *([NO_FMA] if target.endswith(" " + NO_FMA) else []))
-    key = hashlib.sha256("\0".join([source, identity, target or "", *flags]).encode()).hexdigest()[:32]
+    tag = "" if rewrite is None else f"{rewrite.__module__}.{rewrite.__qualname__} {REWRITES_VERSION}"
+    key = hashlib.sha256("\0".join([source, tag, identity, target or "", *flags]).encode()).hexdigest()[:32]
     folder = cache_dir()
     lib = folder / f"{name}_{key}.so"
     if not lib.exists():
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".build-", dir=folder) as tmp:
             c_file = Path(tmp) / f"{name}.c"
-            c_file.write_text(source)
+            c_file.write_text(source if rewrite is None else rewrite(source))
             so = Path(tmp) / "out.so"
             cmd = [cc, *flags, "-shared", "-fPIC", "-o", str(so), str(c_file), "-lm"]
             try:
@@ -131,6 +137,15 @@ def build_library(name: str, source: str, flags=FLAGS, native=True):
                 raise CompileError(f"{cc} failed on the generated loop: {' | '.join(tail)}")
             os.replace(so, lib)
     return lib
+
+
+def _lean_scheduled(source):
+    """:func:`~afotis_casadi.csource.lean`, with every single-assignment generated function's ``if_else``
+    fused and its statements scheduled (values unchanged, fewer spills: the S1 loop and the NLP's sweeps
+    ~15 % faster)."""
+    for fn in dict.fromkeys(re.findall(r"static int (casadi_f\d+)\(", source)):
+        source = scheduled(fused_selects(source, fn), fname=fn)
+    return lean(source)
 
 
 _DRIVER = r"""
@@ -273,9 +288,9 @@ class Rollout:
         sizes = dict(n_in=step.n_in(), sz_iw=step.sz_iw(), sz_w=step.sz_w(), sz_arg=step.sz_arg(),
                      sz_res=step.sz_res(), nx=step.nnz_in(0), nr=step.nnz_in(2), ne=step.nnz_in(3),
                      ny=step.nnz_out(1), fname=step.name(), tilt0=tilt.start, tilt1=tilt.stop)
-        code = cg.dump()
-        source = lean(scheduled(fused_selects(code)) if sx else code) + _DRIVER.format(**sizes)
-        self.library = build_library(f"{step.name()}_rollout", source, flags)
+        source = cg.dump() + _DRIVER.format(**sizes)
+        self.library = build_library(f"{step.name()}_rollout", source, flags,
+                                     rewrite=_lean_scheduled if sx else lean)
         self.n_const = step.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
         dp = ctypes.POINTER(ctypes.c_double)
@@ -406,8 +421,9 @@ class AdjointRollout:
         wrt = ca.vertcat(ins[0], *[ins[4 + i] for i in self.diff])
         vjp = ca.jtimes(x_next, wrt, lam, True)
         nx = f.nnz_in(0)
-        fwd = ca.Function("afotis_f", ins, [x_next])
-        bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]])
+        single = {"live_variables": False}  # one variable per operation: csource.scheduled reorders them
+        fwd = ca.Function("afotis_f", ins, [x_next], single)
+        bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]], single)
         cg = ca.CodeGenerator("afotis_adjoint.c", {"with_header": False})
         cg.add(fwd)
         cg.add(bwd)
@@ -417,8 +433,8 @@ class AdjointRollout:
                      nr=f.nnz_in(2), ne=f.nnz_in(3), nc=self.nc, fname="afotis_f", bname="afotis_vjp",
                      tilt0=tilt.start, tilt1=tilt.stop)
         self._tilt_limit = float(tilt_limit)
-        source = lean(cg.dump()) + _ADJOINT_DRIVER.format(**sizes)
-        self.library = build_library("afotis_adjoint", source, flags)
+        source = cg.dump() + _ADJOINT_DRIVER.format(**sizes)
+        self.library = build_library("afotis_adjoint", source, flags, rewrite=_lean_scheduled)
         self.nx, self.n_const = nx, f.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
         dp = ctypes.POINTER(ctypes.c_double)

@@ -143,3 +143,18 @@ def test_fused_selects_keep_every_value_and_the_sign_of_zero(tmp_path):
                    (0.0, 1.0)]:
         got, want = call(xv, yv), [float(v) for v in f(xv, yv)]
         assert [bits(g) for g in got] == [bits(w) for w in want], (xv, yv, got, want)
+
+
+def test_compiled_loop_holds_no_fused_multiply_add(tmp_path, monkeypatch):
+    """-march=native with -mno-fma: no FMA instruction in the compiled closed loop (GCC 12's SLP vectorizer
+    emitted a vfmsubadd for the scheduled AFOTISMC step despite -ffp-contract=off, one ulp off the VM)."""
+    import platform
+    import shutil
+    import subprocess
+    from afotis_casadi import compiled, references, simulate
+    if platform.machine() not in ("x86_64", "AMD64") or not shutil.which("objdump") or compiled.compiler() is None:
+        pytest.skip("an x86 check (objdump and a C compiler)")
+    monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path))
+    sim = simulate.Simulator(controllers.get("afotismc"), references.r155(), jit=True)
+    asm = subprocess.run(["objdump", "-d", str(sim.compiled().library)], capture_output=True, text=True).stdout
+    assert "afotis_rollout" in asm and not re.search(r"\bvfn?m(add|sub)", asm)
