@@ -151,6 +151,7 @@ def test_compiled_loop_holds_no_fused_multiply_add(tmp_path, monkeypatch):
     import platform
     import shutil
     import subprocess
+
     from afotis_casadi import compiled, references, simulate
     if platform.machine() not in ("x86_64", "AMD64") or not shutil.which("objdump") or compiled.compiler() is None:
         pytest.skip("an x86 check (objdump and a C compiler)")
