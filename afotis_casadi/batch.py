@@ -110,7 +110,7 @@ _SIMULATORS: dict = {}
 
 
 def _simulator(job: Job):
-    from . import controllers, references, scenarios, simulate
+    from . import controllers, scenarios, simulate
     scen = scenarios.get(job.scenario)
     ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
     # per thread: a Dask worker may run several jobs at once, and a simulator's buffers are not shared
@@ -118,9 +118,9 @@ def _simulator(job: Job):
            threading.get_ident())
     if key not in _SIMULATORS:
         from . import vehicles
-        _SIMULATORS[key] = simulate.Simulator(controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle),
-                                              references.builtin(scen.reference), h=job.h, ground=ground,
-                                              jit=job.jit, params=vehicles.params(job.vehicle), loop=scen.loop)
+        ctrl = controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle)
+        _SIMULATORS[key] = simulate.Simulator.for_scenario(ctrl, scen, params=vehicles.params(job.vehicle), h=job.h,
+                                                           ground=ground, jit=job.jit)
     return _SIMULATORS[key], scen
 
 

@@ -32,18 +32,9 @@ from .csource import drop_null_checks, fused_selects, inline_min_max, scheduled,
 from .errors import AfotisError, ParameterError
 from .params import NOMINAL, QuadParams
 from .plant import body_moments
+from .resources import template_text, templates
 
-
-def _templates() -> Path:
-    """The C templates: inside the installed package (a wheel), or ``codegen/templates`` of a source tree."""
-    here = Path(__file__).resolve().parent
-    for cand in (here / "templates", here.parent / "codegen" / "templates"):
-        if (cand / "afotis_ctrl.h.in").is_file():
-            return cand
-    return here / "templates"
-
-
-TEMPLATES = _templates()
+TEMPLATES = templates()
 REALS = ("double", "float")
 INPUT_MAX = 1e6
 _MATH = ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh",
@@ -288,106 +279,7 @@ def _work_sizes(source, name):
 #: tests/codegen_test.py over every normal float result (|log2 x| ≤ 149, |y| ≤ 2): ≤ 2.5e-7 (1.6e-7 seen),
 #: 4 float32 roundings. x ≤ 0 and non-finite x follow C99's pow (a negative base needs an integral y). The
 #: controllers' case (x in [2^-126, 2^64), |y| ≤ 1, y a constant at the call) skips every range test.
-FAST_POWF = r"""
-#include <stdint.h>
-#include <string.h>
-#if defined(__GNUC__)
-#define PREFIXALWAYS_INLINE static inline __attribute__((always_inline)) /* γ is a constant at each call */
-#else
-#define PREFIXALWAYS_INLINE static inline
-#endif
-/* t = y log2 x for x's bits u with exponent e (unbiased), as t = ah + al: ah = y e rounded, al its rounding
-   error (one fused multiply-add, a VFMA on an M4F) plus y log2 m, so t = y (e + l) stays exact enough */
-PREFIXALWAYS_INLINE float PREFIXpow_log2(uint32_t u, int e, float y, float *ah, float *al)
-{
-  float m, z, z2, l;
-  if ((u & 0x007fffffu) > 0x003504f3u) { u = (u & 0x007fffffu) | 0x3f000000u; e += 1; } /* m > √2: m/2 */
-  else u = (u & 0x007fffffu) | 0x3f800000u;
-  memcpy(&m, &u, sizeof m);
-  z = (m - 1.0f) / (m + 1.0f);
-  z2 = z * z;
-  l = z * (2.88539124f + z2 * (0.961470783f + z2 * 0.598973930f)); /* minimax: |error| <= 3e-8 for m in [√½, √2) */
-  *ah = y * (float)e;
-  *al = fmaf(y, (float)e, -*ah) + y * l;
-  return *ah + *al;
-}
-/* 2^t = 2^n p with n the nearest integer to t and p = 2^f, |f| <= 1/2 */
-PREFIXALWAYS_INLINE float PREFIXpow_exp2(float t, float ah, float al, int *n)
-{
-  uint32_t w;
-  float r = t + 12582912.0f, f;                              /* adding 3 2^22 rounds t to the nearest integer, */
-  memcpy(&w, &r, sizeof w);                                  /* read from the mantissa (so -ffast-math */
-  *n = (int)(w & 0x007fffffu) - 0x00400000;                  /* cannot fold (t + c) - c into t) */
-  f = (ah - (float)*n) + al;                                 /* |f| <= 1/2; 2^f by a minimax polynomial: */
-  return 1.0f + f * (0.693147182f + f * (0.240226477f + f * (0.0555033237f + f * (0.00961843692f   /* 2e-9 */
-         + f * (0.00133988750f + f * 0.000153533620f)))));
-}
-PREFIXALWAYS_INLINE float PREFIXpow_pos(float x, float y) /* x > 0 finite; integer tests where possible */
-{
-  uint32_t u, w;
-  int e, n;
-  float t, p, r, ah, al;
-  memcpy(&u, &x, sizeof u);
-  e = 0;
-  if (u < 0x00800000u) { x *= 8388608.0f; memcpy(&u, &x, sizeof u); e = -23; } /* subnormal: scale by 2^23 */
-  e += (int)(u >> 23) - 127;
-  t = PREFIXpow_log2(u, e, y, &ah, &al);
-  memcpy(&w, &t, sizeof w);
-  if ((w & 0x7fffffffu) >= 0x43160000u) {                   /* |t| >= 150 or NaN (bit tests: -ffast-math) */
-    if ((w & 0x7fffffffu) > 0x7f800000u) return t;
-    return (w >> 31) ? 0.0f : 3.40282347e+38f * 2.0f;       /* underflow: 0; overflow: +Inf */
-  }
-  p = PREFIXpow_exp2(t, ah, al, &n);
-  if (n > 127) {                                             /* t just below 128 stays finite */
-    if (n > 128) return 3.40282347e+38f * 2.0f;
-    n = 127; p *= 2.0f;
-  }
-  if (n >= -126) { w = (uint32_t)(n + 127) << 23; memcpy(&r, &w, sizeof r); return p * r; }
-  w = (uint32_t)(n + 127 + 64) << 23;
-  memcpy(&r, &w, sizeof r);
-  return p * r * 5.42101086e-20f; /* 2^-64: results in the subnormal range */
-}
-/* the common case with no range left to test: x in [2^-126, 2^64), |y| <= 1, so |t| <= 126 and 2^t is normal */
-PREFIXALWAYS_INLINE float PREFIXpow_core(float x, float y)
-{
-  uint32_t u, w;
-  int n;
-  float t, p, r, ah, al;
-  memcpy(&u, &x, sizeof u);
-  t = PREFIXpow_log2(u, (int)(u >> 23) - 127, y, &ah, &al);
-  p = PREFIXpow_exp2(t, ah, al, &n);
-  w = (uint32_t)(n + 127) << 23;
-  memcpy(&r, &w, sizeof r);
-  return p * r;
-}
-#if defined(__GNUC__)
-__attribute__((noinline, cold))
-#endif
-static float PREFIXpow_rest(float x, float y) /* every other case, out of line: the fast path stays small */
-{
-  float inf = 3.40282347e+38f * 2.0f;
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  if (bits - 1u < 0x7f7fffffu) return PREFIXpow_pos(x, y);  /* x > 0 and finite: one integer test */
-  if (x != x || y != y) return x + y;                       /* NaN */
-  if (y == 0.0f) return 1.0f;
-  if (x == 0.0f) return y > 0.0f ? 0.0f : inf;
-  if (x > 0.0f) return y > 0.0f ? inf : 0.0f;               /* x = +Inf */
-  if (!(y >= -16777216.0f && y <= 16777216.0f) || (float)(int32_t)y != y) return (x - x) / (x - x); /* NaN */
-  {
-    float a = x < -3.40282347e+38f ? (y > 0.0f ? inf : 0.0f) : PREFIXpow_pos(-x, y);
-    return ((int32_t)y & 1) ? -a : a;                       /* a negative base, integral y */
-  }
-}
-PREFIXALWAYS_INLINE float PREFIXpowf(float x, float y)
-{
-  uint32_t bits;
-  memcpy(&bits, &x, sizeof bits);
-  if (bits - 0x00800000u < 0x5f000000u && y >= -1.0f && y <= 1.0f) /* x in [2^-126, 2^64); y is a constant */
-    return PREFIXpow_core(x, y);
-  return PREFIXpow_rest(x, y);
-}
-"""
+FAST_POWF = template_text("math/powf.c")
 
 
 def fast_powf(source: str, prefix: str) -> str:
@@ -403,115 +295,14 @@ def fast_powf(source: str, prefix: str) -> str:
 #: polynomials on |r| ≤ π/4 (truncation ≤ 2e-9). Absolute error against the exact sin/cos of the float
 #: argument, measured in tests/codegen_test.py over |x| ≤ 1e6 (the wrapper's input bound): ≤ 1.5e-7 (8e-8
 #: seen), about one float32 rounding. NaN and ±Inf give NaN.
-FAST_TRIG = r"""
-/* x = q π/2 + r with |r| <= π/4; returns q mod 4, or -1 for NaN and ±Inf */
-static inline int PREFIXreduce(float x, float *r)
-{
-  float k;
-  uint32_t b;
-  memcpy(&b, &x, sizeof b);
-  if ((b & 0x7fffffffu) < 0x3f47ae14u) { *r = x; return 0; } /* |x| < 0.78f: k is 0 below, so r = x exactly */
-  if ((b & 0x7fffffffu) >= 0x7f800000u) return -1;     /* NaN, ±Inf (a bit test: -ffast-math) */
-  k = x * 0.636619772f;                                /* 2/π */
-  if (!(k <= 16777216.0f && k >= -16777216.0f)) k = 0.0f; /* |x| beyond 2^24 quadrants: no phase left */
-  k = (float)(int32_t)(k + (k >= 0.0f ? 0.5f : -0.5f)); /* (in range before the conversion) */
-  *r = fmaf(-k, 1.57079625f, x);                      /* π/2 in three float parts, largest first */
-  *r = fmaf(-k, 7.54978942e-08f, *r);
-  *r = fmaf(-k, 5.39030253e-15f, *r);
-  return (int)((int32_t)k & 3);
-}
-/* sin r and cos r for |r| <= π/4 */
-static inline void PREFIXsincos_r(float r, float *s, float *c)
-{
-  float r2 = r * r;
-  *s = r + r * r2 * (-0.166666672f + r2 * (0.00833333377f + r2 * (-0.000198412701f + r2 * 2.75573143e-06f)));
-  *c = 1.0f + r2 * (-0.5f + r2 * (0.0416666679f + r2 * (-0.00138888892f + r2 * (2.48015876e-05f
-       - r2 * 2.75573143e-07f))));
-}
-static inline float PREFIXtrig(float x, int want_cos)
-{
-  float r, s, c;
-  int q = PREFIXreduce(x, &r);
-  if (q < 0) return x - x;
-  PREFIXsincos_r(r, &s, &c);
-  switch ((q + want_cos) & 3) {
-    case 0: return s;
-    case 1: return c;
-    case 2: return -s;
-    default: return -c;
-  }
-}
-static inline float PREFIXsinf(float x) { return PREFIXtrig(x, 0); }
-static inline float PREFIXcosf(float x) { return PREFIXtrig(x, 1); }
-static inline void PREFIXsincosf(float x, float *sn, float *cs) /* both from one reduction: sin = trig(x, 0) */
-{
-  float r, s, c;
-  int q = PREFIXreduce(x, &r);
-  if (q < 0) { *sn = *cs = x - x; return; }
-  PREFIXsincos_r(r, &s, &c);
-  switch (q) {
-    case 0: *sn = s; *cs = c; break;
-    case 1: *sn = c; *cs = -s; break;
-    case 2: *sn = -s; *cs = -c; break;
-    default: *sn = -c; *cs = s; break;
-  }
-}
-"""
+FAST_TRIG = template_text("math/trig.c")
 
 #: float32 atan2 and asin without libm: atan of a ratio in [0, 1] reduced by the nearest of tan(0),
 #: tan(π/8), tan(π/4) to |u| ≤ tan(π/16), then the Taylor polynomial to u^9 (truncation ≤ 2e-9);
 #: asin(x) = atan2(x, √((1−x)(1+x))). Absolute error against the exact value, measured in
 #: tests/codegen_test.py: ≤ 3e-7 rad (2.6e-7 seen). Out-of-domain asin and NaN give NaN; zeros and
 #: infinities follow C99 (atan2(±0, −0) = ±π, …).
-FAST_ATAN = r"""
-static inline float PREFIXatan01(float z) /* z in [0, 1]; the branches on its bit pattern (integer tests) */
-{
-  float c, t, u, u2;
-  uint32_t b;
-  memcpy(&b, &z, sizeof b);
-  if (b < 0x3e4bafafu) {                               /* z < tan(π/16): the value of c = t = 0 below, exactly */
-    u2 = z * z;
-    return z + z * u2 * (-0.333333343f + u2 * (0.200000003f + u2 * (-0.142857149f + u2 * 0.111111112f)));
-  }
-  if (b < 0x3f2b0dc1u) { c = 0.392699082f; t = 0.414213562f; }          /* z < tan(3π/16): π/8, tan(π/8) */
-  else { c = 0.785398163f; t = 1.0f; }                                  /* π/4, tan(π/4) */
-  u = (z - t) / (1.0f + z * t);
-  u2 = u * u;
-  return c + u + u * u2 * (-0.333333343f + u2 * (0.200000003f + u2 * (-0.142857149f + u2 * 0.111111112f)));
-}
-static inline float PREFIXatan2f(float y, float x)
-{
-  uint32_t by, bx, ay, ax;
-  float fy, fx, a;
-  memcpy(&by, &y, sizeof by);
-  memcpy(&bx, &x, sizeof bx);
-  ay = by & 0x7fffffffu;
-  if (bx - 1u < 0x7f7fffffu && ay <= bx) {                              /* 0 < x finite, |y| <= x: the */
-    a = PREFIXatan01(fabsf(y) / x);                                     /* common case, as below */
-    return (by >> 31) ? -a : a;
-  }
-  ax = bx & 0x7fffffffu;
-  if (ay > 0x7f800000u || ax > 0x7f800000u) return x + y;              /* NaN */
-  memcpy(&fy, &ay, sizeof fy);
-  memcpy(&fx, &ax, sizeof fx);
-  if (ay <= ax) {                                                       /* |y| <= |x| */
-    if (ax == 0u) a = 0.0f;                                             /* both zero */
-    else if (ax == 0x7f800000u) a = ay == 0x7f800000u ? 0.785398163f : 0.0f;
-    else a = PREFIXatan01(fy / fx);
-  } else {
-    a = ay == 0x7f800000u ? 1.57079637f : 1.57079637f - PREFIXatan01(fx / fy);
-  }
-  if (bx >> 31) a = 3.14159274f - a;                                    /* x < 0 or x = -0 */
-  return (by >> 31) ? -a : a;                                           /* the sign of y, -0 included */
-}
-static inline float PREFIXasinf(float x)
-{
-  uint32_t b;
-  memcpy(&b, &x, sizeof b);
-  if ((b & 0x7fffffffu) > 0x3f800000u) return (x - x) / (x - x);      /* NaN outside [-1, 1] */
-  return PREFIXatan2f(x, sqrtf((1.0f - x) * (1.0f + x)));
-}
-"""
+FAST_ATAN = template_text("math/atan.c")
 
 
 def pair_sincos(source: str, prefix: str) -> str:

@@ -27,6 +27,7 @@ import numpy as np
 
 from .csource import fused_selects, lean, scheduled
 from .errors import AfotisError
+from .resources import template_text
 
 # Value-safe flags: errno only (sqrt becomes one instruction); CasADi's exported helpers (casadi_fabs, ...)
 # inlined rather than called through the PLT; no FMA contraction, so this machine's instruction set
@@ -148,83 +149,10 @@ def _lean_scheduled(source):
     return lean(source)
 
 
-_DRIVER = r"""
-#include <stdlib.h>
-#include <float.h>
-/* afotis-casadi: n steps of the closed loop, one call of the CasADi-generated step per step; inputs that do
-   not change over the run are passed once. At global step g = k0 + k it keeps the state before the step
-   and the step's record row when g % every == 0 (every > 0: rows g / every of X_kept and Y_kept; every = 1
-   keeps every step), and columns cols[0..nc) of every record row (column k of Y_cols, whose rows are ld
-   apart: one contiguous series a column). Nothing else is written, so a decimated run touches no
-   full-rate rows. The loop stops at the first state with a non-finite entry or a tilt entry beyond
-   tilt_limit (*bad = k, status 3; that state is left in x_last), so a diverged run costs no further steps
-   and Python needs no pass over the rows to find it; otherwise x_last is the state after the last step. */
-#define AFOTIS_NI {n_in}
-static int afotis_row_ok(const casadi_real* x, casadi_real tilt_limit) {{
-  int i, ok = 1;
-  for (i = 0; i < {nx}; ++i) ok &= (x[i] >= -DBL_MAX) & (x[i] <= DBL_MAX);  /* false for NaN and ±Inf */
-  for (i = {tilt0}; i < {tilt1}; ++i) ok &= (x[i] >= -tilt_limit) & (x[i] <= tilt_limit);
-  return ok;
-}}
-int afotis_rollout(long n, long k0, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
-                   const casadi_real* exo, const casadi_real* const* consts, long every, const long* cols,
-                   long nc, long ld, casadi_real* X_kept, casadi_real* Y_kept, casadi_real* Y_cols,
-                   casadi_real* x_last, casadi_real tilt_limit, long* bad) {{
-  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({sz_iw} + 1));
-  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({sz_w} + 2 * {nx} + {ny} + 1));
-  casadi_real *cur, *nxt, *tmp, *y;
-  const casadi_real* arg[{sz_arg} + 1];
-  casadi_real* res[{sz_res} + 1];
-  long k, g, j;
-  int i, status = 0;
-  if (!iw || !w) {{ free(iw); free(w); return 2; }}
-  cur = w + {sz_w};
-  nxt = cur + {nx};
-  y = nxt + {nx};
-  for (i = 0; i < {nx}; ++i) cur[i] = x0[i];
-  for (k = 0; k < n && !status; ++k) {{
-    g = k0 + k;
-    arg[0] = cur;
-    arg[1] = t + k;
-    arg[2] = ref + k * {nr};
-    arg[3] = exo + k * {ne};
-    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
-    res[0] = nxt;
-    res[1] = y;
-    status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
-    if (every > 0 && g % every == 0) {{
-      for (i = 0; i < {nx}; ++i) X_kept[(g / every) * {nx} + i] = cur[i];
-      for (i = 0; i < {ny}; ++i) Y_kept[(g / every) * {ny} + i] = y[i];
-    }}
-    for (j = 0; j < nc; ++j) Y_cols[j * ld + k] = y[cols[j]];
-    if (!status && !afotis_row_ok(nxt, tilt_limit)) {{ *bad = k; status = 3; }}
-    tmp = cur; cur = nxt; nxt = tmp;
-  }}
-  for (i = 0; i < {nx}; ++i) x_last[i] = cur[i];
-  free(iw);
-  free(w);
-  return status;
-}}
-"""
+_DRIVER = template_text("loops/rollout.c.in")
 
 
-_SAMPLER = r"""
-/* afotis-casadi: a function of one scalar evaluated at n points, row k of out = its outputs at t[k] */
-int afotis_sample(long n, const casadi_real *t, casadi_real *out)
-{{
-  const casadi_real *arg[{sz_arg}];
-  casadi_real *res[{sz_res}];
-  casadi_int iw[{sz_iw} + 1];
-  casadi_real w[{sz_w} + 1];
-  long k;
-  for (k = 0; k < n; ++k) {{
-    arg[0] = t + k;
-{res}
-    if ({fname}(arg, res, iw, w, 0)) return 1;
-  }}
-  return 0;
-}}
-"""
+_SAMPLER = template_text("loops/sampler.c.in")
 
 
 class Sampler:
@@ -331,74 +259,7 @@ class Rollout:
         return None
 
 
-_ADJOINT_DRIVER = r"""
-#include <stdlib.h>
-#include <float.h>
-/* afotis-casadi: the discrete adjoint of an n-step rollout. Forward: X[k+1] = f(X[k], t[k], ref[k], exo[k],
-   consts) for k < n, every state kept (row k of X). Backward: lam = dJ/dX[n] on entry; for k = n-1..0 the
-   generated vector-Jacobian product of f gives lam <- (df/dX)^T lam and adds (df/dc)^T lam to the adjoint of
-   each differentiated constant (gains, theta). Status 3: a non-finite state, or a tilt entry beyond
-   tilt_limit, at row *bad (the rule of the simulation loop; no gradient). */
-#define AFOTIS_NI {n_in}
-int afotis_forward(long n, const casadi_real* x0, const casadi_real* t, const casadi_real* ref,
-                   const casadi_real* exo, const casadi_real* const* consts, casadi_real* X,
-                   casadi_real tilt_limit, long* bad) {{
-  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({f_iw} + 1));
-  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({f_w} + 1));
-  const casadi_real* arg[{f_arg} + 1];
-  casadi_real* res[{f_res} + 1];
-  long k;
-  int i, status = 0;
-  if (!iw || !w) {{ free(iw); free(w); return 2; }}
-  for (i = 0; i < {nx}; ++i) X[i] = x0[i];
-  for (k = 0; k < n && !status; ++k) {{
-    arg[0] = X + k * {nx};
-    arg[1] = t + k;
-    arg[2] = ref + k * {nr};
-    arg[3] = exo + k * {ne};
-    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
-    res[0] = X + (k + 1) * {nx};
-    status = {fname}(arg, res, iw, w, 0) ? 1 : 0;
-    for (i = 0; i < {nx} && !status; ++i)
-      if (!((X[(k + 1) * {nx} + i] >= -DBL_MAX) & (X[(k + 1) * {nx} + i] <= DBL_MAX))) {{ *bad = k; status = 3; }}
-    for (i = {tilt0}; i < {tilt1} && !status; ++i)
-      if (!((X[(k + 1) * {nx} + i] >= -tilt_limit) & (X[(k + 1) * {nx} + i] <= tilt_limit))) {{ *bad = k; status = 3; }}
-  }}
-  free(iw);
-  free(w);
-  return status;
-}}
-int afotis_backward(long n, const casadi_real* t, const casadi_real* ref, const casadi_real* exo,
-                    const casadi_real* const* consts, const casadi_real* X, casadi_real* lam,
-                    casadi_real* adj_c) {{
-  casadi_int* iw = (casadi_int*)malloc(sizeof(casadi_int) * ({b_iw} + 1));
-  casadi_real* w = (casadi_real*)malloc(sizeof(casadi_real) * ({b_w} + {nx} + {nc} + 1));
-  casadi_real* lam_prev = w + {b_w};
-  casadi_real* dc = lam_prev + {nx};
-  const casadi_real* arg[{b_arg} + 1];
-  casadi_real* res[{b_res} + 1];
-  long k;
-  int i, status = 0;
-  if (!iw || !w) {{ free(iw); free(w); return 2; }}
-  for (i = 0; i < {nc}; ++i) adj_c[i] = 0;
-  for (k = n - 1; k >= 0 && !status; --k) {{
-    arg[0] = X + k * {nx};
-    arg[1] = t + k;
-    arg[2] = ref + k * {nr};
-    arg[3] = exo + k * {ne};
-    for (i = 4; i < AFOTIS_NI; ++i) arg[i] = consts[i - 4];
-    arg[AFOTIS_NI] = lam;
-    res[0] = lam_prev;
-    res[1] = dc;
-    status = {bname}(arg, res, iw, w, 0) ? 1 : 0;
-    for (i = 0; i < {nx}; ++i) lam[i] = lam_prev[i];
-    for (i = 0; i < {nc}; ++i) adj_c[i] += dc[i];
-  }}
-  free(iw);
-  free(w);
-  return status;
-}}
-"""
+_ADJOINT_DRIVER = template_text("loops/adjoint.c.in")
 
 
 class AdjointRollout:

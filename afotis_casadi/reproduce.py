@@ -146,13 +146,13 @@ def series(plan: Plan, gain_set="ga"):
     They are flown again here because batch jobs return metrics only (a 155 s series is ~70 MB to ship
     back from a worker). A diverged flight is reported in the tables; the figures leave it out.
     """
-    from . import references, scenarios, simulate
+    from . import scenarios, simulate
     from .errors import SimulationDiverged
 
     def fly(ctrl, name, duration, ground):
         scen = scenarios.get(name)
         try:
-            return simulate.Simulator(ctrl, references.builtin(scen.reference), ground=ground).run(
+            return simulate.Simulator.for_scenario(ctrl, scen, ground=ground).run(
                 duration=duration, disturbances=scen.with_seed(plan.seed))
         except SimulationDiverged:
             return None

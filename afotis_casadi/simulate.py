@@ -353,6 +353,32 @@ class Simulator:
         #: build, compile (of the rolled-out loop, when ``jit``) and run times of the last :meth:`run`
         self.timing = {"build_s": self.build_time, "compile_s": 0.0, "run_s": 0.0, "steps": 0}
 
+    @classmethod
+    def for_scenario(cls, controller: CascadeController, scenario, params: QuadParams = NOMINAL,
+                     h: float = 1e-3, ground: bool | None = None, reference: Reference | None = None, **kw):
+        """The simulator of ``scenario`` (a :class:`~afotis_casadi.scenarios.Scenario`): its builtin
+        reference, ground effect and loop (control period, delay, sensor noise).
+
+        Parameters
+        ----------
+        controller, params, h
+            As for the constructor (``params``: the vehicle flown).
+        ground
+            Ground effect; ``None`` takes the scenario's.
+        reference
+            A reference other than the scenario's (``simulate --reference FILE``).
+        **kw
+            ``integrator``, ``chunk``, ``jit``, ``loop`` (a loop other than the scenario's).
+
+        Returns
+        -------
+        Simulator
+        """
+        from .references import builtin
+        kw.setdefault("loop", scenario.loop)
+        return cls(controller, builtin(scenario.reference) if reference is None else reference, h=h, params=params,
+                   ground=scenario.ground_effect if ground is None else ground, **kw)
+
     def rollout(self, n):
         """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached).
 

@@ -380,3 +380,24 @@ def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
     sim = simulate.Simulator(controllers.get("afotismc", tuned="hand"), references.r155())
     hops = [sim._step_hoisted.instruction_id(k) for k in range(sim._step_hoisted.n_instructions())]
     assert ca.OP_POW not in hops and hops.count(ca.OP_LOG) == 6  # sig^γ of six channels
+
+
+def test_simulator_for_scenario_takes_its_reference_ground_and_loop():
+    """One way to build a scenario's simulator: its builtin reference, ground effect and loop, each
+    overridable; the same step graph as the constructor given the same settings."""
+    import dataclasses
+
+    from afotis_casadi import loop as loop_mod
+    from afotis_casadi import vehicles
+    ctrl, s5 = controllers.get("fotismc"), scenarios.get("S5")
+    land = dataclasses.replace(scenarios.get("S3"), ground_effect=True)
+    assert s5.loop != loop_mod.IDEAL
+    sim = simulate.Simulator.for_scenario(ctrl, s5, params=vehicles.params("crazyflie"), h=2e-3)
+    assert sim.loop == s5.loop and sim.reference.name == references.builtin(s5.reference).name and sim.h == 2e-3
+    assert sim.params == vehicles.params("crazyflie") and sim.ground is False
+    assert simulate.Simulator.for_scenario(ctrl, land).ground and not simulate.Simulator.for_scenario(
+        ctrl, land, ground=False).ground
+    direct = simulate.Simulator(ctrl, references.builtin(land.reference), ground=True, loop=land.loop)
+    assert simulate.Simulator.for_scenario(ctrl, land).step.n_instructions() == direct.step.n_instructions()
+    other = references.r155()
+    assert simulate.Simulator.for_scenario(ctrl, s5, reference=other, loop=loop_mod.IDEAL).loop == loop_mod.IDEAL

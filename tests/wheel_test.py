@@ -1,4 +1,5 @@
 """From a wheel (issue 14): the installed package carries its C templates; `afotis codegen` works from it."""
+import os
 import shutil
 import site
 import subprocess
@@ -44,4 +45,10 @@ def test_codegen_builds_from_an_installed_wheel(tmp_path):
                         "--out", "cf"], capture_output=True, text=True, cwd=work, timeout=600)
     assert p.returncode == 0, p.stderr
     assert (work / "cf" / "src" / "afotis_cf_controller.c").is_file() and (work / "cf" / "app-config").is_file()
-    assert sorted(x.name for x in work.iterdir()) == ["c", "cf"]
+    # the compiled simulation loop's C comes from the wheel's templates too
+    p = subprocess.run([str(py), "-m", "afotis_casadi", "simulate", "--scenario", "S1", "--duration", "1",
+                        "--no-plots", "--quiet", "--out", "s"], capture_output=True, text=True, cwd=work, timeout=600,
+                       env={**os.environ, "AFOTIS_CACHE_DIR": str(tmp_path / "cache")})
+    assert p.returncode == 0, p.stderr
+    assert list((tmp_path / "cache").glob("*rollout*.so")) and (work / "s" / "metrics.json").is_file()
+    assert sorted(x.name for x in work.iterdir()) == ["c", "cf", "s"]

@@ -128,7 +128,7 @@ def _add_lyapunov(sub):
 
 
 def cmd_lyapunov(args):
-    from .. import controllers, lyapunov, references, scenarios, simulate, vehicles
+    from .. import controllers, lyapunov, scenarios, simulate, vehicles
     params = vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
     channels = [args.channel] if args.channel else list(controllers.CHANNELS)
@@ -142,8 +142,7 @@ def cmd_lyapunov(args):
     if not 1 <= args.starts <= lyapunov.MAX_STARTS:
         raise ParameterError(f"--starts must lie in [1, {lyapunov.MAX_STARTS}], got {args.starts}")
     scen = scenarios.get(args.scenario)
-    sim = simulate.Simulator(ctrl, references.builtin(scen.reference), ground=scen.ground_effect, params=params,
-                             loop=scen.loop)
+    sim = simulate.Simulator.for_scenario(ctrl, scen, params=params)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
     along = lyapunov.along_trajectory(result, ctrl, eta, channels)

@@ -93,8 +93,9 @@ def simulate_from_args(args):
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
     gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
-    sim = simulate.Simulator(ctrl, ref, h=args.h, params=params, ground=args.ground_effect or scen.ground_effect,
-                             integrator=args.integrator, jit=not args.no_compile, loop=loop)
+    sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=args.h, reference=ref,
+                                          ground=args.ground_effect or scen.ground_effect,
+                                          integrator=args.integrator, jit=not args.no_compile, loop=loop)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
                      record=run_record(args, sim.h),

@@ -58,7 +58,7 @@ class _Objective:
     """
 
     def __init__(self, problem: TuningProblem, threads=1):
-        from .. import references, scenarios, simulate, vehicles
+        from .. import scenarios, simulate, vehicles
         self.problem = problem
         params = vehicles.params(problem.vehicle)
         ctrl = problem.cascade
@@ -68,9 +68,7 @@ class _Objective:
             scen = scenarios.get(s)
             key = (scen.reference, scen.ground_effect, scen.loop)
             if key not in sims:
-                sims[key] = simulate.Simulator(ctrl, references.builtin(scen.reference), h=problem.h,
-                                               ground=scen.ground_effect, params=params, loop=scen.loop,
-                                               jit=problem.jit)
+                sims[key] = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=problem.h, jit=problem.jit)
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
             plant = scen.with_seed(seed)
