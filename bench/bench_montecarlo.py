@@ -1,6 +1,6 @@
 """Monte Carlo campaigns (issue 16): wall time and peak memory of `afotis montecarlo`, and the backends.
 
-1. ``afotis montecarlo --controller afotismc --scenario S2 --seeds N`` (default 1,000, full R155) on local
+1. ``afotis montecarlo --controller afotismc --scenario S2 --n-seeds N`` (default 1,000, full R155) on local
    processes (``--workers 2``) as a user runs it: wall time and the peak resident memory of the whole
    process tree (the command and its workers, sampled every 0.1 s from /proc). Targets: ≤ 120 s, ≤ 2 GB.
 2. The same campaign (``--small`` seeds) serially, on 2 local processes, and on a Dask ``LocalCluster`` with
@@ -60,7 +60,7 @@ def main():
     a = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     with tempfile.TemporaryDirectory(prefix="afotis-mc-bench-") as tmp:
-        rc, wall, peak = run_cli(["montecarlo", "--controller", "afotismc", "--scenario", "S2", "--seeds",
+        rc, wall, peak = run_cli(["montecarlo", "--controller", "afotismc", "--scenario", "S2", "--n-seeds",
                                   str(a.seeds), "--workers", "2", "--quiet", "--out", f"{tmp}/big"])
         print(f"{a.seeds} × S2 AFOTISMC (full R155), 2 processes: {wall:.1f} s wall "
               f"({wall / a.seeds * 1e3:.0f} ms per run), peak RSS {peak / 2 ** 30:.2f} GiB, exit {rc}")

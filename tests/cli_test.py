@@ -233,3 +233,29 @@ def test_simulate_warns_when_a_flight_chatters_and_prints_significant_digits(cap
     out = capsys.readouterr().out
     row = next(l for l in out.splitlines() if l.startswith("U2 "))
     assert row.split()[1] != "0.0000" and float(row.split()[1]) > 0
+
+
+def test_shared_options_mean_one_thing_and_old_spellings_warn(capsys, tmp_path):
+    """The shared option declarations: scenario help from the registry, --n-seeds a count, and the old
+    spellings (--seeds N in montecarlo, --no-jit, --jit) doing what the new ones do with a one-line warning."""
+    from afotis_casadi import scenarios
+    from afotis_casadi.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices
+    for cmd in ("simulate", "lyapunov", "montecarlo", "tune"):
+        text = " ".join(sub[cmd].format_help().split())
+        assert all(f" {name}," in text or f" {name} " in text or f" {name};" in text
+                   for name in scenarios.SCENARIOS), cmd
+    args = parser.parse_args(["montecarlo", "--controller", "smc", "--seeds", "3", "--out", "x", "--no-jit"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert args.n_seeds == 3 and args.no_compile is True
+    assert err == ["afotis: warning: --seeds is deprecated: use --n-seeds N (--seeds lists seeds, in `afotis tune`)",
+                   "afotis: warning: --no-jit is deprecated: use --no-compile"]
+    args = parser.parse_args(["tune", "--controller", "smc", "--seeds", "0,2", "--out", "x"])
+    assert args.seeds == "0,2" and capsys.readouterr().err == ""
+    args = parser.parse_args(["reproduce", "--out", "x", "--vehicle", "paper,crazyflie", "--n-seeds", "2"])
+    assert args.vehicles == "paper,crazyflie" and args.n_seeds == 2
+    assert "--vehicles" in capsys.readouterr().err
+    code, _, err = run_cli(capsys, "montecarlo", "--controller", "smc", "--out", str(tmp_path / "m"))
+    assert code == 2 and err.strip() == "afotis: error: --n-seeds N is required: the number of seeds to fly"
+    assert not (tmp_path / "m").exists()

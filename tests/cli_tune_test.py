@@ -16,7 +16,7 @@ def run_cli(capsys, *argv):
 def test_tune_ga_writes_gains_that_simulate_accepts(capsys, tmp_path):
     out = tmp_path / "ga"
     code, text, err = run_cli(capsys, "tune", "--controller", "smc", "--method", "ga", "--objective", "paper",
-                              "--horizon", "0.4", "--budget", "8", "--pop-size", "4", "--seed", "3", "--no-jit",
+                              "--horizon", "0.4", "--budget", "8", "--pop-size", "4", "--seed", "3", "--no-compile",
                               "--out", out, "--json")
     assert code == 0, err
     res = json.loads(text)
@@ -25,7 +25,7 @@ def test_tune_ga_writes_gains_that_simulate_accepts(capsys, tmp_path):
     assert "from: the shipped ga set for paper" in err
     gains = json.loads((out / "gains.json").read_text())
     assert gains["provenance"]["command"] == f"afotis tune --controller smc --method ga --objective paper " \
-        f"--horizon 0.4 --budget 8 --pop-size 4 --seed 3 --no-jit --out {out} --json"
+        f"--horizon 0.4 --budget 8 --pop-size 4 --seed 3 --no-compile --out {out} --json"
     assert gains["provenance"]["start"].startswith("the shipped ga set for paper")  # it started from the shipped set simulate flies
     code, text, err = run_cli(capsys, "simulate", "--controller", "smc", "--gains", out / "gains.json",
                               "--duration", "0.4", "--json", "--quiet")
@@ -42,7 +42,7 @@ def test_tune_nlp_with_bounds_and_subset(capsys, tmp_path):
     out = tmp_path / "nlp"
     code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario",
                               "S5", "--horizon", "0.5", "--budget", "12", "--tune", "lam1_pos,ks_pos",
-                              "--bound", "ks_pos=1:3", "--no-jit", "--out", out, "--json", "--quiet")
+                              "--bound", "ks_pos=1:3", "--no-compile", "--out", out, "--json", "--quiet")
     assert code == 0, err
     res = json.loads(text)
     lo, hi = res["problem"]["bounds"]["lam1_pos"]
@@ -62,7 +62,7 @@ def test_tune_nlp_failure_is_a_failure(capsys, tmp_path, monkeypatch):
     monkeypatch.setattr(nlp._Objective, "value_and_gradient", nan_gradient)
     out = tmp_path / "never"
     code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario",
-                              "S5", "--horizon", "0.2", "--budget", "20", "--no-jit", "--out", out, "--quiet")
+                              "S5", "--horizon", "0.2", "--budget", "20", "--no-compile", "--out", out, "--quiet")
     assert code == 2 and text == ""
     assert err.count("\n") == 1 and "IPOPT failed on every start" in err and "Invalid_Number_Detected" in err
     assert "NaN" not in err.replace("Invalid_Number", "")
@@ -72,7 +72,7 @@ def test_tune_nlp_failure_is_a_failure(capsys, tmp_path, monkeypatch):
 def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path):
     out = tmp_path / "never"
     code, _, err = run_cli(capsys, "tune", "--controller", "fotismc", "--objective", "paper", "--horizon", "0.2",
-                           "--no-jit", "--out", out)
+                           "--no-compile", "--out", out)
     assert code == 2 and err.count("\n") == 1
     assert "delta_pos = 0" in err and "--method ga or --method cmaes" in err
     assert not out.exists()
@@ -98,7 +98,7 @@ def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path
 def test_tune_bad_input_one_line_nothing_written(capsys, tmp_path, args, needle):
     out = tmp_path / "never"
     code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--horizon",
-                              "0.2", "--no-jit", "--out", out, *args)
+                              "0.2", "--no-compile", "--out", out, *args)
     assert code == 2
     assert needle in err and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()

@@ -80,7 +80,7 @@ def test_simulate_bad_vehicle_input(files, capsys, tmp_path, args, needle):
     (["lyapunov", "--controller", "smc", "--starts", "1000000000"], "--starts must lie in [1, 1000]"),
     (["lyapunov", "--controller", "smc", "--eta", "1e300"], "eta must be a finite number in [0, 1e+06], got 1e+300"),
     (["lyapunov", "--controller", "smc", "--eta", "nan"], "eta must be a finite number"),
-    (["reproduce", "--quick", "--vehicle", "paper,zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
+    (["reproduce", "--quick", "--vehicles", "paper,zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
     (["retune", "--vehicle", "zeppelin", "--out", "{out}"], "unknown vehicle 'zeppelin'"),
     (["retune", "--vehicle", "crazyflie", "--methods", "bfgs", "--out", "{out}"], "unknown method 'bfgs' (known: ga, nlp, cmaes)"),
     (["tune", "--controller", "smc", "--chatter", "-1", "--out", "{out}"], "chatter weight must be"),

@@ -184,7 +184,7 @@ _RESOURCES = {"tune": {"--budget", "--wall", "--workers", "--dask", "--horizon",
 _BASE = {"simulate": ["--duration", "0.05", "--quiet", "--no-compile"],
          "fracop": ["--order", "0.5"], "derive": ["--controller", "smc", "--channel", "z"],
          "codegen": ["--controller", "smc", "--no-preflight"],
-         "montecarlo": ["--controller", "smc", "--scenario", "S2", "--seeds", "2", "--quiet", "--duration", "0.05"],
+         "montecarlo": ["--controller", "smc", "--scenario", "S2", "--n-seeds", "2", "--quiet", "--duration", "0.05"],
          "lyapunov": ["--controller", "smc", "--channel", "z", "--duration", "0.05", "--starts", "1", "--quiet"],
          "tune": ["--controller", "smc", "--horizon", "0.05", "--budget", "3", "--quiet"]}
 _OPTIONS = _options()

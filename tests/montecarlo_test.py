@@ -48,7 +48,7 @@ def test_processes_and_dask_give_the_serial_numbers(serial_rows):
 
 def test_cli_summary_is_a_recomputation_from_results_csv(tmp_path, capsys):
     out = tmp_path / "mc"
-    code, text, err = run_cli(capsys, "montecarlo", "--controller", "fotismc", "--scenario", "S2", "--seeds", "4",
+    code, text, err = run_cli(capsys, "montecarlo", "--controller", "fotismc", "--scenario", "S2", "--n-seeds", "4",
                               "--first-seed", "3", "--duration", "2", "--workers", "1", "--out", str(out), "--json")
     assert code == 0, err
     summary = json.loads(text)
@@ -79,7 +79,7 @@ def test_a_diverging_seed_is_listed_not_fatal(tmp_path):
 
 def test_rerun_replaces_the_folder_whole(tmp_path, capsys):
     out = tmp_path / "mc"
-    argv = ["montecarlo", "--controller", "smc", "--seeds", "2", "--duration", "1", "--workers", "1",
+    argv = ["montecarlo", "--controller", "smc", "--n-seeds", "2", "--duration", "1", "--workers", "1",
             "--no-plots", "--out", str(out), "--quiet"]
     assert run_cli(capsys, *argv)[0] == 0
     (out / "stale.png").write_text("old")  # e.g. the figures of an earlier run with plots
@@ -90,10 +90,10 @@ def test_rerun_replaces_the_folder_whole(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--seeds", "0"], "expected a positive integer, got '0'"),
-    (["--seeds", "2", "--scenario", "S9"], "unknown scenario 'S9'"),
-    (["--seeds", "2", "--controller", "nope"], "unknown controller 'nope'"),
-    (["--seeds", "2", "--vehicle", "zeppelin"], "unknown vehicle 'zeppelin'"),
+    (["--n-seeds", "0"], "expected a positive integer, got '0'"),
+    (["--n-seeds", "2", "--scenario", "S9"], "unknown scenario 'S9'"),
+    (["--n-seeds", "2", "--controller", "nope"], "unknown controller 'nope'"),
+    (["--n-seeds", "2", "--vehicle", "zeppelin"], "unknown vehicle 'zeppelin'"),
 ])
 def test_bad_input_is_one_line(tmp_path, capsys, args, needle):
     argv = ["montecarlo", "--out", str(tmp_path / "o")] + (["--controller", "smc"] if "--controller" not in args else [])

@@ -8,18 +8,22 @@ from pathlib import Path
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    GAIN_SET_HELP,
-    GAIN_SETS,
-    _batch_options,
-    _controller_option,
     _csv_list,
     _nonneg_int,
     _parse_bounds,
     _positive_float,
-    _positive_int,
     _say,
-    _vehicle_options,
     load_gains_file,
+)
+from .options import (
+    batch_options,
+    compile_option,
+    controller_option,
+    gain_set_option,
+    scenario_option,
+    seed_count_option,
+    vehicle_option,
+    vehicles_option,
 )
 
 
@@ -35,11 +39,11 @@ def _add_tune(sub):
                                    "flies (the shipped one for --vehicle) unless --gains or --from hand. Writes "
                                    "gains.json (accepted by `afotis simulate --gains`), result.json, "
                                    "history.csv and history.png, only when tuning succeeded.")
-    _controller_option(p)
+    controller_option(p)
     p.add_argument("--objective", choices=["flight", "paper"], default="flight",
                    help="flight (default): the robust ensemble the shipped sets are tuned on; paper: S1, "
                         "Σ IAE + w·effort (derivations/08)")
-    p.add_argument("--scenario", help="scenario, or a comma-separated list (replaces the objective's runs)")
+    scenario_option(p, several=True, help_text="scenario, or a comma-separated list (replaces the objective's runs)")
     p.add_argument("--method", choices=["nlp", "ga", "cmaes"], default="nlp")
     p.add_argument("--from", dest="start_from", choices=["tuned", "hand"], default="tuned",
                    help="start from the shipped set for --vehicle (default, what simulate flies) or the "
@@ -65,12 +69,12 @@ def _add_tune(sub):
     p.add_argument("--saturation", type=float,
                    help="weight of the fraction of time at the input limits (default: the objective's; "
                         "ga and cmaes only)")
-    p.add_argument("--vehicle", default="paper", help="vehicle preset flown while tuning (default paper)")
+    vehicle_option(p, params=False)
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--tune", help="comma-separated gains to tune (default: the objective's)")
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
-    _batch_options(p, workers=1)
-    p.add_argument("--no-jit", action="store_true", help="evaluate with CasADi's VM instead of compiled C")
+    batch_options(p, workers=1)
+    compile_option(p)
     p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.set_defaults(func=cmd_tune)
@@ -86,7 +90,7 @@ def _tune_problem(args, key, ctrl, start, seeds):
         rp = reproduce.robust_problem(key, args.vehicle, seeds[0], start=start)
         sat = args.saturation if args.saturation is not None else (rp.saturation if derivative_free else 0.0)
         return dataclasses.replace(
-            rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_jit,
+            rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_compile,
             chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
             aggregate=args.aggregate or rp.aggregate, names=names or rp.names,
             bounds={**rp.bounds, **bounds}, runs=rp.runs if not args.seeds else
@@ -94,7 +98,7 @@ def _tune_problem(args, key, ctrl, start, seeds):
     return tuning.TuningProblem(key, start=start,
                                 scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
                                 seeds=tuple(seeds), horizon=args.horizon, effort=args.effort, names=names,
-                                bounds=bounds, jit=not args.no_jit, vehicle=args.vehicle,
+                                bounds=bounds, jit=not args.no_compile, vehicle=args.vehicle,
                                 chatter=args.chatter or 0.0, saturation=args.saturation or 0.0,
                                 aggregate=args.aggregate or "sum")
 
@@ -171,14 +175,14 @@ def _add_reproduce(sub):
                                    "figures, results.json and the exact settings.")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
-    p.add_argument("--seeds", type=int, help="S2 Monte Carlo seeds (default 100; 4 with --quick)")
-    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"gains — {GAIN_SET_HELP}")
-    p.add_argument("--vehicle", help="comma-separated vehicles of the S5 section (default: every preset); "
-                                     "S1–S4 are the paper's vehicle")
+    seed_count_option(p, help_text="S2 Monte Carlo seeds (default 100; 4 with --quick)")
+    gain_set_option(p, lead="gains")
+    vehicles_option(p, "comma-separated vehicles of the S5 section (default: every preset); S1–S4 are the "
+                       "paper's vehicle")
     p.add_argument("--controllers", help="comma-separated controllers flown beside the paper's four in the S1, S2, "
                                          "S3 and S5 tables: your designs FILE.py:FACTORY or other registered names "
                                          "(the claims compare the paper's four, which are always flown)")
-    _batch_options(p, workers=2)
+    batch_options(p, workers=2)
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -191,12 +195,12 @@ def cmd_reproduce(args):
     out = Path(args.out)
     from ..files import atomic_folder, check_output_folder
     check_output_folder(args.out)
-    if args.seeds is not None and args.seeds < 1:
-        raise ParameterError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.n_seeds is not None and args.n_seeds < 1:
+        raise ParameterError(f"--n-seeds must be >= 1, got {args.n_seeds}")
     from .. import vehicles
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan()
-    if args.seeds is not None:
-        plan = dataclasses.replace(plan, s2_seeds=tuple(range(args.seeds)))
+    if args.n_seeds is not None:
+        plan = dataclasses.replace(plan, s2_seeds=tuple(range(args.n_seeds)))
     if args.controllers is not None:
         from .. import controllers
         extra = []
@@ -204,8 +208,8 @@ def cmd_reproduce(args):
             controllers.get(c, tuned=False)  # an unknown name or a broken design is named before any run
             extra.append(designs.normalise(c) if designs.is_spec(c) else c)
         plan = dataclasses.replace(plan, extra=tuple(extra))
-    if args.vehicle is not None:
-        chosen = tuple(_csv_list(args.vehicle, "--vehicle"))
+    if args.vehicles is not None:
+        chosen = tuple(_csv_list(args.vehicles, "--vehicles"))
         for v in chosen:
             vehicles.params(v)
         plan = dataclasses.replace(plan, s5_vehicles=chosen)
@@ -238,9 +242,9 @@ def _add_retune(sub):
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
     p.add_argument("--methods", help="comma-separated: ga, cmaes, nlp (default ga)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
-    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
+    vehicle_option(p, params=False)
     p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
-    _batch_options(p, workers=2)
+    batch_options(p, workers=2)
     p.set_defaults(func=cmd_retune)
 
 
@@ -270,18 +274,18 @@ def _add_montecarlo(sub):
                                    "max per metric; the diverged runs and their seeds) and histograms and box "
                                    "plots. Metrics are computed right after each run, so memory does not grow "
                                    "with N.")
-    _controller_option(p)
-    p.add_argument("--scenario", default="S2", help="scenario (default S2)")
-    p.add_argument("--seeds", type=_positive_int, required=True, help="number of seeds")
+    controller_option(p)
+    scenario_option(p, default="S2")
+    seed_count_option(p, help_text="number of seeds (required)")
     p.add_argument("--first-seed", type=_nonneg_int, default=0, help="seeds first-seed … first-seed+N−1 (default 0)")
     p.add_argument("--duration", type=_positive_float, help="seconds of each run (default: the whole path)")
-    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"base gains (default ga) — {GAIN_SET_HELP}")
-    _vehicle_options(p)
-    p.add_argument("--no-compile", action="store_true", help="run in CasADi's VM instead of the compiled loop")
+    gain_set_option(p)
+    vehicle_option(p)
+    compile_option(p)
     p.add_argument("--out", required=True, help="output folder (replaced atomically when the campaign is done)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
-    _batch_options(p, workers=2)
+    batch_options(p, workers=2)
     p.set_defaults(func=cmd_montecarlo)
 
 
@@ -289,6 +293,8 @@ def cmd_montecarlo(args):
     import time
 
     from .. import batch, controllers, montecarlo, scenarios, vehicles
+    if args.n_seeds is None:
+        raise ParameterError("--n-seeds N is required: the number of seeds to fly")
     if args.params is not None:
         raise ParameterError("montecarlo flies the vehicle presets (--vehicle); --params is not supported here")
     from ..files import check_output_folder
@@ -297,7 +303,7 @@ def cmd_montecarlo(args):
     vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
     key = ctrl.provenance.get("design", ctrl.name)
-    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    seeds = range(args.first_seed, args.first_seed + args.n_seeds)
     progress = None if args.quiet else batch.progress_bar(f"{ctrl.name} {scen.name}")
     t0 = time.perf_counter()
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:

@@ -42,42 +42,11 @@ _nonneg_int = _int_at_least(0, "non-negative")
 _positive_int = _int_at_least(1, "positive")
 
 
-def _controller_option(p, default=None):
-    what = "controller name (see `afotis list`) or your design FILE.py:FACTORY / package.module:FACTORY"
-    if default is None:
-        p.add_argument("--controller", required=True, help=what)
-    else:
-        p.add_argument("--controller", default=default, help=f"{what} (default {default})")
-
-
-def _vehicle_options(p):
-    from ..vehicles import names
-    p.add_argument("--vehicle", default="paper",
-                   help=f"vehicle preset: {', '.join(names())} (default paper; docs/vehicles.md)")
-    p.add_argument("--params", help="TOML file of plant parameters applied on top of the vehicle preset "
-                                    "(the plant's symbols, rotor fields, [limits] table; docs/files.md)")
-
-
 def _vehicle_params(args):
     from .. import vehicles
     if args.params is not None and not str(args.params).strip():
         raise ParameterError("--params must name a file, got ''")
     return vehicles.params(args.vehicle, args.params)
-
-
-#: ``--gain-set`` values: the shipped variants (:data:`afotis_casadi.controllers.TUNED_VARIANTS`) and the
-#: hand-set defaults
-GAIN_SETS = ("ga", "nlp", "iae", "hand")
-GAIN_SET_HELP = ("ga: the shipped default set (the GA's, or the NLP's where it won; its provenance says); nlp: "
-                 "the paper vehicle's S1 NLP set; iae: the paper vehicle's sets for the paper's objective "
-                 "(S1 Σ IAE + 0.01 effort, no chattering term); hand: the hand-set defaults")
-
-
-def _gain_options(p):
-    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga",
-                   help=f"base gains — {GAIN_SET_HELP}; --gains/--gain override individual values")
-    p.add_argument("--gains", help="JSON file of gains ({name: value} or {\"gains\": {...}})")
-    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE", help="override a gain")
 
 
 def _controller(args):
@@ -116,13 +85,6 @@ def load_gains_file(path, controller=None):
     if not isinstance(data, dict):
         raise ParameterError(f"gains file {str(path)!r} must hold a JSON object of gains")
     return data
-
-
-def _batch_options(p, workers):
-    """``--workers``, ``--dask`` and ``--quiet``, shared by the commands that run many simulations."""
-    p.add_argument("--workers", type=int, default=workers, help=f"local worker processes (default {workers})")
-    p.add_argument("--dask", metavar="ADDR", help="Dask scheduler address tcp://HOST:PORT (replaces --workers)")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def _say(args):

@@ -9,31 +9,27 @@ import numpy as np
 from .. import designs
 from ..errors import ParameterError
 from .common import (
-    GAIN_SET_HELP,
-    GAIN_SETS,
     _controller,
-    _controller_option,
-    _gain_options,
     _nonneg_int,
     _parse_gains,
     _positive_float,
-    _vehicle_options,
     _vehicle_params,
     load_gains_file,
 )
+from .options import controller_option, gain_options, gain_set_option, quiet_option, scenario_option, vehicle_option
 
 
 def _add_codegen(sub):
     p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
                        description="Write a C99 folder: the CasADi-generated step, PREFIXctrl.h/.c (static "
                                    "struct, no heap), main.c demo, fuzz driver and Makefile.")
-    _controller_option(p)
-    _gain_options(p)
+    controller_option(p)
+    gain_options(p)
     p.add_argument("--real", help="double or float (float32 literals and math); default double, float for "
                                   "--target crazyflie")
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
                                            "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
-    _vehicle_options(p)
+    vehicle_option(p)
     p.add_argument("--moments", choices=["euler", "body"],
                    help="what U2..U4 are: the plant's Euler-axis torques (default for the paper's vehicle) or the "
                         "body moments a rigid airframe needs (default for the real vehicles; docs/codegen.md)")
@@ -52,7 +48,7 @@ def _add_codegen(sub):
                         "yaw-through-180° cases) and nothing is written if it diverges, chatters (> 2 /s), sits at "
                         "a limit (> 2 %%), has k̂ at its cap or wobbles in hover; skipping it is stated in the "
                         "generated header, README and controller.json")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    quiet_option(p)
     p.set_defaults(func=cmd_codegen)
 
 
@@ -110,11 +106,11 @@ def _add_lyapunov(sub):
                                    "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
                                    "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
                                    "bisects the smallest violation-free switching gain.")
-    _controller_option(p)
-    p.add_argument("--scenario", default="S2", help="S1, S2, S3, S5 or L80 (default S2)")
+    controller_option(p)
+    scenario_option(p, default="S2")
     p.add_argument("--channel", help="one channel (default: all six)")
-    p.add_argument("--vehicle", default="paper", help="vehicle preset (default paper)")
-    p.add_argument("--gain-set", choices=GAIN_SETS, default="ga", help=f"base gains (default ga) — {GAIN_SET_HELP}")
+    vehicle_option(p, params=False)
+    gain_set_option(p)
     p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
     p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
     p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
@@ -123,7 +119,7 @@ def _add_lyapunov(sub):
     p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
     p.add_argument("--out", help="output folder for lyapunov.json and the plots")
     p.add_argument("--json", action="store_true")
-    p.add_argument("--quiet", action="store_true")
+    quiet_option(p)
     p.set_defaults(func=cmd_lyapunov)
 
 

@@ -1,7 +1,6 @@
 """`afotis simulate`, `list`, `fracop`, `derive`: flying and inspecting one controller."""
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -11,25 +10,23 @@ from .. import designs
 from ..errors import ParameterError
 from .common import (
     _controller,
-    _controller_option,
-    _gain_options,
     _nonneg_int,
     _parse_gains,
     _positive_float,
     _positive_int,
-    _vehicle_options,
     _vehicle_params,
     load_gains_file,
 )
+from .options import compile_option, controller_option, gain_options, quiet_option, scenario_option, vehicle_option
 
 
 def _add_simulate(sub):
     p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
                        description="Fly a controller through a scenario (docs/simulate.md); writes metrics.json, "
                                    "timeseries.npz and PNG figures into --out.")
-    p.add_argument("--scenario", default="S1", help="S1, S2, S3, S5 or L80 (default S1)")
-    _controller_option(p, default="smc")
-    _vehicle_options(p)
+    scenario_option(p, default="S1")
+    controller_option(p, default="smc")
+    vehicle_option(p)
     p.add_argument("--reference", help="TOML waypoint file replacing the scenario's path")
     p.add_argument("--duration", type=_positive_float, help="seconds to fly (default: the path's length)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="seed of every random draw (default 0)")
@@ -38,7 +35,7 @@ def _add_simulate(sub):
                    help="wind model (default: the scenario's); dryden = MIL-F-8785C turbulence")
     p.add_argument("--wind-speed", type=float, default=7.72,
                    help="Dryden W20, wind speed at 20 ft in m/s (default 7.72 = 15 kt, light turbulence)")
-    _gain_options(p)
+    gain_options(p)
     p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
     p.add_argument("--control-period", type=float, metavar="T_C",
@@ -47,13 +44,10 @@ def _add_simulate(sub):
     p.add_argument("--delay", type=int, metavar="N_D", help="delay in control periods (default: the scenario's)")
     p.add_argument("--noise", choices=["scenario", "none", "typical"], default="scenario",
                    help="sensor noise: the scenario's (S5: typical), none, or typical mocap + IMU levels")
-    p.add_argument("--no-compile", action="store_true",
-                   help="run the closed loop in CasADi's VM instead of compiling it with the C compiler (the "
-                        "default; compiled loops are cached and bit-identical to the VM)")
+    compile_option(p)
     p.add_argument("--decimate", type=_positive_int, default=1, metavar="N",
                    help="keep states and records every N-th step in timeseries.npz/.csv and the figures (the "
                         "metrics still use every step)")
-    p.add_argument("--jit", action="store_true", help=argparse.SUPPRESS)  # the default now; kept for old scripts
     p.add_argument("--out", help="output folder (created; omitted = print only)")
     p.add_argument("--csv", action="store_true", help="also write timeseries.csv")
     p.add_argument("--record", choices=["light", "full"], default="light",
@@ -61,7 +55,7 @@ def _add_simulate(sub):
                         "step in float64. Metrics and figures always use every step")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    quiet_option(p)
     p.set_defaults(func=cmd_simulate)
 
 
@@ -291,7 +285,7 @@ def _add_derive(sub):
     p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
                        description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
                                    "them (derivations/03–06), the operators involved and operation counts.")
-    _controller_option(p)
+    controller_option(p)
     p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
     p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
     p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
