@@ -27,3 +27,7 @@ class SimulationDiverged(AfotisError, RuntimeError):
 
 class TuningFailed(AfotisError, RuntimeError):
     """A tuner's solver failed (e.g. IPOPT's status is an error): nothing it found is a tuned result."""
+
+
+class CodegenError(AfotisError):
+    """Code generation or its compilation failed."""

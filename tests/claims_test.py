@@ -132,5 +132,5 @@ def test_baseline_flags_name_untracked_channels_only():
 
 def test_gain_set_choices_are_the_shipped_variants_and_hand():
     from afotis_casadi import controllers
-    from afotis_casadi.cli.common import GAIN_SETS
+    from afotis_casadi.cli.options import GAIN_SETS
     assert GAIN_SETS == (*controllers.TUNED_VARIANTS, "hand")

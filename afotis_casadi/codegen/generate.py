@@ -1,0 +1,211 @@
+"""The generated folder: the step's C through the passes, the templates filled, controller.json; the
+Crazyflie app."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import casadi as ca
+
+from .. import __version__
+from ..controllers import CascadeController
+from ..csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
+from ..errors import CodegenError, ParameterError
+from ..params import NOMINAL, QuadParams
+from ..resources import templates
+from .function import _MOMENTS_DOC, PREFIX, controller_function
+from .passes import (
+    _bits,
+    _literal,
+    _work_sizes,
+    accumulate_check,
+    fast_powf,
+    fast_trig,
+    shortest_literals,
+    silence_unused_parameters,
+    to_float,
+)
+
+TEMPLATES = templates()
+
+
+TEMPLATES = templates()
+REALS = ("double", "float")
+
+
+REALS = ("double", "float")
+INPUT_MAX = 1e6
+
+
+TARGETS = ("host", "crazyflie")
+
+
+#: the Crazyflie's stabilizer loop rate (RATE_MAIN_LOOP), Hz
+CRAZYFLIE_LOOP_HZ = 1000
+
+
+def check_target(target, real=None, h=None):
+    """A known target, with what it needs (when ``real`` and ``h`` are given): the Crazyflie app is float32
+    (its M4F has no double FPU) and runs every N ticks of the 1 kHz stabilizer loop, so h must be a whole
+    number of milliseconds."""
+    if target not in TARGETS:
+        raise ParameterError(f"unknown --target {target!r} (known: {', '.join(TARGETS)})")
+    if target == "crazyflie" and real is not None:
+        if real != "float":
+            raise ParameterError(f"--target crazyflie needs --real float (the Cortex-M4F has no double FPU), "
+                                 f"got {real!r}")
+        ticks = h * CRAZYFLIE_LOOP_HZ
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            raise ParameterError(f"--target crazyflie runs on the 1 kHz stabilizer loop: --h must be a whole "
+                                 f"number of milliseconds, got {h!r}")
+    return target
+
+
+def check_output_folder(out_dir) -> Path:
+    """The output folder of :func:`generate`, refused if it is (or holds) the current folder or is not empty."""
+    from ..files import refuse_current_folder
+    out = refuse_current_folder(out_dir, "output folder")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
+    return out
+
+
+def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
+             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
+    """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
+
+    ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
+    rigid-body moments of :func:`afotis_casadi.plant.body_moments` (what a real airframe needs).
+    ``prefix`` starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``)
+    and, upper-cased, every macro, so several controllers link into one image. ``target="crazyflie"`` writes
+    a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``, ``app-config``, ``README.md``,
+    ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
+    ``preflight``: the record of :mod:`afotis_casadi.preflight` (``PreflightResult.to_dict()``, or
+    ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
+    """
+    if real not in REALS:
+        raise ParameterError(f"--real must be double or float, got {real!r}")
+    if not TEMPLATES.is_dir():
+        raise CodegenError(f"C templates not found at {TEMPLATES} (a broken installation: reinstall afotis-casadi)")
+    out = check_output_folder(out_dir)
+    check_target(target, real, h)
+    f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
+    from ..files import atomic_folder
+    with atomic_folder(out, "output folder") as tmp:
+        if target == "host":
+            _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=preflight)
+        else:
+            _write_crazyflie(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight)
+    return out
+
+
+def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=None):
+    """The Crazyflie app folder: the controller's C in ``src/`` with the adapter, the OOT build files."""
+    src = out / "src"
+    src.mkdir()
+    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix, host_tools=False,
+           preflight=preflight)
+    (src / "controller.json").replace(out / "controller.json")
+    meta = json.loads((out / "controller.json").read_text())
+    divider = int(round(h * CRAZYFLIE_LOOP_HZ))
+    meta["target"] = {"name": "crazyflie", "divider": divider, "loop_hz": CRAZYFLIE_LOOP_HZ}
+    (out / "controller.json").write_text(json.dumps(meta, indent=2))
+    n_alloc = max(1, len(mem0))
+    fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
+                  divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
+                  struct_bytes=4 * (2 * n_alloc + 4), preflight=preflight_text(preflight, markdown=True))
+    tpl = TEMPLATES / "crazyflie"
+    for name, target in (("Makefile.in", out / "Makefile"), ("Kbuild.in", out / "Kbuild"),
+                         ("app-config.in", out / "app-config"), ("README.md.in", out / "README.md"),
+                         ("src_Kbuild.in", src / "Kbuild"), ("cf_app.c.in", src / f"{prefix}cf_app.c"),
+                         ("cf_controller.c.in", src / f"{prefix}cf_controller.c")):
+        target.write_text((tpl / name).read_text().format(**fields))
+
+
+#: the host tools among the templates (left out of a firmware app's sources)
+HOST_TOOLS = ("main.c.in", "fuzz.c.in", "Makefile.in")
+
+
+def preflight_text(record, markdown=False) -> str:
+    """What the generated files say of the preflight (``record``: :mod:`afotis_casadi.preflight`'s)."""
+    if record is None:
+        return "not flown (generated through the Python API, without afotis codegen's preflight)"
+    if not record.get("flown"):
+        return "NOT FLOWN: generated with --no-preflight; nothing checked that this controller flies"
+    runs = [r for r in record["runs"] if r.get("chattering") is not None]
+    ci = max(r["chattering"] for r in runs)
+    sat = max(r["saturation"] for r in runs)
+    cases = ", ".join(dict.fromkeys(r["case"] for r in record["runs"]))
+    text = (f"passed — this code flown on its vehicle ({cases}; {len(record['runs'])} flights, control period "
+            f"{record['period']:g} s): no divergence, largest torque chattering index {ci:.3g} /s, torques at a "
+            f"limit at most {100 * sat:.3g} % of the time, k̂ never at its cap (numbers in controller.json)")
+    return ("**" + text.replace(" — ", "** — ", 1)) if markdown else text
+
+
+def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX, host_tools=True,
+           preflight=None):
+    name = f"{prefix}ctrl_casadi"
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "int"})
+    cg.add(f)
+    cg.generate(str(out) + "/")
+    for fname in (f"{name}.c", f"{name}.h"):
+        p = out / fname
+        text = p.read_text()
+        is_c = fname.endswith(".c")
+        if fname.endswith("ctrl_casadi.c"):
+            text = scheduled(fused_selects(text), last_output=2)
+        if is_c:
+            text = static_helpers(drop_null_checks(inline_min_max(silence_unused_parameters(text), exact=False)))
+            if fname.endswith("ctrl_casadi.c"):
+                text = accumulate_check(text, prefix)
+        if real == "float":
+            text = to_float(text)
+            if is_c:
+                text = fast_trig(fast_powf(text, prefix), prefix)
+        else:
+            text = shortest_literals(text)
+        p.write_text(text)
+    lit = lambda v: _literal(v, real)
+    lim = params.lim
+    P = prefix.upper()
+    sz_w, sz_iw = _work_sizes((out / f"{name}.c").read_text(), name)
+    work = (f"    {prefix}real w[{sz_w}];           /* work vector of the generated step */\n" if sz_w else "") + \
+           (f"    int iw[{sz_iw}];                  /* its integer work vector */\n" if sz_iw else "")
+    u = "u" if real == "float" else "ull"
+    fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
+                  p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
+                  w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
+                  input_max_lit=lit(INPUT_MAX),
+                  abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
+                  input_max_bits=f"{_bits(INPUT_MAX, real):#x}{u}", sign_shift=31 if real == "float" else 63,
+                  memory_layout=", ".join(f"{n}[{s}]" for n, s in layout) or "none",
+                  mem0=", ".join(lit(v) for v in mem0) or lit(0),
+                  safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),
+                  U1_max=repr(params.U1_max), U2_max=repr(lim.U2_max), U3_max=repr(lim.U3_max),
+                  U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments],
+                  uint_type="uint32_t" if real == "float" else "uint64_t",
+                  exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000ull",
+                  subnormal="1e-39" if real == "float" else "1e-309",
+                  extra_warnings="-Wdouble-promotion -Wfloat-conversion" if real == "float" else "",
+                  preflight=preflight_text(preflight).replace("*/", "* /"),
+                  # a law that does not read t (all but FOGSMC) skips the counter's conversion each step
+                  time_line=f"t = {prefix}ctrl_time(c);" if f.which_depends("t", ["U", "mem_next"])[0]
+                  else "t = 0; /* this law does not read t */")
+    for tpl in TEMPLATES.glob("*.in"):
+        if not host_tools and tpl.name in HOST_TOOLS:
+            continue
+        target = tpl.name[:-3]
+        if target.startswith(PREFIX):
+            target = prefix + target[len(PREFIX):]
+        (out / target).write_text(tpl.read_text().format(**fields))
+    meta = {"controller": controller.name, "description": controller.description, "real": real, "h": h,
+            "moments": moments, "prefix": prefix, "time": "t = k h, k = k_hi 2^32 + k_lo (uint32 words)",
+            "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
+            "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
+            "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
+    if preflight is not None:
+        meta["preflight"] = preflight
+    from ..designs import record
+    if record(controller):
+        meta["design"] = record(controller)
+    (out / "controller.json").write_text(json.dumps(meta, indent=2))
