@@ -25,7 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import plant
+from . import designs, plant
 from .adaptation import AdaptiveGain
 from .channel import ChannelContext
 from .derive import derive
@@ -497,7 +497,6 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     ``FILE.py:FACTORY`` or ``package.module:FACTORY`` (:mod:`afotis_casadi.designs`): its own defaults are the
     gains, whatever ``tuned`` says (no set is shipped for it).
     """
-    from . import designs
     if designs.is_spec(name):
         return designs.load(name)
     if name not in REGISTRY:

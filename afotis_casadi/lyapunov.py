@@ -22,7 +22,9 @@ import numpy as np
 
 from .controllers import ATTITUDE, CHANNELS, POSITION, CascadeController
 from .errors import ParameterError
+from .files import read_toml
 from .metrics import reaching_time
+from .params import NOMINAL
 
 DEFAULT_BOX = {"e": (-1.0, 1.0), "edot": (-2.0, 2.0), "mem": (-1.0, 1.0), "f": (-5.0, 5.0), "qdd_d": (-5.0, 5.0),
                "khat": (0.0, 10.0)}
@@ -106,7 +108,6 @@ def check_eta(eta):
 def channel_conditions(controller: CascadeController, channel: str, eta: float, gains=None, k_star=None,
                        h=1e-3, params=None) -> ChannelConditions:
     """V, V̇ and R = s ṡ + η|s| for one channel, with Δ an explicit input (module docstring)."""
-    from .params import NOMINAL
     check_channel(channel)
     check_eta(eta)
     params = params or NOMINAL
@@ -225,7 +226,6 @@ def replay(controller: CascadeController, channel, maximiser, k, steps=50, h=1e-
     g_all = controller.gains(gains)
     kk = {gs.name: (ca.SX(k) if gs.name == "k" else ca.SX(g_all[f"{gs.name}_{suffix}"])) for gs in design.gain_specs()}
     law, ctx, mem, updates, _ = design.symbolic_law((channel,), gains=kk, h=h)
-    from .params import NOMINAL
     g_val = input_gain(channel, NOMINAL)
     exprs = ctx.bind_signals([law.s, law.u] + [updates[n] for n in mem])
     exprs = [ca.substitute(v, ctx.g, ca.DM(g_val)) for v in exprs]
@@ -327,7 +327,6 @@ def channel_verdict(entry, worst_case=None) -> str:
 
 def load_box(path):
     """A box file (TOML): entries ``e, edot, mem, f, qdd_d, khat = [lo, hi]`` and optional ``rho``, ``eta``."""
-    from .files import read_toml
     data = read_toml(path, "box")
     rho, eta = data.pop("rho", None), data.pop("eta", None)
     return data, rho, eta

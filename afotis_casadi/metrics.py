@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .names import CHANNELS, INPUT_NAMES
+from .params import NOMINAL
 
 
 def iae(result) -> dict:
@@ -42,7 +43,6 @@ def input_limits(result) -> np.ndarray:
     """``[U1_max, U2_max, U3_max, U4_max]`` the run was flown with (``info["limits"]``)."""
     lim = result.info.get("limits")
     if lim is None:
-        from .params import NOMINAL
         return NOMINAL.u_max()
     return np.array([lim[n] for n in ("U1_max", "U2_max", "U3_max", "U4_max")], dtype=float)
 

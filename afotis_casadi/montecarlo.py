@@ -19,6 +19,7 @@ import numpy as np
 
 from . import batch
 from .errors import ParameterError
+from .files import atomic_folder
 from .names import CHANNELS, INPUT_NAMES
 
 #: the metrics of a row, in ``results.csv`` column order (besides ``seed`` and ``diverged``)
@@ -95,10 +96,10 @@ def read_csv(path) -> list:
     return rows
 
 
-def write(out_dir, rows, summary, info, plots=True) -> Path:
-    """``results.csv``, ``summary.json`` and the figures into ``out_dir``, written in a private sibling folder
-    and renamed into place (:class:`afotis_casadi.files.atomic_folder`)."""
-    from .files import atomic_folder
+def write(out_dir, rows, summary, info, figures=None) -> Path:
+    """``results.csv``, ``summary.json`` and ``figures`` (name → matplotlib figure, e.g.
+    :func:`afotis_casadi.plots.montecarlo_plot`; each closed once saved) into ``out_dir``, written in a
+    private sibling folder and renamed into place (:class:`afotis_casadi.files.atomic_folder`)."""
     with atomic_folder(out_dir) as tmp:
         with open(tmp / "results.csv", "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=["seed", "diverged"] + COLUMNS)
@@ -106,11 +107,10 @@ def write(out_dir, rows, summary, info, plots=True) -> Path:
             for r in rows:
                 w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
         (tmp / "summary.json").write_text(json.dumps({**info, **summary}, indent=2, default=float))
-        if plots:
+        if figures:
             import matplotlib.pyplot as plt
 
-            from .plots import montecarlo_plot
-            for name, fig in montecarlo_plot(rows, title=f"{info.get('controller')} on {info.get('scenario')}").items():
+            for name, fig in figures.items():
                 fig.savefig(tmp / f"{name}.png", dpi=100)
                 plt.close(fig)
     return Path(out_dir)

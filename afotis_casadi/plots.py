@@ -9,7 +9,7 @@ matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .names import ATTITUDE, INPUT_NAMES, POSITION  # noqa: E402
+from .names import ATTITUDE, CHANNELS, INPUT_NAMES, POSITION  # noqa: E402
 
 _LABEL = {"x": "x [m]", "y": "y [m]", "z": "z [m]", "phi": "φ [rad]", "theta": "θ [rad]", "psi": "ψ [rad]"}
 
@@ -162,7 +162,6 @@ def montecarlo_plot(rows, title=""):
     """Figures of a Monte Carlo campaign (rows of :func:`afotis_casadi.montecarlo.montecarlo_response`):
     ``{"histograms": position-IAE and largest-torque-chattering histograms, "boxplots": IAE per channel and
     chattering index per input}``, over the runs that did not diverge."""
-    from .names import CHANNELS
     ok = [r for r in rows if not r["diverged"]]
     n_div = len(rows) - len(ok)
     label = f"{title} — {len(ok)} runs" + (f", {n_div} diverged" if n_div else "")

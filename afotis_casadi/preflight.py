@@ -30,9 +30,12 @@ import tempfile
 import casadi as ca
 import numpy as np
 
+from . import codegen, references, scenarios, sil
 from .disturbances import Disturbances
 from .errors import AfotisError, SimulationDiverged
 from .loop import LoopSettings
+from .metrics import chattering_index, saturation_fraction
+from .params import NOMINAL
 from .references import Reference
 
 #: refusal bounds (module docstring)
@@ -111,7 +114,6 @@ def cases():
 
 def flight_case(params):
     """``(scenario name, its Scenario)``: S5 for a vehicle with rotor dynamics, else S1."""
-    from . import scenarios
     name = "S5" if params.motors else "S1"
     return name, scenarios.get(name)
 
@@ -125,8 +127,6 @@ def fly(compiled, controller, params, period, moments="euler") -> PreflightResul
     """Fly ``compiled`` (a :class:`~afotis_casadi.codegen.CompiledController` or its twin) on the preflight
     cases; ``controller`` is the :class:`~afotis_casadi.controllers.CascadeController` it was generated from
     (for the k̂ caps); ``period`` its control period."""
-    from . import references, sil
-    from .metrics import chattering_index, saturation_fraction
     scen_name, scen = flight_case(params)
     h = _plant_step(period)
     loop = LoopSettings(control_period=period, delay=scen.loop.delay, noise=scen.loop.noise)
@@ -197,8 +197,6 @@ def fly(compiled, controller, params, period, moments="euler") -> PreflightResul
 def preflight(controller, gains=None, real="double", h=1e-3, params=None, moments="euler", prefix="afotis_",
               progress=None) -> PreflightResult:
     """Generate the host C of the request in a private temporary folder, compile it and :func:`fly` it."""
-    from . import codegen
-    from .params import NOMINAL
     params = params or NOMINAL
     with tempfile.TemporaryDirectory(prefix="afotis-preflight-") as tmp:
         if progress:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from .errors import ParameterError
 from .gains import NONNEGATIVE, POSITIVE, GainSpec
 
 SWITCHES = ("sign", "sat", "tanh")
@@ -41,7 +42,6 @@ class ReachingLaw:
 
     def __init__(self, kind="sign", linear=False, adaptive=False):
         if kind not in SWITCHES:
-            from .errors import ParameterError
             raise ParameterError(f"unknown switching function {kind!r} (known: {', '.join(SWITCHES)})")
         self.kind, self.linear, self.adaptive = kind, linear, adaptive
         g = [] if adaptive else [GainSpec("k", **POSITIVE, doc="switching gain")]

@@ -14,6 +14,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ReferenceError_
+from .files import read_toml
 
 REF_NAMES = ("x_d", "y_d", "z_d", "psi_d")
 
@@ -219,7 +220,6 @@ def waypoints(points, name="waypoints") -> Reference:
 
 def from_toml(path) -> Reference:
     """Load a waypoint reference: an array of ``[[waypoint]]`` tables with ``t, x, y, z, psi``."""
-    from .files import read_toml
     path = Path(path)
     data = read_toml(path, "reference", ReferenceError_)
     extra = sorted(set(data) - {"waypoint"})

@@ -188,11 +188,12 @@ def distribution_figure(s2, path):
     return _save(fig, path)
 
 
-def all_figures(results, ser, figdir, plan):
-    from . import controllers
+def all_figures(results, ser, figdir, plan, khat_caps=None):
+    """Every figure of the report into ``figdir``; ``khat_caps``: AFOTISMC's projection caps, drawn on its
+    k̂ figure (the caller reads them from the controller, so this module needs no symbolic layer)."""
     figdir = Path(figdir)
     s1 = ser["S1"]
-    caps = controllers.get("afotismc").khat_caps(NOMINAL) if "afotismc" in s1 else None
+    caps = khat_caps
     figs = [errors_figure(s1, figdir / "s1_positions.png", POSITION + ("psi",),
                           "S1 tracking errors: position and yaw (log scale; bands: min–max per bin)"),
             errors_figure(s1, figdir / "s1_angles.png", ("phi", "theta"),

@@ -15,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import batch, controllers
+from . import batch, controllers, report_figures, scenarios, simulate, tuning
 from . import claims as _claims
 from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
 from .controllers import CHANNELS, POSITION
-from .errors import ParameterError
+from .errors import ParameterError, SimulationDiverged
+from .fractional import OperatorSettings
+from .params import NOMINAL
 from .plant import INPUT_NAMES
 
 #: The compared controllers (FOTISMC too: AFOTISMC without adaptation).
@@ -146,8 +148,6 @@ def series(plan: Plan, gain_set="ga"):
     They are flown again here because batch jobs return metrics only (a 155 s series is ~70 MB to ship
     back from a worker). A diverged flight is reported in the tables; the figures leave it out.
     """
-    from . import scenarios, simulate
-    from .errors import SimulationDiverged
 
     def fly(ctrl, name, duration, ground):
         scen = scenarios.get(name)
@@ -190,11 +190,11 @@ def _metric_table(by_controller):
 
 def write_report(results, ser, out, plan: Plan, gain_set="ga", wall=None, extra=None):
     """Write ``report.md``, ``results.json`` and ``figures/*.png`` into ``out``."""
-    from . import report_figures
     out = Path(out)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
-    figs = report_figures.all_figures(results, ser, figdir, plan)
+    caps = controllers.get("afotismc").khat_caps(NOMINAL) if "afotismc" in ser["S1"] else None
+    figs = report_figures.all_figures(results, ser, figdir, plan, khat_caps=caps)
     c1, c2 = claims(results, "S1"), claims(results, "S2")
     qual = qualitative_verdicts(results)
     conclusions = {"rule": _claims.RULE, "claims": c1 + c2,
@@ -342,8 +342,6 @@ def _changes(measured):
 def _settings_section(plan, gain_set):
     import casadi
 
-    from .fractional import OperatorSettings
-    from .params import NOMINAL
     L = ["## Settings (to repeat this run)", "",
          f"- Plan: S1/S2 duration {plan.s1_duration or 'full (155 s)'}, S2 seeds "
          f"{plan.s2_seeds[0]}…{plan.s2_seeds[-1]} ({len(plan.s2_seeds)}), S3/S4 duration "
@@ -472,7 +470,6 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
 
 def s5_section(s5, plan: Plan):
     """Report lines for :func:`s5_campaign`'s results."""
-    from . import scenarios
     loop = scenarios.get("S5").loop
     L = ["## S5 — real vehicles (docs/vehicles.md)", "",
          "The AGILE path (a waypoint step, a 1 m/s circle, a yaw step; 28 s) with gusts and drag variation, each "
@@ -546,7 +543,6 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, satura
     ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
     :data:`REGULARISATION_START`). ``saturation`` replaces :data:`ROBUST_TUNING`'s weight of the time at the
     limits (0 for the NLP, which cannot differentiate a fraction of time)."""
-    from . import tuning
     rt = ROBUST_TUNING
     ctrl = controllers.get(name, tuned=False)
     extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names}
@@ -612,7 +608,6 @@ def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None,
     shipped set) and minimises the same cost, except that the NLP's has no time-at-saturation term (it is
     not differentiable; the chattering hinge stands in for it).
     """
-    from . import tuning
     for m in methods:
         if m not in SET_SUFFIX:
             raise ParameterError(f"unknown tuning method {m!r} (known: {', '.join(SET_SUFFIX)})")

@@ -20,7 +20,8 @@ import dataclasses
 
 import numpy as np
 
-from . import plant
+from . import plant, simulate
+from .codegen import CompiledController
 from .disturbances import Disturbances
 from .errors import SimulationDiverged
 from .loop import IDEAL, LoopSettings
@@ -60,8 +61,6 @@ def closed_loop(controller, reference, disturbances: Disturbances | None = None,
     through :func:`~afotis_casadi.plant.euler_torques`. A state that becomes non-finite, or a tilt beyond 90°,
     stops the flight with :class:`~afotis_casadi.errors.SimulationDiverged` naming when and which state.
     """
-    from . import simulate
-    from .codegen import CompiledController
     disturbances = disturbances or Disturbances()
     duration = reference.duration if duration is None else duration
     n = round(duration / h)

@@ -31,13 +31,14 @@ import casadi as ca
 import numpy as np
 
 from . import actuators, plant
+from .compiled import CompileError, Rollout, Sampler, jit_directory
 from .controllers import CHANNELS, CascadeController
 from .disturbances import Disturbances
 from .errors import ParameterError, SimulationDiverged
 from .hoisting import hoist_parameters
 from .loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
 from .params import NOMINAL, PARAM_NAMES, QuadParams
-from .references import REF_NAMES, Reference
+from .references import REF_NAMES, Reference, builtin
 
 N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
@@ -374,7 +375,6 @@ class Simulator:
         -------
         Simulator
         """
-        from .references import builtin
         kw.setdefault("loop", scenario.loop)
         return cls(controller, builtin(scenario.reference) if reference is None else reference, h=h, params=params,
                    ground=scenario.ground_effect if ground is None else ground, **kw)
@@ -443,7 +443,6 @@ class Simulator:
             t = np.arange(n_steps) * self.h
             r = None
             if self.jit:  # compiled (cached across processes): the VM's map costs ~1 s for S1
-                from .compiled import CompileError, Sampler
                 try:
                     r, rd, rdd = Sampler(self.reference.function()).sample(t)
                 except CompileError:
@@ -458,7 +457,6 @@ class Simulator:
         processes), or ``None`` — no compiler, or ``jit`` off — to run in CasADi's VM. A missing or failing
         compiler gives a one-line note on stderr."""
         if self.jit and self._compiled is None:
-            from .compiled import CompileError, Rollout
             try:
                 self._compiled = Rollout(self._step_hoisted, tilt=slice(3, 5), tilt_limit=TILT_LIMIT)
                 self.timing["compile_s"] = self._compiled.compile_s
@@ -645,7 +643,6 @@ def _jit(step):
     private temporary folder (:func:`afotis_casadi.compiled.jit_directory`)."""
     import shutil
 
-    from .compiled import jit_directory
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
     X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]

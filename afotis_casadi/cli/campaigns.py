@@ -318,7 +318,11 @@ def cmd_montecarlo(args):
             "gains_source": ctrl.provenance.get("source"), "backend": backend, "workers": args.workers,
             "wall_s": wall, "command": "afotis " + " ".join(args.argv),
             **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
-    montecarlo.write(out, rows, summary, info, plots=not args.no_plots)
+    figures = None
+    if not args.no_plots:
+        from ..plots import montecarlo_plot
+        figures = montecarlo_plot(rows, title=f"{info.get('controller')} on {info.get('scenario')}")
+    montecarlo.write(out, rows, summary, info, figures=figures)
     if args.json:
         print(json.dumps({**info, **summary}, indent=2, default=float))
         return 0

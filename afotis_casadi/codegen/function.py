@@ -8,6 +8,7 @@ import numpy as np
 
 from ..controllers import CascadeController
 from ..errors import ParameterError
+from ..loop import check_step
 from ..params import NOMINAL, QuadParams
 from ..plant import body_moments
 
@@ -52,7 +53,6 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     (:func:`afotis_casadi.plant.body_moments`, SPEC §11), clipped to the same torque limits.
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
-    from ..loop import check_step
     check_step(h)
     check_moments(moments)
     check_prefix(prefix)

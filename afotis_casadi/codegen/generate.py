@@ -10,7 +10,9 @@ import casadi as ca
 from .. import __version__
 from ..controllers import CascadeController
 from ..csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
+from ..designs import record
 from ..errors import CodegenError, ParameterError
+from ..files import atomic_folder, refuse_current_folder
 from ..params import NOMINAL, QuadParams
 from ..resources import templates
 from .function import _MOMENTS_DOC, PREFIX, controller_function
@@ -63,7 +65,6 @@ def check_target(target, real=None, h=None):
 
 def check_output_folder(out_dir) -> Path:
     """The output folder of :func:`generate`, refused if it is (or holds) the current folder or is not empty."""
-    from ..files import refuse_current_folder
     out = refuse_current_folder(out_dir, "output folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
@@ -90,7 +91,6 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     out = check_output_folder(out_dir)
     check_target(target, real, h)
     f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
-    from ..files import atomic_folder
     with atomic_folder(out, "output folder") as tmp:
         if target == "host":
             _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=preflight)
@@ -205,7 +205,6 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
     if preflight is not None:
         meta["preflight"] = preflight
-    from ..designs import record
     if record(controller):
         meta["design"] = record(controller)
     (out / "controller.json").write_text(json.dumps(meta, indent=2))

@@ -9,11 +9,15 @@ import weakref
 import casadi as ca
 import numpy as np
 
+from ..batch import HINGE_WEIGHT
+from ..compiled import AdjointRollout, CompileError
 from ..controllers import CHANNELS, CascadeController
 from ..disturbances import Disturbances
 from ..errors import ParameterError
+from ..hoisting import hoist_parameters
 from ..params import PARAM_NAMES
 from ..plant import INPUT_NAMES
+from ..simulate import TILT_LIMIT
 
 
 def nondifferentiable(controller: CascadeController, values: dict, box=None) -> list:
@@ -125,7 +129,6 @@ def _abs(x, eps):
 def _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit):
     """The simulator's step with the running cost as more states, ``(aug(X, t, ref, exo, p_true, p_nom,
     gains), final)``: ``final(X_n)`` is the cost at the last state (the chattering terms act on the totals)."""
-    from ..batch import HINGE_WEIGHT
     h, step = simulator.h, simulator.step
     ins = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
     X_next, Y = step.call(ins)
@@ -162,7 +165,6 @@ def _cost_functions(simulator, n, eps_abs, effort, names, block, chatter=0.0, ch
     """``(J(θ, data…), [J, ∇J](θ, data…))`` for ``n`` steps of ``simulator``'s loop in CasADi's VM (nested
     ``mapaccum``, reverse mode), built once per simulator and settings: the disturbance realisation is data,
     so the runs of a multi-seed problem share one graph."""
-    from ..hoisting import hoist_parameters
     cache = _COST_FUNCTIONS.setdefault(simulator, {})
     key = (n, eps_abs, effort, names, block, chatter, chatter_limit)
     if key in cache:
@@ -195,9 +197,6 @@ class _CompiledCost:
     ``θ = Θ(p_true, p_nom, gains)`` (the hoisted parameter terms) enters through its own VJP."""
 
     def __init__(self, simulator, n, eps_abs, effort, chatter, chatter_limit):
-        from ..compiled import AdjointRollout
-        from ..hoisting import hoist_parameters
-        from ..simulate import TILT_LIMIT
         aug, self.final = _augmented_step(simulator, n, eps_abs, effort, chatter, chatter_limit)
         aug_h, self.theta = hoist_parameters(aug)
         # a run simulate calls diverged (non-finite, or tilted past π/2) has no cost here: NaN
@@ -235,7 +234,6 @@ class _CompiledCost:
 def _compiled_cost(simulator, n, eps_abs, effort, names, block, chatter, chatter_limit):
     """The :class:`_CompiledCost` of these settings (one per simulator and settings), or ``None`` without a
     C compiler (the VM path is used then)."""
-    from ..compiled import CompileError
     cache = _COMPILED.setdefault(simulator, {})
     key = (n, eps_abs, effort, chatter, chatter_limit)
     if key not in cache:

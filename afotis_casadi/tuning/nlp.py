@@ -7,6 +7,8 @@ import time
 import casadi as ca
 import numpy as np
 
+from .. import scenarios, simulate, vehicles
+from ..batch import DIVERGED_COST
 from ..errors import ParameterError, TuningFailed
 from .cost import RolloutCost, nondifferentiable
 from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_costs
@@ -58,7 +60,6 @@ class _Objective:
     """
 
     def __init__(self, problem: TuningProblem, threads=1):
-        from .. import scenarios, simulate, vehicles
         self.problem = problem
         params = vehicles.params(problem.vehicle)
         ctrl = problem.cascade
@@ -349,7 +350,6 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
     screened = []
     n_screen = n_cases  # the start's cost above; then the screening
     if screen:
-        from ..batch import DIVERGED_COST
         Z = screening_points(n, screen, seed)
         costs = true_costs(problem, [problem.full_gains(z) for z in Z], evaluator)
         n_screen += screen * n_cases

@@ -9,8 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import batch
+from .. import batch, controllers, scenarios, vehicles
 from ..errors import ParameterError
+from ..files import atomic_folder
+from ..plots import tuning_history_plot
 from .box import gain_box
 
 # -- problem and result ------------------------------------------------------------------------------------
@@ -68,7 +70,6 @@ class TuningProblem:
         return self._controller
 
     def __post_init__(self):
-        from .. import controllers, scenarios, vehicles
         vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
         if self.aggregate not in AGGREGATES:
             raise ParameterError(f"unknown aggregate {self.aggregate!r} (known: {', '.join(AGGREGATES)})")
@@ -163,7 +164,6 @@ class TuningResult:
         """Write ``gains.json`` (accepted by ``afotis simulate --gains``), ``result.json``, ``history.csv``
         and ``history.png`` into ``out``. Files are written to a temporary folder first and moved in only
         when all of them exist, so an error never leaves a half-written result."""
-        from ..files import atomic_folder
         with atomic_folder(out) as tmp:
             provenance = {"method": self.method, "cost": self.cost, "evaluations": self.evaluations,
                           "wall_s": self.wall, "problem": self.problem,
@@ -175,7 +175,6 @@ class TuningResult:
             lines = ["evaluations,wall_s,cost"] + [f"{h['evaluations']:.3f},{h['wall']:.3f},{h['cost']:.9g}"
                                                   for h in self.history]
             (tmp / "history.csv").write_text("\n".join(lines) + "\n")
-            from ..plots import tuning_history_plot
             tuning_history_plot([self], tmp / "history.png")
         return Path(out)
 
