@@ -2,15 +2,18 @@
 
 The public design API (stable; ``derivations/10_your_own_controller.md``) is importable from here:
 :class:`Surface`, :class:`ReachingLaw`, :class:`AdaptiveGain`, :class:`GainSpec`, :class:`Design`,
-:class:`CascadeController`, :class:`OperatorSettings`, :func:`sig` and the domain shorthands ``POSITIVE`` and
-``UNIT_OPEN``; a surface's ``expression(ctx, k, mem)`` receives a context whose public members are ``ctx.e``,
-``ctx.edot``, ``ctx.t``, ``ctx.n``, ``ctx.h`` and ``ctx.fractional(order, signal)``. Everything else is internal.
+:class:`CascadeController`, :class:`OperatorSettings`, :func:`sig`, the domain shorthands ``POSITIVE`` and
+``UNIT_OPEN``, and the named results :class:`SymbolicLaw`, :class:`LawTerms`, :class:`Binding` and
+:class:`ControllerStep` (tuples, so the older unpacking still works); a surface's
+``expression(ctx, k, mem)`` receives a context whose public members are ``ctx.e``, ``ctx.edot``, ``ctx.t``,
+``ctx.n``, ``ctx.h`` and ``ctx.fractional(order, signal)``. Everything else is internal.
 """
 __version__ = "0.1.0"
 
 _PUBLIC = {"Surface": "surfaces", "sig": "surfaces", "ReachingLaw": "reaching", "AdaptiveGain": "adaptation",
            "GainSpec": "gains", "POSITIVE": "gains", "UNIT_OPEN": "gains", "Design": "controllers",
-           "CascadeController": "controllers", "OperatorSettings": "fractional"}
+           "CascadeController": "controllers", "OperatorSettings": "fractional", "SymbolicLaw": "controllers",
+           "LawTerms": "controllers", "Binding": "controllers", "ControllerStep": "controllers"}
 __all__ = sorted(_PUBLIC)
 
 

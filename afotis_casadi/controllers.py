@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -46,6 +47,55 @@ from .surfaces import FractionalGlobalSurface, FractionalTerminalIntegralSurface
 #: (``tunable=False``): a tuner moves them only when asked.
 YAW_GAINS = ("lam", "lam1", "lam2", "k", "ks", "eps", "gamma_a", "dead_zone", "leakage")
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
+
+
+class SymbolicLaw(NamedTuple):
+    """:meth:`Design.symbolic_law`: the derived law in its own symbolic context (a tuple in this order)."""
+    law: Any        #: :class:`~afotis_casadi.derive.DerivedLaw` (``u``, ``s``, ``sdot``, …)
+    ctx: Any        #: the :class:`~afotis_casadi.channel.ChannelContext` of its symbols
+    memory: dict    #: memory name → SX symbol
+    updates: dict   #: memory name → its next value
+    signals: dict   #: recorded signal name → SX (``s``, operator outputs, ``khat``)
+
+
+class LawTerms(NamedTuple):
+    """:meth:`Design.law`: the law with the cascade's expressions bound (a tuple in this order)."""
+    u: Any          #: the control, one entry per channel
+    updates: dict   #: memory name → next value
+    signals: dict   #: signal name → expression
+
+
+@dataclasses.dataclass(frozen=True)
+class Binding:
+    """What the cascade binds to a design's symbols, per channel of a loop: errors ``e``, ``edot``, time
+    ``t``, the drift ``f`` and input gain ``g`` of ``ë = f + g u − q̈_d``, the reference acceleration
+    ``qdd_d``, the loop's channel ``names`` and the adaptation cap ``khat_max`` (``None``: uncapped)."""
+    e: Any
+    edot: Any
+    t: Any
+    f: Any
+    g: Any
+    qdd_d: Any
+    names: tuple
+    khat_max: Any = None
+
+    @classmethod
+    def of(cls, bind):
+        """A :class:`Binding` from itself or from a mapping of the same names."""
+        if isinstance(bind, cls):
+            return bind
+        try:
+            return cls(**bind)
+        except TypeError as exc:
+            raise ParameterError(f"a binding needs e, edot, t, f, g, qdd_d, names (and khat_max): {exc}") from None
+
+
+class ControllerStep(NamedTuple):
+    """:meth:`CascadeController.step`: one controller step as SX (a tuple in this order)."""
+    U: Any          #: ``[U1, U2, U3, U4]`` after the actuator limits
+    mem_next: Any   #: the next controller memory (:meth:`CascadeController.memory_layout`)
+    errors: Any     #: the six tracking errors
+    signals: dict   #: recorded signal name → SX
 
 
 @dataclasses.dataclass
@@ -92,8 +142,8 @@ class Design:
     def symbolic_law(self, names, gains=None, h=1e-3, opaque=False, khat_max=None):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
 
-        Returns ``(law, ctx, memory symbols, memory updates, signals)``; ``gains`` maps gain names to
-        expressions (fresh symbols named after the gains by default). Operator outputs and other context
+        Returns a :class:`SymbolicLaw` ``(law, ctx, memory, updates, signals)``; ``gains`` maps gain names
+        to expressions (fresh symbols named after the gains by default). Operator outputs and other context
         signals are still symbols in ``law`` (see :meth:`ChannelContext.bind_signals`).
         """
         ctx = ChannelContext.symbolic(names, h=h, opaque=opaque, settings=self.settings)
@@ -112,22 +162,24 @@ class Design:
         if self.adaptation:
             updates["khat"] = self.adaptation.update(khat, s, k, h, khat_max)
             signals["khat"] = khat
-        return law, ctx, mem, updates, signals
+        return SymbolicLaw(law, ctx, mem, updates, signals)
 
     def law(self, bind, k, mem, h):
         """The law with the cascade's expressions bound to the symbols.
 
-        ``bind`` maps ``e, edot, t, f, g, qdd_d`` to expressions; ``mem`` maps memory names to the
-        controller-memory slices. Returns ``(u, memory updates, signals)``.
+        ``bind``: a :class:`Binding` (or a mapping of its names); ``mem`` maps memory names to the
+        controller-memory slices. Returns :class:`LawTerms` ``(u, updates, signals)``.
         """
-        law, ctx, mem_sym, updates, signals = self.symbolic_law(bind["names"], k, h, khat_max=bind.get("khat_max"))
+        bind = Binding.of(bind)
+        law, ctx, mem_sym, updates, signals = self.symbolic_law(bind.names, k, h, khat_max=bind.khat_max)
         exprs = ctx.bind_signals([law.u] + [updates[n] for n in mem_sym] + list(signals.values()))
         src = [ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d] + [mem_sym[n] for n in mem_sym]
-        dst = [ca.densify(ca.SX(bind[n])) for n in ("e", "edot", "t", "f", "g", "qdd_d")] + [mem[n] for n in mem_sym]
+        dst = [ca.densify(ca.SX(getattr(bind, n))) for n in ("e", "edot", "t", "f", "g", "qdd_d")] + \
+            [mem[n] for n in mem_sym]
         out = ca.substitute(exprs, src, dst)
         upd = dict(zip(mem_sym, out[1:1 + len(mem_sym)]))
         sig = dict(zip(signals, out[1 + len(mem_sym):]))
-        return out[0], upd, sig
+        return LawTerms(out[0], upd, sig)
 
 
 @dataclasses.dataclass
@@ -279,7 +331,8 @@ class CascadeController:
 
         Returns
         -------
-        U, mem_next, errors (6), signals (dict name → SX)
+        ControllerStep
+            ``(U, mem_next, errors (6), signals (dict name → SX))``
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
@@ -304,8 +357,8 @@ class CascadeController:
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
         lim = params.lim
         khat_max_p, khat_max_a = self.channel_authority(q, lim)
-        bind_p = dict(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
-                      qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
+        bind_p = Binding(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
+                         qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
         u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
 
@@ -339,9 +392,9 @@ class CascadeController:
         deta_d = ca.vertcat(vel_f, rd[3])
         ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
-        bind_a = dict(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
-                      f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
-                      names=ATTITUDE, khat_max=khat_max_a)
+        bind_a = Binding(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
+                         f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
+                         names=ATTITUDE, khat_max=khat_max_a)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
         # actuator limits (SPEC §1)
@@ -356,7 +409,7 @@ class CascadeController:
         for design, upd in ((self.position, mem_p), (self.attitude, mem_a)):
             mem_next += [upd[name] for name, _, _ in design.memory(3)]
         mem_next = ca.vertcat(*mem_next)
-        errors = ca.vertcat(bind_p["e"], bind_a["e"])
+        errors = ca.vertcat(bind_p.e, bind_a.e)
         signals = {}
         for ch, sig in ((POSITION, sig_p), (ATTITUDE, sig_a)):
             for key, val in sig.items():
@@ -364,7 +417,7 @@ class CascadeController:
                     signals[f"{key}_{c}"] = val[i]
         signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
                         "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
-        return U, mem_next, errors, signals
+        return ControllerStep(U, mem_next, errors, signals)
 
 
 def smc(kind="sign") -> CascadeController:

@@ -428,3 +428,33 @@ def test_lyapunov_conditions_of_psi_use_the_yaw_gains():
     psi = lyapunov.channel_conditions(c, "psi", 0.1, gains=wide)
     phi = lyapunov.channel_conditions(c, "phi", 0.1, gains=wide)
     assert psi.layer == pytest.approx(4 * g["eps_att"]) and phi.layer == pytest.approx(g["eps_att"])
+
+
+def test_laws_and_steps_come_as_named_tuples():
+    """symbolic_law, law and step return named results whose fields are the tuple's entries; a binding
+    with a missing entry is refused by name."""
+    import casadi as ca
+    import pytest
+
+    from afotis_casadi import Binding, ControllerStep, LawTerms, SymbolicLaw
+    from afotis_casadi.errors import ParameterError
+    from afotis_casadi.params import NOMINAL
+    ctrl = controllers.get("fotismc")
+    sym = ctrl.position.symbolic_law(("x",))
+    assert isinstance(sym, SymbolicLaw) and sym.law is sym[0] and sym.ctx is sym[1] and set(sym.memory) == set(sym.updates)
+    n = 3
+    bind = Binding(e=ca.SX.sym("e", n), edot=ca.SX.sym("ed", n), t=ca.SX.sym("t"), f=ca.SX.zeros(n), g=ca.SX.ones(n),
+                   qdd_d=ca.SX.zeros(n), names=("x", "y", "z"))
+    k = {g.name: ca.SX.sym(g.name) for g in ctrl.position.gain_specs()}
+    mem = {name: ca.SX.sym(name, size) for name, size, _ in ctrl.position.memory(n)}
+    terms = ctrl.position.law(bind, k, mem, 1e-3)
+    as_dict = ctrl.position.law(dict(bind.__dict__), k, mem, 1e-3)
+    assert isinstance(terms, LawTerms) and terms.u.shape == (n, 1) and set(terms.updates) == set(mem)
+    assert str(terms.u) == str(as_dict.u)
+    with pytest.raises(ParameterError, match="a binding needs"):
+        ctrl.position.law({"e": bind.e}, k, mem, 1e-3)
+    x, m = ca.SX.sym("x", 12), ca.SX.sym("m", ctrl.n_memory)
+    ref = (ca.SX.sym("r", 4), ca.SX.sym("rd", 4), ca.SX.sym("rdd", 4))
+    step = ctrl.step(ca.SX.sym("t"), x, ref, m, ca.SX(NOMINAL.vector()), ca.SX(ctrl.gain_vector(None, period=1e-3)),
+                     1e-3, NOMINAL)
+    assert isinstance(step, ControllerStep) and step.U.shape == (4, 1) and step.mem_next.numel() == ctrl.n_memory
