@@ -74,6 +74,7 @@ class AdaptiveGain:
         return out if bound is None else ca.fmin(out, bound)
 
     def memory(self, n):
+        """``[("khat", n, k0)]``: one adaptive gain per channel, starting at ``k0``."""
         return [("khat", n, self.k0)]
 
     def _growth(self, s, k):
@@ -92,6 +93,7 @@ class AdaptiveGain:
         return out
 
     def latex(self):
+        """The law in LaTeX, in the gains' symbols."""
         out = r"\dot{\hat k} = \gamma_a \max(|s| - \varepsilon_{\mathrm{dz}}, 0) - \sigma_k " + (
             rf"(\hat k - {self.k0:g})" if self.k0 else r"\hat k")
         if self.k_max is not None:

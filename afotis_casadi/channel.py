@@ -58,6 +58,7 @@ class ChannelContext:
 
     @property
     def n(self):
+        """The number of channels of the context."""
         return self.e.numel()
 
     @property

@@ -132,10 +132,14 @@ class Design:
         self._ctx_memory = [(name, n_state) for name, _, n_state, _ in ctx.memory]
 
     def gain_specs(self):
+        """The design's :class:`~afotis_casadi.gains.GainSpec` s: the surface's, the reaching law's, then the
+        adaptation's."""
         specs = tuple(self.surface.gains) + tuple(self.reaching.gains)
         return specs + (tuple(self.adaptation.gains) if self.adaptation else ())
 
     def memory(self, n):
+        """``[(name, size, initial value)]`` of the memory the design keeps for ``n`` channels: the surface's,
+        the context's fractional operators', then the adaptation's."""
         auto = [(name, n_state * n, 0.0) for name, n_state in getattr(self, "_ctx_memory", [])]
         return self.surface.memory(n) + auto + (self.adaptation.memory(n) if self.adaptation else [])
 
@@ -228,6 +232,7 @@ class CascadeController:
 
     @property
     def gain_names(self):
+        """The gains' names in the order of :meth:`gain_vector` (position, attitude, loop settings)."""
         return tuple(n for n, _ in self.gain_specs())
 
     @property
@@ -270,9 +275,12 @@ class CascadeController:
 
     @property
     def n_memory(self):
+        """The number of reals of the controller memory (:meth:`memory_layout`)."""
         return sum(size for _, size in self.memory_layout())
 
     def initial_memory(self) -> np.ndarray:
+        """The controller memory at the start of a flight, in :meth:`memory_layout` order (zeros but for
+        the designs' own initial values, e.g. k̂ = k0)."""
         parts = [np.zeros(4), np.zeros(1)]
         if self.sensing is not None:
             parts.append(np.zeros(2 * self.sensing.n_state(3)))

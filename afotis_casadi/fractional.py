@@ -191,6 +191,7 @@ class Operator:
     n_state: int
 
     def initial_state(self, n=1):
+        """The operator's state at rest for ``n`` channels: zeros, ``n_state`` per channel."""
         return np.zeros(self.n_state * n)
 
     def _rows(self, x, u):
@@ -226,6 +227,7 @@ class Operator:
         raise NotImplementedError
 
     def describe(self):
+        """One line naming the realisation and the order."""
         return f"{self.method} realisation of D^{self.order:g}"
 
 
@@ -607,6 +609,7 @@ class OperatorSettings:
         return _n_state(self, integer_part)
 
     def describe(self):
+        """One line naming the realisation these settings choose and its parameters."""
         if self.method == "gl":
             return f"Grünwald–Letnikov, memory L = {self.memory}"
         return (f"{self.method} Oustaloup, N = {self.N}, band [{self.band[0]:g}, {self.band[1]:g}] rad/s, "

@@ -68,6 +68,7 @@ class ReachingLaw:
         return "sdot_des = " + ("-ks*s " if self.linear else "") + f"- {'khat' if self.adaptive else 'k'}*{sw}"
 
     def latex(self):
+        """The reaching law ``ṡ = …`` in LaTeX, in the gains' symbols."""
         sw = {"sign": r"\operatorname{sign}_{\varepsilon}(s)", "sat": r"\operatorname{sat}(s/\varepsilon)",
               "tanh": r"\tanh(s/\varepsilon)"}[self.kind]
         k = r"\hat k" if self.adaptive else "k"

@@ -228,3 +228,20 @@ def test_a_design_in_an_importable_module(tmp_path, monkeypatch, capsys):
     a = simulate.Simulator(c, references.l80()).run(duration=1.0)
     b = simulate.Simulator(controllers.get(INTEGRAL), references.l80()).run(duration=1.0)
     assert np.array_equal(a.x, b.x)
+
+
+def test_the_public_design_api_is_documented():
+    """Every class of the public design API (``afotis_casadi.__all__``), the operators and the registered
+    surfaces has a docstring on itself and on each public method and property (inherited ones count)."""
+    import inspect
+
+    import afotis_casadi
+    from afotis_casadi import fractional, surfaces
+    classes = [getattr(afotis_casadi, n) for n in afotis_casadi.__all__ if inspect.isclass(getattr(afotis_casadi, n))]
+    classes += [fractional.Operator, fractional.GrunwaldLetnikov, fractional.SectionOperator,
+                fractional.OperatorSettings, surfaces.LinearSurface, surfaces.FractionalGlobalSurface,
+                surfaces.FractionalTerminalIntegralSurface]
+    missing = [f"{cls.__name__}.{name}" for cls in classes for name, member in inspect.getmembers(cls)
+               if not name.startswith("_") and (inspect.isfunction(member) or isinstance(member, property))
+               and not inspect.getdoc(member)]
+    assert [c.__name__ for c in classes if not inspect.getdoc(c)] == [] and missing == []
