@@ -25,6 +25,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from . import csource
 from .csource import fused_selects, lean, scheduled
 from .errors import AfotisError
 from .resources import template_text
@@ -39,8 +40,6 @@ NATIVE = "-march=native"
 #: vectorizer fuses a multiply with an add/sub pair into vfmsubadd despite -ffp-contract=off (seen on the
 #: scheduled AFOTISMC step: one ulp off the VM at step 298 of S1).
 NO_FMA = "-mno-fma"
-#: part of the cache key of rewritten sources: raise it when a rewrite in csource changes its output
-REWRITES_VERSION = 1
 #: the adjoint's flags: -O1 compiles the step and its vector-Jacobian product in a third of -O3's time (5 s
 #: against 14 s for FOTISMC on S5) for an 11 % slower gradient; the numbers are the same (no fast-math, no
 #: contraction)
@@ -118,7 +117,7 @@ def build_library(name: str, source: str, flags=FLAGS, native=True, rewrite=None
     identity, target = _compiler_identity(cc)
     if native and target is not None:
         flags = (*flags, NATIVE, *([NO_FMA] if target.endswith(" " + NO_FMA) else []))
-    tag = "" if rewrite is None else f"{rewrite.__module__}.{rewrite.__qualname__} {REWRITES_VERSION}"
+    tag = "" if rewrite is None else f"{rewrite.__module__}.{rewrite.__qualname__} {_REWRITES_HASH}"
     key = hashlib.sha256("\0".join([source, tag, identity, target or "", *flags]).encode()).hexdigest()[:32]
     folder = cache_dir()
     lib = folder / f"{name}_{key}.so"
@@ -140,10 +139,15 @@ def build_library(name: str, source: str, flags=FLAGS, native=True, rewrite=None
     return lib
 
 
+#: part of the cache key of a rewritten source: the rewrites' own code, so a changed rewrite never meets a
+#: library an older one produced
+_REWRITES_HASH = hashlib.sha256(Path(csource.__file__).read_bytes()).hexdigest()[:16]
+
+
 def _lean_scheduled(source):
     """:func:`~afotis_casadi.csource.lean`, with every single-assignment generated function's ``if_else``
-    fused and its statements scheduled (values unchanged, fewer spills: the S1 loop and the NLP's sweeps
-    ~15 % faster)."""
+    fused and its statements scheduled (values unchanged, fewer spills: S1's loop ~8 % faster, the NLP's
+    backward sweep ~12 %)."""
     for fn in dict.fromkeys(re.findall(r"static int (casadi_f\d+)\(", source)):
         source = scheduled(fused_selects(source, fn), fname=fn)
     return lean(source)

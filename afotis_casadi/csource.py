@@ -55,8 +55,18 @@ _STORE = re.compile(r"^\s+(?:if \(res\[(\d+)\]!=0\) )?res\[(\d+)\]\[\d+\]=(a\d+)
 _VAR = re.compile(r"\ba\d+\b")
 
 
+def _function_body(source, fname):
+    """``(start, end, declarations, statements, parsed)`` of function ``fname``'s body in ``source``
+    (``source[start:end]`` is the body before its ``return 0;``), parsed by :func:`_statements`."""
+    head = re.search(r"static int " + fname + r"\([^)]*\) \{\n", source)
+    if not head:
+        raise ValueError(f"no {fname} in the source")
+    end = source.index("\n  return 0;\n", head.end())
+    return (head.end(), end, *_statements(source[head.end():end]))
+
+
 def _statements(body):
-    """``(declarations, statements, parsed)`` of a single-assignment ``casadi_f0`` body; ``parsed[j]`` is
+    """``(declarations, statements, parsed)`` of a single-assignment generated function's body; ``parsed[j]`` is
     ``(defined variable or None, used variables, output index or None)``."""
     decl, stmts, parsed, defined = [], [], [], set()
     for ln in body.split("\n"):
@@ -94,11 +104,7 @@ def fused_selects(source: str, fname: str = "casadi_f0") -> str:
     two selects and an add, about 18 instructions on a Cortex-M4F; ``c ? a+0 : b+0``, with the comparison
     itself as ``c`` when nothing else reads it, is about five. The ``+0`` keeps the sum's values bit for bit
     (``-0 + 0`` is ``+0``). Sites whose parts are read elsewhere are left as they are."""
-    head = re.search(r"static int " + fname + r"\([^)]*\) \{\n", source)
-    if not head:
-        raise ValueError(f"no {fname} in the source")
-    end = source.index("\n  return 0;\n", head.end())
-    decl, stmts, parsed = _statements(source[head.end():end])
+    start, end, decl, stmts, parsed = _function_body(source, fname)
     rhs = {}
     for ln, (v, _, _) in zip(stmts, parsed):
         if v:
@@ -135,7 +141,7 @@ def fused_selects(source: str, fname: str = "casadi_f0") -> str:
         out.append(ln.replace(f"={rhs[v]};", f"={new[v]};") if v in new else ln)
     names = [n for ln in decl for n in _VAR.findall(ln) if n not in drop]
     decl = [f"  casadi_real {', '.join(names[i:i + 12])};" for i in range(0, len(names), 12)]
-    return source[:head.end()] + "\n".join(decl + out) + source[end:]
+    return source[:start] + "\n".join(decl + out) + source[end:]
 
 
 def live_values(statements) -> list[int]:
@@ -177,11 +183,7 @@ def scheduled(source: str, last_output: int | None = None, fname: str = "casadi_
     Stores to output ``last_output`` keep their order at the end (the controller's check, which
     :func:`afotis_casadi.codegen.accumulate_check` completes there).
     """
-    head = re.search(r"static int " + fname + r"\([^)]*\) \{\n", source)
-    if not head:
-        raise ValueError(f"no {fname} in the source")
-    end = source.index("\n  return 0;\n", head.end())
-    decl, stmts, parsed = _statements(source[head.end():end])
+    start, end, decl, stmts, parsed = _function_body(source, fname)
     defs = {v: j for j, (v, _, _) in enumerate(parsed) if v}
     deps = [[defs[u] for u in uses] for _, uses, _ in parsed]
     free = {j for j, d in enumerate(deps) if parsed[j][0] and not d}  # a load or a literal
@@ -232,4 +234,4 @@ def scheduled(source: str, last_output: int | None = None, fname: str = "casadi_
     out += [stmts[j] for j in sorted(free - placed)]  # a load nothing uses (CasADi emits none)
     if len(out) != len(stmts):
         raise ValueError("scheduling lost statements (a dependency outside the body?)")
-    return source[:head.end()] + "\n".join(decl + out) + source[end:]
+    return source[:start] + "\n".join(decl + out) + source[end:]

@@ -642,7 +642,6 @@ def _jit(step):
     """Compile ``step`` (and the derivatives CasADi asks of it) with CasADi's ``shell`` JIT, its files in a
     private temporary folder (:func:`afotis_casadi.compiled.jit_directory`)."""
     import shutil
-
     if shutil.which("gcc") is None and shutil.which("cc") is None:
         raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
     X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]

@@ -195,8 +195,6 @@ def cmd_reproduce(args):
     out = Path(args.out)
     from ..files import atomic_folder, check_output_folder
     check_output_folder(args.out)
-    if args.n_seeds is not None and args.n_seeds < 1:
-        raise ParameterError(f"--n-seeds must be >= 1, got {args.n_seeds}")
     from .. import vehicles
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan()
     if args.n_seeds is not None:
