@@ -155,6 +155,10 @@ def _lean_scheduled(source):
 
 _DRIVER = template_text("loops/rollout.c.in")
 
+#: options of a generated SX Function the rewrites may reorder: one variable per operation, and common
+#: subexpressions eliminated (identical operations on identical operands give identical values)
+SINGLE_ASSIGNMENT = {"live_variables": False, "cse": True}
+
 
 _SAMPLER = template_text("loops/sampler.c.in")
 
@@ -212,9 +216,10 @@ class Rollout:
     def __init__(self, step: ca.Function, flags=FLAGS, tilt=slice(0, 0), tilt_limit=float("inf")):
         t0 = time.perf_counter()
         sx = step.is_a("SXFunction")
-        if sx:  # the same graph with one variable per operation, so csource.scheduled may reorder it
+        if sx:  # one variable per operation, so csource.scheduled may reorder it; repeated operations on the
+            # same operands (the plant's and the law's sin ψ, ...) computed once: the same values
             step = ca.Function(step.name(), step.sx_in(), step.call(step.sx_in()), step.name_in(),
-                               step.name_out(), {"live_variables": False})
+                               step.name_out(), SINGLE_ASSIGNMENT)
         cg = ca.CodeGenerator("afotis_rollout.c", {"with_header": False})
         cg.add(step)
         sizes = dict(n_in=step.n_in(), sz_iw=step.sz_iw(), sz_w=step.sz_w(), sz_arg=step.sz_arg(),
@@ -286,7 +291,7 @@ class AdjointRollout:
         wrt = ca.vertcat(ins[0], *[ins[4 + i] for i in self.diff])
         vjp = ca.jtimes(x_next, wrt, lam, True)
         nx = f.nnz_in(0)
-        single = {"live_variables": False}  # one variable per operation: csource.scheduled reorders them
+        single = SINGLE_ASSIGNMENT
         fwd = ca.Function("afotis_f", ins, [x_next], single)
         bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]], single)
         cg = ca.CodeGenerator("afotis_adjoint.c", {"with_header": False})
