@@ -10,10 +10,11 @@ The public design API (stable; ``derivations/10_your_own_controller.md``) is imp
 """
 __version__ = "0.1.0"
 
-_PUBLIC = {"Surface": "surfaces", "sig": "surfaces", "ReachingLaw": "reaching", "AdaptiveGain": "adaptation",
-           "GainSpec": "gains", "POSITIVE": "gains", "UNIT_OPEN": "gains", "Design": "controllers",
-           "CascadeController": "controllers", "OperatorSettings": "fractional", "SymbolicLaw": "controllers",
-           "LawTerms": "controllers", "Binding": "controllers", "ControllerStep": "controllers"}
+_PUBLIC = {"Surface": "design.surfaces", "sig": "design.surfaces", "ReachingLaw": "design.reaching",
+           "AdaptiveGain": "design.adaptation", "GainSpec": "design.gains", "POSITIVE": "design.gains",
+           "UNIT_OPEN": "design.gains", "Design": "design.declaration", "CascadeController": "control.cascade",
+           "OperatorSettings": "operators.fractional", "SymbolicLaw": "design.declaration",
+           "LawTerms": "design.declaration", "Binding": "design.declaration", "ControllerStep": "control.cascade"}
 __all__ = sorted(_PUBLIC)
 
 

@@ -6,7 +6,9 @@ Run: ``python bench/adaptation_leakage.py``.
 """
 import numpy as np
 
-from afotis_casadi import controllers, metrics, references, scenarios, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import metrics, simulate
 
 
 def main():

@@ -13,7 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from afotis_casadi import codegen, controllers, references, scenarios, simulate
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 
 def text_bytes(folder):

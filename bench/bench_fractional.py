@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from afotis_casadi import fractional as F
+from afotis_casadi.operators import fractional as F
 
 
 def per_step(op, steps, repeat=5):

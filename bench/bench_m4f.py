@@ -24,7 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from afotis_casadi import codegen, controllers, references, scenarios, simulate, vehicles
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.sim import simulate
 
 HARNESS = Path(__file__).resolve().parent.parent / "codegen" / "m4f"
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os", "-fno-math-errno"]

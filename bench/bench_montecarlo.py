@@ -66,7 +66,7 @@ def main():
               f"({wall / a.seeds * 1e3:.0f} ms per run), peak RSS {peak / 2 ** 30:.2f} GiB, exit {rc}")
     import distributed
 
-    from afotis_casadi import batch, montecarlo
+    from afotis_casadi.sim import batch, montecarlo
     seeds = range(a.small)
     rows = []
     t0 = time.perf_counter()

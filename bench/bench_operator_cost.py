@@ -2,7 +2,7 @@
 N = 1…6 (refined, 2N+1 sections per operator) and with Grünwald–Letnikov memory L = 100…10,000.
 
 For each setting: states per step (plant + controller memory), CasADi instructions per step, µs per step
-in the VM and compiled (``afotis_casadi.compiled``; compile time from a cold cache), over a short R155 run.
+in the VM and compiled (``afotis_casadi.sim.compiled``; compile time from a cold cache), over a short R155 run.
 Linear growth in N and L is what the realisations promise (each section or memory tap is a fixed number of
 operations per channel); the last column is the µs per step divided by the states per step.
 
@@ -15,8 +15,10 @@ import platform
 import tempfile
 import time
 
-from afotis_casadi import controllers, references, scenarios, simulate
-from afotis_casadi.fractional import OperatorSettings
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.operators.fractional import OperatorSettings
+from afotis_casadi.sim import simulate
 
 
 def measure(settings, duration, jit):

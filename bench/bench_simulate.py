@@ -1,7 +1,7 @@
 """Closed-loop simulation speed: graph size, build time and simulated steps per second of S1 (SPEC §7).
 
 Run: ``python bench/bench_simulate.py [--repeat N] [--controllers smc,afotismc] [--no-jit]``. Prints a
-table per controller: CasADi's VM, and the loop compiled with the C compiler (``afotis_casadi.compiled``, the
+table per controller: CasADi's VM, and the loop compiled with the C compiler (``afotis_casadi.sim.compiled``, the
 CLI's default) with its compile time from a cold cache and the cached second start (a new Simulator in the
 same process: code generation and hashing only). Targets (issue 16): S1 (155,000 steps) AFOTISMC ≤ 0.10 s,
 SMC ≤ 0.05 s after the build. If rotorpy is installed (``pip install -e '.[bench]'``), its closed-loop simulation (SE3
@@ -17,7 +17,9 @@ import statistics
 import tempfile
 import time
 
-from afotis_casadi import controllers, references, scenarios, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 
 def bench(name, jit, repeat):

@@ -14,7 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from afotis_casadi import batch, controllers, references, scenarios, simulate, tuning
+from afotis_casadi import tuning
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import batch, simulate
 
 
 def batch_speedup(n_jobs=8, controller="afotismc"):
@@ -41,7 +44,7 @@ def gradient_cost(horizon=155.0, vehicle="crazyflie"):
     print(f"\nrolled-out cost of the deployed loop, {horizon:g} s of S1 (JIT), {vehicle}'s shipped sets, "
           f"seconds per evaluation")
     print(f"{'controller':<10} {'build':>7} {'value':>7} {'value+grad':>11} {'ratio':>6}")
-    from afotis_casadi import vehicles
+    from afotis_casadi.model import vehicles
     for name in ("smc", "fogsmc", "fotismc", "afotismc"):
         sim = simulate.Simulator(controllers.get(name, vehicle=vehicle), references.r155(),
                                  params=vehicles.params(vehicle))
@@ -89,7 +92,7 @@ def head_to_head(nlp_budget=90, ga_budget=1250, workers=2, seed=0):
     outdir = Path(__file__).parent / "out"
     outdir.mkdir(exist_ok=True)
     (outdir / "head_to_head.json").write_text(json.dumps(out, indent=2, default=float))
-    from afotis_casadi.plots import tuning_history_plot
+    from afotis_casadi.analysis.plots import tuning_history_plot
     tuning_history_plot([results["nlp"], results["ga"]], outdir / "head_to_head.png")
     return out
 

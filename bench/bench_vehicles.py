@@ -18,8 +18,10 @@ import subprocess
 import sys
 import time
 
-from afotis_casadi import controllers, references, scenarios, simulate, vehicles
-from afotis_casadi.loop import IDEAL
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.model.loop import IDEAL
+from afotis_casadi.sim import simulate
 
 
 def bench(label, vehicle, loop, scenario, jit, repeat, controller="afotismc"):

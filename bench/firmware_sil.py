@@ -245,7 +245,7 @@ def fly(lib, which, case, params, plant=None):
 
 
 def summarise(case, start, yaw0, pos_err, z, yaw, tau, diverged):
-    from afotis_casadi import vehicles
+    from afotis_casadi.model import vehicles
     lim = vehicles.params("crazyflie").lim
     tau_max = np.array([lim.U2_max, lim.U3_max, lim.U4_max])
     T = max(len(z), 2) * TICK

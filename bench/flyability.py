@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from afotis_casadi import batch
+from afotis_casadi.sim import batch
 
 TORQUES = ("U2", "U3", "U4")
 

@@ -19,7 +19,11 @@ import time
 
 import numpy as np
 
-from afotis_casadi import controllers, references, reproduce, scenarios, simulate, tuning, vehicles
+from afotis_casadi import tuning
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.report import reproduce
+from afotis_casadi.sim import simulate
 
 
 def check(vehicle, name, scenario, points=3, seed=0):

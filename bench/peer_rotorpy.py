@@ -34,7 +34,9 @@ import time
 
 import numpy as np
 
-from afotis_casadi import codegen, controllers, scenarios, vehicles
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import scenarios, vehicles
 
 DIVERGED_ERROR = 5.0  # m of position error, or a tilt beyond 80°, ends a run as diverged
 

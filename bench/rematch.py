@@ -32,7 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from afotis_casadi import batch, controllers, reproduce, tuning
+from afotis_casadi import tuning
+from afotis_casadi.control import controllers
+from afotis_casadi.report import reproduce
+from afotis_casadi.sim import batch
 
 TORQUES = ("U2", "U3", "U4")
 

@@ -1,7 +1,7 @@
 """Held-out validation: the shipped sets flown on cases no tuning saw, reported apart from the tuning cases.
 
 Tuning saw S5 and S5-uncertain (±20 % mass and inertia) at seeds 0–1, and S1 seed 0 on the paper's vehicle
-(``afotis_casadi.reproduce.robust_runs``). Held out here, all with S5's loop (500 Hz control, one period of
+(``afotis_casadi.report.reproduce.robust_runs``). Held out here, all with S5's loop (500 Hz control, one period of
 delay, motion-capture + IMU noise, the vehicle's motors) and seeds 100–104:
 
 * ``S5 unseen seeds``: the S5 path and disturbances, noise and drag draws the tuner never saw;
@@ -28,10 +28,12 @@ import time
 import casadi as ca
 import numpy as np
 
-from afotis_casadi import batch, controllers, metrics, references, scenarios, simulate, vehicles
-from afotis_casadi.disturbances import Disturbances
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import SimulationDiverged
-from afotis_casadi.references import Reference, piecewise
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.model.disturbances import Disturbances
+from afotis_casadi.model.references import Reference, piecewise
+from afotis_casadi.sim import batch, metrics, simulate
 
 
 def _hover_start(z=1.0):

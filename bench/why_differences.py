@@ -15,10 +15,12 @@ import argparse
 
 import numpy as np
 
-from afotis_casadi import controllers, metrics, references, scenarios, simulate
-from afotis_casadi.batch import effort_integral
-from afotis_casadi.fractional import OperatorSettings
-from afotis_casadi.reproduce import COMPARED, reduction
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.operators.fractional import OperatorSettings
+from afotis_casadi.report.reproduce import COMPARED, reduction
+from afotis_casadi.sim import metrics, simulate
+from afotis_casadi.sim.batch import effort_integral
 
 
 def fly(name, gain_set="ga", settings=None, duration=None):

@@ -21,8 +21,11 @@ import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import controllers, metrics, plant, plots, references, scenarios, simulate
-from afotis_casadi.params import NOMINAL
+from afotis_casadi.control import controllers
+from afotis_casadi.sim import metrics, simulate
+from afotis_casadi.model import plant, references, scenarios
+from afotis_casadi.analysis import plots
+from afotis_casadi.model.params import NOMINAL
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 

@@ -22,8 +22,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy.special import gamma
 
-from afotis_casadi import fractional as F
-from afotis_casadi import frequency
+from afotis_casadi.operators import fractional as F
+from afotis_casadi.operators import frequency
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 h = 1e-3

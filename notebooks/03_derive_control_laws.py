@@ -20,10 +20,15 @@ import os
 
 from IPython.display import Math, display
 
-from afotis_casadi import controllers, inspection, metrics, plots, references, render, scenarios, simulate
-from afotis_casadi.controllers import CascadeController, Design
-from afotis_casadi.reaching import ReachingLaw
-from afotis_casadi.surfaces import FractionalTerminalIntegralSurface
+from afotis_casadi.control import controllers
+from afotis_casadi.analysis import inspection, plots
+from afotis_casadi.sim import metrics, simulate
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.design import render
+from afotis_casadi.control.cascade import CascadeController
+from afotis_casadi.design.declaration import Design
+from afotis_casadi.design.reaching import ReachingLaw
+from afotis_casadi.design.surfaces import FractionalTerminalIntegralSurface
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 

@@ -20,7 +20,9 @@ import os
 
 import matplotlib.pyplot as plt
 
-from afotis_casadi import batch, controllers, reproduce
+from afotis_casadi.sim import batch
+from afotis_casadi.control import controllers
+from afotis_casadi.report import reproduce
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 plan = reproduce.Plan.quick() if QUICK else reproduce.Plan.full()
@@ -44,7 +46,7 @@ for scen in ("S1", "S2"):
 # ## Figures
 
 # %%
-from afotis_casadi import report_figures
+from afotis_casadi.report import report_figures
 ser = reproduce.series(plan)
 figdir = "notebook_figures"
 os.makedirs(figdir, exist_ok=True)

@@ -25,7 +25,11 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import batch, controllers, plots, references, scenarios, simulate, tuning
+from afotis_casadi.sim import batch, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.analysis import plots
+from afotis_casadi.model import references, scenarios
+from afotis_casadi import tuning
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 HORIZON = 1.0 if QUICK else 20.0

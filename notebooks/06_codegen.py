@@ -24,7 +24,10 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import codegen, controllers, references, scenarios, sil
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.codegen import sil
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 have_cc = shutil.which("gcc") is not None and shutil.which("make") is not None

@@ -20,7 +20,10 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import controllers, lyapunov as L, references, scenarios, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.analysis import lyapunov as L
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 rho, eta = 1.34, 0.1

@@ -21,8 +21,10 @@ import os
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import controllers, metrics, references, scenarios, simulate, vehicles
-from afotis_casadi.loop import IDEAL
+from afotis_casadi.control import controllers
+from afotis_casadi.sim import metrics, simulate
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.model.loop import IDEAL
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 T = 6.0 if QUICK else None

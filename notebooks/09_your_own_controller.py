@@ -23,9 +23,11 @@ import casadi as ca
 import matplotlib.pyplot as plt
 import numpy as np
 
-from afotis_casadi import (POSITIVE, UNIT_OPEN, AdaptiveGain, CascadeController, Design, GainSpec, ReachingLaw,
-                           Surface)
-from afotis_casadi import codegen, inspection, lyapunov, references, scenarios, simulate, tuning
+from afotis_casadi import POSITIVE, UNIT_OPEN, AdaptiveGain, CascadeController, Design, GainSpec, ReachingLaw, Surface
+from afotis_casadi import codegen, tuning
+from afotis_casadi.analysis import inspection, lyapunov
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 T = 5.0 if QUICK else 40.0

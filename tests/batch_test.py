@@ -2,8 +2,10 @@
 import numpy as np
 import pytest
 
-from afotis_casadi import batch, controllers, metrics, references, scenarios, simulate
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import batch, metrics, simulate
 
 JOBS = [batch.Job.make("smc", "S1", seed, duration=0.5, effort=0.01) for seed in range(3)] + \
        [batch.Job.make("fotismc", "S2", 5, {"lam1_pos": 3.0}, duration=0.5)]

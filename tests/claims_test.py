@@ -1,10 +1,10 @@
-"""The one verdict rule (afotis_casadi.claims) on constructed numbers: every branch of every verdict."""
+"""The one verdict rule (afotis_casadi.report.claims) on constructed numbers: every branch of every verdict."""
 import math
 
 import pytest
 
-from afotis_casadi import claims
-from afotis_casadi.claims import Claim, verdict
+from afotis_casadi.report import claims
+from afotis_casadi.report.claims import Claim, verdict
 
 RANGE = Claim("X", "range", "smc", "position", (12.0, 31.0))
 SINGLE = Claim("Y", "single", "smc", "yaw", (53.0, 53.0))
@@ -120,7 +120,7 @@ def _iae(**kw):
 
 
 def test_baseline_flags_name_untracked_channels_only():
-    from afotis_casadi import reproduce
+    from afotis_casadi.report import reproduce
     hand = {"smc": _iae(psi=1.39), "fogsmc": _iae(), "afotismc": _iae()}
     s1 = {"smc": _iae(psi=34.9, x=0.2), "fogsmc": _iae(z=0.09), "afotismc": _iae(psi=50.0)}
     # SMC's ψ is 25× its hand-set value: flagged; its x is 4× (below the factor); FOGSMC's z is 1.8× but
@@ -131,6 +131,6 @@ def test_baseline_flags_name_untracked_channels_only():
 
 
 def test_gain_set_choices_are_the_shipped_variants_and_hand():
-    from afotis_casadi import controllers
     from afotis_casadi.cli.options import GAIN_SETS
+    from afotis_casadi.control import controllers
     assert GAIN_SETS == (*controllers.TUNED_VARIANTS, "hand")

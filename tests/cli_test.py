@@ -238,8 +238,8 @@ def test_simulate_warns_when_a_flight_chatters_and_prints_significant_digits(cap
 def test_shared_options_mean_one_thing_and_old_spellings_warn(capsys, tmp_path):
     """The shared option declarations: scenario help from the registry, --n-seeds a count, and the old
     spellings (--seeds N in montecarlo, --no-jit, --jit) doing what the new ones do with a one-line warning."""
-    from afotis_casadi import scenarios
     from afotis_casadi.cli import build_parser
+    from afotis_casadi.model import scenarios
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command").choices
     for cmd in ("simulate", "lyapunov", "montecarlo", "tune"):

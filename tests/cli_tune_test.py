@@ -37,7 +37,7 @@ def test_tune_ga_writes_gains_that_simulate_accepts(capsys, tmp_path):
 
 
 def test_tune_nlp_with_bounds_and_subset(capsys, tmp_path):
-    from afotis_casadi import controllers
+    from afotis_casadi.control import controllers
     start = controllers.get("fotismc", vehicle="crazyflie").gains()
     out = tmp_path / "nlp"
     code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--scenario",

@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 from cli_test import run_cli  # the CLI runner shared by the CLI tests
 
-from afotis_casadi import codegen, controllers, scenarios, simulate, vehicles
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import scenarios, vehicles
+from afotis_casadi.sim import simulate
 
 
 def test_simulate_s5_on_a_vehicle_reports_the_loop_and_chattering(capsys):
@@ -22,7 +25,7 @@ def test_simulate_s5_on_a_vehicle_reports_the_loop_and_chattering(capsys):
     # the CLI's figure is the metric recomputed from the flight itself
     params = vehicles.params("hummingbird")
     ctrl = controllers.get("fotismc", vehicle="hummingbird")
-    from afotis_casadi import references
+    from afotis_casadi.model import references
     s5 = scenarios.get("S5")
     sim = simulate.Simulator(ctrl, references.builtin(s5.reference), params=params, loop=s5.loop)
     r = sim.run(duration=2, disturbances=s5.with_seed(0))
@@ -112,7 +115,7 @@ def test_codegen_for_an_x_vehicle_matches_the_graph(tmp_path, capsys):
     compiled = codegen.CompiledController(out)
     ref_model = codegen.CasadiController(ctrl, params=params, h=0.002, moments="body")
     euler_model = codegen.CasadiController(ctrl, params=params, h=0.002)
-    from afotis_casadi import references
+    from afotis_casadi.model import references
     sim = simulate.Simulator(ctrl, references.builtin("R155"), params=params, loop=scenarios.get("S5").loop)
     r = sim.run(duration=3, disturbances=scenarios.get("S1").with_seed(0))
     refs = np.column_stack([r[n] for n in r.names[:12]])

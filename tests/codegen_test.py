@@ -6,10 +6,14 @@ import subprocess
 import numpy as np
 import pytest
 
-from afotis_casadi import codegen, controllers, references, scenarios, sil, simulate
+from afotis_casadi import codegen
 from afotis_casadi.cli import main
+from afotis_casadi.codegen import sil
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.params import NOMINAL
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.model.params import NOMINAL
+from afotis_casadi.sim import simulate
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
                                 reason="needs gcc and make")

@@ -3,13 +3,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from afotis_casadi import controllers, metrics, plant, references, scenarios, simulate
-from afotis_casadi.controllers import Design
+from afotis_casadi.control import controllers
+from afotis_casadi.design.declaration import Design
+from afotis_casadi.design.reaching import ReachingLaw
+from afotis_casadi.design.surfaces import Surface
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.fractional import OperatorSettings
-from afotis_casadi.params import NOMINAL
-from afotis_casadi.reaching import ReachingLaw
-from afotis_casadi.surfaces import Surface
+from afotis_casadi.model import plant, references, scenarios
+from afotis_casadi.model.params import NOMINAL
+from afotis_casadi.operators.fractional import OperatorSettings
+from afotis_casadi.sim import metrics, simulate
 
 H = 1e-3
 GL = OperatorSettings(method="gl", memory=40)
@@ -296,7 +298,7 @@ def test_flies_s1_s2_s3_without_diverging(name):
 def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
     # the shipped sets were tuned on S1 seed 0: on another seed they must still fly, and do better on the
     # objective they were tuned for (its weights are in the provenance)
-    from afotis_casadi import batch
+    from afotis_casadi.sim import batch
     tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
     # GA sets; AFOTISMC's adaptation settings then by CMA-ES on the same scenario (derivations/06)
     assert tuned.provenance["source"] == ("tuned (cmaes)" if name == "afotismc" else "tuned (ga)")
@@ -343,8 +345,8 @@ def test_surface_without_edot_refused_at_declaration():
 
 
 def test_adaptive_gain_needs_adaptive_reaching():
-    from afotis_casadi.adaptation import AdaptiveGain
-    from afotis_casadi.surfaces import LinearSurface
+    from afotis_casadi.design.adaptation import AdaptiveGain
+    from afotis_casadi.design.surfaces import LinearSurface
     with pytest.raises(ParameterError, match="adaptive"):
         Design(LinearSurface(), ReachingLaw("sat"), AdaptiveGain())
     with pytest.raises(ParameterError, match="dead_zone must be a finite number >= 0"):
@@ -379,7 +381,8 @@ def test_paper_objective_sets_shipped_and_smc_tracks_every_channel():
     """Every compared controller has an `iae` set (the paper's objective, GA at its budget), and the SMC
     baseline it gives, which is also the default SMC set, tracks: its S1 ψ IAE and Σ position IAE are within
     2× of the best SMC set (hand, ga, nlp, iae), and no channel fails the report's baseline check."""
-    from afotis_casadi import batch, reproduce
+    from afotis_casadi.report import reproduce
+    from afotis_casadi.sim import batch
     for c in ("smc", "fogsmc", "fotismc", "afotismc"):
         rec = controllers.tuned_gains(c, "iae")
         assert rec["provenance"]["problem"]["chatter"] == 0.0 and rec["provenance"]["evaluations"] == 1250
@@ -421,7 +424,7 @@ def test_yaw_gains_default_to_the_attitude_loop_and_act_on_psi_only(name):
 
 
 def test_lyapunov_conditions_of_psi_use_the_yaw_gains():
-    from afotis_casadi import lyapunov
+    from afotis_casadi.analysis import lyapunov
     c = controllers.get("smc-sat")
     g = c.gains()
     wide = {"eps_yaw": 4.0}
@@ -438,7 +441,7 @@ def test_laws_and_steps_come_as_named_tuples():
 
     from afotis_casadi import Binding, ControllerStep, LawTerms, SymbolicLaw
     from afotis_casadi.errors import ParameterError
-    from afotis_casadi.params import NOMINAL
+    from afotis_casadi.model.params import NOMINAL
     ctrl = controllers.get("fotismc")
     sym = ctrl.position.symbolic_law(("x",))
     assert isinstance(sym, SymbolicLaw) and sym.law is sym[0] and sym.ctx is sym[1] and set(sym.memory) == set(sym.updates)

@@ -10,8 +10,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from afotis_casadi import codegen, controllers, vehicles
+from afotis_casadi import codegen
 from afotis_casadi.cli import main
+from afotis_casadi.control import controllers
+from afotis_casadi.model import vehicles
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 STANDIN = __import__("pathlib").Path(__file__).parent / "crazyflie_standin"

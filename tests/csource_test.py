@@ -5,7 +5,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from afotis_casadi import codegen, controllers, csource, vehicles
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.model import vehicles
+from afotis_casadi.sim import csource
 
 
 def _body(source):
@@ -72,7 +75,8 @@ def test_scheduling_refuses_code_that_reuses_a_variable():
 def test_scheduled_rollout_step_equals_the_vm_on_random_inputs(tmp_path, monkeypatch):
     """The compiled, scheduled closed-loop step against CasADi's VM on random inputs, bit for bit (the
     full-flight comparison is in simulate_test)."""
-    from afotis_casadi import compiled, references, simulate
+    from afotis_casadi.model import references
+    from afotis_casadi.sim import compiled, simulate
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path))
@@ -152,7 +156,8 @@ def test_compiled_loop_holds_no_fused_multiply_add(tmp_path, monkeypatch):
     import shutil
     import subprocess
 
-    from afotis_casadi import compiled, references, simulate
+    from afotis_casadi.model import references
+    from afotis_casadi.sim import compiled, simulate
     if platform.machine() not in ("x86_64", "AMD64") or not shutil.which("objdump") or compiled.compiler() is None:
         pytest.skip("an x86 check (objdump and a C compiler)")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path))

@@ -2,11 +2,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from afotis_casadi.channel import ChannelContext
-from afotis_casadi.controllers import Design, smc
-from afotis_casadi.derive import DerivationError, derive, total_derivative
-from afotis_casadi.reaching import ReachingLaw
-from afotis_casadi.surfaces import LinearSurface
+from afotis_casadi.control.library import smc
+from afotis_casadi.design.channel import ChannelContext
+from afotis_casadi.design.declaration import Design
+from afotis_casadi.design.derive import DerivationError, derive, total_derivative
+from afotis_casadi.design.reaching import ReachingLaw
+from afotis_casadi.design.surfaces import LinearSurface
 
 
 @pytest.mark.parametrize("kind", ["sign", "sat"])

@@ -9,9 +9,12 @@ import pytest
 from cli_test import run_cli
 from controllers_test import _away_from_corners, _reaching_residual, _unsaturated
 
-from afotis_casadi import codegen, controllers, references, scenarios, simulate
-from afotis_casadi.channel import ChannelContext
+from afotis_casadi import codegen
+from afotis_casadi.control import controllers
+from afotis_casadi.design.channel import ChannelContext
 from afotis_casadi.errors import ParameterError
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "designs"
 INTEGRAL = f"{EXAMPLES / 'integral_smc.py'}:make"
@@ -236,7 +239,8 @@ def test_the_public_design_api_is_documented():
     import inspect
 
     import afotis_casadi
-    from afotis_casadi import fractional, surfaces
+    from afotis_casadi.design import surfaces
+    from afotis_casadi.operators import fractional
     classes = [getattr(afotis_casadi, n) for n in afotis_casadi.__all__ if inspect.isclass(getattr(afotis_casadi, n))]
     classes += [fractional.Operator, fractional.GrunwaldLetnikov, fractional.SectionOperator,
                 fractional.OperatorSettings, surfaces.LinearSurface, surfaces.FractionalGlobalSurface,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from afotis_casadi import disturbances as D
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.params import NOMINAL
+from afotis_casadi.model import disturbances as D
+from afotis_casadi.model.params import NOMINAL
 
 
 @pytest.mark.parametrize("w20", [5.0, 15.0])

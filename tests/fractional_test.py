@@ -6,8 +6,8 @@ import pytest
 import scipy.signal
 from scipy.special import gamma
 
-from afotis_casadi import fractional as F
 from afotis_casadi.errors import ParameterError
+from afotis_casadi.operators import fractional as F
 
 H = 1e-3
 
@@ -159,7 +159,7 @@ def test_integral_derivative_rule_needs_no_udot():
 def test_cascade_bounded_for_200_s(method, N):
     import control
 
-    from afotis_casadi import frequency
+    from afotis_casadi.operators import frequency
     t = np.arange(0, 200, H)
     op = F.operator(0.5, method, H, N=N)
     y = op.apply(np.ones_like(t))

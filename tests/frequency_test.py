@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from afotis_casadi import fractional as F
-from afotis_casadi import frequency
+from afotis_casadi.operators import fractional as F
+from afotis_casadi.operators import frequency
 
 # SPEC §3 measured targets: (method, N, design band, judged band, max dB, max deg[, inner dB, inner deg])
 TARGETS = [("oustaloup", 2, (0.02, 50.0), (0.02, 50.0), 1.31, 22.6),

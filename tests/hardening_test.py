@@ -91,7 +91,7 @@ def test_nonsense_sizes_are_refused_up_front(tmp_path, capsys, argv, needle):
 def test_interrupted_output_leaves_nothing_half_written(tmp_path, capsys, monkeypatch):
     """Ctrl-C while the figures are written: no output folder, no temporary sibling; a previous complete
     output of the same folder survives untouched."""
-    from afotis_casadi import plots
+    from afotis_casadi.analysis import plots
     out = tmp_path / "run"
     code, _, err = run_cli(capsys, "simulate", "--duration", "1", "--quiet", "--no-plots", "--out", str(out))
     assert code == 0, err
@@ -206,7 +206,7 @@ def test_implausible_parameters_are_refused(tmp_path, capsys, content, needle):
 def test_the_shipped_vehicles_are_plausible():
     """Every vehicle preset lies inside the plausible ranges (the rule refuses typing errors, not vehicles),
     and its radii of gyration are ten times above the smallest accepted."""
-    from afotis_casadi import params, vehicles
+    from afotis_casadi.model import params, vehicles
     for name in vehicles.names():
         p = vehicles.params(name)
         for field, (lo, hi) in params.PLAUSIBLE.items():

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from afotis_casadi import controllers, inspection
+from afotis_casadi.analysis import inspection
+from afotis_casadi.control import controllers
 
 
 @pytest.mark.parametrize("name", list(controllers.REGISTRY))
@@ -42,8 +43,8 @@ def test_report_names_operators_and_counts():
 
 def test_channel_models_match_the_plant():
     # f + g u of each channel against the plant's acceleration, at random states
-    from afotis_casadi import plant
-    from afotis_casadi.params import NOMINAL, PARAM_NAMES
+    from afotis_casadi.model import plant
+    from afotis_casadi.model.params import NOMINAL, PARAM_NAMES
     rng = np.random.default_rng(2)
     F = plant.plant_function()
     for ch, idx in (("x", 6), ("z", 8), ("phi", 9), ("psi", 11)):
@@ -148,7 +149,7 @@ def test_derive_uses_a_designs_own_definition_and_the_exact_integrators_rule():
 
 
 def test_latex_names_of_a_designs_own_symbols():
-    from afotis_casadi.render import latex_name
+    from afotis_casadi.design.render import latex_name
     assert latex_name("kappa") == r"\kappa" and latex_name("nu_pos") == r"\nu_{\mathrm{pos}}"
     assert latex_name("int_e") == r"\textstyle\int e\,dt" and latex_name("dx") == r"\dot x"
     assert latex_name("U1_max") == r"{U_{1}}_{\mathrm{max}}" and latex_name("Jr") == "J_{r}"

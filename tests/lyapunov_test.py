@@ -4,10 +4,12 @@ import json
 import numpy as np
 import pytest
 
-from afotis_casadi import controllers, references, scenarios, simulate
-from afotis_casadi import lyapunov as L
+from afotis_casadi.analysis import lyapunov as L
 from afotis_casadi.cli import main
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 RHO, ETA = 1.34, 0.1  # wind-like bound in x (SPEC §6: 0.8 + 0.4 + 0.08 + 0.056 ≈ 1.34)
 

@@ -2,9 +2,9 @@ import math
 
 import numpy as np
 
-from afotis_casadi import metrics
-from afotis_casadi.controllers import CHANNELS
-from afotis_casadi.simulate import SimulationResult
+from afotis_casadi.model.names import CHANNELS
+from afotis_casadi.sim import metrics
+from afotis_casadi.sim.simulate import SimulationResult
 
 
 def _result(h=1e-3, T=2 * math.pi):
@@ -73,9 +73,9 @@ def test_metrics_reports_and_figures_import_no_symbolic_layer():
     loads neither CasADi nor the controllers (checked in a fresh interpreter)."""
     import subprocess
     import sys
-    code = ("import sys\nimport afotis_casadi.metrics, afotis_casadi.montecarlo, afotis_casadi.claims, "
-            "afotis_casadi.plots, afotis_casadi.report_figures\n"
-            "bad = [m for m in ('casadi', 'afotis_casadi.controllers', 'afotis_casadi.plant') if m in sys.modules]\n"
+    code = ("import sys\nimport afotis_casadi.sim.metrics, afotis_casadi.sim.montecarlo, afotis_casadi.report.claims, "
+            "afotis_casadi.analysis.plots, afotis_casadi.report.report_figures\n"
+            "bad = [m for m in ('casadi', 'afotis_casadi.control.controllers', 'afotis_casadi.model.plant') if m in sys.modules]\n"
             "print(','.join(bad))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and p.stdout.strip() == "", p.stdout + p.stderr

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from cli_test import run_cli
 
-from afotis_casadi import batch, controllers, montecarlo, references, scenarios, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import batch, montecarlo, simulate
 
 SEEDS = (3, 4, 5, 6)
 

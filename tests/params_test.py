@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.params import NOMINAL, PARAM_NAMES, QuadParams
+from afotis_casadi.model.params import NOMINAL, PARAM_NAMES, QuadParams
 
 
 def test_nominal_table_matches_spec():

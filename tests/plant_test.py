@@ -2,8 +2,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from afotis_casadi import plant
-from afotis_casadi.params import NOMINAL
+from afotis_casadi.model import plant
+from afotis_casadi.model.params import NOMINAL
 
 P = NOMINAL.vector()
 F = plant.plant_function()
@@ -116,7 +116,7 @@ def test_body_moments_make_a_rigid_body_follow_the_euler_model():
     angular accelerations SPEC §1's model assigns to U: η̈ = f(η̇) + U/I, at 1,000 random states; Ẇ by
     central differences of W along η̇."""
     rng = np.random.default_rng(3)
-    from afotis_casadi import vehicles
+    from afotis_casadi.model import vehicles
     p = vehicles.params("crazyflie")
     I = np.array([p.Ix, p.Iy, p.Iz])
     x, U, pv = ca.SX.sym("x", 12), ca.SX.sym("U", 4), ca.SX.sym("p", plant.N_PARAM)

@@ -5,18 +5,12 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from afotis_casadi import (
-    codegen,
-    controllers,
-    plant,
-    preflight,
-    references,
-    scenarios,
-    sil,
-    simulate,
-    vehicles,
-)
+from afotis_casadi import codegen
 from afotis_casadi.cli import main
+from afotis_casadi.codegen import preflight, sil
+from afotis_casadi.control import controllers
+from afotis_casadi.model import plant, references, scenarios, vehicles
+from afotis_casadi.sim import simulate
 
 CF = vehicles.params("crazyflie")
 

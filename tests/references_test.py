@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from afotis_casadi import references
 from afotis_casadi.errors import ReferenceError_
+from afotis_casadi.model import references
 
 EPS = 1e-9
 

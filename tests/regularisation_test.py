@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from afotis_casadi import controllers, references, scenarios, simulate
+from afotis_casadi.control import controllers
+from afotis_casadi.design.reaching import switch
+from afotis_casadi.design.sensing import MeasurementFilter
+from afotis_casadi.design.surfaces import sig
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.reaching import switch
-from afotis_casadi.sensing import MeasurementFilter
-from afotis_casadi.surfaces import sig
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.sim import simulate
 
 
 def _sig_fn():
@@ -127,7 +129,7 @@ class _Run:
 
 
 def test_time_at_the_khat_cap_and_its_cost():
-    from afotis_casadi import batch
+    from afotis_casadi.sim import batch
     run = _Run({"khat_x": np.array([0.0, 1.0, 2.0, 2.0]), "khat_psi": np.array([5.95, 1.0, 1.0, 1.0])})
     # x at its cap 2 at steps 2, 3; ψ at 5.95 at step 0: 3 of 4 steps have some gain at its cap
     assert batch.khat_at_cap(run, {"x": 2.0, "psi": 5.95}) == 0.75
@@ -138,7 +140,7 @@ def test_time_at_the_khat_cap_and_its_cost():
 
 
 def test_khat_caps_are_the_channel_authority():
-    from afotis_casadi import vehicles
+    from afotis_casadi.model import vehicles
     p = vehicles.params("paper")
     caps = controllers.get("afotismc").khat_caps(p)
     assert caps["psi"] == pytest.approx(p.lim.U4_max / p.Iz)
@@ -148,7 +150,7 @@ def test_khat_caps_are_the_channel_authority():
 
 
 def test_robust_problem_ensemble_and_settings_inside_their_bounds():
-    from afotis_casadi import reproduce
+    from afotis_casadi.report import reproduce
     paper = reproduce.robust_problem("afotismc", "paper", seed=3)
     assert paper.cases == [("S1", 3), ("S5", 3), ("S5", 4), ("S5-uncertain", 3), ("S5-uncertain", 4),
                            ("S5-fast", 3)]
@@ -176,7 +178,8 @@ def test_fixed_settings_are_tuned_only_inside_given_bounds():
 @pytest.mark.parametrize("name", ["smc", "afotismc"])
 def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
     """Widths, filter cutoffs and ω_n > 0 baked into the C: the double build flies as the CasADi twin."""
-    from afotis_casadi import codegen, sil
+    from afotis_casadi import codegen
+    from afotis_casadi.codegen import sil
     c = controllers.get(name, tuned="hand")
     gains = {"eps_pos": 0.3, "eps_att": 0.05, "fc_pos": 12.0, "fc_att": 60.0, "wn_cmd": 18.0}
     if name == "afotismc":
@@ -195,7 +198,7 @@ def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
 
 
 def test_chattering_hinge_is_a_soft_bound_on_every_input():
-    from afotis_casadi import batch
+    from afotis_casadi.sim import batch
     ch = {"index": {"U1": 0.5, "U2": 1.4, "U3": 0.9, "U4": 2.0}, "saturation": dict.fromkeys(("U1", "U2", "U3", "U4"), 0.0)}
     base = batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1)
     hinged = batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_chatter=0.1, chatter_limit=0.9)

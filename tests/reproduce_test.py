@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from afotis_casadi import reproduce
 from afotis_casadi.cli import main
+from afotis_casadi.report import reproduce
 
 #: a user's design flown beside the paper's four (issue 17)
 DESIGN = f"{Path(__file__).resolve().parent.parent / 'examples' / 'designs' / 'integral_smc.py'}:make"
@@ -78,7 +78,7 @@ def test_median_and_p95_are_those_of_the_samples(quick_report):
 def test_report_results_json_and_code_give_the_same_verdicts(quick_report):
     """Every claim's verdict in report.md is the one in results.json, which is the rule applied afresh to the
     campaign's numbers in results.json."""
-    from afotis_casadi import claims
+    from afotis_casadi.report import claims
     res = json.loads((quick_report / "results.json").read_text())
     text = (quick_report / "report.md").read_text()
     got = {(r["id"], r["scenario"]): r for r in res["conclusions"]["claims"]}
@@ -132,7 +132,10 @@ def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
     import matplotlib.pyplot as plt
     import numpy as np
 
-    from afotis_casadi import controllers, metrics, references, report_figures, scenarios, simulate
+    from afotis_casadi.control import controllers
+    from afotis_casadi.model import references, scenarios
+    from afotis_casadi.report import report_figures
+    from afotis_casadi.sim import metrics, simulate
     r = simulate.Simulator(controllers.get("fogsmc"), references.r155()).run(
         duration=3.0, disturbances=scenarios.get("S1").with_seed(0))
     ch = metrics.chattering(r)

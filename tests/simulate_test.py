@@ -1,9 +1,11 @@
 import numpy as np
 import pytest
 
-from afotis_casadi import controllers, metrics, references, scenarios, simulate
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError, SimulationDiverged
-from afotis_casadi.params import NOMINAL
+from afotis_casadi.model import references, scenarios
+from afotis_casadi.model.params import NOMINAL
+from afotis_casadi.sim import metrics, simulate
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +75,7 @@ def test_divergence_names_time_and_state(sat_l80):
 def test_compiled_loop_stops_where_the_vm_reports_divergence(case, tmp_path, monkeypatch):
     """The C loop's own state watch (it stops at the first bad row) reports the same time, state and value
     as the VM's check, for a tilt beyond π/2 and for a non-finite state in mid-chunk."""
-    from afotis_casadi import compiled
+    from afotis_casadi.sim import compiled
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
@@ -100,7 +102,7 @@ def test_inlined_fmax_fmin_equal_libm_bit_for_bit(tmp_path, monkeypatch):
     pointer) and two NaNs give a NaN of either payload."""
     import ctypes
 
-    from afotis_casadi import compiled, csource
+    from afotis_casadi.sim import compiled, csource
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
@@ -188,7 +190,8 @@ def test_no_wind_drag_without_dryden():
 def test_compiled_loop_is_bit_identical_to_the_vm(tmp_path, monkeypatch):
     """The rolled-out loop compiled with the C compiler (the CLI's default) gives exactly the VM's numbers,
     with a padded last chunk, and on a realistic loop (motors, sampling, delay, noise)."""
-    from afotis_casadi import compiled, vehicles
+    from afotis_casadi.model import vehicles
+    from afotis_casadi.sim import compiled
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     monkeypatch.setenv("AFOTIS_CACHE_DIR", str(tmp_path / "cache"))
@@ -214,7 +217,7 @@ def test_second_process_loads_the_cached_loop(tmp_path):
     import subprocess
     import sys
 
-    from afotis_casadi import compiled
+    from afotis_casadi.sim import compiled
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     env = {**os.environ, "AFOTIS_CACHE_DIR": str(tmp_path / "cache")}
@@ -239,7 +242,7 @@ def test_second_process_loads_the_cached_loop(tmp_path):
 def test_decimated_and_metrics_only_runs_keep_the_full_metrics(jit):
     """record=N keeps every N-th row exactly; record=N and record="metrics" give exactly the full run's
     metrics (the columns metrics read are kept at every step), with a fraction of the memory."""
-    from afotis_casadi import compiled
+    from afotis_casadi.sim import compiled
     if jit and compiled.compiler() is None:
         pytest.skip("no C compiler")
     sim = simulate.Simulator(controllers.get("afotismc"), references.r155(), jit=jit, chunk=3000)
@@ -278,7 +281,7 @@ def test_memory_check_counts_what_the_run_keeps(monkeypatch):
 def test_compiled_reference_samples_equal_the_vm_bit_for_bit():
     """The compiled sampler of a reference (what a compiled run uses) gives exactly CasADi's map, over all
     of R155 at 1 ms and its breaks (piecewise switches, exp and trig pieces)."""
-    from afotis_casadi import compiled
+    from afotis_casadi.sim import compiled
     if compiled.compiler() is None:
         pytest.skip("no C compiler")
     ref = references.r155()
@@ -328,8 +331,9 @@ def test_hoisted_step_divides_by_no_constant_and_flies_the_same_law(name):
     the hoisted step equals the step it came from to a rounding: on random states and on a 2 s flight."""
     import casadi as ca
 
-    from afotis_casadi import hoisting, vehicles
-    from afotis_casadi.loop import TYPICAL, LoopSettings
+    from afotis_casadi.model import vehicles
+    from afotis_casadi.model.loop import TYPICAL, LoopSettings
+    from afotis_casadi.sim import hoisting
     sim = simulate.Simulator(controllers.get(name, tuned="hand"), references.r155(),
                              params=vehicles.params("crazyflie"), loop=LoopSettings(0.002, 1, TYPICAL))
     before = _divisions(sim.step)
@@ -364,7 +368,7 @@ def test_hoisting_takes_the_power_of_a_positive_base_through_exp_and_log():
     |e| + 1e-300); a base of unknown sign keeps the power (exp(γ log x) would be NaN for x < 0)."""
     import casadi as ca
 
-    from afotis_casadi import hoisting
+    from afotis_casadi.sim import hoisting
     x, g = ca.SX.sym("x"), ca.SX.sym("g")
     f = ca.Function("f", [x, g], [(ca.fabs(x) + 1e-300) ** g, x ** g, ca.fmax(x, 0.5) ** g])
     ins, outs, _, _ = hoisting.strength_reduced(f, first_constant=1)
@@ -387,8 +391,8 @@ def test_simulator_for_scenario_takes_its_reference_ground_and_loop():
     overridable; the same step graph as the constructor given the same settings."""
     import dataclasses
 
-    from afotis_casadi import loop as loop_mod
-    from afotis_casadi import vehicles
+    from afotis_casadi.model import loop as loop_mod
+    from afotis_casadi.model import vehicles
     ctrl, s5 = controllers.get("fotismc"), scenarios.get("S5")
     land = dataclasses.replace(scenarios.get("S3"), ground_effect=True)
     assert s5.loop != loop_mod.IDEAL

@@ -5,8 +5,11 @@ import re
 import numpy as np
 import pytest
 
-from afotis_casadi import batch, controllers, references, scenarios, simulate, tuning, vehicles
+from afotis_casadi import tuning
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
+from afotis_casadi.model import references, scenarios, vehicles
+from afotis_casadi.sim import batch, simulate
 
 
 def _flown(name, vehicle="crazyflie", scenario="S5"):
@@ -128,7 +131,7 @@ def test_continuous_dead_zone_is_lipschitz_and_is_the_paper_law_at_zero_width():
     slope bounded by γa, and γa |s| at ε_dz = 0."""
     import casadi as ca
 
-    from afotis_casadi.adaptation import AdaptiveGain
+    from afotis_casadi.design.adaptation import AdaptiveGain
     s, dz, ga = ca.SX.sym("s"), ca.SX.sym("dz"), ca.SX.sym("ga")
     f = ca.Function("r", [s, dz, ga], [AdaptiveGain().rate(s, {"gamma_a": ga, "dead_zone": dz, "leakage": 0.0}, 0.0)])
     rng = np.random.default_rng(3)

@@ -7,10 +7,12 @@ import numpy as np
 import pytest
 import scipy.integrate
 
-from afotis_casadi import actuators, controllers, plant, references, scenarios, simulate, vehicles
+from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.loop import TYPICAL, LoopSettings, SensorNoise
-from afotis_casadi.params import NOMINAL, rotor_geometry
+from afotis_casadi.model import actuators, plant, references, scenarios, vehicles
+from afotis_casadi.model.loop import TYPICAL, LoopSettings, SensorNoise
+from afotis_casadi.model.params import NOMINAL, rotor_geometry
+from afotis_casadi.sim import simulate
 
 
 @pytest.mark.parametrize("name", vehicles.names())
@@ -272,7 +274,7 @@ def test_the_crazyflie_preset_agrees_with_the_firmwares_power_distribution():
     crazyflie-firmware src/modules/src/power_distribution_quadrotor.c, with ARM_LENGTH and THRUST2TORQUE of
     platform_defaults_cf2.h, 2.1+ propellers): the rotor forces it makes, through the preset's own mixing
     (rotors matched by their torque signs), give back the commanded thrust and torques."""
-    from afotis_casadi import plant
+    from afotis_casadi.model import plant
     ARM_LENGTH, THRUST2TORQUE = 0.046, 0.0069928948992470565
     p = vehicles.params("crazyflie")
     mix = plant.mixing_function("x")[0]

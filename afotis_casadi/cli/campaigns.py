@@ -5,16 +5,9 @@ import dataclasses
 import json
 from pathlib import Path
 
-from .. import designs
+from ..control import designs
 from ..errors import ParameterError
-from .common import (
-    _csv_list,
-    _nonneg_int,
-    _parse_bounds,
-    _positive_float,
-    _say,
-    load_gains_file,
-)
+from .common import _csv_list, _nonneg_int, _parse_bounds, _positive_float, _say, load_gains_file
 from .options import (
     batch_options,
     compile_option,
@@ -82,7 +75,8 @@ def _add_tune(sub):
 
 def _tune_problem(args, key, ctrl, start, seeds):
     """The :class:`TuningProblem` the options describe (see ``afotis tune --help``)."""
-    from .. import reproduce, tuning
+    from .. import tuning
+    from ..report import reproduce
     derivative_free = args.method != "nlp"
     bounds = _parse_bounds(args.bound)
     names = tuple(_csv_list(args.tune, "--tune")) if args.tune else None
@@ -104,8 +98,10 @@ def _tune_problem(args, key, ctrl, start, seeds):
 
 
 def cmd_tune(args):
-    from .. import batch, controllers, tuning
+    from .. import tuning
+    from ..control import controllers
     from ..files import check_output_folder
+    from ..sim import batch
     out = check_output_folder(args.out)
     seeds = _csv_list(args.seeds, "--seeds", int) if args.seeds else [args.seed]
     if any(s < 0 for s in seeds):
@@ -189,18 +185,19 @@ def _add_reproduce(sub):
 def cmd_reproduce(args):
     import time
 
-    from .. import batch, reproduce
+    from ..report import reproduce
+    from ..sim import batch
 
     t0 = time.perf_counter()
     out = Path(args.out)
     from ..files import atomic_folder, check_output_folder
     check_output_folder(args.out)
-    from .. import vehicles
+    from ..model import vehicles
     plan = reproduce.Plan.quick() if args.quick else reproduce.Plan()
     if args.n_seeds is not None:
         plan = dataclasses.replace(plan, s2_seeds=tuple(range(args.n_seeds)))
     if args.controllers is not None:
-        from .. import controllers
+        from ..control import controllers
         extra = []
         for c in _csv_list(args.controllers, "--controllers"):
             controllers.get(c, tuned=False)  # an unknown name or a broken design is named before any run
@@ -247,7 +244,9 @@ def _add_retune(sub):
 
 
 def cmd_retune(args):
-    from .. import batch, reproduce, vehicles
+    from ..model import vehicles
+    from ..report import reproduce
+    from ..sim import batch
     vehicles.params(args.vehicle)
     methods = _csv_list(args.methods or "ga", "--methods")
     for m in methods:
@@ -290,7 +289,9 @@ def _add_montecarlo(sub):
 def cmd_montecarlo(args):
     import time
 
-    from .. import batch, controllers, montecarlo, scenarios, vehicles
+    from ..control import controllers
+    from ..model import scenarios, vehicles
+    from ..sim import batch, montecarlo
     if args.n_seeds is None:
         raise ParameterError("--n-seeds N is required: the number of seeds to fly")
     if args.params is not None:
@@ -318,7 +319,7 @@ def cmd_montecarlo(args):
             **({"design": designs.record(ctrl)} if designs.record(ctrl) else {})}
     figures = None
     if not args.no_plots:
-        from ..plots import montecarlo_plot
+        from ..analysis.plots import montecarlo_plot
         figures = montecarlo_plot(rows, title=f"{info.get('controller')} on {info.get('scenario')}")
     montecarlo.write(out, rows, summary, info, figures=figures)
     if args.json:

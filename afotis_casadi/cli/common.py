@@ -43,14 +43,15 @@ _positive_int = _int_at_least(1, "positive")
 
 
 def _vehicle_params(args):
-    from .. import vehicles
+    from ..model import vehicles
     if args.params is not None and not str(args.params).strip():
         raise ParameterError("--params must name a file, got ''")
     return vehicles.params(args.vehicle, args.params)
 
 
 def _controller(args):
-    from .. import controllers, vehicles
+    from ..control import controllers
+    from ..model import vehicles
     vehicles.params(args.vehicle)  # an unknown vehicle is named before anything else
     return controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
 

@@ -6,16 +6,9 @@ import sys
 
 import numpy as np
 
-from .. import designs
+from ..control import designs
 from ..errors import ParameterError
-from .common import (
-    _controller,
-    _nonneg_int,
-    _parse_gains,
-    _positive_float,
-    _vehicle_params,
-    load_gains_file,
-)
+from .common import _controller, _nonneg_int, _parse_gains, _positive_float, _vehicle_params, load_gains_file
 from .options import controller_option, gain_options, gain_set_option, quiet_option, scenario_option, vehicle_option
 
 
@@ -53,7 +46,8 @@ def _add_codegen(sub):
 
 
 def cmd_codegen(args):
-    from .. import codegen, scenarios, vehicles
+    from .. import codegen
+    from ..model import scenarios, vehicles
     codegen.check_target(args.target)
     if args.target == "crazyflie":
         if args.build:
@@ -74,7 +68,7 @@ def cmd_codegen(args):
     if args.no_preflight:
         record = {"flown": False, "why": "--no-preflight"}
     else:
-        from .. import preflight
+        from ..codegen import preflight
         # progress only on a terminal: piped stderr keeps to the one-line contract
         say = (lambda msg: print(f"preflight: {msg}", file=sys.stderr, flush=True)) \
             if not args.quiet and sys.stderr.isatty() else None
@@ -124,7 +118,10 @@ def _add_lyapunov(sub):
 
 
 def cmd_lyapunov(args):
-    from .. import controllers, lyapunov, scenarios, simulate, vehicles
+    from ..analysis import lyapunov
+    from ..control import controllers
+    from ..model import scenarios, vehicles
+    from ..sim import simulate
     params = vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
     channels = [args.channel] if args.channel else list(controllers.CHANNELS)

@@ -6,7 +6,7 @@ import json
 import math
 import sys
 
-from .. import designs
+from ..control import designs
 from ..errors import ParameterError
 from .common import (
     _controller,
@@ -61,8 +61,9 @@ def _add_simulate(sub):
 
 def simulate_from_args(args):
     """Build and run the simulation an ``afotis simulate`` command line describes."""
-    from .. import references, scenarios, simulate
-    from ..loop import TYPICAL
+    from ..model import references, scenarios
+    from ..model.loop import TYPICAL
+    from ..sim import simulate
 
     scen = scenarios.get(args.scenario)
     ctrl = _controller(args)
@@ -118,7 +119,7 @@ LIMIT_WARNING = 0.10
 def flight_warnings(metrics) -> list:
     """One line per input whose chattering index passes 1 /s or that spends more than 10 % of the flight at
     its limit (an unflyable command, however good the IAE)."""
-    from ..metrics import CHATTER_THRESHOLD
+    from ..sim.metrics import CHATTER_THRESHOLD
     ch = metrics["chattering"]
     out = []
     for u, v in ch["index"].items():
@@ -176,8 +177,8 @@ def _write_run(out, summary, result, args, plots):
 
 
 def cmd_simulate(args):
-    from .. import metrics
     from ..files import atomic_folder, check_output_folder
+    from ..sim import metrics
     if args.out is not None:
         check_output_folder(args.out)  # before the flight, not after it
     result = simulate_from_args(args)
@@ -201,17 +202,18 @@ def cmd_simulate(args):
 
 
 def _plots():
-    from .. import plots  # matplotlib: not imported for --no-plots
+    from ..analysis import plots  # matplotlib: not imported for --no-plots
     return plots
 
 
 def _state_names():
-    from ..plant import STATE_NAMES
+    from ..model.plant import STATE_NAMES
     return STATE_NAMES
 
 
 def cmd_list(args):
-    from .. import controllers, scenarios
+    from ..control import controllers
+    from ..model import scenarios
     print("controllers (gains of the paper's vehicle's default set; widths, cutoffs and dead zones 0 = off; "
           "yaw ratios: ψ uses <name>_att · <name>_yaw, 1 = the attitude value):")
     for name in controllers.REGISTRY:
@@ -227,7 +229,7 @@ def cmd_list(args):
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():
         print(f"  {s.name:<10} {s.description}")
-    from .. import vehicles
+    from ..model import vehicles
     print("vehicles:")
     for v in vehicles.names():
         print(f"  {v:<12} {vehicles.about(v).get('description', '')}")
@@ -254,8 +256,8 @@ def _add_fracop(sub):
 
 
 def cmd_fracop(args):
-    from .. import fractional, frequency
     from ..files import check_output_file, write_file_atomically
+    from ..operators import fractional, frequency
 
     if args.plot is not None:  # refused before any work, not after it
         from matplotlib.figure import Figure
@@ -293,7 +295,8 @@ def _add_derive(sub):
 
 
 def cmd_derive(args):
-    from .. import controllers, inspection
+    from ..analysis import inspection
+    from ..control import controllers
     ctrl = controllers.get(args.controller)
     rep = inspection.law_report(ctrl, args.channel)
     if designs.record(ctrl):

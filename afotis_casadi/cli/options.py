@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-#: ``--gain-set`` values: the shipped variants (:data:`afotis_casadi.controllers.TUNED_VARIANTS`) and the
+#: ``--gain-set`` values: the shipped variants (:data:`afotis_casadi.control.controllers.TUNED_VARIANTS`) and the
 #: hand-set defaults
 GAIN_SETS = ("ga", "nlp", "iae", "hand")
 GAIN_SET_HELP = ("ga: the shipped default set (the GA's, or the NLP's where it won; its provenance says); nlp: "
@@ -41,7 +41,7 @@ def controller_option(p, default=None):
 
 def vehicle_option(p, params=True):
     """``--vehicle``: one preset (default paper); with ``params``, ``--params`` on top of it."""
-    from ..vehicles import names
+    from ..model.vehicles import names
     p.add_argument("--vehicle", default="paper",
                    help=f"vehicle preset: {', '.join(names())} (default paper; docs/vehicles.md)")
     if params:
@@ -51,7 +51,7 @@ def vehicle_option(p, params=True):
 
 def vehicles_option(p, help_text):
     """``--vehicles``: a comma-separated list of presets (``--vehicle`` an old spelling)."""
-    from ..vehicles import names
+    from ..model.vehicles import names
     p.add_argument("--vehicles", help=f"{help_text} (presets: {', '.join(names())})")
     p.add_argument("--vehicle", dest="vehicles", action=Deprecated, new="use --vehicles (a list)")
 
@@ -68,7 +68,7 @@ class _Later:
 
 
 def _scenario_names():
-    from ..scenarios import SCENARIOS
+    from ..model.scenarios import SCENARIOS
     return ", ".join(SCENARIOS)
 
 

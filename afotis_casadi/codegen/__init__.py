@@ -26,28 +26,28 @@ from .bindings import CompiledController, step_time
 from .build import build
 from .function import MOMENTS, PREFIX, check_moments, check_prefix, controller_function
 from .generate import (
-    CRAZYFLIE_LOOP_HZ,
-    HOST_TOOLS,
-    INPUT_MAX,
-    REALS,
-    TARGETS,
-    TEMPLATES,
-    check_output_folder,
-    check_target,
-    generate,
-    preflight_text,
+           CRAZYFLIE_LOOP_HZ,
+           HOST_TOOLS,
+           INPUT_MAX,
+           REALS,
+           TARGETS,
+           TEMPLATES,
+           check_output_folder,
+           check_target,
+           generate,
+           preflight_text,
 )
 from .passes import (
-    FAST_ATAN,
-    FAST_POWF,
-    FAST_TRIG,
-    accumulate_check,
-    fast_powf,
-    fast_trig,
-    pair_sincos,
-    shortest_literals,
-    silence_unused_parameters,
-    to_float,
+           FAST_ATAN,
+           FAST_POWF,
+           FAST_TRIG,
+           accumulate_check,
+           fast_powf,
+           fast_trig,
+           pair_sincos,
+           shortest_literals,
+           silence_unused_parameters,
+           to_float,
 )
 from .verify import CasadiController
 

@@ -6,11 +6,11 @@ import re
 import casadi as ca
 import numpy as np
 
-from ..controllers import CascadeController
+from ..control.cascade import CascadeController
 from ..errors import ParameterError
-from ..loop import check_step
-from ..params import NOMINAL, QuadParams
-from ..plant import body_moments
+from ..model.loop import check_step
+from ..model.params import NOMINAL, QuadParams
+from ..model.plant import body_moments
 
 MOMENTS = ("euler", "body")
 
@@ -50,7 +50,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     ``check`` is the sum of all outputs (the C wrapper's output test).
 
     ``moments="body"`` maps the law's Euler-axis torques to the body moments a rigid airframe needs
-    (:func:`afotis_casadi.plant.body_moments`, SPEC §11), clipped to the same torque limits.
+    (:func:`afotis_casadi.model.plant.body_moments`, SPEC §11), clipped to the same torque limits.
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
     check_step(h)

@@ -8,13 +8,13 @@ from pathlib import Path
 import casadi as ca
 
 from .. import __version__
-from ..controllers import CascadeController
-from ..csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
-from ..designs import record
+from ..control.cascade import CascadeController
+from ..control.designs import record
 from ..errors import CodegenError, ParameterError
 from ..files import atomic_folder, refuse_current_folder
-from ..params import NOMINAL, QuadParams
+from ..model.params import NOMINAL, QuadParams
 from ..resources import templates
+from ..sim.csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
 from .function import _MOMENTS_DOC, PREFIX, controller_function
 from .passes import (
     _bits,
@@ -76,12 +76,12 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
     ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
-    rigid-body moments of :func:`afotis_casadi.plant.body_moments` (what a real airframe needs).
+    rigid-body moments of :func:`afotis_casadi.model.plant.body_moments` (what a real airframe needs).
     ``prefix`` starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``)
     and, upper-cased, every macro, so several controllers link into one image. ``target="crazyflie"`` writes
     a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``, ``app-config``, ``README.md``,
     ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
-    ``preflight``: the record of :mod:`afotis_casadi.preflight` (``PreflightResult.to_dict()``, or
+    ``preflight``: the record of :mod:`afotis_casadi.codegen.preflight` (``PreflightResult.to_dict()``, or
     ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
     """
     if real not in REALS:
@@ -127,7 +127,7 @@ HOST_TOOLS = ("main.c.in", "fuzz.c.in", "Makefile.in")
 
 
 def preflight_text(record, markdown=False) -> str:
-    """What the generated files say of the preflight (``record``: :mod:`afotis_casadi.preflight`'s)."""
+    """What the generated files say of the preflight (``record``: :mod:`afotis_casadi.codegen.preflight`'s)."""
     if record is None:
         return "not flown (generated through the Python API, without afotis codegen's preflight)"
     if not record.get("flown"):

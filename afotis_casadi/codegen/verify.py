@@ -3,12 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import NOMINAL, QuadParams
+from ..model.params import NOMINAL, QuadParams
 from .bindings import step_time
 from .function import controller_function
-from .generate import (
-    INPUT_MAX,
-)
+from .generate import INPUT_MAX
 
 
 class CasadiController:

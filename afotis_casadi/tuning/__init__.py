@@ -2,14 +2,14 @@
 
 Both tuners search the same box of a controller's tunable gains (:class:`GainBox`) for the same cost,
 ``Σ_i IAE_i + w_U ∫(U1 − mg)² + U2² + U3² + U4² dt`` over a set of scenario runs
-(:func:`afotis_casadi.batch.cost`):
+(:func:`afotis_casadi.sim.batch.cost`):
 
 * :func:`tune_nlp` minimises the true cost of the law that flies with IPOPT (limited-memory Hessian). The
   objective and its exact gradient come from :class:`RolloutCost`: the simulator's own step, augmented with
   the running cost, rolled out with ``mapaccum`` and differentiated in reverse mode. It needs a law with
   finite slopes (regularisation widths > 0, :func:`nondifferentiable`) and refuses one without.
 * :func:`tune_ga` runs pymoo's genetic algorithm with the paper's budget (population 50, 25 generations)
-  on the true cost, evaluating each generation with an :class:`afotis_casadi.batch.Evaluator`.
+  on the true cost, evaluating each generation with an :class:`afotis_casadi.sim.batch.Evaluator`.
 * :func:`tune_cmaes` runs CMA-ES (the ``cma`` package) with the GA's budget accounting, box, objective and
   batch evaluation.
 

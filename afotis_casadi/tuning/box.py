@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from ..controllers import CascadeController
+from ..control.cascade import CascadeController
 from ..errors import ParameterError
 
 #: Default box around a gain default ``d`` on (0, ∞): ``[d/DECADE, d·DECADE]``.

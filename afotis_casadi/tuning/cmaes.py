@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from .. import batch
 from ..errors import ParameterError
+from ..sim import batch
 from .problem import TuningProblem, TuningResult, _check_budget, true_costs
 
 #: initial step size in unit-cube coordinates (a third of the box: CMA-ES's usual choice for a bounded box)

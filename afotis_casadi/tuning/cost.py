@@ -9,15 +9,16 @@ import weakref
 import casadi as ca
 import numpy as np
 
-from ..batch import HINGE_WEIGHT
-from ..compiled import AdjointRollout, CompileError
-from ..controllers import CHANNELS, CascadeController
-from ..disturbances import Disturbances
+from ..control.cascade import CascadeController
 from ..errors import ParameterError
-from ..hoisting import hoist_parameters
-from ..params import PARAM_NAMES
-from ..plant import INPUT_NAMES
-from ..simulate import TILT_LIMIT
+from ..model.disturbances import Disturbances
+from ..model.names import CHANNELS
+from ..model.params import PARAM_NAMES
+from ..model.plant import INPUT_NAMES
+from ..sim.batch import HINGE_WEIGHT
+from ..sim.compiled import AdjointRollout, CompileError
+from ..sim.hoisting import hoist_parameters
+from ..sim.simulate import TILT_LIMIT
 
 
 def nondifferentiable(controller: CascadeController, values: dict, box=None) -> list:
@@ -46,8 +47,8 @@ class RolloutCost:
 
     ``J(θ) = h Σ_k [Σ_i |e_i,k|_ε + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)] + w_c Σ_j CI_j
     + w_h Σ_j max(0, CI_j − CI_lim)`` with ``CI_j = Σ_{k≥1} |U_j,k − U_j,k−1|_ε / (T U_j,max)`` (SPEC §8, §9;
-    ``w_h`` = :data:`afotis_casadi.batch.HINGE_WEIGHT`). ``|x|_ε = √(x² + ε²)``, and ``ε = 0`` is ``|x|``
-    itself: then ``J`` is, term for term, :func:`afotis_casadi.batch.cost` of the run ``simulate`` flies (the
+    ``w_h`` = :data:`afotis_casadi.sim.batch.HINGE_WEIGHT`). ``|x|_ε = √(x² + ε²)``, and ``ε = 0`` is ``|x|``
+    itself: then ``J`` is, term for term, :func:`afotis_casadi.sim.batch.cost` of the run ``simulate`` flies (the
     NLP's objective is the deployed cost, derivations/08). The simulator's step is augmented with the running
     cost, the four total variations and the previous input as states, rolled out with ``mapaccum`` and
     differentiated in reverse mode (``ca.gradient``). Time series (references, disturbances) are inputs of
@@ -55,7 +56,7 @@ class RolloutCost:
 
     Parameters
     ----------
-    simulator : :class:`afotis_casadi.simulate.Simulator`.
+    simulator : :class:`afotis_casadi.sim.simulate.Simulator`.
     horizon : seconds rolled out.
     disturbances : the (seeded) disturbance realisation the cost is evaluated under.
     eps_abs : smoothing of ``|e|`` and ``|ΔU|`` (0: exact, the cost ``simulate`` reports).
@@ -192,7 +193,7 @@ _COMPILED = weakref.WeakKeyDictionary()
 
 
 class _CompiledCost:
-    """The cost and its gradient through :class:`afotis_casadi.compiled.AdjointRollout`: the augmented step
+    """The cost and its gradient through :class:`afotis_casadi.sim.compiled.AdjointRollout`: the augmented step
     and its vector-Jacobian product in generated C, a forward sweep keeping every state and a backward sweep;
     ``θ = Θ(p_true, p_nom, gains)`` (the hoisted parameter terms) enters through its own VJP."""
 

@@ -5,8 +5,8 @@ import time
 
 import numpy as np
 
-from .. import batch
 from ..errors import ParameterError
+from ..sim import batch
 from .problem import TuningProblem, TuningResult, _check_budget, true_costs
 
 # -- genetic baseline --------------------------------------------------------------------------------------

@@ -7,9 +7,10 @@ import time
 import casadi as ca
 import numpy as np
 
-from .. import scenarios, simulate, vehicles
-from ..batch import DIVERGED_COST
 from ..errors import ParameterError, TuningFailed
+from ..model import scenarios, vehicles
+from ..sim import simulate
+from ..sim.batch import DIVERGED_COST
 from .cost import RolloutCost, nondifferentiable
 from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_costs
 
@@ -311,7 +312,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         gradient), every start comes from the screening.
     screen : Sobol points whose true cost is evaluated in one batch (in parallel through ``evaluator``)
         before the starts are chosen: a cheap global look at the box (multistart from a screening).
-    evaluator : :class:`afotis_casadi.batch.Evaluator` for the screening and the final check (default: serial);
+    evaluator : :class:`afotis_casadi.sim.batch.Evaluator` for the screening and the final check (default: serial);
         its number of local workers is also the number of threads the runs' rollouts use.
     progress : ``progress(text)`` called once per iteration.
     wall : seconds for the whole call (``None``: no limit), building and compiling included: IPOPT is

@@ -9,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import batch, controllers, scenarios, vehicles
+from ..analysis.plots import tuning_history_plot
+from ..control import controllers
 from ..errors import ParameterError
 from ..files import atomic_folder
-from ..plots import tuning_history_plot
+from ..model import scenarios, vehicles
+from ..sim import batch
 from .box import gain_box
 
 # -- problem and result ------------------------------------------------------------------------------------
@@ -41,7 +43,7 @@ class TuningProblem:
     chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route refuses
         ``saturation``: a fraction of time is piecewise constant in the gains).
     runs : explicit (scenario, seed) pairs instead of every scenario × seed.
-    chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.batch.cost`).
+    chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.sim.batch.cost`).
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
         case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
         :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).

@@ -1,0 +1,2 @@
+"""Looking at a law and its flights: derivation reports, Lyapunov checks, figures.
+"""

@@ -1,0 +1,293 @@
+"""The cascade (SPEC §2): a position and an attitude design flown as one controller.
+
+A :class:`Design` is a declaration — surface + reaching law (+ adaptation) — applied to every channel of a
+loop with common gains. A :class:`CascadeController` pairs a position design and an attitude design; the
+derivation engine (:mod:`afotis_casadi.design.derive`) turns each into a law. The cascade itself (SPEC §2):
+
+1. position loop: virtual controls ``u = (ux, uy, uz)`` for ``q̈ = f + u``, ``f = −(K/m) q̇``;
+2. ``U1 = m√(ux² + uy² + max(uz + g, g_floor)²)``, ``φd = asin(clip(m(ux sψd − uy cψd)/U1, ±sin φmax))``,
+   ``θd = atan2(ux cψd + uy sψd, max(uz + g, g_floor))`` clipped to ``±θmax`` — two deviations from the
+   letter of SPEC §2, both documented in ``derivations/01``: the floor applies to U1 too (unfloored, a demand
+   beyond free fall gives upward thrust), and ``(ux, uy)`` is first scaled so the thrust tilt stays within
+   ``θmax`` (vertical priority; clipping the tilt after forming U1 turns a large horizontal demand into a
+   climb);
+3. a second-order command filter (ω_n = 40 rad/s, ζ = 1) gives ``φd, φ̇d, φ̈d, θd, θ̇d, θ̈d``;
+4. attitude loop: ``η̈ = f_η + U/I`` with the gyroscopic term evaluated at the previous step's ``Ω̄r``
+   (the current one depends on the torques being solved for — a one-step delay, documented choice);
+5. actuator limits of SPEC §1 applied to ``U1..U4``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple
+
+import casadi as ca
+import numpy as np
+
+from ..design.declaration import Binding, Design
+from ..design.gains import POSITIVE, GainSpec
+from ..design.sensing import MeasurementFilter, check_cutoff
+from ..errors import ParameterError
+from ..model import plant
+from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
+from ..model.params import QuadParams
+
+#: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
+#: (default 1: the law of SPEC §4 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
+#: roll's and pitch's on every vehicle (0.2 on the paper's, 0.03 with the Crazyflie firmware's torque constant),
+#: so one set of attitude gains is either too hard on yaw under sensor noise or too soft on roll and pitch.
+#: Operator orders and exponents stay shared (the realised operators are built once per loop). Fixed settings
+#: (``tunable=False``): a tuner moves them only when asked.
+YAW_GAINS = ("lam", "lam1", "lam2", "k", "ks", "eps", "gamma_a", "dead_zone", "leakage")
+G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
+
+
+class ControllerStep(NamedTuple):
+    """:meth:`CascadeController.step`: one controller step as SX (a tuple in this order)."""
+    U: Any          #: ``[U1, U2, U3, U4]`` after the actuator limits
+    mem_next: Any   #: the next controller memory (:meth:`CascadeController.memory_layout`)
+    errors: Any     #: the six tracking errors
+    signals: dict   #: recorded signal name → SX
+
+
+@dataclasses.dataclass
+class CascadeController:
+    """A cascade of a position design and an attitude design with common gains per loop.
+
+    Attributes
+    ----------
+    name : registry name (``smc``, ``smc-sat``, …).
+    position, attitude : :class:`Design` of each loop.
+    defaults : default gains by full name (``lam_pos``, ``k_att``, …).
+    filter_wn, filter_zeta : command-filter natural frequency and damping (SPEC §2).
+    sensing : low-pass filter of the measured velocities and rates (:mod:`afotis_casadi.design.sensing`), with
+        the per-loop cutoff gains ``fc_pos``, ``fc_att`` (0 = off); ``None`` = no filter in the graph.
+    """
+    name: str
+    position: Design
+    attitude: Design
+    defaults: dict
+    filter_wn: float = 40.0
+    filter_zeta: float = 1.0
+    description: str = ""
+    provenance: dict = dataclasses.field(default_factory=dict)
+    sensing: MeasurementFilter | None = None
+
+    # -- gains ------------------------------------------------------------------------------------
+    def gain_specs(self):
+        """``[(full name, GainSpec)]`` in gain-vector order."""
+        out = []
+        for loop, design in (("position", self.position), ("attitude", self.attitude)):
+            out += [(f"{g.name}_{LOOP_SUFFIX[loop]}", g) for g in design.gain_specs()]
+        if self.sensing is not None:
+            out += [(f"{self.sensing.gain.name}_{sfx}", self.sensing.gain) for sfx in LOOP_SUFFIX.values()]
+        out.append(("wn_cmd", GainSpec("wn_cmd", **POSITIVE, tunable=False, default=self.filter_wn,
+                                       doc="command filter's natural frequency ω_n (rad/s), SPEC §2")))
+        out.append(("ff_cmd", GainSpec("ff_cmd", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
+                                       tunable=False,
+                                       default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
+                                                        "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
+        # ratios, fixed settings unless asked (tune --tune NAME_yaw,...); 1 = the attitude value
+        out += [(f"{g.name}_yaw", GainSpec(f"{g.name}_yaw", lower=0.0, closed_lower=g.closed_lower, tunable=False,
+                                           default=1.0, doc=f"ratio of the yaw channel's {g.name} to {g.name}_att "
+                                                            f"(ψ uses {g.name}_att · {g.name}_yaw)"))
+                for g in self.attitude.gain_specs() if g.name in YAW_GAINS]
+        return out
+
+    @property
+    def gain_names(self):
+        """The gains' names in the order of :meth:`gain_vector` (position, attitude, loop settings)."""
+        return tuple(n for n, _ in self.gain_specs())
+
+    @property
+    def yaw_gain_names(self):
+        """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
+        return tuple(f"{g.name}_yaw" for g in self.attitude.gain_specs() if g.name in YAW_GAINS)
+
+    def gains(self, overrides=None) -> dict:
+        """Validated gains: the defaults updated by ``overrides`` (unknown names are an error)."""
+        overrides = dict(overrides or {})
+        unknown = sorted(set(overrides) - set(self.gain_names))
+        if unknown:
+            raise ParameterError(f"controller {self.name} has no gain {unknown[0]!r} "
+                                 f"(gains: {', '.join(self.gain_names)})")
+        values = {**self.defaults, **overrides}
+        missing = [n for n, spec in self.gain_specs() if n not in values and spec.default is None]
+        if missing:
+            raise ParameterError(f"controller {self.name} has no value for gain {missing[0]!r} (its defaults "
+                                 f"must name every gain without a default of its own)")
+        return {n: spec.check(values.get(n, spec.default), n) for n, spec in self.gain_specs()}
+
+    def gain_vector(self, overrides=None, period=None) -> np.ndarray:
+        """The gain vector; with the control ``period`` (s), also refuses filter cutoffs at or above its
+        Nyquist frequency."""
+        g = self.gains(overrides)
+        if period is not None and self.sensing is not None:
+            for sfx in LOOP_SUFFIX.values():
+                check_cutoff(f"fc_{sfx}", g[f"fc_{sfx}"], period)
+        return np.array([g[n] for n in self.gain_names])
+
+    # -- memory -----------------------------------------------------------------------------------
+    def memory_layout(self):
+        """``[(name, size)]`` of the controller memory, in state-vector order."""
+        layout = [("cmd_filter", 4), ("omega_r", 1)]
+        if self.sensing is not None:
+            layout.append(("sensing", 2 * self.sensing.n_state(3)))
+        for loop, design in (("position", self.position), ("attitude", self.attitude)):
+            layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
+        return layout
+
+    @property
+    def n_memory(self):
+        """The number of reals of the controller memory (:meth:`memory_layout`)."""
+        return sum(size for _, size in self.memory_layout())
+
+    def initial_memory(self) -> np.ndarray:
+        """The controller memory at the start of a flight, in :meth:`memory_layout` order (zeros but for
+        the designs' own initial values, e.g. k̂ = k0)."""
+        parts = [np.zeros(4), np.zeros(1)]
+        if self.sensing is not None:
+            parts.append(np.zeros(2 * self.sensing.n_state(3)))
+        for design in (self.position, self.attitude):
+            parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
+        return np.concatenate(parts)
+
+    def _loop_memory(self, split, loop):
+        suffix = "_" + LOOP_SUFFIX[loop]
+        return {n[:-len(suffix)]: v for n, v in split.items() if n.endswith(suffix)}
+
+    def _split_memory(self, mem):
+        out, i = {}, 0
+        for name, size in self.memory_layout():
+            out[name] = mem[i:i + size]
+            i += size
+        return out
+
+    # -- the law ----------------------------------------------------------------------------------
+    @staticmethod
+    def channel_authority(q, lim):
+        """The largest acceleration the actuators give each channel — ``g tan θmax`` (x, y),
+        ``U1_max/m − g`` (z), ``U_j,max/I_j`` (φ, θ, ψ) — the bound of an adaptive gain ``k_max="limits"``.
+        ``q`` maps parameter symbols to values (numbers or SX); returns (position 3, attitude 3)."""
+        tilt_acc = q["g"] * math.tan(lim.tilt_max)
+        pos = ca.vertcat(tilt_acc, tilt_acc, lim.U1_max / q["m"] - q["g"])
+        att = ca.vertcat(lim.U2_max / q["Ix"], lim.U3_max / q["Iy"], lim.U4_max / q["Iz"])
+        return pos, att
+
+    def khat_caps(self, params: QuadParams) -> dict:
+        """``{channel: k̂_max}`` of the adaptive channels whose bound is ``"limits"`` (numbers)."""
+        q = {n: getattr(params, n) for n in ("g", "m", "Ix", "Iy", "Iz")}
+        pos, att = (np.asarray(ca.DM(v)).ravel() for v in self.channel_authority(q, params.lim))
+        out = {}
+        for design, chans, caps in ((self.position, POSITION, pos), (self.attitude, ATTITUDE, att)):
+            if design.adaptation is not None:
+                km = design.adaptation.k_max
+                if km == "limits":
+                    out.update({c: float(v) for c, v in zip(chans, caps)})
+                elif km is not None:
+                    out.update({c: float(km) for c in chans})
+        return out
+
+    def step(self, t, x, ref, mem, p_nom, gains, h, params: QuadParams):
+        """One controller step as SX expressions.
+
+        Parameters
+        ----------
+        t, x : time and plant state.
+        ref : ``(r, ṙ, r̈)`` of ``[x_d, y_d, z_d, ψ_d]``.
+        mem : controller memory (:meth:`memory_layout`).
+        p_nom : nominal parameter vector (symbolic) the controller believes in.
+        gains : gain vector (symbolic), :attr:`gain_names` order.
+        h : step period (s).
+        params : supplies the actuator limits (numbers fixed at build time).
+
+        Returns
+        -------
+        ControllerStep
+            ``(U, mem_next, errors (6), signals (dict name → SX))``
+        """
+        q = plant.unpack(p_nom)
+        k = {n: gains[i] for i, n in enumerate(self.gain_names)}
+        cascade = {"fc_pos", "fc_att", "wn_cmd", "ff_cmd"}
+        kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
+        ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
+        for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
+            ka[n[:-4]] = ca.vertcat(ka[n[:-4]], ka[n[:-4]], ka[n[:-4]] * k[n])
+        m = self._split_memory(mem)
+        r, rd, rdd = ref
+        sensing_next = []
+        if self.sensing is not None:
+            # the surfaces see filtered velocities and rates (a flight controller never uses them raw)
+            ns = self.sensing.n_state(3)
+            zs = m["sensing"]
+            vel, z_vel = self.sensing.step(zs[:ns], x[6:9], k["fc_pos"], h)
+            rates, z_rates = self.sensing.step(zs[ns:], x[9:12], k["fc_att"], h)
+            x = ca.vertcat(x[0:6], vel, rates)
+            sensing_next = [z_vel, z_rates]
+
+        # position loop (SPEC §2 step 1)
+        drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
+        lim = params.lim
+        khat_max_p, khat_max_a = self.channel_authority(q, lim)
+        bind_p = Binding(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
+                         qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
+        u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
+        ux, uy, uz = u_p[0], u_p[1], u_p[2]
+
+        # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
+        psi_d = r[3]
+        # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
+        # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
+        # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
+        uzg = ca.fmax(uz + q["g"], G_FLOOR)
+        uh = ca.sqrt(ux ** 2 + uy ** 2 + 1e-12)
+        scale_h = ca.fmin(1, uzg * math.tan(lim.tilt_max) / uh)
+        ux, uy = ux * scale_h, uy * scale_h
+        U1_raw = q["m"] * ca.sqrt(ux ** 2 + uy ** 2 + uzg ** 2)
+        sin_max = math.sin(lim.tilt_max)
+        ratio = q["m"] * (ux * ca.sin(psi_d) - uy * ca.cos(psi_d)) / U1_raw
+        phi_d = ca.asin(ca.fmin(ca.fmax(ratio, -sin_max), sin_max))
+        theta_d = ca.atan2(ux * ca.cos(psi_d) + uy * ca.sin(psi_d), uzg)
+        theta_d = ca.fmin(ca.fmax(theta_d, -lim.tilt_max), lim.tilt_max)
+
+        # command filter (SPEC §2 step 3), explicit Euler like the plant
+        cf = m["cmd_filter"]
+        wn, zeta = k["wn_cmd"], self.filter_zeta
+        cmd = ca.vertcat(phi_d, theta_d)
+        pos_f, vel_f = ca.vertcat(cf[0], cf[2]), ca.vertcat(cf[1], cf[3])
+        acc_f = wn ** 2 * (cmd - pos_f) - 2 * zeta * wn * vel_f
+        pos_n, vel_n = pos_f + h * vel_f, vel_f + h * acc_f
+        cf_next = ca.vertcat(pos_n[0], vel_n[0], pos_n[1], vel_n[1])
+
+        # attitude loop (SPEC §2 step 4)
+        eta_d = ca.vertcat(pos_f, psi_d)
+        deta_d = ca.vertcat(vel_f, rd[3])
+        ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
+        inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
+        bind_a = Binding(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
+                         f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
+                         names=ATTITUDE, khat_max=khat_max_a)
+        u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
+
+        # actuator limits (SPEC §1)
+        U1 = ca.fmin(ca.fmax(U1_raw, 0), params.U1_max)
+        tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
+        tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
+        U = ca.vertcat(U1, tau)
+        # Ω_r only feeds the gyroscopic term Jr Ω_r: a vehicle modelled without rotor inertia does not need it
+        omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
+
+        mem_next = [cf_next, omega_r] + sensing_next
+        for design, upd in ((self.position, mem_p), (self.attitude, mem_a)):
+            mem_next += [upd[name] for name, _, _ in design.memory(3)]
+        mem_next = ca.vertcat(*mem_next)
+        errors = ca.vertcat(bind_p.e, bind_a.e)
+        signals = {}
+        for ch, sig in ((POSITION, sig_p), (ATTITUDE, sig_a)):
+            for key, val in sig.items():
+                for i, c in enumerate(ch):
+                    signals[f"{key}_{c}"] = val[i]
+        signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
+                        "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
+        return ControllerStep(U, mem_next, errors, signals)

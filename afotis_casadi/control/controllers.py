@@ -1,0 +1,77 @@
+"""The controller registry: the paper's controllers by name, the tuned gain sets shipped with the package, and
+users' designs (``FILE.py:FACTORY``, :mod:`afotis_casadi.control.designs`) through one :func:`get`."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import ParameterError
+from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
+from ..operators.fractional import OperatorSettings
+from . import designs
+from .cascade import CascadeController  # noqa: F401 (re-exported)
+from .library import afotismc, fogsmc, fotismc, smc
+
+REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc": fogsmc, "fotismc": fotismc,
+            "afotismc": afotismc}
+
+
+#: Tuned gains shipped with the package: ``<name>.json``, the default set (``--gain-set ga``, the name kept for
+#: compatibility: the GA's set, or the NLP's where it won the robust tuning — its provenance names the method
+#: and the command), ``<name>.nlp.json`` (the paper vehicle's IPOPT route on S1) and ``<name>.iae.json`` (the
+#: paper vehicle's sets for the paper's own objective, S1 Σ IAE + 0.01 effort without a chattering term, GA
+#: at the paper's budget), each with provenance.
+#: Regenerate: ``afotis retune`` / ``afotis tune``.
+#: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
+TUNED_DIR = Path(__file__).parent.parent / "data" / "tuned"
+TUNED_VARIANTS = ("ga", "nlp", "iae")
+
+
+def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:
+    """Where the shipped ``variant`` gain set of ``name`` for ``vehicle`` lives."""
+    if variant not in TUNED_VARIANTS:
+        raise ParameterError(f"unknown tuned-gains variant {variant!r} (known: {', '.join(TUNED_VARIANTS)})")
+    folder = TUNED_DIR if vehicle == "paper" else TUNED_DIR / vehicle
+    return folder / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
+
+
+def tuned_gains(name: str, variant: str = "ga", vehicle: str = "paper") -> dict | None:
+    """The shipped tuned-gains record ``{"controller", "gains", "provenance"}`` of ``name``, or ``None``."""
+    path = tuned_path(name, variant, vehicle)
+    if not path.exists():
+        return None
+    import json
+    return json.loads(path.read_text())
+
+
+def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str = True,
+        vehicle: str = "paper") -> CascadeController:
+    """The controller registered under ``name`` (fractional ones with operator ``settings``).
+
+    ``tuned``: start from the shipped tuned gains (``True`` or ``"ga"``: the genetic-algorithm set, the
+    default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False`` or
+    ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which. ``vehicle`` selects
+    the set tuned for that vehicle preset (:mod:`afotis_casadi.model.vehicles`); a vehicle without a shipped set
+    falls back to the hand-set defaults, and the provenance says so. ``name`` may also be a user's design,
+    ``FILE.py:FACTORY`` or ``package.module:FACTORY`` (:mod:`afotis_casadi.control.designs`): its own defaults are the
+    gains, whatever ``tuned`` says (no set is shipped for it).
+    """
+    if designs.is_spec(name):
+        return designs.load(name)
+    if name not in REGISTRY:
+        raise ParameterError(f"unknown controller {name!r} (known: {', '.join(REGISTRY)}, or a design "
+                             f"FILE.py:FACTORY)")
+    if settings is not None and name.startswith(("smc",)):
+        c = REGISTRY[name]()
+    else:
+        c = REGISTRY[name](settings) if settings is not None else REGISTRY[name]()
+    c.provenance = {"source": "hand-set defaults (see the controller's docstring)"}
+    variant = "ga" if tuned is True else tuned
+    rec = tuned_gains(name, variant, vehicle) if tuned and tuned != "hand" else None
+    if rec is not None:
+        c.defaults.update(rec["gains"])
+        method = rec.get("provenance", {}).get("method", variant)
+        c.provenance = {"source": f"tuned ({method})" + ("" if vehicle == "paper" else f" for {vehicle}"),
+                        **rec.get("provenance", {})}
+    elif tuned and tuned != "hand" and vehicle != "paper":
+        c.provenance = {"source": f"hand-set defaults (no {variant} set shipped for {vehicle})"}
+    return c

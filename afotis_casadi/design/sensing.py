@@ -1,0 +1,87 @@
+"""Measurement low-pass filter of the velocities and angular rates the surfaces use (derivations/01, "Sensing").
+
+A flight controller does not differentiate noisy measurements raw: the velocities ``ẋ, ẏ, ż`` (position
+loop) and the Euler-angle rates ``φ̇, θ̇, ψ̇`` (attitude loop) pass through a low-pass filter at the control
+rate before they form ``ė``. Per loop the cutoff ``f_c`` (Hz) is a gain (``fc_pos``, ``fc_att``; 0 = off,
+the measurement itself), the order a setting:
+
+* order 1: ``H(s) = ω_c/(s + ω_c)``;
+* order 2 (Butterworth): ``H(s) = ω_c²/(s² + √2 ω_c s + ω_c²)``;
+
+discretised by Tustin's rule with the cutoff pre-warped (``K = tan(π f_c T_c)``), so the discrete filter has
+exactly the gain ``1/√2`` at ``f_c`` and a zero at the Nyquist frequency ``1/(2 T_c)``; ``f_c`` must lie below
+it. Realised in transposed direct form II, state zero (the vehicle starts at rest):
+
+    order 1:  b0 = K/(1 + K),          a1 = (K − 1)/(K + 1)
+    order 2:  b0 = K²/(1 + √2K + K²),  b1 = 2 b0,  a1 = 2(K² − 1)/(1 + √2K + K²),  a2 = (1 − √2K + K²)/(1 + √2K + K²)
+    y = b0 u + z1;  z1⁺ = b1 u − a1 y + z2;  z2⁺ = b0 u − a2 y          (order 1: z1⁺ = b0 u − a1 y)
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+
+from ..errors import ParameterError
+from .gains import NONNEGATIVE, GainSpec
+
+ORDERS = (1, 2)
+
+
+class MeasurementFilter:
+    """Per-loop low-pass filter of the measured derivative signals (module docstring).
+
+    Parameters
+    ----------
+    order : 1 or 2 (Butterworth).
+    """
+    gain = GainSpec("fc", **NONNEGATIVE, tunable=False, default=0.0,
+                    doc="cutoff (Hz) of the measurement low-pass on the loop's rates (0: off)")
+
+    def __init__(self, order: int = 2):
+        if isinstance(order, bool) or order not in ORDERS:
+            raise ParameterError(f"measurement filter order must be 1 or 2, got {order!r}")
+        self.order = int(order)
+
+    def n_state(self, n: int) -> int:
+        """States for ``n`` filtered signals."""
+        return self.order * n
+
+    def coefficients(self, fc, T):
+        """``(b0, b1, a1, a2)`` of the discrete filter at cutoff ``fc`` (Hz, number or SX) and period ``T``."""
+        K = ca.tan(math.pi * fc * T)
+        if self.order == 1:
+            b0 = K / (1 + K)
+            return b0, b0, (K - 1) / (K + 1), 0
+        norm = 1 / (1 + math.sqrt(2) * K + K ** 2)
+        b0 = K ** 2 * norm
+        return b0, 2 * b0, 2 * (K ** 2 - 1) * norm, (1 - math.sqrt(2) * K + K ** 2) * norm
+
+    def step(self, z, u, fc, T):
+        """``(y, z⁺)``: the filtered signal now (``u`` itself when ``fc = 0``) and the next filter state (0 while
+        the filter is off)."""
+        n = u.numel()
+        b0, b1, a1, a2 = self.coefficients(fc, T)
+        z1 = z[0:n]
+        y = b0 * u + z1
+        if self.order == 1:
+            z_next = b0 * u - a1 * y
+        else:
+            z2 = z[n:2 * n]
+            z_next = ca.vertcat(b1 * u - a1 * y + z2, b0 * u - a2 * y)
+        # off (fc = 0): the state rests at 0, so a generated step with the filter off stores constants instead
+        # of updating a state nothing reads
+        on = fc > 0
+        return ca.if_else(on, y, u), ca.if_else(on, z_next, ca.SX.zeros(z_next.shape))
+
+    def describe(self) -> str:
+        kind = "Butterworth" if self.order == 2 else "first order"
+        return f"measurement low-pass: order {self.order} ({kind}), Tustin"
+
+
+def check_cutoff(name: str, fc: float, period: float):
+    """Refuse a cutoff at or above the Nyquist frequency ``1/(2 T_c)`` of the control rate."""
+    nyquist = 0.5 / period
+    if fc >= nyquist:
+        raise ParameterError(f"measurement filter cutoff {name} = {fc:g} Hz is at or above the Nyquist frequency "
+                             f"{nyquist:g} Hz of the {1 / period:g} Hz control rate")

@@ -1,0 +1,160 @@
+"""Sliding surfaces (SPEC §4), written in the symbols of a :class:`~afotis_casadi.design.channel.ChannelContext`.
+
+A surface declares its gains (with domains) and its memory, and returns ``s`` as an expression plus its
+memory updates; the derivation engine derives ``ṡ``. Fractional operators enter as context signals: a
+fresh symbol ``y`` whose derivative is the operator's derivation rule (SPEC §3), bound to the realised
+operator output when the law is assembled.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from ..operators.fractional import OperatorSettings
+from .gains import NONNEGATIVE, POSITIVE, UNIT_OPEN, GainSpec
+
+#: floor of a width inside the regularised branch, so that branch stays finite (and its gradient too) at 0
+_WIDTH_FLOOR = 1e-100
+
+
+def sig(e, gamma, width=None):
+    """``sig^γ(e) = |e|^γ sign(e)``, with 1e-300 added to ``|e|`` inside the power so AD never meets
+    ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0, and the sum is ``|e|`` for
+    ``|e| > 1e-284``; an add is one instruction on an MCU, a floor ``max`` four).
+
+    ``width = δ`` gives the regularised law that flies (derivations/05, "Regularised sig"): the pure power for
+    ``|e| ≥ δ`` and, inside, the odd cubic ``δ^γ [(3 − γ)/2 · e/δ + (γ − 1)/2 · (e/δ)³]`` that meets it with
+    equal value and slope at ``|e| = δ`` (C¹), with slope ``(3 − γ)/2 · δ^{γ−1}`` at 0 instead of ``∞``.
+    ``δ = 0`` is the pure law exactly.
+    """
+    pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
+    if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
+        return pure
+    if isinstance(width, (ca.SX, ca.MX)) and not width.is_constant():
+        d = ca.fmax(width, _WIDTH_FLOOR)
+        x = ca.fmin(ca.fmax(e / d, -1), 1)  # a symbolic width may reach the floor: keep the cubic finite
+    else:  # a numeric width > 0: the cubic is only selected for |e/δ| < 1, and stays finite outside
+        d = width
+        x = e / d
+    inner = d ** gamma * ((3 - gamma) / 2 * x + (gamma - 1) / 2 * x ** 3)
+    return ca.if_else(ca.fabs(e) < width, inner, pure)
+
+
+class Surface:
+    """Base class: ``gains`` lists :class:`GainSpec`; :meth:`expression` builds ``s``."""
+    gains: tuple = ()
+    name = "surface"
+
+    def memory(self, n):
+        """``[(name, size, initial value)]`` of the memory this surface keeps for ``n`` channels."""
+        return []
+
+    def expression(self, ctx, k, mem):
+        """``(s, memory_updates)`` for context ``ctx``, gains ``k`` (dict of SX) and memory ``mem``."""
+        raise NotImplementedError
+
+    def operators(self):
+        """Human-readable list of the fractional operators this surface uses."""
+        return []
+
+    def latex(self):
+        """The surface's definition in LaTeX (``""``: none); ``afotis derive --latex`` shows it."""
+        return ""
+
+    def text(self):
+        """The surface's definition in plain text (``""``: none); ``afotis derive`` shows it."""
+        return ""
+
+
+class LinearSurface(Surface):
+    """Conventional surface ``s = ė + λ e`` (SPEC §4.1)."""
+    name = "linear"
+    gains = (GainSpec("lam", **POSITIVE, doc="λ, slope of the surface"),)
+
+    def expression(self, ctx, k, mem):
+        return ctx.edot + k["lam"] * ctx.e, {}
+
+    def latex(self):
+        return r"s = \dot e + \lambda e"
+
+    def text(self):
+        return "s = ė + λ e"
+
+
+class FractionalGlobalSurface(Surface):
+    """FOGSMC global surface (SPEC §4.2): ``σ = ė + λ D^α e``, ``S = σ − σ(0) e^{−βt}``.
+
+    ``σ(0)`` is captured at the controller's first step (so ``S(0) = 0``: no reaching phase) and is a
+    constant for the derivation; ``D^α e`` is the realised operator, whose derivative rule gives the
+    ``λ D^α ė`` term of the law.
+    """
+    name = "fractional-global"
+    gains = (GainSpec("lam", **POSITIVE, doc="λ"), GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
+             GainSpec("beta", **POSITIVE, doc="β, decay rate of the global term"))
+
+    def __init__(self, settings: OperatorSettings = OperatorSettings()):
+        self.settings = settings
+
+    def memory(self, n):
+        return [("op", self.settings.n_state(0) * n, 0.0), ("sigma0", n, 0.0), ("fresh", 1, 1.0)]
+
+    def operators(self):
+        return [f"D^α e: {self.settings.describe()}"]
+
+    def expression(self, ctx, k, mem):
+        n = ctx.n
+        op = self.settings.build(k["alpha"], ctx.h, integer_part=0)
+        x_next, y_val = op.step(mem["op"], ctx.e)
+        y = ca.SX.sym("Dalpha_e", n)
+        ctx.add_signal("Dalpha_e", y, op.derivative(mem["op"], ctx.e, ctx.edot), y_val)
+        sigma = ctx.edot + k["lam"] * y
+        s0 = ca.SX.sym("sigma0", n)
+        ctx.add_signal("sigma0", s0, ca.SX.zeros(n), ca.if_else(mem["fresh"][0] > 0.5, sigma, mem["sigma0"]))
+        S = sigma - s0 * ca.exp(-k["beta"] * ctx.t)
+        return S, {"op": x_next, "sigma0": s0, "fresh": ca.SX.zeros(1)}
+
+    def latex(self):
+        return r"S = \dot e + \lambda D^{\alpha} e - \sigma(0) e^{-\beta t}"
+
+    def text(self):
+        return "S = ė + λ D^α e − σ(0) exp(−β t)"
+
+
+class FractionalTerminalIntegralSurface(Surface):
+    """FOTISMC / AFOTISMC surface (SPEC §4.3): ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``.
+
+    ``D^{α−1} = I^{1−α}`` is realised integrator-first (SPEC §3 item 4; with the refined approximation the
+    ``1/s`` and its zero at ``s = 0`` make one low-pass ``1/(s + p)``), so the first block is strictly proper
+    and the derivative rule ``ẏ = C(Aξ + B sig^γ(e))`` needs no derivative of ``sig^γ(e)`` — the surface is
+    nonsingular.
+    """
+    name = "fractional-terminal-integral"
+    gains = (GainSpec("lam1", **POSITIVE, doc="λ1"), GainSpec("lam2", **POSITIVE, doc="λ2"),
+             GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
+             GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"),
+             GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0,
+                      doc="width δ of sig^γ's finite-slope region (0: the paper's law)"))
+
+    def __init__(self, settings: OperatorSettings = OperatorSettings()):
+        self.settings = settings
+
+    def memory(self, n):
+        return [("op", self.settings.n_state(-1) * n, 0.0)]
+
+    def operators(self):
+        merged = (", the 1/s merged with the refined approximation's zero at s = 0 into 1/(s + p)"
+                  if self.settings.method == "refined" else ", exact integrator first")
+        return [f"D^(α−1) sig^γ(e) = I^(1−α) = (1/s)·s^α: {self.settings.describe()}{merged}"]
+
+    def expression(self, ctx, k, mem):
+        op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
+        u = sig(ctx.e, k["gamma"], k.get("delta"))
+        x_next, y_val = op.step(mem["op"], u)
+        y = ca.SX.sym("Ifrac_sig_e", ctx.n)
+        ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)
+        return ctx.edot + k["lam1"] * ctx.e + k["lam2"] * y, {"op": x_next}
+
+    def latex(self):
+        return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}_{\delta}(e)\right]"
+
+    def text(self):
+        return "s = ė + λ1 e + λ2 D^(α−1)[sig^γ_δ(e)]"

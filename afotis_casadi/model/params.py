@@ -1,0 +1,290 @@
+"""Quadrotor parameters and actuator limits (SPEC §1, §11).
+
+:class:`QuadParams` holds the nominal table of SPEC §1 by default, validates every field, loads from TOML
+and packs into the vector ``p`` that the symbolic plant takes as an input (so uncertainty and tuning can
+vary it without rebuilding graphs). The rotor model of SPEC §11 — configuration ``+``/``x``, motor time
+constant ``tau_m`` and rotor-speed range ``[omega_min, omega_max]`` — is fixed at build time (not in ``p``);
+``tau_m = None`` (the default) is SPEC §1's ideal actuator.
+
+Limits left unset follow from the vehicle: with a rotor-speed bound, ``U1_max = 4 b Ω_max²`` and each torque
+limit is the largest torque the rotors can produce about that axis while holding hover thrust with the
+other torques zero (a small linear programme over ``Ωi² ∈ [Ω_min², Ω_max²]``); without one, SPEC §1's
+``2 m g``, 0.5, 0.5, 0.05.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import numpy as np
+
+from ..errors import ParameterError
+
+#: Order of the parameter vector ``p`` taken by the symbolic plant.
+PARAM_NAMES = ("m", "g", "l", "Ix", "Iy", "Iz", "Jr", "b", "d",
+               "K1", "K2", "K3", "K4", "K5", "K6", "R")
+LIMIT_NAMES = ("U1_max", "U2_max", "U3_max", "U4_max", "tilt_max")
+#: Build-time rotor fields (SPEC §11), not part of ``p``.
+ROTOR_NAMES = ("config", "tau_m", "omega_min", "omega_max")
+CONFIGS = ("+", "x")
+#: SPEC §1 torque limits used when no rotor-speed bound defines them.
+SPEC_TORQUE_LIMITS = (0.5, 0.5, 0.05)
+
+# Fields that must be strictly positive; the others (Jr, drag) may be zero.
+_POSITIVE = {"m", "g", "l", "Ix", "Iy", "Iz", "b", "d", "R"}
+
+#: Plausible ranges (SI units) of a multirotor from a 1 g toy to a 10 t heavy lifter, on any body from a
+#: comet to Jupiter. Values outside are refused: they are typing errors (a unit slip, a missing exponent),
+#: and the simulation would only overflow. The rule is written in docs/files.md ("Plausible parameters").
+PLAUSIBLE = {"m": (1e-3, 1e4), "g": (0.1, 100.0), "l": (1e-3, 20.0), "Ix": (1e-9, 1e5), "Iy": (1e-9, 1e5),
+             "Iz": (1e-9, 1e5), "Jr": (0.0, 10.0), "b": (1e-12, 10.0), "d": (1e-15, 10.0), "R": (1e-3, 20.0),
+             **{f"K{i}": (0.0, 1e3) for i in range(1, 7)},
+             "tau_m": (0.0, 2.0), "omega_max": (1.0, 1e5), "omega_min": (0.0, 1e5)}
+#: radius of gyration sqrt(I/m) of each axis, m: a rigid body's mass sits within this distance of its axis
+GYRATION = (1e-3, 20.0)
+#: largest thrust-to-weight ratio U1_max / (m g) accepted (racing quadrotors reach about 10)
+MAX_THRUST_TO_WEIGHT = 100.0
+
+
+def _check_plausible(name, value, key=None):
+    lo, hi = PLAUSIBLE[key or name]
+    if not lo <= value <= hi:
+        raise ParameterError(f"parameter {name} = {value!r} is outside its plausible range [{lo:g}, {hi:g}] "
+                             f"(SI units; see docs/files.md, 'Plausible parameters')")
+    return value
+
+
+def _check_number(name, value, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterError(f"parameter {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ParameterError(f"parameter {name} must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise ParameterError(f"parameter {name} must be > 0, got {value!r}")
+    if nonnegative and value < 0:
+        raise ParameterError(f"parameter {name} must be >= 0, got {value!r}")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Actuator and tilt limits, identical for every controller (SPEC §1).
+
+    ``None`` means "follow from the vehicle" (see the module docstring): ``2 m g`` / SPEC §1's torques for an
+    ideal-actuator vehicle, the rotor-derived values when ``omega_max`` is set. :attr:`QuadParams.lim` holds
+    the resolved numbers.
+    """
+    U1_max: float | None = None
+    U2_max: float | None = None
+    U3_max: float | None = None
+    U4_max: float | None = None
+    tilt_max: float = 0.5
+
+    def __post_init__(self):
+        for name in LIMIT_NAMES:
+            v = getattr(self, name)
+            if v is None and name != "tilt_max":
+                continue
+            object.__setattr__(self, name, _check_number(f"limits.{name}", v, positive=True))
+        if self.tilt_max >= math.pi / 2:
+            raise ParameterError(f"parameter limits.tilt_max must be < pi/2, got {self.tilt_max!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class QuadParams:
+    """Physical parameters of the quadrotor (SPEC §1 nominal table by default).
+
+    Attributes are the SPEC symbols; ``R`` is the rotor radius used by the ground-effect model.
+    """
+    m: float = 0.74
+    g: float = 9.81
+    l: float = 0.2
+    Ix: float = 0.004
+    Iy: float = 0.004
+    Iz: float = 0.0084
+    Jr: float = 2.8385e-5
+    b: float = 2.9842e-5
+    d: float = 3.232e-7
+    K1: float = 5.567e-4
+    K2: float = 5.567e-4
+    K3: float = 5.567e-4
+    K4: float = 5.567e-4
+    K5: float = 5.567e-4
+    K6: float = 5.567e-4
+    R: float = 0.1
+    limits: Limits = dataclasses.field(default_factory=Limits)
+    config: str = "+"
+    tau_m: float | None = None
+    omega_min: float = 0.0
+    omega_max: float | None = None
+
+    def __post_init__(self):
+        for name in PARAM_NAMES:
+            v = _check_number(name, getattr(self, name), positive=name in _POSITIVE, nonnegative=True)
+            object.__setattr__(self, name, _check_plausible(name, v))
+        for axis in ("Ix", "Iy", "Iz"):
+            k = math.sqrt(getattr(self, axis) / self.m)
+            if not GYRATION[0] <= k <= GYRATION[1]:
+                raise ParameterError(f"parameters {axis} = {getattr(self, axis)!r} and m = {self.m!r} give a radius "
+                                     f"of gyration sqrt({axis}/m) = {k:.3g} m, outside the plausible "
+                                     f"[{GYRATION[0]:g}, {GYRATION[1]:g}] m")
+        if not isinstance(self.limits, Limits):
+            raise ParameterError(f"parameter limits must be a Limits, got {self.limits!r}")
+        if self.config not in CONFIGS:
+            raise ParameterError(f"unknown rotor configuration config = {self.config!r} (known: + , x)")
+        if self.tau_m is not None:
+            object.__setattr__(self, "tau_m", _check_plausible(
+                "tau_m", _check_number("tau_m", self.tau_m, nonnegative=True)))
+        object.__setattr__(self, "omega_min", _check_plausible(
+            "omega_min", _check_number("omega_min", self.omega_min, nonnegative=True)))
+        if self.omega_max is not None:
+            object.__setattr__(self, "omega_max", _check_plausible(
+                "omega_max", _check_number("omega_max", self.omega_max, positive=True)))
+            if self.omega_min >= self.omega_max:
+                raise ParameterError(f"parameter omega_min = {self.omega_min!r} must be < omega_max = "
+                                     f"{self.omega_max!r}")
+        hover = self.m * self.g
+        if self.omega_max is not None and 4 * self.b * self.omega_max ** 2 <= hover:
+            raise ParameterError(f"parameters cannot hover: m g = {hover:.6g} N but four rotors at omega_max = "
+                                 f"{self.omega_max:g} rad/s give 4 b omega_max^2 = "
+                                 f"{4 * self.b * self.omega_max ** 2:.6g} N")
+        if 4 * self.b * self.omega_min ** 2 >= hover:
+            raise ParameterError(f"parameters cannot hover: four rotors at omega_min = {self.omega_min:g} rad/s "
+                                 f"already give {4 * self.b * self.omega_min ** 2:.6g} N >= m g = {hover:.6g} N")
+        if self.lim.U1_max <= hover:
+            raise ParameterError(f"parameters cannot hover: limits.U1_max = {self.lim.U1_max:.6g} N is not above "
+                                 f"m g = {hover:.6g} N")
+        if self.lim.U1_max > MAX_THRUST_TO_WEIGHT * hover:
+            raise ParameterError(f"limits.U1_max = {self.lim.U1_max:.6g} N is {self.lim.U1_max / hover:.3g} times "
+                                 f"the weight m g = {hover:.6g} N (at most {MAX_THRUST_TO_WEIGHT:g} is plausible)")
+        torque_cap = MAX_THRUST_TO_WEIGHT * hover * self.l
+        for name in LIMIT_NAMES[1:4]:
+            v = getattr(self.lim, name)
+            if v > torque_cap:
+                raise ParameterError(f"limits.{name} = {v:.6g} N m is above {MAX_THRUST_TO_WEIGHT:g} m g l = "
+                                     f"{torque_cap:.6g} N m, more torque than any plausible rotor arm gives")
+
+    @property
+    def U1_max(self) -> float:
+        return self.lim.U1_max
+
+    @property
+    def motors(self) -> bool:
+        """Whether the first-order motor model of SPEC §11 is on (``tau_m`` set)."""
+        return self.tau_m is not None
+
+    @functools.cached_property
+    def lim(self) -> Limits:
+        """The limits with every unset value resolved from the vehicle (module docstring)."""
+        typed = self.limits
+        if self.omega_max is None:
+            u1 = 2.0 * self.m * self.g
+            torques = SPEC_TORQUE_LIMITS
+        else:
+            u1 = 4 * self.b * self.omega_max ** 2
+            torques = rotor_torque_limits(self)
+        values = [u1 if typed.U1_max is None else typed.U1_max]
+        values += [t if v is None else v for t, v in zip(torques, (typed.U2_max, typed.U3_max, typed.U4_max))]
+        return Limits(*values, tilt_max=typed.tilt_max)
+
+    def u_max(self) -> np.ndarray:
+        """Upper bounds of ``[U1, U2, U3, U4]`` (U1 ≥ 0, the torques symmetric)."""
+        lim = self.lim
+        return np.array([lim.U1_max, lim.U2_max, lim.U3_max, lim.U4_max])
+
+    def mixing_matrix(self) -> np.ndarray:
+        """``M`` with ``U = M [Ω1², …, Ω4²]`` for this configuration (see :func:`rotor_geometry`)."""
+        pos, spin = rotor_geometry(self.config, self.l)
+        return np.vstack([self.b * np.ones(4), self.b * pos[:, 1], -self.b * pos[:, 0], self.d * spin])
+
+    def hover_speed(self) -> float:
+        """Rotor speed (rad/s) at which four rotors carry ``m g``."""
+        return math.sqrt(self.m * self.g / (4 * self.b))
+
+    def vector(self) -> np.ndarray:
+        """The parameter vector ``p`` in :data:`PARAM_NAMES` order."""
+        return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
+
+    def replace(self, **changes) -> "QuadParams":
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data: dict, base: "QuadParams | None" = None) -> "QuadParams":
+        """Build from a mapping of SPEC symbols, rotor fields (:data:`ROTOR_NAMES`) and an optional ``limits``
+        table.
+
+        Missing keys keep their value in ``base`` (default: the SPEC §1 nominal vehicle); unknown keys are an
+        error. ``limits`` entries override ``base``'s typed limits one by one.
+        """
+        data = dict(data)
+        limits = data.pop("limits", {})
+        data.pop("about", None)  # a preset's provenance table
+        unknown = sorted(set(data) - set(PARAM_NAMES) - set(ROTOR_NAMES))
+        if unknown:
+            raise ParameterError(f"unknown parameter {unknown[0]!r} (known: {', '.join(PARAM_NAMES + ROTOR_NAMES)}, "
+                                 f"[limits])")
+        if not isinstance(limits, dict):
+            raise ParameterError(f"[limits] must be a table, got {limits!r}")
+        unknown = sorted(set(limits) - set(LIMIT_NAMES))
+        if unknown:
+            raise ParameterError(f"unknown limit {unknown[0]!r} (known: {', '.join(LIMIT_NAMES)})")
+        if "config" in data and not isinstance(data["config"], str):
+            raise ParameterError(f"parameter config must be '+' or 'x', got {data['config']!r}")
+        base = base or cls()
+        typed = {**dataclasses.asdict(base.limits), **limits}
+        merged = {n: getattr(base, n) for n in PARAM_NAMES + ROTOR_NAMES}
+        merged.update(data)
+        return cls(**merged, limits=Limits(**typed))
+
+    @classmethod
+    def from_toml(cls, path, base: "QuadParams | None" = None) -> "QuadParams":
+        """Load from a TOML file whose keys are the SPEC symbols (see :meth:`from_dict`)."""
+        from ..files import read_toml
+        return cls.from_dict(read_toml(path, "parameter"), base)
+
+    @classmethod
+    def from_vector(cls, p, limits: Limits | None = None) -> "QuadParams":
+        p = np.asarray(p, dtype=float).ravel()
+        if p.size != len(PARAM_NAMES):
+            raise ParameterError(f"parameter vector must have {len(PARAM_NAMES)} entries, got {p.size}")
+        return cls(**dict(zip(PARAM_NAMES, p.tolist())), limits=limits or Limits())
+
+
+def rotor_geometry(config: str, arm: float):
+    """Rotor positions ``(4, 2)`` in the body x-y plane and spin signs (SPEC §1, §11).
+
+    ``+`` (SPEC §1): rotor 1 front ``(l, 0)``, 2 right ``(0, −l)``, 3 back ``(−l, 0)``, 4 left ``(0, l)``.
+    ``x`` (Crazyflie, numbered as rotorpy's vehicle files): 1 ``(a, a)``, 2 ``(a, −a)``, 3 ``(−a, −a)``,
+    4 ``(−a, a)`` with ``a = l/√2``. Both spin as ``(+, −, +, −)``: yaw moment ``d Σ sᵢ Ωᵢ²`` and
+    ``Ω̄r = Σ sᵢ Ωᵢ``. Torques are ``(Σ yᵢ Fᵢ, −Σ xᵢ Fᵢ)`` with ``Fᵢ = b Ωᵢ²`` (thrust along body z).
+    """
+    if config == "+":
+        pos = np.array([[arm, 0.0], [0.0, -arm], [-arm, 0.0], [0.0, arm]])
+    elif config == "x":
+        a = arm / math.sqrt(2.0)
+        pos = np.array([[a, a], [a, -a], [-a, -a], [-a, a]])
+    else:
+        raise ParameterError(f"unknown rotor configuration {config!r} (known: + , x)")
+    return pos, np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def rotor_torque_limits(params: "QuadParams"):
+    """Largest ``|U2|, |U3|, |U4|`` the rotors give at hover thrust with the other torques zero (an LP)."""
+    from scipy.optimize import linprog
+    M = params.mixing_matrix()
+    lo, hi = params.omega_min ** 2, params.omega_max ** 2
+    out = []
+    for j in (1, 2, 3):
+        rows = [0] + [i for i in (1, 2, 3) if i != j]
+        rhs = [params.m * params.g, 0.0, 0.0]
+        res = linprog(-M[j], A_eq=M[rows], b_eq=rhs, bounds=[(lo, hi)] * 4, method="highs")
+        if res.status != 0:
+            raise ParameterError(f"rotor limits leave no torque about axis {j} at hover (linear programme: "
+                                 f"{res.message})")
+        out.append(float(-res.fun))
+    return tuple(out)
+
+
+NOMINAL = QuadParams()

@@ -1,0 +1,3 @@
+"""Fractional operators as stateful CasADi graphs (Grünwald–Letnikov, Oustaloup, refined Oustaloup) and their
+frequency responses.
+"""

@@ -1,0 +1,202 @@
+"""The paper's claims (SPEC §10) and the one rule that judges them.
+
+The same three words, computed here, appear in ``report.md`` and in ``results.json`` (``conclusions``):
+
+* ``reproduces``: in *every* channel the claim names, AFOTISMC improves by at least the claimed figure. That
+  is the smaller end of a range. For an "up to X %" claim it is :data:`NEAR` · X, because a claim of "up to
+  −58 %" is not reproduced by −13 %.
+* ``smaller``: *same direction, smaller*. Every named channel improves, but some by less than that.
+* ``does not hold``: in at least one named channel, AFOTISMC is worse than the baseline, or equal to it.
+
+The margin is the smallest measured reduction minus the threshold, in percentage points. It is negative when
+short of the claim.
+
+The claims that are not percentages follow the same words:
+
+* :func:`chattering_verdict`, "eliminates chattering": ``reproduces`` only when AFOTISMC's largest torque
+  chattering index is at most :data:`CHATTER_THRESHOLD` on S1, on the S2 median and on the S5 median of every
+  vehicle flown. Otherwise ``does not hold``, naming where it fails.
+* :func:`ground_verdict`, "the adaptive law compensates the ground effect":
+  * ``reproduces``: AFOTISMC's z-IAE factor (ground effect on / off) is the smallest of all and within 10 %;
+  * ``smaller``: it is the smallest, but above 1.1;
+  * ``does not hold``: some controller degrades less.
+* :func:`trend_verdict`, "larger α lowers energy and altitude error":
+  * ``reproduces``: both fall monotonically;
+  * ``smaller``: both are lower at the largest α, but not monotonically;
+  * ``does not hold``: either is higher at the largest α.
+* :func:`khat_verdict`, "the adaptive gains stay bounded": ``reproduces`` only when no k̂ ever sits at its
+  projection cap. A gain held by the cap is bounded by the cap, not by the law.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from ..model.names import CHANNELS, INPUT_NAMES, POSITION
+from ..sim.metrics import CHATTER_THRESHOLD
+
+#: an "up to X %" claim is reproduced by a reduction of at least NEAR · X
+NEAR = 0.8
+TORQUES = ("U2", "U3", "U4")
+WORDS = ("reproduces", "smaller", "does not hold")
+
+#: the rule, as the report states it
+RULE = ("*reproduces*: every channel the claim names improves by at least the claimed figure (the smaller "
+        f"end of a range; for \"up to X %\", at least {NEAR:g}·X). *smaller* (same direction, smaller): every "
+        "named channel improves, some by less. *does not hold*: AFOTISMC is worse than (or equal to) the "
+        "baseline in at least one named channel. Margin: the smallest measured reduction minus that "
+        "threshold, in percentage points (negative = short of the claim).")
+
+
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """A claim of the paper (SPEC §10): AFOTISMC's % change against ``baseline`` on a ``quantity``."""
+    id: str
+    text: str
+    baseline: str
+    quantity: str        # "position", "yaw", "all-states", "ISI"
+    claimed: tuple       # claimed reduction in %, (low, high); a single figure has low == high; (0, X): up to X
+
+    @property
+    def up_to(self) -> bool:
+        return self.claimed[0] == 0 and self.claimed[1] > 0
+
+    @property
+    def threshold(self) -> float:
+        """The reduction (%) that reproduces the claim."""
+        return NEAR * self.claimed[1] if self.up_to else self.claimed[0]
+
+
+CLAIMS = (
+    Claim("C1", "vs SMC: position IAE −53 % (abstract)", "smc", "position", (53.0, 53.0)),
+    Claim("C2", "vs SMC: yaw IAE −77 % (abstract)", "smc", "yaw", (77.0, 77.0)),
+    Claim("C3", "vs SMC: IAE −62…−84 % over all states (body text)", "smc", "all-states", (62.0, 84.0)),
+    Claim("C4", "vs FOGSMC: position IAE −12…−31 %", "fogsmc", "position", (12.0, 31.0)),
+    Claim("C5", "vs FOGSMC: yaw IAE up to −58 %", "fogsmc", "yaw", (0.0, 58.0)),
+    Claim("C6", "vs SMC: control energy ISI −20…−40 % in all channels", "smc", "ISI", (20.0, 40.0)),
+    Claim("C7", "vs FOGSMC: control energy ISI −20…−40 % in all channels", "fogsmc", "ISI", (20.0, 40.0)),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Verdict:
+    """One claim judged: the word (:data:`WORDS`), the margin in percentage points (``None`` for the claims
+    that are not percentages) and what decided it."""
+    word: str
+    margin_pp: float | None
+    detail: str
+
+    def __post_init__(self):
+        if self.word not in WORDS:
+            raise ValueError(f"verdict word must be one of {WORDS}, got {self.word!r}")
+
+
+def reduction(new, old):
+    """% reduction of ``new`` against ``old`` (positive = AFOTISMC lower)."""
+    return 100.0 * (old - new) / old
+
+
+def measured(m_new, m_old, quantity):
+    """The measured reductions of a claim's ``quantity``: a list of ``(channel label, %)``."""
+    if quantity == "position":
+        return [("x+y+z", reduction(sum(m_new["IAE"][c] for c in POSITION), sum(m_old["IAE"][c] for c in POSITION)))]
+    if quantity == "yaw":
+        return [("ψ", reduction(m_new["IAE"]["psi"], m_old["IAE"]["psi"]))]
+    if quantity == "all-states":
+        return [(c, reduction(m_new["IAE"][c], m_old["IAE"][c])) for c in CHANNELS]
+    return [(u, reduction(m_new["ISI"][u], m_old["ISI"][u])) for u in INPUT_NAMES]
+
+
+def verdict(claim: Claim, meas) -> Verdict:
+    """Judge ``claim`` on its measured reductions ``meas`` (``[(label, %)]``) by :data:`RULE`."""
+    label, worst = min(meas, key=lambda kv: kv[1])
+    margin = float(worst - claim.threshold)
+    if worst <= 0:
+        word = "does not hold"
+    elif worst >= claim.threshold:
+        word = "reproduces"
+    else:
+        word = "smaller"
+    return Verdict(word, margin, f"weakest channel {label}: {-worst:+.1f} % against the threshold "
+                                 f"−{claim.threshold:g} %")
+
+
+def judge(results, scenario="S1") -> list:
+    """Every claim against ``scenario`` (``S1``: the single run; ``S2``: the medians), as dicts for
+    ``results.json`` and the report."""
+    def m(c):
+        return results["S1"][c] if scenario == "S1" else results["S2"][c]["median"]
+    rows = []
+    for cl in CLAIMS:
+        meas = measured(m("afotismc"), m(cl.baseline), cl.quantity)
+        v = verdict(cl, meas)
+        rows.append({"id": cl.id, "claim": cl.text, "claimed": list(cl.claimed), "threshold": cl.threshold,
+                     "measured": [[k, float(x)] for k, x in meas], "verdict": v.word, "margin_pp": v.margin_pp,
+                     "detail": v.detail, "scenario": scenario})
+    return rows
+
+
+def _worst_torque(m):
+    return max(m["CI"][u] for u in TORQUES)
+
+
+def chattering_verdict(results) -> tuple[Verdict, dict]:
+    """"Eliminates chattering", judged where the controllers fly: S1, the S2 median and the S5 median of every
+    vehicle in ``results["S5"]``. Returns the verdict and the largest torque index per place and controller."""
+    places = {"S1": {c: _worst_torque(results["S1"][c]) for c in results["S1"]},
+              "S2 median": {c: _worst_torque(results["S2"][c]["median"]) for c in results["S2"]}}
+    for v, by_c in (results.get("S5") or {}).items():
+        places[f"S5 {v}"] = {c: m["median"]["chatter_torque"] for c, m in by_c.items() if "median" in m}
+        if "afotismc" not in places[f"S5 {v}"]:
+            places[f"S5 {v}"]["afotismc"] = float("inf")  # every seed diverged
+    above = [(p, d["afotismc"]) for p, d in places.items() if d["afotismc"] > CHATTER_THRESHOLD]
+    where = ", ".join(places)
+    if above:
+        word = "does not hold"
+        detail = "above {:g} /s on ".format(CHATTER_THRESHOLD) + ", ".join(f"{p} ({x:.3g} /s)" for p, x in above)
+    else:
+        word = "reproduces"
+        detail = f"at most {CHATTER_THRESHOLD:g} /s on every torque on {where}"
+    if not results.get("S5"):
+        detail += "; S5 (real vehicles) was not flown, so this is judged on S1 and S2 only"
+    return Verdict(word, None, detail), places
+
+
+def ground_degradation(s3):
+    """``IAE_z(ground effect on) / IAE_z(off)`` per controller."""
+    return {c: v["on"]["IAE"]["z"] / v["off"]["IAE"]["z"] for c, v in s3.items()}
+
+
+def ground_verdict(s3) -> Verdict:
+    d = ground_degradation(s3)
+    best = min(d, key=d.get)
+    a = d["afotismc"]
+    if best != "afotismc":
+        word = "does not hold"
+    else:
+        word = "reproduces" if a <= 1.1 else "smaller"
+    others = ", ".join(f"{c} ×{r:.3g}" for c, r in d.items() if c != "afotismc")
+    return Verdict(word, None, f"ground effect multiplies AFOTISMC's z IAE by ×{a:.3g} ({others}); "
+                               "reproduces = the smallest factor of all and within 10 %")
+
+
+def trend_verdict(s4) -> Verdict:
+    a = sorted(s4, key=float)
+    z = [s4[k]["IAE"]["z"] for k in a]
+    e = [s4[k]["effort"] for k in a]
+    mono = all(z[i + 1] <= z[i] for i in range(len(z) - 1)) and all(e[i + 1] <= e[i] for i in range(len(e) - 1))
+    lower = z[-1] < z[0] and e[-1] < e[0]
+    word = "reproduces" if mono else ("smaller" if lower else "does not hold")
+    detail = (f"α {a[0]} → {a[-1]}: z IAE ×{z[-1] / z[0]:.3g}, effort ×{e[-1] / e[0]:.3g}"
+              + ("" if mono else ", not monotonic" if lower else
+                 " (" + " and ".join(n for n, v in (("z IAE", z), ("effort", e)) if v[-1] >= v[0]) + " higher)"))
+    return Verdict(word, None, detail)
+
+
+def khat_verdict(places) -> Verdict:
+    """``places``: ``{place: (largest k̂, worst fraction of time at the cap)}`` for AFOTISMC."""
+    held = [(p, cap) for p, (_, cap) in places.items() if cap is not None and cap > 0]
+    kmax = ", ".join(f"{p} {k:.3g}" for p, (k, _) in places.items() if k is not None)
+    if held:
+        return Verdict("does not hold", None, "k̂ sits at its projection cap: " + ", ".join(
+            f"{p} {cap:.1%} of the time" for p, cap in held) + f" (largest k̂: {kmax})")
+    return Verdict("reproduces", None, f"no k̂ ever at its projection cap (largest k̂: {kmax})")

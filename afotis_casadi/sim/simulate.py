@@ -1,0 +1,673 @@
+"""Closed-loop simulation: plant + cascade controller + controller memory in one CasADi step function.
+
+The step ``(X, t, ref, exo, p_true, p_nom, gains) → (X⁺, Y)`` is rolled out with ``mapaccum`` in chunks
+(no Python loop per step); between chunks the run is checked for divergence and progress is reported.
+``X`` stacks the plant state and the controller memory; ``ref`` is the reference sample
+``[r, ṙ, r̈]`` of ``[x_d, y_d, z_d, ψ_d]`` (evaluated from the symbolic reference once per time grid);
+``exo`` carries the per-step disturbance samples (SPEC §6); ``Y`` is the per-step record (references,
+inputs, errors, internal signals).
+
+Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
+over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
+contact.
+
+Real vehicles (SPEC §11), each part optional and in the same graph: rotor speeds become states when the
+vehicle has a motor model (:mod:`afotis_casadi.model.actuators`); :class:`~afotis_casadi.model.loop.LoopSettings` adds
+the control period with zero-order hold, a delay and sensor noise (:mod:`afotis_casadi.model.loop`). With all of
+it off the graph is exactly SPEC §1's loop. ``X = [plant state (12), controller memory, rotor speeds (4,
+motor model), held command (4) and delay line (4 n_d) (sampled loop)]``; ``exo`` gets a tick column
+(sampled loop) and 12 noise columns (noise on).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+import sys
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..control.cascade import CascadeController
+from ..errors import ParameterError, SimulationDiverged
+from ..model import actuators, plant
+from ..model.disturbances import Disturbances
+from ..model.loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
+from ..model.names import CHANNELS
+from ..model.params import NOMINAL, PARAM_NAMES, QuadParams
+from ..model.references import REF_NAMES, Reference, builtin
+from .compiled import CompileError, Rollout, Sampler, jit_directory
+from .hoisting import hoist_parameters
+
+N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
+INTEGRATORS = ("euler", "rk4")
+_K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
+TILT_LIMIT = math.pi / 2
+
+
+def record_names(controller: CascadeController, signal_names):
+    """Column names of the per-step record ``Y``."""
+    ref = [f"{n}{suffix}" for suffix in ("", "_dot", "_ddot") for n in REF_NAMES]
+    return ref + list(plant.INPUT_NAMES) + [f"e_{c}" for c in CHANNELS] + list(signal_names)
+
+
+def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None, omega_r=None, config="+"):
+    """One plant step with the input held: drag scaling, Dryden wind force, Euler/RK4, ground contact.
+
+    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6). ``omega_r`` and
+    ``config``: see :func:`afotis_casadi.model.plant.dynamics`.
+    """
+    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
+    scale = ca.SX.ones(plant.N_PARAM)
+    for j, idx in enumerate(_K_INDEX):
+        scale[idx] = exo[9 + j]
+    p_step = p_true * scale
+    m_true = p_true[PARAM_NAMES.index("m")]
+
+    def xdot(xx):
+        wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
+        d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
+        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth, omega_r=omega_r, config=config)
+
+    if integrator == "euler":
+        x_next = x + h * xdot(x)
+    else:
+        k1 = xdot(x)
+        k2 = xdot(x + h / 2 * k1)
+        k3 = xdot(x + h / 2 * k2)
+        k4 = xdot(x + h * k3)
+        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    # ground contact (SPEC §1 choice)
+    z_next = ca.fmax(x_next[2], 0)
+    vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
+    return ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
+
+
+def plant_step_function(h, ground=False, integrator="euler", config="+"):
+    """:func:`plant_step` as a CasADi Function ``(x, U, exo, p_true) → x_next``."""
+    check_step(h)
+    x, U = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT)
+    exo, p = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM)
+    x_next = plant_step(x, U, exo, p, h, ground, integrator, config=config)
+    return ca.Function("plant_step", [x, U, exo, p], [ca.densify(x_next)], ["x", "U", "exo", "p_true"], ["x_next"])
+
+
+def exogenous(disturbances: Disturbances, t, params: QuadParams):
+    """Per-step exogenous samples ``(exo (N, 16), true parameters)`` for the step times ``t``."""
+    d, v_wind, scale, drawn = disturbances.realise(t, params)
+    # the wind-drag c_w (v_wind − v) exists only with Dryden turbulence on; otherwise it would add
+    # a linear drag the controllers do not model
+    c_w = disturbances.dryden_cw if disturbances.dryden_w20 is not None else 0.0
+    return np.ascontiguousarray(np.column_stack([d, v_wind, scale, np.full(t.size, c_w)])), drawn
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopLayout:
+    """Where the parts of the closed-loop state ``X`` and of ``exo`` sit (SPEC §11 parts optional)."""
+    n_memory: int
+    motors: bool
+    sampled: bool
+    delay: int
+    noise: bool
+
+    @property
+    def i_omega(self):
+        return plant.N_STATE + self.n_memory
+
+    @property
+    def i_hold(self):
+        return self.i_omega + (4 if self.motors else 0)
+
+    @property
+    def n_x(self):
+        return self.i_hold + ((4 + 4 * self.delay) if self.sampled else 0)
+
+    @property
+    def n_exo(self):
+        return N_EXO + (1 if self.sampled else 0) + (12 if self.noise else 0)
+
+    def state_name(self, j):
+        if j < plant.N_STATE:
+            return plant.STATE_NAMES[j]
+        if j < self.i_omega:
+            return f"controller memory[{j - plant.N_STATE}]"
+        if j < self.i_hold:
+            return f"rotor speed Omega{j - self.i_omega + 1}"
+        return f"held command[{j - self.i_hold}]"
+
+
+def vehicle_step(x, U, omega, exo, p_true, p_nom, h, params: QuadParams, ground=False, integrator="euler",
+                 smooth=None, moments="euler"):
+    """One plant step of the vehicle for the held command ``U``: ``(x_next, Ω_next, U_act)``.
+
+    With rotors (``omega`` given, ``params.motors``), the mixer turns ``U`` into speed commands for the
+    nominal vehicle, the rotors follow them with their lag and the true rotors make the wrench ``U_act``;
+    without, ``U_act = U`` and ``Ω_next`` is ``None``. ``moments="body"``: ``U`` holds body moments (what a
+    deployed controller commands, :func:`~afotis_casadi.model.plant.body_moments`), turned into the model's
+    Euler-axis torques by :func:`~afotis_casadi.model.plant.euler_torques` at the current state.
+    """
+    if omega is None:
+        U_act, omega_next, omega_r = U, None, None
+    else:
+        omega_cmd = actuators.motor_command(U, p_nom, params)
+        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
+        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
+        omega_r = plant.gyroscopic_speed(omega_mean)
+    U_model = plant.euler_torques(x, U_act, p_true) if moments == "body" else U_act
+    x_next = plant_step(x, U_model, exo, p_true, h, ground, integrator, smooth, omega_r, params.config)
+    return x_next, omega_next, U_act
+
+
+def vehicle_step_function(h, params: QuadParams, ground=False, integrator="euler", moments="euler"):
+    """:func:`vehicle_step` as a CasADi Function ``(x, U, Ω, exo, p_true, p_nom) → (x_next, Ω_next, U_act)``
+    (``Ω`` has 4 entries; ignored, and ``Ω_next = Ω``, for a vehicle without rotor dynamics)."""
+    check_step(h)
+    x, U, om = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT), ca.SX.sym("omega", 4)
+    exo, pt, pn = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM), ca.SX.sym("p_nom", plant.N_PARAM)
+    x_next, om_next, U_act = vehicle_step(x, U, om if params.motors else None, exo, pt, pn, h, params, ground,
+                                          integrator, moments=moments)
+    return ca.Function("vehicle_step", [x, U, om, exo, pt, pn],
+                       [ca.densify(x_next), ca.densify(om_next if om_next is not None else om), ca.densify(U_act)],
+                       ["x", "U", "omega", "exo", "p_true", "p_nom"], ["x_next", "omega_next", "U_act"])
+
+
+def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
+               ground: bool = False, integrator: str = "euler", smooth: float | None = None,
+               loop: LoopSettings = IDEAL):
+    """The closed-loop step function and the names of its record columns.
+
+    Returns
+    -------
+    step : casadi.Function ``(X, t, ref, exo, p_true, p_nom, gains) → (X_next, Y)``
+    names : list of the ``Y`` row names
+    layout : :class:`LoopLayout` of ``X`` and ``exo``
+    """
+    check_step(h)
+    if integrator not in INTEGRATORS:
+        raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
+    n_ratio = loop.ratio(h)
+    lay = LoopLayout(controller.n_memory, params.motors, loop.sampled(h), loop.delay, loop.noise is not None)
+    Tc = h * n_ratio
+    nm = controller.n_memory
+    X = ca.SX.sym("X", lay.n_x)
+    t = ca.SX.sym("t")
+    ref_in = ca.SX.sym("ref", 12)
+    exo = ca.SX.sym("exo", lay.n_exo)
+    p_true = ca.SX.sym("p_true", plant.N_PARAM)
+    p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
+    gains = ca.SX.sym("gains", len(controller.gain_names))
+    x, mem = X[:plant.N_STATE], X[plant.N_STATE:plant.N_STATE + nm]
+    noise = exo[N_EXO + (1 if lay.sampled else 0):] if lay.noise else None
+    x_seen = x + noise if lay.noise else x
+
+    ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
+    U, mem_next, errors, signals = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    if lay.noise:
+        errors = errors - noise[0:6]  # the record's errors are the true ones (e is affine in x)
+
+    extra_next, extra_rec, extra_names = [], [], []
+    if lay.sampled:
+        # zero-order hold and an n_d-period delay line, advanced only at control instants
+        tick = exo[N_EXO]
+        hold = X[lay.i_hold:lay.i_hold + 4]
+        line = X[lay.i_hold + 4:lay.n_x]
+        if lay.delay:
+            arriving, line_next = line[-4:], ca.vertcat(U, line[:-4])
+        else:
+            arriving, line_next = U, line
+        U = ca.if_else(tick, arriving, hold)
+        mem_next = ca.if_else(tick, mem_next, mem)
+        hold_next = ca.vertcat(U, ca.if_else(tick, line_next, line))
+    omega = X[lay.i_omega:lay.i_omega + 4] if lay.motors else None
+    x_next, omega_next, U_act = vehicle_step(x, U, omega, exo[:N_EXO], p_true, p_nom, h, params, ground,
+                                             integrator, smooth)
+    if lay.motors:
+        extra_next.append(omega_next)
+        extra_rec += [U_act, omega]
+        extra_names += [f"{n}_act" for n in plant.INPUT_NAMES] + [f"Omega{i}" for i in range(1, 5)]
+    if lay.sampled:
+        extra_next.append(hold_next)
+    Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values(), *extra_rec)
+    step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
+                       [ca.densify(ca.vertcat(x_next, mem_next, *extra_next)), ca.densify(Y)],
+                       ["X", "t", "ref", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
+    return step, record_names(controller, signals.keys()) + extra_names, lay
+
+
+def _available_memory():
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return 8 * 2 ** 30
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """Time series of one closed-loop run (index k: time ``t[k]``, input held on ``[t[k], t[k+1])``).
+
+    Attributes
+    ----------
+    t : (N,) times.
+    x : (N, 12) plant states at ``t``; ``x_final`` the state after the last step.
+    record : (N, n) per-step record; columns by name with :meth:`__getitem__`.
+    names : record column names (references ``x_d…``, inputs ``U1…U4``, errors ``e_x…``, signals).
+    memory_final : controller memory after the last step.
+    info : run settings (controller, gains, scenario, seed, h, …).
+    """
+    t: np.ndarray
+    x: np.ndarray
+    x_final: np.ndarray
+    record: np.ndarray
+    names: list
+    memory_final: np.ndarray
+    info: dict
+    full: dict | None = None
+    n_steps: int | None = None
+    #: the steps between two rows of ``t``/``x``/``record`` (1: every step)
+    stride: int = 1
+
+    def series(self, name):
+        """Signal ``name`` at every step: the full-rate metric column of a decimated run, else the record."""
+        if self.full is not None and name in self.full:
+            return self.full[name]
+        return self[name]
+
+    @property
+    def t_full(self):
+        """The time of every step (also for a decimated run)."""
+        return self.t if self.full is None else np.arange(self.n_steps) * self.h
+
+    def __getitem__(self, name):
+        if name in plant.STATE_NAMES:
+            return self.x[:, plant.STATE_NAMES.index(name)]
+        try:
+            return self.record[:, self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no signal {name!r} (states: {', '.join(plant.STATE_NAMES)}; "
+                           f"record: {', '.join(self.names)})") from None
+
+    @functools.cached_property
+    def U(self):
+        """(N, 4) inputs at every step (a C-ordered copy, made once: every metric reads it, and sums in
+        the same order whether the run was decimated or not)."""
+        if self.full is not None:
+            return np.column_stack([self.full[n] for n in plant.INPUT_NAMES])
+        return np.ascontiguousarray(self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]])
+
+    @functools.cached_property
+    def errors(self):
+        """(N, 6) tracking errors at every step (a copy, made once)."""
+        if self.full is not None:
+            return np.column_stack([self.full[f"e_{c}"] for c in CHANNELS])
+        return np.ascontiguousarray(self.record[:, [self.names.index(f"e_{c}") for c in CHANNELS]])
+
+    @property
+    def h(self):
+        return self.info["h"]
+
+    def save(self, path, every: int = 1, dtype=None):
+        """Write the series to a compressed ``.npz`` (keys: t, x, x_final, record, names, info as JSON).
+
+        ``every``: keep every n-th row; ``dtype``: e.g. ``np.float32`` for the state and record columns
+        (``t`` and ``x_final`` stay float64; a record with values beyond that type stays float64).
+        ``info["saved"]`` says what was kept.
+        """
+        import json
+        every = int(every)
+        if every < 1:
+            raise ParameterError(f"every must be >= 1, got {every!r}")
+        x, rec = self.x[::every], self.record[::every]
+        if dtype is not None:  # values a float32 cannot hold (a flight gone wild) keep the file in float64
+            top = np.finfo(dtype).max
+            if any(np.any(np.abs(a[np.isfinite(a)]) > top) for a in (x, rec)):
+                dtype = None
+        cast = (lambda a: a) if dtype is None else (lambda a: np.asarray(a, dtype=dtype))
+        info = {**self.info, "saved": {"every": every * self.stride, "dtype": np.dtype(dtype or self.x.dtype).name}}
+        np.savez_compressed(path, t=self.t[::every], x=cast(x), x_final=self.x_final,
+                            record=cast(rec), names=np.array(self.names),
+                            info=json.dumps(info, default=str))
+
+
+class Simulator:
+    """A compiled closed loop for one controller, reference and plant configuration.
+
+    Building the graph costs a few hundred ms; :meth:`run` can then be called for many gains, parameter
+    sets and disturbance draws without rebuilding.
+    """
+
+    def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
+                 params: QuadParams = NOMINAL, ground: bool = False, integrator: str = "euler",
+                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL):
+        t0 = time.perf_counter()
+        self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
+        self.ground, self.integrator, self.jit, self.loop = ground, integrator, bool(jit), loop
+        self.step, self.names, self.layout = build_step(controller, reference, h, params, ground, integrator,
+                                                        loop=loop)
+        self._step_hoisted, self._theta = hoist_parameters(self.step)
+        self.chunk = int(chunk)
+        if self.chunk < 1:
+            raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
+        self._rollouts, self._buffers, self._refs, self._compiled = {}, {}, {}, None
+        self._exo_cache = {}
+        self.build_time = time.perf_counter() - t0
+        #: build, compile (of the rolled-out loop, when ``jit``) and run times of the last :meth:`run`
+        self.timing = {"build_s": self.build_time, "compile_s": 0.0, "run_s": 0.0, "steps": 0}
+
+    @classmethod
+    def for_scenario(cls, controller: CascadeController, scenario, params: QuadParams = NOMINAL,
+                     h: float = 1e-3, ground: bool | None = None, reference: Reference | None = None, **kw):
+        """The simulator of ``scenario`` (a :class:`~afotis_casadi.model.scenarios.Scenario`): its builtin
+        reference, ground effect and loop (control period, delay, sensor noise).
+
+        Parameters
+        ----------
+        controller, params, h
+            As for the constructor (``params``: the vehicle flown).
+        ground
+            Ground effect; ``None`` takes the scenario's.
+        reference
+            A reference other than the scenario's (``simulate --reference FILE``).
+        **kw
+            ``integrator``, ``chunk``, ``jit``, ``loop`` (a loop other than the scenario's).
+
+        Returns
+        -------
+        Simulator
+        """
+        kw.setdefault("loop", scenario.loop)
+        return cls(controller, builtin(scenario.reference) if reference is None else reference, h=h, params=params,
+                   ground=scenario.ground_effect if ground is None else ground, **kw)
+
+    def rollout(self, n):
+        """``mapaccum`` of ``n`` steps with constant inputs (parameters, gains) given once (cached).
+
+        The purely parametric part of the step (e.g. Oustaloup coefficients as functions of a tunable α)
+        is evaluated once per call, not once per step.
+        """
+        if n not in self._rollouts:
+            acc = self._step_hoisted.mapaccum(f"mapaccum_{n}", n)
+            ins = [ca.MX.sym(self.step.name_in(i), self.step.size1_in(i), n if i in (1, 2, 3) else 1)
+                   for i in range(self.step.n_in())]
+            theta = self._theta(*ins[4:])
+            self._rollouts[n] = ca.Function(f"rollout_{n}", ins, acc(*ins, theta),
+                                            self.step.name_in(), ["X_traj", "Y"])
+        return self._rollouts[n]
+
+    def exogenous(self, disturbances: Disturbances, t):
+        """Per-step exogenous samples of this loop ``(exo (N, n_exo), true parameters)``: the disturbances
+        (:func:`exogenous`), then the control-instant ticks and the sensor noise when the loop has them."""
+        exo, drawn = exogenous(disturbances, t, self.params)
+        lay = self.layout
+        cols = [exo]
+        if lay.sampled:
+            cols.append(self.loop.ticks(t.size, self.h)[:, None])
+        if lay.noise:
+            cols.append(self.loop.noise.realise(t.size, self.h, disturbances.seed))
+        return (np.ascontiguousarray(np.column_stack(cols)) if len(cols) > 1 else exo), drawn
+
+    def _exogenous_cached(self, disturbances, n_steps, t):
+        """:meth:`exogenous` for the run's steps, kept for the last two draws: a tuner flies many gain sets
+        through one scenario and seed, and realising its gusts and noise again each time was a sixth of a
+        run. The arrays are read-only (every run reads them; none writes them)."""
+        key = (repr(disturbances), n_steps)  # its fields hold dicts: the exact repr is the key
+        cache = self._exo_cache
+        if key not in cache:
+            exo, drawn = self.exogenous(disturbances, t)
+            exo.flags.writeable = False
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[key] = (exo, drawn)
+        return cache[key]
+
+    def initial_state(self, x0=None):
+        """``X(0)``: the plant state (default: the reference's), the controller's initial memory, rotors at the
+        nominal hover speed, and the nominal hover command held and in the delay line."""
+        x0 = self.reference.x0 if x0 is None else np.asarray(x0, dtype=float)
+        if x0.shape != (plant.N_STATE,) or not np.all(np.isfinite(x0)):
+            raise ParameterError(f"initial state must be 12 finite numbers, got {x0!r}")
+        if getattr(self, "_memory0", None) is None:  # building the operators to size it costs ~30 ms
+            self._memory0 = self.controller.initial_memory()
+        parts = [x0, self._memory0]
+        lay = self.layout
+        if lay.motors:
+            parts.append(np.full(4, self.params.hover_speed()))
+        if lay.sampled:
+            hover = np.array([self.params.m * self.params.g, 0.0, 0.0, 0.0])
+            parts.append(np.tile(hover, 1 + lay.delay))
+        return np.concatenate(parts)
+
+    def reference_samples(self, n_steps):
+        """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
+        if n_steps not in self._refs:
+            t = np.arange(n_steps) * self.h
+            r = None
+            if self.jit:  # compiled (cached across processes): the VM's map costs ~1 s for S1
+                try:
+                    r, rd, rdd = Sampler(self.reference.function()).sample(t)
+                except CompileError:
+                    r = None
+            if r is None:
+                r, rd, rdd = self.reference.evaluate(t)
+            self._refs[n_steps] = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
+        return self._refs[n_steps]
+
+    def compiled(self):
+        """The loop compiled with the C compiler (:class:`afotis_casadi.sim.compiled.Rollout`, cached across
+        processes), or ``None`` — no compiler, or ``jit`` off — to run in CasADi's VM. A missing or failing
+        compiler gives a one-line note on stderr."""
+        if self.jit and self._compiled is None:
+            try:
+                self._compiled = Rollout(self._step_hoisted, tilt=slice(3, 5), tilt_limit=TILT_LIMIT)
+                self.timing["compile_s"] = self._compiled.compile_s
+            except CompileError as exc:
+                sys.stderr.write(f"afotis: note: running in CasADi's VM ({exc})\n")
+                self.jit = False
+        return self._compiled
+
+    def _evaluate(self, n, args, results):
+        """Evaluate the n-step rollout from NumPy buffers into NumPy buffers (no DM conversion)."""
+        if n not in self._buffers:
+            self._buffers[n] = self.rollout(n).buffer()
+        buf, trigger = self._buffers[n]
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a.reshape(-1)))
+        for i, r in enumerate(results):
+            buf.set_res(i, memoryview(r.reshape(-1)))
+        trigger()
+
+    def run(self, duration=None, disturbances: Disturbances = Disturbances(), gains=None, x0=None,
+            true_params: QuadParams | None = None, progress=None, info=None, record="full") -> SimulationResult:
+        """Simulate ``duration`` seconds (default: the reference's).
+
+        Parameters
+        ----------
+        disturbances : what acts on the plant (seeded).
+        gains : dict of gain overrides (validated against the controller's domains).
+        x0 : initial plant state (default: the reference's).
+        true_params : plant parameters if different from the controller's (overrides parametric draws).
+        progress : callable ``progress(fraction)`` called after each chunk, or ``None``.
+        record : what the result keeps. ``"full"`` (default): every step. An integer ``N``: states and records
+            every N-th step (``t[::N]``), plus the columns the metrics read (inputs, errors, sliding variables,
+            adaptive gains) at every step, so :mod:`afotis_casadi.sim.metrics` gives exactly the full run's
+            numbers. ``"metrics"``: only those columns (the batch runs of ``reproduce`` and ``montecarlo``).
+            Either way memory is O(chunk) plus what is kept.
+
+        Raises
+        ------
+        SimulationDiverged
+            at the first step whose state is non-finite or whose roll/pitch exceeds π/2.
+        """
+        duration = self.reference.duration if duration is None else duration
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) \
+                or duration <= 0:
+            raise ParameterError(f"duration must be a finite number > 0, got {duration!r}")
+        if duration / self.h > 1e15:  # beyond any memory and any patience (and int() of inf)
+            raise ParameterError(f"duration {duration:g} s at h = {self.h:g} s is {duration / self.h:.3g} steps: "
+                                 f"shorten --duration (or the reference) or enlarge --h")
+        n_steps = int(round(duration / self.h))
+        if n_steps < 1:
+            raise ParameterError(f"duration {duration!r} is shorter than one step h = {self.h!r}")
+        every = _record_every(record)
+        need = self._memory_needed(n_steps, every)
+        if need > 0.8 * _available_memory():
+            raise ParameterError(f"duration {duration:g} s at h = {self.h:g} s is {n_steps} steps, whose time "
+                                 f"series need {need / 2 ** 30:.1f} GiB of memory ({_available_memory() / 2 ** 30:.1f} "
+                                 f"GiB available): shorten --duration, enlarge --h, keep every N-th step "
+                                 f"(--decimate N) or only what the metrics read (record='metrics')")
+        gvec = self.controller.gain_vector(gains, period=self.h * self.loop.ratio(self.h))
+        t = np.arange(n_steps) * self.h
+        exo, drawn = self._exogenous_cached(disturbances, n_steps, t)
+        p_true = (true_params or drawn).vector()
+        X = self.initial_state(x0)
+        p_nom = self.params.vector()
+
+        t_row = np.ascontiguousarray(t)
+        refs = self.reference_samples(n_steps)
+        consts = [np.ascontiguousarray(v, dtype=float) for v in (p_true, p_nom, gvec)]
+        fast = self.compiled()
+        t_run = time.perf_counter()
+        if fast is not None:
+            theta = np.ascontiguousarray(np.asarray(self._theta(*consts), dtype=float).ravel())
+        keep = self._metric_columns() if every != 1 else []
+        cols = np.empty((len(keep), n_steps))  # a contiguous series a column: the metrics read them so
+        n_out = n_steps if every == 1 else 0 if every is None else -(-n_steps // every)
+        xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
+        x_now = X
+        if fast is not None:  # the C loop keeps the rows and columns itself and stops at a diverged state
+            keep_c, x_last = np.asarray(keep, dtype=np.int64), np.empty(X.size)
+            kx, kr = (xs, rec) if every is not None else (np.empty((1, X.size)), np.empty((1, len(self.names))))
+        else:  # CasADi's VM writes whole chunks: into the result for every step, else into reused buffers
+            xs_c, rec_c = (None, None) if every == 1 else self._chunk_buffers(X.size)
+        for start in range(0, n_steps, self.chunk):
+            n = min(self.chunk, n_steps - start)
+            ins = [np.ascontiguousarray(x_now), t_row[start:start + n], refs[start:start + n], exo[start:start + n]]
+            if fast is not None:
+                bad = fast.run(n, start, *ins, consts + [theta], every or 0, keep_c, kx, kr,
+                               cols[:, start:start + n], x_last)
+                if bad is not None:
+                    _check_divergence(x_last[None, :], t[start + bad:start + bad + 1] + self.h, self.layout)
+                x_now = x_last.copy()
+            else:
+                if every == 1:
+                    xs[start] = x_now
+                    out_x, out_r = xs[start + 1:start + 1 + n], rec[start:start + n]
+                else:
+                    xs_c[0] = x_now
+                    out_x, out_r = xs_c[1:n + 1], rec_c[:n]
+                # (for CasADi, column-major, an n×N output is the C-ordered (N, n) block)
+                self._evaluate(n, ins + consts, [out_x, out_r])
+                _check_divergence(out_x, t[start:start + n] + self.h, self.layout)
+                if every != 1:
+                    cols[:, start:start + n] = out_r[:, keep].T
+                    if every is not None:
+                        first = -(-start // every) * every  # first kept step in this chunk
+                        ks = np.arange(first, start + n, every)
+                        xs[ks // every] = xs_c[ks - start]
+                        rec[ks // every] = rec_c[ks - start]
+                x_now = out_x[n - 1].copy()
+            if progress:
+                progress((start + n) / n_steps)
+        xs[-1] = x_now
+        full = None
+        if every != 1:
+            full = {self.names[i]: cols[j] for j, i in enumerate(keep)}
+            t = t[::every] if every is not None else t[:0]
+        self.timing.update(run_s=time.perf_counter() - t_run, steps=n_steps)
+        run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
+                    "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
+                    "gains": dict(zip(self.controller.gain_names, gvec.tolist())),
+                    "disturbances": dataclasses.asdict(disturbances),
+                    "true_params": dict(zip(PARAM_NAMES, p_true.tolist())),
+                    "limits": dataclasses.asdict(self.params.lim)}
+        if self.params.motors or self.params.config != "+":
+            run_info["rotors"] = {"config": self.params.config, "tau_m": self.params.tau_m,
+                                  "omega_min": self.params.omega_min, "omega_max": self.params.omega_max}
+        if self.loop != IDEAL:
+            run_info["loop"] = self.loop.describe()
+        run_info.update(info or {})
+        return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
+                                record=rec, names=list(self.names),
+                                memory_final=xs[-1, plant.N_STATE:self.layout.i_omega], info=run_info,
+                                full=full, n_steps=n_steps, stride=every or 1)
+
+    def _metric_columns(self):
+        """Indices of the record columns the metrics read at every step (inputs, errors, s, k̂)."""
+        return [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)]
+
+    def _memory_needed(self, n_steps, every):
+        """Bytes a run of ``n_steps`` keeps: the inputs (time, references, exogenous rows), then every state
+        and record row (``every`` = 1), every N-th plus the metric columns, or the metric columns only."""
+        row = self.initial_state().size + len(self.names)
+        kept = n_steps * row if every == 1 else n_steps * len(self._metric_columns()) + \
+            (0 if every is None else -(-n_steps // every) * row)
+        return 8 * (n_steps * 30 + kept)
+
+    def _chunk_buffers(self, nx):
+        if getattr(self, "_chunk_bufs", None) is None or self._chunk_bufs[0].shape[1] != nx:
+            self._chunk_bufs = (np.empty((self.chunk + 1, nx)), np.empty((self.chunk, len(self.names))))
+        return self._chunk_bufs
+
+
+#: record columns every metric needs at the full rate (besides the inputs U1..U4)
+_METRIC_PREFIXES = ("e_", "s_", "khat_")
+
+
+def _record_every(record):
+    """``record`` → 1 (every step), N (every N-th step) or ``None`` (metric columns only)."""
+    if record == "full":
+        return 1
+    if record == "metrics":
+        return None
+    if isinstance(record, bool) or not isinstance(record, int) or record < 1:
+        raise ParameterError(f"record must be 'full', 'metrics' or a decimation N >= 1, got {record!r}")
+    return record
+
+
+def _check_divergence(Xs, t_after, layout=None):
+    # a row sum is non-finite iff an entry is (or the entries are ~1e308, diverged anyway): one pass
+    bad_rows = ~np.isfinite(Xs.sum(axis=1)) | (np.abs(Xs[:, 3:5]) > TILT_LIMIT).any(axis=1)
+    rows = np.nonzero(bad_rows)[0]
+    if rows.size:
+        k = rows[0]
+        bad = ~np.isfinite(Xs[k])
+        bad[3:5] |= np.abs(Xs[k, 3:5]) > TILT_LIMIT
+        j = int(np.nonzero(bad)[0][0]) if bad.any() else int(np.argmax(np.abs(Xs[k])))
+        layout = layout or LoopLayout(Xs.shape[1] - plant.N_STATE, False, False, 0, False)
+        name = layout.state_name(j)
+        raise SimulationDiverged(t_after[k], name, Xs[k, j])
+
+
+def _jit(step):
+    """Compile ``step`` (and the derivatives CasADi asks of it) with CasADi's ``shell`` JIT, its files in a
+    private temporary folder (:func:`afotis_casadi.sim.compiled.jit_directory`)."""
+    import shutil
+    if shutil.which("gcc") is None and shutil.which("cc") is None:
+        raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
+    X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+    return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(),
+                       {"jit": True, "compiler": "shell",
+                        "jit_options": {"flags": ["-O2"], "verbose": False, "directory": jit_directory()}})
+
+
+def progress_printer(label, stream=None):
+    """A ``progress(fraction)`` callback printing a bar on a terminal, or 25 % steps otherwise."""
+    stream = stream or sys.stderr
+    tty = stream.isatty()
+    state = {"last": -1}
+
+    def report(frac):
+        if tty:
+            n = int(frac * 30)
+            stream.write(f"\r{label} [{'#' * n}{' ' * (30 - n)}] {frac * 100:5.1f}%")
+            if frac >= 1:
+                stream.write("\n")
+            stream.flush()
+        else:
+            q = int(frac * 4)
+            if q > state["last"]:
+                state["last"] = q
+                stream.write(f"{label}: {frac * 100:.0f}%\n")
+                stream.flush()
+    return report
