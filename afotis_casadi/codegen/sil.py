@@ -3,14 +3,14 @@
 :func:`closed_loop` calls the controller — the compiled generated C (:class:`~afotis_casadi.codegen.
 CompiledController`, through ctypes) or its CasADi twin (:class:`~afotis_casadi.codegen.CasadiController`) —
 at each control instant of a :class:`~afotis_casadi.model.loop.LoopSettings` and steps the vehicle
-(:func:`~afotis_casadi.sim.simulate.vehicle_step`: rotor lag, mixer, plant) every plant step in between:
+(:func:`~afotis_casadi.sim.step.vehicle_step`: rotor lag, mixer, plant) every plant step in between:
 
 * the controller sees the state plus the loop's sensor noise (the simulator's draw for the same seed);
 * it runs every ``n = T_c / h`` plant steps (its own period is ``T_c``); its command waits ``delay`` control
   periods in a delay line, then is held until the next instant (zero-order hold);
 * before the first command arrives, the nominal hover command is held (as in the simulator).
 
-This is the loop of :func:`afotis_casadi.sim.simulate.build_step`, written again around an external controller,
+This is the loop of :func:`afotis_casadi.sim.step.build_step`, written again around an external controller,
 so a compiled C controller flies exactly the case the graph flies (test: the twin through this loop equals
 the simulator's run).
 """
@@ -25,7 +25,7 @@ from ..model import plant
 from ..model.disturbances import Disturbances
 from ..model.loop import IDEAL, LoopSettings
 from ..model.params import NOMINAL, QuadParams
-from ..sim import simulate
+from ..sim import step
 from . import CompiledController
 
 
@@ -67,11 +67,11 @@ def closed_loop(controller, reference, disturbances: Disturbances | None = None,
     n = round(duration / h)
     ratio = loop.ratio(h)
     t = np.arange(n) * h
-    exo, drawn = simulate.exogenous(disturbances, t, params)
+    exo, drawn = step.exogenous(disturbances, t, params)
     noise = loop.noise.realise(n, h, disturbances.seed) if loop.noise is not None else None
     r, rd, rdd = reference.evaluate(t)
     refs = np.ascontiguousarray(np.column_stack([r, rd, rdd]), dtype=controller.dtype)
-    f = simulate.vehicle_step_function(h, params, ground, moments=moments)
+    f = step.vehicle_step_function(h, params, ground, moments=moments)
     buf, trigger = f.buffer()
     x = np.array(reference.x0 if x0 is None else x0, dtype=float)
     U = np.zeros(4)

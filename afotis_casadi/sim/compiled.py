@@ -67,20 +67,6 @@ def compiler() -> str | None:
     return None
 
 
-_JIT_DIR: list = []
-
-
-def jit_directory() -> str:
-    """A private per-process folder for CasADi's own JIT (derivative functions of the tuner), removed at
-    exit, so its ``jit_tmp*.c`` and ``*.so`` never land in the working directory."""
-    if not _JIT_DIR:
-        import atexit
-        d = tempfile.mkdtemp(prefix="afotis-jit-")
-        atexit.register(shutil.rmtree, d, True)
-        _JIT_DIR.append(d)
-    return _JIT_DIR[0] + os.sep
-
-
 _IDENTITY: dict = {}
 
 

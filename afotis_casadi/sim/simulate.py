@@ -1,27 +1,10 @@
-"""Closed-loop simulation: plant + cascade controller + controller memory in one CasADi step function.
-
-The step ``(X, t, ref, exo, p_true, p_nom, gains) → (X⁺, Y)`` is rolled out with ``mapaccum`` in chunks
-(no Python loop per step); between chunks the run is checked for divergence and progress is reported.
-``X`` stacks the plant state and the controller memory; ``ref`` is the reference sample
-``[r, ṙ, r̈]`` of ``[x_d, y_d, z_d, ψ_d]`` (evaluated from the symbolic reference once per time grid);
-``exo`` carries the per-step disturbance samples (SPEC §6); ``Y`` is the per-step record (references,
-inputs, errors, internal signals).
-
-Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
-over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
-contact.
-
-Real vehicles (SPEC §11), each part optional and in the same graph: rotor speeds become states when the
-vehicle has a motor model (:mod:`afotis_casadi.model.actuators`); :class:`~afotis_casadi.model.loop.LoopSettings` adds
-the control period with zero-order hold, a delay and sensor noise (:mod:`afotis_casadi.model.loop`). With all of
-it off the graph is exactly SPEC §1's loop. ``X = [plant state (12), controller memory, rotor speeds (4,
-motor model), held command (4) and delay line (4 n_d) (sampled loop)]``; ``exo`` gets a tick column
-(sampled loop) and 12 noise columns (noise on).
+"""Closed-loop simulation (:class:`Simulator`): the step of :mod:`afotis_casadi.sim.step` rolled out in chunks,
+compiled with the C compiler (:mod:`afotis_casadi.sim.compiled`) or with CasADi's ``mapaccum``; between chunks the
+run is checked for divergence and progress is reported.
 """
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import os
 import sys
@@ -32,208 +15,15 @@ import numpy as np
 
 from ..control.cascade import CascadeController
 from ..errors import ParameterError, SimulationDiverged
-from ..model import actuators, plant
+from ..model import plant
 from ..model.disturbances import Disturbances
 from ..model.loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
-from ..model.names import CHANNELS
 from ..model.params import NOMINAL, PARAM_NAMES, QuadParams
-from ..model.references import REF_NAMES, Reference, builtin
-from .compiled import CompileError, Rollout, Sampler, jit_directory
+from ..model.references import Reference, builtin
+from .compiled import CompileError, Rollout, Sampler
 from .hoisting import hoist_parameters
-
-N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
-INTEGRATORS = ("euler", "rk4")
-_K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
-TILT_LIMIT = math.pi / 2
-
-
-def record_names(controller: CascadeController, signal_names):
-    """Column names of the per-step record ``Y``."""
-    ref = [f"{n}{suffix}" for suffix in ("", "_dot", "_ddot") for n in REF_NAMES]
-    return ref + list(plant.INPUT_NAMES) + [f"e_{c}" for c in CHANNELS] + list(signal_names)
-
-
-def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None, omega_r=None, config="+"):
-    """One plant step with the input held: drag scaling, Dryden wind force, Euler/RK4, ground contact.
-
-    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6). ``omega_r`` and
-    ``config``: see :func:`afotis_casadi.model.plant.dynamics`.
-    """
-    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
-    scale = ca.SX.ones(plant.N_PARAM)
-    for j, idx in enumerate(_K_INDEX):
-        scale[idx] = exo[9 + j]
-    p_step = p_true * scale
-    m_true = p_true[PARAM_NAMES.index("m")]
-
-    def xdot(xx):
-        wind_force = exo[15] / m_true * (exo[6:9] - xx[6:9])  # Dryden: c_w (v_wind − v) / m
-        d = exo[0:6] + ca.vertcat(wind_force, ca.SX.zeros(3))
-        return plant.dynamics(xx, U, d, p_step, ground=ground, smooth=smooth, omega_r=omega_r, config=config)
-
-    if integrator == "euler":
-        x_next = x + h * xdot(x)
-    else:
-        k1 = xdot(x)
-        k2 = xdot(x + h / 2 * k1)
-        k3 = xdot(x + h / 2 * k2)
-        k4 = xdot(x + h * k3)
-        x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # ground contact (SPEC §1 choice)
-    z_next = ca.fmax(x_next[2], 0)
-    vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
-    return ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
-
-
-def plant_step_function(h, ground=False, integrator="euler", config="+"):
-    """:func:`plant_step` as a CasADi Function ``(x, U, exo, p_true) → x_next``."""
-    check_step(h)
-    x, U = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT)
-    exo, p = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM)
-    x_next = plant_step(x, U, exo, p, h, ground, integrator, config=config)
-    return ca.Function("plant_step", [x, U, exo, p], [ca.densify(x_next)], ["x", "U", "exo", "p_true"], ["x_next"])
-
-
-def exogenous(disturbances: Disturbances, t, params: QuadParams):
-    """Per-step exogenous samples ``(exo (N, 16), true parameters)`` for the step times ``t``."""
-    d, v_wind, scale, drawn = disturbances.realise(t, params)
-    # the wind-drag c_w (v_wind − v) exists only with Dryden turbulence on; otherwise it would add
-    # a linear drag the controllers do not model
-    c_w = disturbances.dryden_cw if disturbances.dryden_w20 is not None else 0.0
-    return np.ascontiguousarray(np.column_stack([d, v_wind, scale, np.full(t.size, c_w)])), drawn
-
-
-@dataclasses.dataclass(frozen=True)
-class LoopLayout:
-    """Where the parts of the closed-loop state ``X`` and of ``exo`` sit (SPEC §11 parts optional)."""
-    n_memory: int
-    motors: bool
-    sampled: bool
-    delay: int
-    noise: bool
-
-    @property
-    def i_omega(self):
-        return plant.N_STATE + self.n_memory
-
-    @property
-    def i_hold(self):
-        return self.i_omega + (4 if self.motors else 0)
-
-    @property
-    def n_x(self):
-        return self.i_hold + ((4 + 4 * self.delay) if self.sampled else 0)
-
-    @property
-    def n_exo(self):
-        return N_EXO + (1 if self.sampled else 0) + (12 if self.noise else 0)
-
-    def state_name(self, j):
-        if j < plant.N_STATE:
-            return plant.STATE_NAMES[j]
-        if j < self.i_omega:
-            return f"controller memory[{j - plant.N_STATE}]"
-        if j < self.i_hold:
-            return f"rotor speed Omega{j - self.i_omega + 1}"
-        return f"held command[{j - self.i_hold}]"
-
-
-def vehicle_step(x, U, omega, exo, p_true, p_nom, h, params: QuadParams, ground=False, integrator="euler",
-                 smooth=None, moments="euler"):
-    """One plant step of the vehicle for the held command ``U``: ``(x_next, Ω_next, U_act)``.
-
-    With rotors (``omega`` given, ``params.motors``), the mixer turns ``U`` into speed commands for the
-    nominal vehicle, the rotors follow them with their lag and the true rotors make the wrench ``U_act``;
-    without, ``U_act = U`` and ``Ω_next`` is ``None``. ``moments="body"``: ``U`` holds body moments (what a
-    deployed controller commands, :func:`~afotis_casadi.model.plant.body_moments`), turned into the model's
-    Euler-axis torques by :func:`~afotis_casadi.model.plant.euler_torques` at the current state.
-    """
-    if omega is None:
-        U_act, omega_next, omega_r = U, None, None
-    else:
-        omega_cmd = actuators.motor_command(U, p_nom, params)
-        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
-        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
-        omega_r = plant.gyroscopic_speed(omega_mean)
-    U_model = plant.euler_torques(x, U_act, p_true) if moments == "body" else U_act
-    x_next = plant_step(x, U_model, exo, p_true, h, ground, integrator, smooth, omega_r, params.config)
-    return x_next, omega_next, U_act
-
-
-def vehicle_step_function(h, params: QuadParams, ground=False, integrator="euler", moments="euler"):
-    """:func:`vehicle_step` as a CasADi Function ``(x, U, Ω, exo, p_true, p_nom) → (x_next, Ω_next, U_act)``
-    (``Ω`` has 4 entries; ignored, and ``Ω_next = Ω``, for a vehicle without rotor dynamics)."""
-    check_step(h)
-    x, U, om = ca.SX.sym("x", plant.N_STATE), ca.SX.sym("U", plant.N_INPUT), ca.SX.sym("omega", 4)
-    exo, pt, pn = ca.SX.sym("exo", N_EXO), ca.SX.sym("p_true", plant.N_PARAM), ca.SX.sym("p_nom", plant.N_PARAM)
-    x_next, om_next, U_act = vehicle_step(x, U, om if params.motors else None, exo, pt, pn, h, params, ground,
-                                          integrator, moments=moments)
-    return ca.Function("vehicle_step", [x, U, om, exo, pt, pn],
-                       [ca.densify(x_next), ca.densify(om_next if om_next is not None else om), ca.densify(U_act)],
-                       ["x", "U", "omega", "exo", "p_true", "p_nom"], ["x_next", "omega_next", "U_act"])
-
-
-def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
-               ground: bool = False, integrator: str = "euler", smooth: float | None = None,
-               loop: LoopSettings = IDEAL):
-    """The closed-loop step function and the names of its record columns.
-
-    Returns
-    -------
-    step : casadi.Function ``(X, t, ref, exo, p_true, p_nom, gains) → (X_next, Y)``
-    names : list of the ``Y`` row names
-    layout : :class:`LoopLayout` of ``X`` and ``exo``
-    """
-    check_step(h)
-    if integrator not in INTEGRATORS:
-        raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
-    n_ratio = loop.ratio(h)
-    lay = LoopLayout(controller.n_memory, params.motors, loop.sampled(h), loop.delay, loop.noise is not None)
-    Tc = h * n_ratio
-    nm = controller.n_memory
-    X = ca.SX.sym("X", lay.n_x)
-    t = ca.SX.sym("t")
-    ref_in = ca.SX.sym("ref", 12)
-    exo = ca.SX.sym("exo", lay.n_exo)
-    p_true = ca.SX.sym("p_true", plant.N_PARAM)
-    p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
-    gains = ca.SX.sym("gains", len(controller.gain_names))
-    x, mem = X[:plant.N_STATE], X[plant.N_STATE:plant.N_STATE + nm]
-    noise = exo[N_EXO + (1 if lay.sampled else 0):] if lay.noise else None
-    x_seen = x + noise if lay.noise else x
-
-    ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
-    U, mem_next, errors, signals = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
-    if lay.noise:
-        errors = errors - noise[0:6]  # the record's errors are the true ones (e is affine in x)
-
-    extra_next, extra_rec, extra_names = [], [], []
-    if lay.sampled:
-        # zero-order hold and an n_d-period delay line, advanced only at control instants
-        tick = exo[N_EXO]
-        hold = X[lay.i_hold:lay.i_hold + 4]
-        line = X[lay.i_hold + 4:lay.n_x]
-        if lay.delay:
-            arriving, line_next = line[-4:], ca.vertcat(U, line[:-4])
-        else:
-            arriving, line_next = U, line
-        U = ca.if_else(tick, arriving, hold)
-        mem_next = ca.if_else(tick, mem_next, mem)
-        hold_next = ca.vertcat(U, ca.if_else(tick, line_next, line))
-    omega = X[lay.i_omega:lay.i_omega + 4] if lay.motors else None
-    x_next, omega_next, U_act = vehicle_step(x, U, omega, exo[:N_EXO], p_true, p_nom, h, params, ground,
-                                             integrator, smooth)
-    if lay.motors:
-        extra_next.append(omega_next)
-        extra_rec += [U_act, omega]
-        extra_names += [f"{n}_act" for n in plant.INPUT_NAMES] + [f"Omega{i}" for i in range(1, 5)]
-    if lay.sampled:
-        extra_next.append(hold_next)
-    Y = ca.vertcat(ref[0], ref[1], ref[2], U, errors, *signals.values(), *extra_rec)
-    step = ca.Function("closed_loop_step", [X, t, ref_in, exo, p_true, p_nom, gains],
-                       [ca.densify(ca.vertcat(x_next, mem_next, *extra_next)), ca.densify(Y)],
-                       ["X", "t", "ref", "exo", "p_true", "p_nom", "gains"], ["X_next", "Y"])
-    return step, record_names(controller, signals.keys()) + extra_names, lay
+from .result import SimulationResult
+from .step import TILT_LIMIT, LoopLayout, build_step, exogenous
 
 
 def _available_memory():
@@ -243,91 +33,6 @@ def _available_memory():
         return 8 * 2 ** 30
 
 
-@dataclasses.dataclass
-class SimulationResult:
-    """Time series of one closed-loop run (index k: time ``t[k]``, input held on ``[t[k], t[k+1])``).
-
-    Attributes
-    ----------
-    t : (N,) times.
-    x : (N, 12) plant states at ``t``; ``x_final`` the state after the last step.
-    record : (N, n) per-step record; columns by name with :meth:`__getitem__`.
-    names : record column names (references ``x_d…``, inputs ``U1…U4``, errors ``e_x…``, signals).
-    memory_final : controller memory after the last step.
-    info : run settings (controller, gains, scenario, seed, h, …).
-    """
-    t: np.ndarray
-    x: np.ndarray
-    x_final: np.ndarray
-    record: np.ndarray
-    names: list
-    memory_final: np.ndarray
-    info: dict
-    full: dict | None = None
-    n_steps: int | None = None
-    #: the steps between two rows of ``t``/``x``/``record`` (1: every step)
-    stride: int = 1
-
-    def series(self, name):
-        """Signal ``name`` at every step: the full-rate metric column of a decimated run, else the record."""
-        if self.full is not None and name in self.full:
-            return self.full[name]
-        return self[name]
-
-    @property
-    def t_full(self):
-        """The time of every step (also for a decimated run)."""
-        return self.t if self.full is None else np.arange(self.n_steps) * self.h
-
-    def __getitem__(self, name):
-        if name in plant.STATE_NAMES:
-            return self.x[:, plant.STATE_NAMES.index(name)]
-        try:
-            return self.record[:, self.names.index(name)]
-        except ValueError:
-            raise KeyError(f"no signal {name!r} (states: {', '.join(plant.STATE_NAMES)}; "
-                           f"record: {', '.join(self.names)})") from None
-
-    @functools.cached_property
-    def U(self):
-        """(N, 4) inputs at every step (a C-ordered copy, made once: every metric reads it, and sums in
-        the same order whether the run was decimated or not)."""
-        if self.full is not None:
-            return np.column_stack([self.full[n] for n in plant.INPUT_NAMES])
-        return np.ascontiguousarray(self.record[:, [self.names.index(n) for n in plant.INPUT_NAMES]])
-
-    @functools.cached_property
-    def errors(self):
-        """(N, 6) tracking errors at every step (a copy, made once)."""
-        if self.full is not None:
-            return np.column_stack([self.full[f"e_{c}"] for c in CHANNELS])
-        return np.ascontiguousarray(self.record[:, [self.names.index(f"e_{c}") for c in CHANNELS]])
-
-    @property
-    def h(self):
-        return self.info["h"]
-
-    def save(self, path, every: int = 1, dtype=None):
-        """Write the series to a compressed ``.npz`` (keys: t, x, x_final, record, names, info as JSON).
-
-        ``every``: keep every n-th row; ``dtype``: e.g. ``np.float32`` for the state and record columns
-        (``t`` and ``x_final`` stay float64; a record with values beyond that type stays float64).
-        ``info["saved"]`` says what was kept.
-        """
-        import json
-        every = int(every)
-        if every < 1:
-            raise ParameterError(f"every must be >= 1, got {every!r}")
-        x, rec = self.x[::every], self.record[::every]
-        if dtype is not None:  # values a float32 cannot hold (a flight gone wild) keep the file in float64
-            top = np.finfo(dtype).max
-            if any(np.any(np.abs(a[np.isfinite(a)]) > top) for a in (x, rec)):
-                dtype = None
-        cast = (lambda a: a) if dtype is None else (lambda a: np.asarray(a, dtype=dtype))
-        info = {**self.info, "saved": {"every": every * self.stride, "dtype": np.dtype(dtype or self.x.dtype).name}}
-        np.savez_compressed(path, t=self.t[::every], x=cast(x), x_final=self.x_final,
-                            record=cast(rec), names=np.array(self.names),
-                            info=json.dumps(info, default=str))
 
 
 class Simulator:
@@ -637,18 +342,6 @@ def _check_divergence(Xs, t_after, layout=None):
         layout = layout or LoopLayout(Xs.shape[1] - plant.N_STATE, False, False, 0, False)
         name = layout.state_name(j)
         raise SimulationDiverged(t_after[k], name, Xs[k, j])
-
-
-def _jit(step):
-    """Compile ``step`` (and the derivatives CasADi asks of it) with CasADi's ``shell`` JIT, its files in a
-    private temporary folder (:func:`afotis_casadi.sim.compiled.jit_directory`)."""
-    import shutil
-    if shutil.which("gcc") is None and shutil.which("cc") is None:
-        raise ParameterError("jit=True needs a C compiler (gcc or cc) on PATH")
-    X = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-    return ca.Function(step.name(), X, step.call(X), step.name_in(), step.name_out(),
-                       {"jit": True, "compiler": "shell",
-                        "jit_options": {"flags": ["-O2"], "verbose": False, "directory": jit_directory()}})
 
 
 def progress_printer(label, stream=None):
