@@ -249,3 +249,43 @@ def test_the_public_design_api_is_documented():
                if not name.startswith("_") and (inspect.isfunction(member) or isinstance(member, property))
                and not inspect.getdoc(member)]
     assert [c.__name__ for c in classes if not inspect.getdoc(c)] == [] and missing == []
+
+
+def test_every_public_function_class_and_method_of_the_package_has_a_docstring():
+    """Read from the source with ``ast`` (the CLI's command functions aside): a method without one counts
+    only when it overrides a documented method of the same name in a base class of the package."""
+    import ast
+    from pathlib import Path
+    root = Path(afotis_casadi_file()).parent
+    trees = {f: ast.parse(f.read_text()) for f in root.rglob("*.py") if "cli" not in f.relative_to(root).parts}
+    classes = {n.name: n for t in trees.values() for n in ast.walk(t) if isinstance(n, ast.ClassDef)}
+
+    def documented_in_base(cls, name):
+        for b in cls.bases:
+            base = classes.get(getattr(b, "id", None))
+            if base is not None:
+                for m in base.body:
+                    if isinstance(m, ast.FunctionDef) and m.name == name and ast.get_docstring(m):
+                        return True
+                if documented_in_base(base, name):
+                    return True
+        return False
+
+    missing = []
+    for f, tree in trees.items():
+        if ast.get_docstring(tree) is None:
+            missing.append(str(f.relative_to(root)))
+        for node in tree.body:
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and not node.name.startswith("_"):
+                if ast.get_docstring(node) is None:
+                    missing.append(f"{f.relative_to(root)}:{node.name}")
+                if isinstance(node, ast.ClassDef):
+                    missing += [f"{f.relative_to(root)}:{node.name}.{m.name}" for m in node.body
+                                if isinstance(m, ast.FunctionDef) and not m.name.startswith("_")
+                                and ast.get_docstring(m) is None and not documented_in_base(node, m.name)]
+    assert missing == []
+
+
+def afotis_casadi_file():
+    import afotis_casadi
+    return afotis_casadi.__file__

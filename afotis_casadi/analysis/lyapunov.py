@@ -32,6 +32,7 @@ DEFAULT_BOX = {"e": (-1.0, 1.0), "edot": (-2.0, 2.0), "mem": (-1.0, 1.0), "f": (
 
 
 def check_channel(channel):
+    """``channel`` if it is one of :data:`CHANNELS`, else a :class:`ParameterError` naming it."""
     if channel not in CHANNELS:
         raise ParameterError(f"unknown channel {channel!r} (known: {', '.join(CHANNELS)})")
     return channel
@@ -77,6 +78,7 @@ class ChannelConditions:
     g_value: float
 
     def function(self):
+        """``(variables…, k) → (s, ṡ, R, V, V̇)`` as one CasADi Function, the variables in :attr:`variables` order."""
         names = list(self.variables)
         return ca.Function("lyapunov", [self.variables[n] for n in names] + [self.k_switch],
                            [self.s, self.sdot, self.R, self.V, self.Vdot], names + ["k"],
@@ -149,6 +151,9 @@ def channel_conditions(controller: CascadeController, channel: str, eta: float, 
 
 @dataclasses.dataclass
 class WorstCase:
+    """The worst reaching-condition value over a box (:func:`worst_case`): ``value`` = max R outside the
+    boundary layer (≤ 0: no violation), its ``maximiser``, the switching gain ``k``, and how many IPOPT
+    ``starts`` ran and ``solved``."""
     value: float            # max of R over the box outside the layer (≤ 0: no violation)
     maximiser: dict         # variable → value at the maximum
     k: float

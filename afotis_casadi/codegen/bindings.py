@@ -46,6 +46,7 @@ class CompiledController:
         self.init()
 
     def init(self):
+        """Reset the controller (``{prefix}ctrl_init``): initial memory, step counter 0."""
         self._init(self._buf)
 
     @property

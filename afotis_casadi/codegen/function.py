@@ -21,6 +21,7 @@ _MOMENTS_DOC = {"euler": "Euler-axis torques of the plant (the simulator's; afot
 
 
 def check_moments(moments):
+    """``moments`` if it is ``'euler'`` or ``'body'`` (:data:`MOMENTS`), else a :class:`ParameterError`."""
     if moments not in MOMENTS:
         raise ParameterError(f"moments must be 'euler' (the plant's Euler-axis torques) or 'body' (rigid-body "
                              f"moments), got {moments!r}")

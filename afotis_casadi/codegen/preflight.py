@@ -70,9 +70,11 @@ class PreflightResult:
 
     @property
     def passed(self) -> bool:
+        """True when no flight broke a bound."""
         return not self.failures
 
     def to_dict(self) -> dict:
+        """The record ``controller.json`` keeps: the case, the bounds, every run and the failures."""
         return {"flown": True, "passed": self.passed, "scenario": self.scenario, "period": self.period,
                 "bounds": BOUNDS, "runs": self.runs, "failures": self.failures}
 

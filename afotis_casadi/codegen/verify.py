@@ -31,14 +31,19 @@ class CasadiController:
         self.k = 0
 
     def init(self):
+        """Reset to the initial memory and step counter 0, as ``{prefix}ctrl_init``."""
         self._mem[:] = self.mem0
         self.k = 0
 
     @property
     def memory(self):
+        """Copy of the controller memory."""
         return self._mem.copy()
 
     def step(self, state, ref):
+        """One step ``(U, status)`` as the C wrapper computes it: the safe command and status 1/2 for a
+        non-finite or out-of-range state/reference, 3 for a non-finite output or memory (the memory then
+        kept), 0 otherwise."""
         k, self.k = self.k, (self.k + 1) % 2 ** 64
         for v in (state, ref):
             if not np.all(np.isfinite(v)) or np.max(np.abs(v)) > INPUT_MAX:

@@ -75,6 +75,7 @@ class MeasurementFilter:
         return ca.if_else(on, y, u), ca.if_else(on, z_next, ca.SX.zeros(z_next.shape))
 
     def describe(self) -> str:
+        """One line: the filter's order and discretisation."""
         kind = "Butterworth" if self.order == 2 else "first order"
         return f"measurement low-pass: order {self.order} ({kind}), Tustin"
 

@@ -122,6 +122,7 @@ class LoopSettings:
         return (np.arange(n_steps) % self.ratio(h) == 0).astype(float)
 
     def describe(self) -> dict:
+        """The settings as a JSON-ready dict (control period, delay, noise levels)."""
         return {"control_period": self.control_period, "delay": self.delay,
                 "noise": dataclasses.asdict(self.noise) if self.noise else None}
 

@@ -168,6 +168,7 @@ class QuadParams:
 
     @property
     def U1_max(self) -> float:
+        """The thrust limit ``U1_max`` (N) of :attr:`lim`."""
         return self.lim.U1_max
 
     @property
@@ -208,6 +209,7 @@ class QuadParams:
         return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
 
     def replace(self, **changes) -> "QuadParams":
+        """A copy with ``changes`` (field → value) applied and validated again."""
         return dataclasses.replace(self, **changes)
 
     @classmethod
@@ -246,6 +248,7 @@ class QuadParams:
 
     @classmethod
     def from_vector(cls, p, limits: Limits | None = None) -> "QuadParams":
+        """Parameters from a vector in :data:`PARAM_NAMES` order (the plant graph's ``p``), with ``limits``."""
         p = np.asarray(p, dtype=float).ravel()
         if p.size != len(PARAM_NAMES):
             raise ParameterError(f"parameter vector must have {len(PARAM_NAMES)} entries, got {p.size}")

@@ -58,6 +58,7 @@ class Reference:
         return r, rd, ca.jacobian(rd, t)
 
     def function(self) -> ca.Function:
+        """``t → (r, ṙ, r̈)`` as a CasADi Function (each output ``[x_d, y_d, z_d, ψ_d]``)."""
         t = ca.SX.sym("t")
         r, rd, rdd = self.derivatives(t)
         return ca.Function(f"ref_{self.name}", [t], [r, rd, rdd], ["t"], ["r", "rdot", "rddot"])
@@ -152,6 +153,8 @@ BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile,
 
 
 def builtin(name: str) -> Reference:
+    """The builtin reference ``name`` (:data:`BUILTIN`: R155, L80, LAND, AGILE, AGILE_FAST), or an error naming
+    the known ones."""
     try:
         return BUILTIN[name]()
     except KeyError:

@@ -29,6 +29,7 @@ class Scenario:
     loop: LoopSettings = IDEAL
 
     def with_seed(self, seed) -> Disturbances:
+        """The scenario's disturbances drawn with ``seed``."""
         return dataclasses.replace(self.disturbances, seed=seed)
 
 
@@ -71,6 +72,7 @@ SCENARIOS = {
 
 
 def get(name: str) -> Scenario:
+    """The scenario ``name`` (:data:`SCENARIOS`), or a :class:`ParameterError` naming the known ones."""
     try:
         return SCENARIOS[name]
     except KeyError:

@@ -84,6 +84,7 @@ def error_table(op, band=None, n=2000, discrete=True):
 
 
 def format_table(op, table):
+    """The table of :func:`band_errors` as aligned text: max and RMS magnitude (dB) and phase (deg) error per band."""
     lines = [op.describe(), "",
              f"{'band [rad/s]':<20} {'max |dB|':>9} {'RMS dB':>9} {'max |deg|':>10} {'RMS deg':>9}"]
     for label, row in table.items():

@@ -58,6 +58,7 @@ class Claim:
 
     @property
     def up_to(self) -> bool:
+        """True for an "up to X %" claim (its claimed range starts at 0)."""
         return self.claimed[0] == 0 and self.claimed[1] > 0
 
     @property
@@ -167,6 +168,8 @@ def ground_degradation(s3):
 
 
 def ground_verdict(s3) -> Verdict:
+    """S3's verdict from :func:`ground_degradation`: AFOTISMC's z IAE grows least with ground effect on
+    (reproduces when it grows by at most 10 %, smaller beyond), else does not hold."""
     d = ground_degradation(s3)
     best = min(d, key=d.get)
     a = d["afotismc"]
@@ -180,6 +183,7 @@ def ground_verdict(s3) -> Verdict:
 
 
 def trend_verdict(s4) -> Verdict:
+    """S4's verdict: z IAE and effort fall monotonically as α grows (reproduces), or only end lower (smaller)."""
     a = sorted(s4, key=float)
     z = [s4[k]["IAE"]["z"] for k in a]
     e = [s4[k]["effort"] for k in a]

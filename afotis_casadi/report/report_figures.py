@@ -26,6 +26,7 @@ def _save(fig, path):
 
 
 def path2d_figure(runs, path):
+    """The x–y path of each run against the reference, saved to ``path``."""
     fig, ax = plt.subplots(figsize=(5, 5))
     r0 = next(iter(runs.values()))
     ax.plot(r0["x_d"], r0["y_d"], "k--", lw=1, label="reference")
@@ -88,6 +89,7 @@ def landing_figure(s3, path):
 
 
 def alpha_figure(s4, path):
+    """S4: z IAE, U1's ISI and effort against the fractional order α, saved to ``path``."""
     a = sorted(s4, key=float)
     x = [float(v) for v in a]
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.3))
@@ -167,6 +169,7 @@ def _finite(xs):
 
 
 def distribution_figure(s2, path):
+    """S2: box plots over the seeds of position IAE, ψ IAE and torque chattering, saved to ``path``."""
     names = list(s2)
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     pos = [_finite(np.sum([s2[c]["samples"]["IAE"][ch] for ch in POSITION], axis=0)) for c in names]

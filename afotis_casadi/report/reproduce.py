@@ -51,10 +51,12 @@ class Plan:
 
     @property
     def controllers(self):
+        """The compared controllers, then the extra ones asked for."""
         return COMPARED + tuple(c for c in self.extra if c not in COMPARED)
 
     @staticmethod
     def full():
+        """The paper's campaign: full durations and seeds."""
         return Plan()
 
     @staticmethod

@@ -63,6 +63,7 @@ class Job:
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
+        """A hashable job: ``gains`` and ``plant`` overrides as sorted tuples, ``seed`` an int."""
         return Job(controller, scenario, int(seed), tuple(sorted((gains or {}).items())),
                    plant=tuple(sorted((plant or {}).items())), **kw)
 
@@ -229,6 +230,7 @@ class Evaluator:
         return out
 
     def close(self):
+        """Shut the process pool down and close a Dask client this evaluator opened."""
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None

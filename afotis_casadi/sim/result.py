@@ -74,6 +74,7 @@ class SimulationResult:
 
     @property
     def h(self):
+        """The step size (s) of the run."""
         return self.info["h"]
 
     def save(self, path, every: int = 1, dtype=None):

@@ -107,21 +107,26 @@ class LoopLayout:
 
     @property
     def i_omega(self):
+        """Index in ``X`` of the first rotor speed (after the plant state and the controller memory)."""
         return plant.N_STATE + self.n_memory
 
     @property
     def i_hold(self):
+        """Index in ``X`` of the held command (after the rotor speeds, if any)."""
         return self.i_omega + (4 if self.motors else 0)
 
     @property
     def n_x(self):
+        """Length of ``X``."""
         return self.i_hold + ((4 + 4 * self.delay) if self.sampled else 0)
 
     @property
     def n_exo(self):
+        """Width of a per-step exogenous row: disturbances, then the tick and the 12 noise columns if on."""
         return N_EXO + (1 if self.sampled else 0) + (12 if self.noise else 0)
 
     def state_name(self, j):
+        """A readable name of entry ``j`` of ``X`` (for divergence messages)."""
         if j < plant.N_STATE:
             return plant.STATE_NAMES[j]
         if j < self.i_omega:

@@ -30,24 +30,28 @@ class GainBox:
     log: np.ndarray
 
     def to_gains(self, z) -> np.ndarray:
+        """Gains from unit coordinates ``z`` ∈ [0, 1]ⁿ (clipped): log-spaced where :attr:`log`, else linear."""
         z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):  # the log branch of a linear gain is discarded
             lg = self.lower * (self.upper / self.lower) ** z
         return np.where(self.log, lg, self.lower + (self.upper - self.lower) * z)
 
     def dgains_dz(self, z) -> np.ndarray:
+        """``∂gain/∂z`` at ``z``, entry by entry (the chain rule from the gains' gradient to the box's)."""
         z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             lg = self.lower * (self.upper / self.lower) ** z * np.log(self.upper / self.lower)
         return np.where(self.log, lg, self.upper - self.lower)
 
     def to_unit(self, values) -> np.ndarray:
+        """Unit coordinates of gain ``values`` (clipped to the box): the inverse of :meth:`to_gains`."""
         v = np.clip(np.asarray(values, dtype=float), self.lower, self.upper)
         with np.errstate(divide="ignore", invalid="ignore"):
             zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
         return np.where(self.log, zl, (v - self.lower) / (self.upper - self.lower))
 
     def as_dict(self):
+        """``{name: [lower, upper]}``."""
         return {n: [float(lo), float(hi)] for n, lo, hi in zip(self.names, self.lower, self.upper)}
 
 

@@ -110,6 +110,7 @@ class RolloutCost:
         return float(self._value(values)[0][0])
 
     def value_and_gradient(self, values):
+        """``(J, ∂J/∂gains)`` at gain ``values``: the flown cost and its exact gradient (adjoint sweep)."""
         if self.compiled is not None:
             return self.compiled(self, values, gradient=True)
         J, g = self._value_grad(values)

@@ -107,11 +107,14 @@ class TuningProblem:
         return self.box.to_unit([g[k] for k in self.box.names])
 
     def full_gains(self, z) -> dict:
+        """Every gain of the controller, the box's taken from unit coordinates ``z``."""
         g = self._controller.gains()
         g.update(zip(self.box.names, self.box.to_gains(z).tolist()))
         return g
 
     def jobs(self, gains: dict, horizon="tuning"):
+        """The batch jobs that fly ``gains`` on every (scenario, seed) case, over the tuning horizon (or
+        ``horizon`` s)."""
         T = self.horizon if horizon == "tuning" else horizon
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
                                jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
@@ -119,6 +122,7 @@ class TuningProblem:
                 for s, seed in self.cases]
 
     def as_dict(self):
+        """The problem as a JSON-ready dict (the provenance of a tuned set)."""
         return {"controller": self.controller, "start": self.start, "scenarios": list(self.scenarios),
                 "seeds": list(self.seeds),
                 "horizon": self.horizon, "effort": self.effort, "bounds": self.box.as_dict(),
@@ -160,6 +164,7 @@ class TuningResult:
     details: dict
 
     def to_json(self):
+        """The result as indented JSON (``result.json``)."""
         return json.dumps(dataclasses.asdict(self), indent=2, default=float)
 
     def write(self, out):
