@@ -22,7 +22,7 @@ import numpy as np
 from afotis_casadi import tuning
 from afotis_casadi.control import controllers
 from afotis_casadi.model import references, scenarios, vehicles
-from afotis_casadi.report import reproduce
+from afotis_casadi.report import retune
 from afotis_casadi.sim import simulate
 
 
@@ -31,8 +31,8 @@ def check(vehicle, name, scenario, points=3, seed=0):
     g = c.gains()
     for n in g:
         base = n if n.endswith("_cmd") else n.rsplit("_", 1)[0]
-        if n in reproduce.REGULARISATION_BOUNDS and not g[n] > 0:
-            g[n] = reproduce.REGULARISATION_START[base]
+        if n in retune.REGULARISATION_BOUNDS and not g[n] > 0:
+            g[n] = retune.REGULARISATION_START[base]
     sc = scenarios.get(scenario)
     sim = simulate.Simulator(c, references.builtin(sc.reference), params=vehicles.params(vehicle), loop=sc.loop)
     T = sim.reference.duration

@@ -2,12 +2,12 @@
 
 Problems (each controller's deployable variant, every method from the same start):
 
-* ``crazyflie-S5``: the robust ensemble of the shipped sets (``reproduce.robust_problem``: S5 and
+* ``crazyflie-S5``: the robust ensemble of the shipped sets (``retune.robust_problem``: S5 and
   S5-uncertain at seeds 0 and 1, the gains and the regularisation settings), without the time-at-saturation
   term for every method (the NLP cannot differentiate it; the time at the limits is reported instead);
 * ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (SPEC §9 with the
   chattering term), the controller's gains; the widths the NLP needs (``sig^γ``'s δ, a sign law's ε) held
-  at ``reproduce.REGULARISATION_START`` where the start has them at 0.
+  at ``retune.REGULARISATION_START`` where the start has them at 0.
 
 The NLP gets ``--wall-share`` (default 10 %) of the GA's wall, building and compiling included, when the
 GA runs first. Start (the same for every method): ``warm`` (default) is the set ``afotis retune`` starts from — the
@@ -34,7 +34,7 @@ import numpy as np
 
 from afotis_casadi import tuning
 from afotis_casadi.control import controllers
-from afotis_casadi.report import reproduce
+from afotis_casadi.report import reproduce, retune
 from afotis_casadi.sim import batch
 
 TORQUES = ("U2", "U3", "U4")
@@ -45,7 +45,7 @@ def _regularised_start(name, start=None):
     ctrl = controllers.get(name, tuned=False)
     g = dict(start or {})
     for n in tuning.nondifferentiable(ctrl, ctrl.gains(g)):
-        g[n] = reproduce.REGULARISATION_START[n.rsplit("_", 1)[0]]
+        g[n] = retune.REGULARISATION_START[n.rsplit("_", 1)[0]]
     return g
 
 
@@ -53,14 +53,14 @@ def _start(name, vehicle, kind):
     if kind == "hand":
         return {}
     folder = controllers.tuned_path("x", vehicle=vehicle).parent
-    start = reproduce.warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
+    start = retune.warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
     return {k: v for k, v in (start or controllers.get(name, vehicle=vehicle).gains()).items()
-            if not (k in reproduce.REGULARISATION_BOUNDS and not v > 0)}
+            if not (k in retune.REGULARISATION_BOUNDS and not v > 0)}
 
 
 def problem_of(kind, name, start_kind):
     if kind == "crazyflie-S5":
-        return reproduce.robust_problem(name, "crazyflie", 0, start=_start(name, "crazyflie", start_kind),
+        return retune.robust_problem(name, "crazyflie", 0, start=_start(name, "crazyflie", start_kind),
                                         saturation=0.0)
     if kind == "paper-S1":
         start = _regularised_start(name, _start(name, "paper", start_kind))

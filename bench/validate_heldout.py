@@ -1,7 +1,7 @@
 """Held-out validation: the shipped sets flown on cases no tuning saw, reported apart from the tuning cases.
 
 Tuning saw S5 and S5-uncertain (±20 % mass and inertia) at seeds 0–1, and S1 seed 0 on the paper's vehicle
-(``afotis_casadi.report.reproduce.robust_runs``). Held out here, all with S5's loop (500 Hz control, one period of
+(``afotis_casadi.report.retune.robust_runs``). Held out here, all with S5's loop (500 Hz control, one period of
 delay, motion-capture + IMU noise, the vehicle's motors) and seeds 100–104:
 
 * ``S5 unseen seeds``: the S5 path and disturbances, noise and drag draws the tuner never saw;

@@ -150,18 +150,18 @@ def test_khat_caps_are_the_channel_authority():
 
 
 def test_robust_problem_ensemble_and_settings_inside_their_bounds():
-    from afotis_casadi.report import reproduce
-    paper = reproduce.robust_problem("afotismc", "paper", seed=3)
+    from afotis_casadi.report import retune
+    paper = retune.robust_problem("afotismc", "paper", seed=3)
     assert paper.cases == [("S1", 3), ("S5", 3), ("S5", 4), ("S5-uncertain", 3), ("S5-uncertain", 4),
                            ("S5-fast", 3)]
-    cf = reproduce.robust_problem("fotismc", "crazyflie", start={"fc_att": 1000.0, "lam1_att": 20.0})
+    cf = retune.robust_problem("fotismc", "crazyflie", start={"fc_att": 1000.0, "lam1_att": 20.0})
     assert [s for s, _ in cf.cases] == ["S5", "S5", "S5-uncertain", "S5-uncertain", "S5-fast"]
     g = cf.full_gains(cf.z_start)
-    for n, (lo, hi) in reproduce.REGULARISATION_BOUNDS.items():
+    for n, (lo, hi) in retune.REGULARISATION_BOUNDS.items():
         if n in g:
             assert lo <= g[n] <= hi, n
     assert g["lam1_att"] == pytest.approx(20.0) and g["fc_att"] == 100.0  # outside its bounds: the set start
-    assert set(reproduce.REGULARISATION_BOUNDS) & set(cf.box.names) >= {"fc_pos", "fc_att", "delta_att", "wn_cmd"}
+    assert set(retune.REGULARISATION_BOUNDS) & set(cf.box.names) >= {"fc_pos", "fc_att", "delta_att", "wn_cmd"}
 
 
 def test_fixed_settings_are_tuned_only_inside_given_bounds():

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from afotis_casadi.cli import main
-from afotis_casadi.report import reproduce
+from afotis_casadi.report import claims, markdown
 
 #: a user's design flown beside the paper's four (issue 17)
 DESIGN = f"{Path(__file__).resolve().parent.parent / 'examples' / 'designs' / 'integral_smc.py'}:make"
@@ -62,7 +62,7 @@ def test_report_tables_show_the_campaign_numbers(quick_report, capsys):
         assert (quick_report / link).exists(), link
     assert len(res["S2"]["afotismc"]["samples"]["IAE"]["x"]) == 4
     assert f"| {DESIGN} |" in text and DESIGN in res["S1"]  # the design has its rows
-    for cl in reproduce.CLAIMS:
+    for cl in claims.CLAIMS:
         assert cl.id in text
 
 
@@ -99,7 +99,7 @@ def test_report_results_json_and_code_give_the_same_verdicts(quick_report):
     # the quick run flies S5 on the paper's vehicle, where the S1 sets chatter: the claim cannot be reproduced
     assert res["S5"]["paper"]["afotismc"]["median"]["chatter_torque"] > 1.0
     assert chat.word == "does not hold" and "S5 paper" in chat.detail
-    assert sc["khat"]["word"] == claims.khat_verdict(reproduce.khat_places(res)).word
+    assert sc["khat"]["word"] == claims.khat_verdict(markdown.khat_places(res)).word
 
 
 @pytest.mark.parametrize("vehicle, controller, seed", [("crazyflie", "fotismc", 1), ("hummingbird", "afotismc", 0),

@@ -76,19 +76,19 @@ def _add_tune(sub):
 def _tune_problem(args, key, ctrl, start, seeds):
     """The :class:`TuningProblem` the options describe (see ``afotis tune --help``)."""
     from .. import tuning
-    from ..report import reproduce
+    from ..report import retune
     derivative_free = args.method != "nlp"
     bounds = _parse_bounds(args.bound)
     names = tuple(_csv_list(args.tune, "--tune")) if args.tune else None
     if args.objective == "flight" and not args.scenario:
-        rp = reproduce.robust_problem(key, args.vehicle, seeds[0], start=start)
+        rp = retune.robust_problem(key, args.vehicle, seeds[0], start=start)
         sat = args.saturation if args.saturation is not None else (rp.saturation if derivative_free else 0.0)
         return dataclasses.replace(
             rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_compile,
             chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
             aggregate=args.aggregate or rp.aggregate, names=names or rp.names,
             bounds={**rp.bounds, **bounds}, runs=rp.runs if not args.seeds else
-            reproduce.robust_runs(args.vehicle, tuple(seeds)))
+            retune.robust_runs(args.vehicle, tuple(seeds)))
     return tuning.TuningProblem(key, start=start,
                                 scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
                                 seeds=tuple(seeds), horizon=args.horizon, effort=args.effort, names=names,
@@ -185,7 +185,7 @@ def _add_reproduce(sub):
 def cmd_reproduce(args):
     import time
 
-    from ..report import reproduce
+    from ..report import markdown, reproduce
     from ..sim import batch
 
     t0 = time.perf_counter()
@@ -214,15 +214,15 @@ def cmd_reproduce(args):
         results = reproduce.campaign(plan, ev, args.gain_set,
                                      progress=None if args.quiet else batch.progress_counter("runs"))
         results["S1_other_sets"] = reproduce.other_sets(plan, ev, args.gain_set)
-        extra = reproduce.other_sets_section(results["S1_other_sets"], results, args.gain_set)
+        extra = markdown.other_sets_section(results["S1_other_sets"], results, args.gain_set)
         say("reproduce: S5, real vehicles")
         results["S5"] = reproduce.s5_campaign(plan, ev, args.gain_set,
                                               progress=None if args.quiet else batch.progress_counter("S5 runs"))
-        extra += reproduce.s5_section(results["S5"], plan)
+        extra += markdown.s5_section(results["S5"], plan)
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
     with atomic_folder(out) as tmp:
-        _, figs = reproduce.write_report(results, ser, tmp, plan, args.gain_set, wall=time.perf_counter() - t0,
+        _, figs = markdown.write_report(results, ser, tmp, plan, args.gain_set, wall=time.perf_counter() - t0,
                                          extra=extra)
     print(f"wrote {out / 'report.md'} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
     return 0
@@ -245,20 +245,20 @@ def _add_retune(sub):
 
 def cmd_retune(args):
     from ..model import vehicles
-    from ..report import reproduce
+    from ..report import reproduce, retune
     from ..sim import batch
     vehicles.params(args.vehicle)
     methods = _csv_list(args.methods or "ga", "--methods")
     for m in methods:
-        if m not in reproduce.SET_SUFFIX:
-            raise ParameterError(f"--methods: unknown method {m!r} (known: {', '.join(reproduce.SET_SUFFIX)})")
+        if m not in retune.SET_SUFFIX:
+            raise ParameterError(f"--methods: unknown method {m!r} (known: {', '.join(retune.SET_SUFFIX)})")
     ctrls = _csv_list(args.controllers, "--controllers") if args.controllers else None
     for c in ctrls or ():
         if c not in reproduce.COMPARED:
             raise ParameterError(f"--controllers: {c!r} is not a compared controller ({', '.join(reproduce.COMPARED)})")
     say = _say(args)
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
-        paths = reproduce.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
+        paths = retune.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
                                  controllers_=ctrls)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0

@@ -1,0 +1,155 @@
+"""Re-tuning the shipped gain sets (``afotis retune``): the paper's objective on S1 and the robust ensemble
+of every vehicle (S5, S5-uncertain, S5-fast), warm starts, and the sets written with their provenance."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from .. import tuning
+from ..control import controllers
+from ..errors import ParameterError
+from .reproduce import COMPARED
+
+#: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08);
+#: FOTISMC with w_c = 0.05, warm-started (see :func:`warm_start`): at 0.1 from the defaults it missed the
+#: position goal (Σ IAE 0.811, chattering ≤ 0.48 /s), at 0.1 warm-started it reached 0.706, at 0.05 0.696.
+PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05}}
+
+
+#: Robust tuning (every vehicle, the GA route): an ensemble of S5 (noise, delay, motors) and S5-uncertain
+#: (±20 % mass and inertia) over ``seeds`` seeds each, plus S1 on the paper's vehicle; the mean of the runs'
+#: costs Σ IAE + 0.01 effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + time of k̂ at its cap). The regularisation
+#: widths, the measurement-filter cutoffs and the adaptation's dead zone and leakage are tuned with the gains,
+#: inside :data:`REGULARISATION_BOUNDS` (derivations/08, "Robust tuning").
+ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.1, "chatter_limit": 0.9, "saturation": 10.0,
+                 "ga_budget": 1000, "pop_size": 50}
+
+
+REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_pos": (1e-4, 0.05),
+                         "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
+                         "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
+                         "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0),
+                         "ff_cmd": (0.0, 1.0)}
+
+
+def robust_runs(vehicle, seeds):
+    """The (scenario, seed) runs of the robust-tuning ensemble of ``vehicle``: S5 and S5-uncertain for each
+    seed, S5-fast (a 1.6 m step, a 1.6 m/s circle) for the first, and (paper's vehicle) S1 for the first."""
+    runs = [(s, seed) for s in ("S5", "S5-uncertain") for seed in seeds] + [("S5-fast", seeds[0])]
+    return tuple(([("S1", seeds[0])] if vehicle == "paper" else []) + runs)
+
+
+#: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
+#: widths near their lower bounds, SPEC §2's command filter without its acceleration feed-forward)
+REGULARISATION_START = {"fc": 100.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
+                        "wn_cmd": 40.0, "ff_cmd": 0.0}
+
+
+def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None):
+    """The robust :class:`~afotis_casadi.tuning.TuningProblem` of controller ``name`` on ``vehicle``: the
+    controller's tunable gains and its regularisation settings (:data:`REGULARISATION_BOUNDS`) over the
+    ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
+    :data:`REGULARISATION_START`). ``saturation`` replaces :data:`ROBUST_TUNING`'s weight of the time at the
+    limits (0 for the NLP, which cannot differentiate a fraction of time)."""
+    rt = ROBUST_TUNING
+    ctrl = controllers.get(name, tuned=False)
+    extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names}
+    names = tuple(n for n, gs in ctrl.gain_specs() if gs.tunable) + tuple(extra)
+    start = {k: v for k, v in (start or {}).items() if k in ctrl.gain_names}
+    for n, (lo, hi) in extra.items():
+        if not lo <= start.get(n, -1.0) <= hi:
+            start[n] = REGULARISATION_START[n if n.endswith("_cmd") else n.rsplit("_", 1)[0]]
+    seeds = tuple(range(seed, seed + (seeds or rt["seeds"])))
+    runs = robust_runs(vehicle, seeds)
+    return tuning.TuningProblem(name, start=start, scenarios=tuple(dict.fromkeys(s for s, _ in runs)), seeds=seeds,
+                                runs=runs, vehicle=vehicle, chatter=rt["chatter"],
+                                saturation=rt["saturation"] if saturation is None else saturation,
+                                chatter_limit=rt["chatter_limit"],
+                                aggregate=rt["aggregate"], names=names, bounds=extra)
+
+
+def _shipped(name, out_dir, vehicle):
+    path = Path(out_dir) / f"{name}.json"
+    return json.loads(path.read_text()) if path.exists() else controllers.tuned_gains(name, vehicle=vehicle)
+
+
+def warm_start(name, out_dir, vehicle):
+    """FOTISMC and AFOTISMC share the surface and reaching law (only ``k → k̂`` differs), so one starts from
+    the other's tuned set: its shared gains centre the box and seed the first population.
+
+    * Per vehicle, AFOTISMC starts from the vehicle's FOTISMC. Measured: from the hand-set defaults the GA
+      ended above FOTISMC's S5 cost on both vehicles (Crazyflie 4.60 vs 4.27) and slower on rotorpy's step
+      than SE3.
+    * On the paper's vehicle, FOTISMC starts from AFOTISMC's shared gains and its own shipped ``k``.
+      Measured: from the hand-set defaults S1 Σ position IAE 0.811 (goal 0.70); warm-started 0.696.
+
+    Other controllers start from the hand-set defaults."""
+    if vehicle != "paper" and name == "afotismc":
+        src, own = _shipped("fotismc", out_dir, vehicle), None
+    elif vehicle == "paper" and name == "fotismc":
+        src, own = _shipped("afotismc", out_dir, vehicle), _shipped("fotismc", out_dir, vehicle)
+    else:
+        return None
+    if src is None:
+        return None
+    names = set(controllers.get(name, tuned=False).gain_names)
+    start = {k: v for k, v in src["gains"].items() if k in names}
+    if own is not None:
+        start.update({k: v for k, v in own["gains"].items() if k in names and k not in start})
+    return start
+
+
+#: files of the methods' sets: ``<name>.json`` is the default (GA) set
+SET_SUFFIX = {"ga": "", "nlp": ".nlp", "cmaes": ".cmaes"}
+
+
+#: the NLP route's settings in :func:`retune`: budget (forward-run equivalents), starts, screening
+NLP_RETUNE = {"budget": 600, "starts": 1, "screen": 0}
+
+
+def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None, nlp_budget=None,
+           ga_budget=None, vehicle="paper", controllers_=None):
+    """Re-tune every compared controller on the robust problem (:func:`robust_problem`: S5 and S5-uncertain
+    over two seeds, plus S1 on the paper's vehicle, the regularisation settings with the gains) and write
+    ``<name>.json`` (GA), ``<name>.cmaes.json`` and ``<name>.nlp.json`` into ``out_dir`` (default: the
+    package's shipped sets for ``vehicle``).
+
+    Every method starts from the same point (:func:`warm_start` for FOTISMC/AFOTISMC, else the controller's
+    shipped set) and minimises the same cost, except that the NLP's has no time-at-saturation term (it is
+    not differentiable; the chattering hinge stands in for it).
+    """
+    for m in methods:
+        if m not in SET_SUFFIX:
+            raise ParameterError(f"unknown tuning method {m!r} (known: {', '.join(SET_SUFFIX)})")
+    out_dir = Path(out_dir or controllers.tuned_path("x", vehicle=vehicle).parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    ga_budget = ga_budget or ROBUST_TUNING["ga_budget"]
+    for c in controllers_ or COMPARED:
+        own = _shipped(c, out_dir, vehicle)
+        start = warm_start(c, out_dir, vehicle) or (own["gains"] if own else None)
+        for m in methods:
+            t0 = time.perf_counter()
+            problem = robust_problem(c, vehicle, seed, start=start, saturation=0.0 if m == "nlp" else None)
+            if m == "ga":
+                r = tuning.tune_ga(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress,
+                                   pop_size=ROBUST_TUNING["pop_size"])
+            elif m == "cmaes":
+                r = tuning.tune_cmaes(problem, budget=ga_budget, seed=seed, evaluator=evaluator, progress=progress)
+            else:
+                r = tuning.tune_nlp(problem, budget=nlp_budget or NLP_RETUNE["budget"], starts=NLP_RETUNE["starts"],
+                                    screen=NLP_RETUNE["screen"], seed=seed, evaluator=evaluator, progress=progress)
+            prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
+                    "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
+                    "date": time.strftime("%Y-%m-%d", time.gmtime()),
+                    "command": f"afotis retune --methods {m} --seed {seed} --controllers {c}"
+                               + (f" --vehicle {vehicle}" if vehicle != "paper" else "")}
+            path = out_dir / f"{c}{SET_SUFFIX[m]}.json"
+            path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
+                                       default=float) + "\n")
+            written.append(path)
+            if progress:
+                progress(f"{c} {m}: cost {r.cost_default:.4g} -> {r.cost:.4g} ({r.evaluations:.0f} evaluations, "
+                         f"{r.wall:.0f} s) -> {path}")
+    return written
