@@ -23,6 +23,7 @@ import numpy as np
 from scipy.special import gamma
 
 from afotis_casadi.operators import fractional as F
+from afotis_casadi.operators import sections
 from afotis_casadi.operators import frequency
 
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
@@ -68,7 +69,7 @@ print(op.describe(), "| needs u̇:", op.needs_udot)
 import scipy.signal
 T = 50 if QUICK else 200
 tt = np.arange(0, T, h)
-g, z, p = F.oustaloup(0.5, 4, (0.02, 50))
+g, z, p = sections.oustaloup(0.5, 4, (0.02, 50))
 bd, ad, _ = scipy.signal.cont2discrete((g * np.poly(-z), np.poly(-p)), h, method="bilinear")
 with np.errstate(all="ignore"):
     poly = scipy.signal.lfilter(np.ravel(bd), ad, np.ones_like(tt))

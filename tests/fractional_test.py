@@ -8,6 +8,7 @@ from scipy.special import gamma
 
 from afotis_casadi.errors import ParameterError
 from afotis_casadi.operators import fractional as F
+from afotis_casadi.operators import grunwald, sections
 
 H = 1e-3
 
@@ -175,7 +176,7 @@ def test_cascade_bounded_for_200_s(method, N):
 
 def test_polynomial_form_would_fail_the_boundedness_test():
     # SPEC §3 item 5: one expanded polynomial diverges at 1 ms — the test above would catch it
-    g, z, p = F.oustaloup(0.5, 4, (0.02, 50.0))
+    g, z, p = sections.oustaloup(0.5, 4, (0.02, 50.0))
     bd, ad, _ = scipy.signal.cont2discrete((g * np.poly(-z), np.poly(-p)), H, method="bilinear")
     with np.errstate(all="ignore"):
         y = scipy.signal.lfilter(np.ravel(bd), ad, np.ones(200_000))
@@ -213,7 +214,7 @@ def test_order_split_integrator_first():
 # -- formulas --------------------------------------------------------------------------------------------
 def test_gl_weights_recursion_and_binomial():
     from scipy.special import binom
-    w = F.grunwald_letnikov_weights(0.5, 10)
+    w = grunwald.grunwald_letnikov_weights(0.5, 10)
     j = np.arange(11)
     assert np.allclose(w, (-1) ** j * binom(0.5, j))
 
@@ -229,9 +230,9 @@ def test_oustaloup_dc_gain_and_refined_bias():
 
 
 @pytest.mark.parametrize("call, needle", [
-    (lambda: F.refined_oustaloup(0.0), "only for 0 < r < 1, got r = 0.0"),
-    (lambda: F.refined_oustaloup(1.0), "only for 0 < r < 1, got r = 1.0"),
-    (lambda: F.refined_oustaloup(-0.5), "only for 0 < r < 1, got r = -0.5"),
+    (lambda: sections.refined_oustaloup(0.0), "only for 0 < r < 1, got r = 0.0"),
+    (lambda: sections.refined_oustaloup(1.0), "only for 0 < r < 1, got r = 1.0"),
+    (lambda: sections.refined_oustaloup(-0.5), "only for 0 < r < 1, got r = -0.5"),
     (lambda: F.operator(0.5, "refined", band=(50, 0.02)), "0 < ωb < ωh"),
     (lambda: F.operator(0.5, "oustaloup", band=(1, 1)), "0 < ωb < ωh"),
     (lambda: F.operator(0.5, "oustaloup", N=0), "N must be an integer >= 1, got 0"),
@@ -252,7 +253,7 @@ def test_bad_input(call, needle):
 @pytest.mark.parametrize("a, b, c, d", [(-3.0, 1.0, -2.5, 1.0), (-120.0, 1.0, 40.0, 1.0), (0.0, 1.0, 1.0, 0.0)])
 def test_closed_form_discretisation_matches_python_control(disc, a, b, c, d):
     import control
-    blk = F._discretise(a, b, c, d, H, disc, "section")
+    blk = sections._discretise(a, b, c, d, H, disc, "section")
     ref = control.c2d(control.ss([[a]], [[b]], [[c]], [[d]]), H, method=disc)
     for got, want in ((blk.ad, ref.A), (blk.bd, ref.B), (blk.cd, ref.C), (blk.dd, ref.D)):
         assert np.isclose(got, float(np.ravel(want)[0]), rtol=1e-12, atol=1e-15)
@@ -282,8 +283,8 @@ def test_symbolic_order_equals_numeric(method, integer_part, alpha):
 
 def test_symbolic_gl_weights():
     a = ca.SX.sym("a")
-    w = ca.Function("w", [a], [F.grunwald_letnikov_weights(a, 20)])
-    assert np.allclose(np.array(w(0.37)).ravel(), F.grunwald_letnikov_weights(0.37, 20), rtol=1e-13)
+    w = ca.Function("w", [a], [grunwald.grunwald_letnikov_weights(a, 20)])
+    assert np.allclose(np.array(w(0.37)).ravel(), grunwald.grunwald_letnikov_weights(0.37, 20), rtol=1e-13)
 
 
 @pytest.mark.parametrize("order", [-0.3, -0.5, -0.8])
