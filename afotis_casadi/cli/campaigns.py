@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..control import designs
 from ..errors import ParameterError
-from .common import _csv_list, _nonneg_int, _parse_bounds, _positive_float, _say, load_gains_file
+from .common import _csv_list, _nonneg_int, _parse_bounds, _positive_float, _say, add_command, load_gains_file
 from .options import (
     batch_options,
     compile_option,
@@ -21,17 +21,7 @@ from .options import (
 
 
 def _add_tune(sub):
-    p = sub.add_parser("tune", help="tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA",
-                       description="Tune a controller's gains (derivations/08). The default objective, flight, is "
-                                   "the one the shipped sets are tuned on: the mean over S5 and S5-uncertain (two "
-                                   "seeds; and S1 on the paper's vehicle) of Σ IAE + w·effort + chattering terms, with "
-                                   "the regularisation settings tuned too. --objective paper is S1's Σ IAE + "
-                                   "w·effort; --scenario picks runs yourself. nlp: IPOPT with exact gradients of "
-                                   "the law that flies; cmaes: CMA-ES; ga: pymoo's genetic algorithm (both on "
-                                   "the true cost, paper budget 1250). Starts from the set `afotis simulate` "
-                                   "flies (the shipped one for --vehicle) unless --gains or --from hand. Writes "
-                                   "gains.json (accepted by `afotis simulate --gains`), result.json, "
-                                   "history.csv and history.png, only when tuning succeeded.")
+    p = add_command(sub, "tune", cmd_tune)
     controller_option(p)
     p.add_argument("--objective", choices=["flight", "paper"], default="flight",
                    help="flight (default): the robust ensemble the shipped sets are tuned on; paper: S1, "
@@ -70,7 +60,6 @@ def _add_tune(sub):
     compile_option(p)
     p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    p.set_defaults(func=cmd_tune)
 
 
 def _tune_problem(args, key, ctrl, start, seeds):
@@ -98,6 +87,16 @@ def _tune_problem(args, key, ctrl, start, seeds):
 
 
 def cmd_tune(args):
+    """tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA
+
+    Tune a controller's gains (derivations/08). The default objective, flight, is the one the shipped sets are
+    tuned on: the mean over S5 and S5-uncertain (two seeds; and S1 on the paper's vehicle) of Σ IAE + w·effort +
+    chattering terms, with the regularisation settings tuned too. --objective paper is S1's Σ IAE + w·effort;
+    --scenario picks runs yourself. nlp: IPOPT with exact gradients of the law that flies; cmaes: CMA-ES; ga:
+    pymoo's genetic algorithm (both on the true cost, paper budget 1250). Starts from the set `afotis simulate`
+    flies (the shipped one for --vehicle) unless --gains or --from hand. Writes gains.json (accepted by `afotis
+    simulate --gains`), result.json, history.csv and history.png, only when tuning succeeded.
+    """
     from .. import tuning
     from ..control import controllers
     from ..files import check_output_folder
@@ -162,13 +161,7 @@ def cmd_tune(args):
 
 
 def _add_reproduce(sub):
-    p = sub.add_parser("reproduce", help="rerun the paper's evaluation (S1–S4, and S5 on every vehicle) and write "
-                                         "report.md",
-                       description="Fly SMC, FOGSMC, FOTISMC and AFOTISMC with their shipped tuned gains "
-                                   "through S1, S2 (Monte Carlo), S3 (ground effect off/on), S4 (α sweep) and S5 (real "
-                                   "vehicles: noise, delay, motors); "
-                                   "write DIR/report.md with tables, the paper's claims and verdicts, "
-                                   "figures, results.json and the exact settings.")
+    p = add_command(sub, "reproduce", cmd_reproduce)
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--quick", action="store_true", help="shortened campaign (20 s paths, 4 seeds) for CI")
     seed_count_option(p, help_text="S2 Monte Carlo seeds (default 100; 4 with --quick)")
@@ -179,10 +172,15 @@ def _add_reproduce(sub):
                                          "S3 and S5 tables: your designs FILE.py:FACTORY or other registered names "
                                          "(the claims compare the paper's four, which are always flown)")
     batch_options(p, workers=2)
-    p.set_defaults(func=cmd_reproduce)
 
 
 def cmd_reproduce(args):
+    """rerun the paper's evaluation (S1–S4, and S5 on every vehicle) and write report.md
+
+    Fly SMC, FOGSMC, FOTISMC and AFOTISMC with their shipped tuned gains through S1, S2 (Monte Carlo), S3
+    (ground effect off/on), S4 (α sweep) and S5 (real vehicles: noise, delay, motors); write DIR/report.md with
+    tables, the paper's claims and verdicts, figures, results.json and the exact settings.
+    """
     import time
 
     from ..report import markdown, reproduce
@@ -229,21 +227,22 @@ def cmd_reproduce(args):
 
 
 def _add_retune(sub):
-    p = sub.add_parser("retune", help="regenerate the shipped tuned gains (robust ensemble; GA, CMA-ES, NLP)",
-                       description="Tune SMC, FOGSMC, FOTISMC and AFOTISMC on the robust ensemble (S5 and "
-                                   "S5-uncertain over two seeds, plus S1 on the paper's vehicle; gains and "
-                                   "regularisation settings) with each of --methods; write <name>.json (ga), "
-                                   "<name>.cmaes.json, <name>.nlp.json.")
+    p = add_command(sub, "retune", cmd_retune)
     p.add_argument("--out", help="folder (default: the package's shipped gains)")
     p.add_argument("--methods", help="comma-separated: ga, cmaes, nlp (default ga)")
     p.add_argument("--seed", type=_nonneg_int, default=0)
     vehicle_option(p, params=False)
     p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
     batch_options(p, workers=2)
-    p.set_defaults(func=cmd_retune)
 
 
 def cmd_retune(args):
+    """regenerate the shipped tuned gains (robust ensemble; GA, CMA-ES, NLP)
+
+    Tune SMC, FOGSMC, FOTISMC and AFOTISMC on the robust ensemble (S5 and S5-uncertain over two seeds, plus S1
+    on the paper's vehicle; gains and regularisation settings) with each of --methods; write <name>.json (ga),
+    <name>.cmaes.json, <name>.nlp.json.
+    """
     from ..model import vehicles
     from ..report import reproduce, retune
     from ..sim import batch
@@ -265,12 +264,7 @@ def cmd_retune(args):
 
 
 def _add_montecarlo(sub):
-    p = sub.add_parser("montecarlo", help="one controller, one scenario, many seeds: distributions of the metrics",
-                       description="Fly N seeds of a scenario (serially, on local processes or a Dask cluster) and "
-                                   "write DIR/results.csv (one row per seed), DIR/summary.json (median, p5, p95, "
-                                   "max per metric; the diverged runs and their seeds) and histograms and box "
-                                   "plots. Metrics are computed right after each run, so memory does not grow "
-                                   "with N.")
+    p = add_command(sub, "montecarlo", cmd_montecarlo)
     controller_option(p)
     scenario_option(p, default="S2")
     seed_count_option(p, help_text="number of seeds (required)")
@@ -283,10 +277,15 @@ def _add_montecarlo(sub):
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     batch_options(p, workers=2)
-    p.set_defaults(func=cmd_montecarlo)
 
 
 def cmd_montecarlo(args):
+    """one controller, one scenario, many seeds: distributions of the metrics
+
+    Fly N seeds of a scenario (serially, on local processes or a Dask cluster) and write DIR/results.csv (one
+    row per seed), DIR/summary.json (median, p5, p95, max per metric; the diverged runs and their seeds) and
+    histograms and box plots. Metrics are computed right after each run, so memory does not grow with N.
+    """
     import time
 
     from ..control import controllers

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 import sys
 
@@ -117,3 +118,12 @@ def _csv_list(text, what, convert=str):
         return [convert(t) for t in items]
     except ValueError:
         raise ParameterError(f"{what}: cannot read {text!r}") from None
+
+
+def add_command(sub, name, func):
+    """The sub-parser of ``afotis NAME``, run by ``func``: its ``--help`` line is the first paragraph of
+    ``func``'s docstring and its description the rest (the text the user reads is the command's own)."""
+    parts = [" ".join(p.split()) for p in inspect.cleandoc(func.__doc__).split("\n\n")]
+    p = sub.add_parser(name, help=parts[0], description=" ".join(parts[1:]) or None)
+    p.set_defaults(func=func)
+    return p

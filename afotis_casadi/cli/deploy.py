@@ -8,14 +8,20 @@ import numpy as np
 
 from ..control import designs
 from ..errors import ParameterError
-from .common import _controller, _nonneg_int, _parse_gains, _positive_float, _vehicle_params, load_gains_file
+from .common import (
+    _controller,
+    _nonneg_int,
+    _parse_gains,
+    _positive_float,
+    _vehicle_params,
+    add_command,
+    load_gains_file,
+)
 from .options import controller_option, gain_options, gain_set_option, quiet_option, scenario_option, vehicle_option
 
 
 def _add_codegen(sub):
-    p = sub.add_parser("codegen", help="generate a self-contained, stateful C99 controller",
-                       description="Write a C99 folder: the CasADi-generated step, PREFIXctrl.h/.c (static "
-                                   "struct, no heap), main.c demo, fuzz driver and Makefile.")
+    p = add_command(sub, "codegen", cmd_codegen)
     controller_option(p)
     gain_options(p)
     p.add_argument("--real", help="double or float (float32 literals and math); default double, float for "
@@ -42,10 +48,14 @@ def _add_codegen(sub):
                         "a limit (> 2 %%), has k̂ at its cap or wobbles in hover; skipping it is stated in the "
                         "generated header, README and controller.json")
     quiet_option(p)
-    p.set_defaults(func=cmd_codegen)
 
 
 def cmd_codegen(args):
+    """generate a self-contained, stateful C99 controller
+
+    Write a C99 folder: the CasADi-generated step, PREFIXctrl.h/.c (static struct, no heap), main.c demo, fuzz
+    driver and Makefile.
+    """
     from .. import codegen
     from ..model import scenarios, vehicles
     codegen.check_target(args.target)
@@ -95,11 +105,7 @@ def cmd_codegen(args):
 
 
 def _add_lyapunov(sub):
-    p = sub.add_parser("lyapunov", help="check the reaching condition along a flight and as a worst case",
-                       description="Along a simulated flight: fraction of time s ṡ ≤ −η|s| holds outside the "
-                                   "boundary layer, worst violation, reaching times, adaptive gain vs ρ + η. "
-                                   "Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and "
-                                   "bisects the smallest violation-free switching gain.")
+    p = add_command(sub, "lyapunov", cmd_lyapunov)
     controller_option(p)
     scenario_option(p, default="S2")
     p.add_argument("--channel", help="one channel (default: all six)")
@@ -114,10 +120,15 @@ def _add_lyapunov(sub):
     p.add_argument("--out", help="output folder for lyapunov.json and the plots")
     p.add_argument("--json", action="store_true")
     quiet_option(p)
-    p.set_defaults(func=cmd_lyapunov)
 
 
 def cmd_lyapunov(args):
+    """check the reaching condition along a flight and as a worst case
+
+    Along a simulated flight: fraction of time s ṡ ≤ −η|s| holds outside the boundary layer, worst violation,
+    reaching times, adaptive gain vs ρ + η. Worst case: IPOPT maximises s ṡ + η|s| over a box with |Δ| ≤ ρ, and
+    bisects the smallest violation-free switching gain.
+    """
     from ..analysis import lyapunov
     from ..control import controllers
     from ..model import scenarios, vehicles

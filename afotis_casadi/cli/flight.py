@@ -15,15 +15,14 @@ from .common import (
     _positive_float,
     _positive_int,
     _vehicle_params,
+    add_command,
     load_gains_file,
 )
 from .options import compile_option, controller_option, gain_options, quiet_option, scenario_option, vehicle_option
 
 
 def _add_simulate(sub):
-    p = sub.add_parser("simulate", help="fly a controller through a scenario and write metrics, series, figures",
-                       description="Fly a controller through a scenario (docs/simulate.md); writes metrics.json, "
-                                   "timeseries.npz and PNG figures into --out.")
+    p = add_command(sub, "simulate", cmd_simulate)
     scenario_option(p, default="S1")
     controller_option(p, default="smc")
     vehicle_option(p)
@@ -56,7 +55,6 @@ def _add_simulate(sub):
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     quiet_option(p)
-    p.set_defaults(func=cmd_simulate)
 
 
 def simulate_from_args(args):
@@ -177,6 +175,11 @@ def _write_run(out, summary, result, args, plots):
 
 
 def cmd_simulate(args):
+    """fly a controller through a scenario and write metrics, series, figures
+
+    Fly a controller through a scenario (docs/simulate.md); writes metrics.json, timeseries.npz and PNG figures
+    into --out.
+    """
     from ..files import atomic_folder, check_output_folder
     from ..sim import metrics
     if args.out is not None:
@@ -237,9 +240,7 @@ def cmd_list(args):
 
 
 def _add_fracop(sub):
-    p = sub.add_parser("fracop", help="frequency-response error of a fractional operator against (jω)^r",
-                       description="Error table (max and RMS, full band and inner decade) of a realisation "
-                                   "of D^r against the ideal (jω)^r (derivations/02).")
+    p = add_command(sub, "fracop", cmd_fracop)
     p.add_argument("--order", type=float, required=True, help="order r (negative = integral)")
     p.add_argument("--method", default="refined", help="gl, oustaloup or refined (default refined)")
     p.add_argument("--N", type=int, default=2, help="Oustaloup order N (2N+1 pairs; default 2)")
@@ -252,10 +253,14 @@ def _add_fracop(sub):
     p.add_argument("--correction", action="store_true", help="refined: remove the (d/b)^r mid-band bias")
     p.add_argument("--plot", help="write a Bode plot against the ideal to this PNG file")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
-    p.set_defaults(func=cmd_fracop)
 
 
 def cmd_fracop(args):
+    """frequency-response error of a fractional operator against (jω)^r
+
+    Error table (max and RMS, full band and inner decade) of a realisation of D^r against the ideal (jω)^r
+    (derivations/02).
+    """
     from ..files import check_output_file, write_file_atomically
     from ..operators import fractional, frequency
 
@@ -284,17 +289,19 @@ def cmd_fracop(args):
 
 
 def _add_derive(sub):
-    p = sub.add_parser("derive", help="show the derived sliding surface, ṡ, equivalent control and law",
-                       description="Print s, ṡ, u_eq and u of one channel as the derivation engine derives "
-                                   "them (derivations/03–06), the operators involved and operation counts.")
+    p = add_command(sub, "derive", cmd_derive)
     controller_option(p)
     p.add_argument("--channel", required=True, help="x, y, z, phi, theta or psi")
     p.add_argument("--latex", action="store_true", help="LaTeX instead of plain text")
     p.add_argument("--json", action="store_true", help="everything as JSON (text and LaTeX)")
-    p.set_defaults(func=cmd_derive)
 
 
 def cmd_derive(args):
+    """show the derived sliding surface, ṡ, equivalent control and law
+
+    Print s, ṡ, u_eq and u of one channel as the derivation engine derives them (derivations/03–06), the
+    operators involved and operation counts.
+    """
     from ..analysis import inspection
     from ..control import controllers
     ctrl = controllers.get(args.controller)

@@ -182,23 +182,33 @@ class _Objective:
         return float(np.max(np.abs(np.clip(z - g, 0.0, 1.0) - z)))
 
 
-class _Value(ca.Callback):
-    def __init__(self, obj, n):
+class _Dense(ca.Callback):
+    """A CasADi Callback with dense inputs and outputs of the given ``(rows, cols)`` shapes."""
+
+    def __init__(self, name, ins, outs):
         ca.Callback.__init__(self)
-        self.obj, self.n = obj, n
-        self.construct("tuning_cost", {})
+        self._ins, self._outs = ins, outs
+        self.construct(name, {})
 
     def get_n_in(self):
-        return 1
+        return len(self._ins)
 
     def get_n_out(self):
-        return 1
+        return len(self._outs)
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n, 1)
+        return ca.Sparsity.dense(*self._ins[i])
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, 1)
+        return ca.Sparsity.dense(*self._outs[i])
+
+
+class _Value(_Dense):
+    """``J(z)``, the flown cost, for IPOPT; its Jacobian is :class:`_Gradient`."""
+
+    def __init__(self, obj, n):
+        self.obj, self.n = obj, n
+        super().__init__("tuning_cost", [(n, 1)], [(1, 1)])
 
     def eval(self, arg):
         return [self.obj.value(np.array(arg[0]))]
@@ -211,23 +221,12 @@ class _Value(ca.Callback):
         return self._jac
 
 
-class _Gradient(ca.Callback):
+class _Gradient(_Dense):
+    """``∂J/∂z`` (a row) from the adjoint sweep; inputs ``z`` and the (unused) output ``J``."""
+
     def __init__(self, obj, n, name):
-        ca.Callback.__init__(self)
-        self.obj, self.n = obj, n
-        self.construct(name, {})
-
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 1
-
-    def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n, 1) if i == 0 else ca.Sparsity.dense(1, 1)
-
-    def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(1, self.n)
+        self.obj = obj
+        super().__init__(name, [(n, 1), (1, 1)], [(1, n)])
 
     def eval(self, arg):
         return [ca.DM(self.obj.value_and_gradient(np.array(arg[0]))[1]).T]
