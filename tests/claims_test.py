@@ -44,14 +44,14 @@ def test_the_issue_cases_are_no_longer_partly():
 
 
 def _m(ci):
-    return {"CI": {"U1": 0.1, "U2": ci, "U3": ci / 2, "U4": ci / 3}}
+    return {"chattering": {"index": {"U1": 0.1, "U2": ci, "U3": ci / 2, "U4": ci / 3}}}
 
 
 def _results(s1=0.5, s2=0.6, s5=None):
     res = {"S1": {c: _m(x) for c, x in (("afotismc", s1), ("smc", 50.0), ("fogsmc", 9.0))},
            "S2": {c: {"median": _m(x)} for c, x in (("afotismc", s2), ("smc", 40.0), ("fogsmc", 8.0))}}
     if s5 is not None:
-        res["S5"] = {v: {"afotismc": {"median": {"chatter_torque": x}}, "smc": {"median": {"chatter_torque": 0.4}}}
+        res["S5"] = {v: {"afotismc": {"median": {"chattering_torques": x}}, "smc": {"median": {"chattering_torques": 0.4}}}
                      for v, x in s5.items()}
     return res
 

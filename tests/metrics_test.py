@@ -4,7 +4,7 @@ import numpy as np
 
 from afotis_casadi.model.names import CHANNELS
 from afotis_casadi.sim import metrics
-from afotis_casadi.sim.simulate import SimulationResult
+from afotis_casadi.sim.result import SimulationResult
 
 
 def _result(h=1e-3, T=2 * math.pi):
@@ -79,3 +79,34 @@ def test_metrics_reports_and_figures_import_no_symbolic_layer():
             "print(','.join(bad))")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0 and p.stdout.strip() == "", p.stdout + p.stderr
+
+
+def test_run_metrics_is_the_one_schema_and_its_flat_row_matches_the_analytic_values():
+    """``RunMetrics``: ``simulate``'s dict is its ``to_dict``; the flat row and the torque maxima equal the
+    hand-computed values of the synthetic run; a diverged run is NaN flat and ∞ in a table."""
+    import json
+    r = _result()
+    m = metrics.RunMetrics.of(r)
+    assert json.dumps(m.to_dict()) == json.dumps(metrics.summary(r))
+    assert list(m) == ["IAE", "ISI", "TV", "chattering", "reaching_time", "reaching_tol", "duration"]
+    assert m["khat_max"] is None and "khat_max" not in m and "IAE" in m and len(m) == 7
+    row = m.row()
+    assert abs(row["IAE_position"] - (4.0 + math.pi)) < 4e-3  # ∫|sin| + ∫0.5 over one period
+    N, T = r.t.size, r.t.size * r.h
+    u2_max = metrics.input_limits(r)[1]
+    assert row["chattering_U2"] == 2 * (N - 1) / (T * u2_max)
+    assert row["chattering_torques"] == row["chattering_U2"]  # U3, U4 constant
+    assert row["saturation_torques"] == (1.0 if u2_max <= 1.0 else 0.0)  # U2 = ±1 against its limit
+    assert math.isnan(row["khat_max"]) and json.loads(json.dumps(m.to_dict()))["IAE"] == m.IAE
+    bad = metrics.RunMetrics(diverged="x diverged at t = 1 s", cost=2e6)
+    assert all(math.isnan(v) for v in bad.row().values()) and set(bad.row()) == set(row)
+    inf = bad.or_infinite()
+    assert inf.torque_chattering == math.inf and inf.IAE["psi"] == math.inf and m.or_infinite() is m
+
+
+def test_run_metrics_percentile_is_numpys_per_entry():
+    runs = [metrics.RunMetrics.of(_result(T=T)) for T in (1.0, 2.0, 3.0, 5.0)]
+    p = metrics.RunMetrics.percentile(runs, 95)
+    assert p.IAE["x"] == np.percentile([m.IAE["x"] for m in runs], 95)
+    assert p.chattering["index"]["U2"] == np.percentile([m.chattering["index"]["U2"] for m in runs], 95)
+    assert p.diverged is None and p.reaching_time is None

@@ -97,7 +97,7 @@ def test_report_results_json_and_code_give_the_same_verdicts(quick_report):
     assert sc["chattering"]["word"] == chat.word
     assert f"**Eliminates chattering: {chat.word}**" in text
     # the quick run flies S5 on the paper's vehicle, where the S1 sets chatter: the claim cannot be reproduced
-    assert res["S5"]["paper"]["afotismc"]["median"]["chatter_torque"] > 1.0
+    assert res["S5"]["paper"]["afotismc"]["median"]["chattering_torques"] > 1.0
     assert chat.word == "does not hold" and "S5 paper" in chat.detail
     assert sc["khat"]["word"] == claims.khat_verdict(markdown.khat_places(res)).word
 
@@ -118,7 +118,7 @@ def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, c
     ok = [r for r in entry["runs"].values() if not r["diverged"]]
     if ok:
         pos = [sum(r["IAE"][c] for c in ("x", "y", "z")) for r in ok]
-        assert entry["median"]["IAE_pos"] == pytest.approx(float(np.median(pos)), rel=1e-12)
+        assert entry["median"]["IAE_position"] == pytest.approx(float(np.median(pos)), rel=1e-12)
     text = (quick_report / "report.md").read_text()
     assert "## S5 — real vehicles" in text
     assert any(l.startswith(f"| {vehicle} | {controller} |") for l in text.splitlines())

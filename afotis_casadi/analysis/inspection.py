@@ -32,7 +32,22 @@ def channel_model(channel):
 
 
 def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> dict:
-    """Everything ``afotis derive`` prints, as a dict of strings and numbers."""
+    """Everything ``afotis derive`` prints, as a dict of strings and numbers.
+
+    Parameters
+    ----------
+    controller : CascadeController
+    channel : str
+        The channel shown.
+    h : float
+        The control period the operators are realised at (s).
+
+    Returns
+    -------
+    dict
+        The surface, ṡ, the equivalent control and the law (text and LaTeX), the operators and the operation
+        counts.
+    """
     if channel not in CHANNELS:
         raise ParameterError(f"unknown channel {channel!r} (known: {', '.join(CHANNELS)})")
     loop = "position" if channel in POSITION else "attitude"

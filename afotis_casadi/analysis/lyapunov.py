@@ -110,7 +110,29 @@ def check_eta(eta):
 
 def channel_conditions(controller: CascadeController, channel: str, eta: float, gains=None, k_star=None,
                        h=1e-3, params=None) -> ChannelConditions:
-    """V, V̇ and R = s ṡ + η|s| for one channel, with Δ an explicit input (module docstring)."""
+    """V, V̇ and R = s ṡ + η|s| for one channel, with the lumped disturbance Δ an explicit input.
+
+    Parameters
+    ----------
+    controller : CascadeController
+    channel : str
+        ``x``, ``y``, ``z``, ``phi``, ``theta`` or ``psi``.
+    eta : float
+        The reaching margin η > 0.
+    gains : dict, optional
+        Gain overrides (default the controller's); the switching gain stays a symbol ``k``.
+    k_star : float, optional
+        A reference switching gain recorded with the conditions.
+    h : float
+        The control period the operators are realised at (s).
+    params : QuadParams, optional
+        The vehicle (default the paper's).
+
+    Returns
+    -------
+    ChannelConditions
+        The symbolic ``s``, ``ṡ``, ``R``, ``V``, ``V̇`` and their variables.
+    """
     check_channel(channel)
     check_eta(eta)
     params = params or NOMINAL
@@ -162,7 +184,29 @@ class WorstCase:
 
 
 def worst_case(cond: ChannelConditions, k, rho, box=None, starts=8, seed=0, tol=1e-6) -> WorstCase:
-    """Maximise ``R`` with IPOPT over the box, ``|Δ| ≤ ρ``, ``|s| ≥ layer``, multi-start (seeded)."""
+    """Maximise ``R`` with IPOPT over the box, ``|Δ| ≤ ρ``, ``|s| ≥ layer``, multi-start (seeded).
+
+    Parameters
+    ----------
+    cond : ChannelConditions
+        From :func:`channel_conditions`.
+    k : float
+        The switching gain (k̂'s level for the adaptive law).
+    rho : float
+        The disturbance bound.
+    box : dict, optional
+        ``{variable: (lo, hi)}`` bounds of the search (defaults: :func:`check_box`).
+    starts : int
+        IPOPT starts, drawn uniform in the box.
+    seed : int
+        Seed of the starts.
+    tol : float
+        IPOPT's tolerance.
+
+    Returns
+    -------
+    WorstCase
+    """
     bx = check_box(box, rho)
     if cond.adaptive:  # the adaptive law's switching gain is k̂: check it at the level k
         bx["khat"] = (float(k), float(k))
@@ -210,7 +254,22 @@ def worst_case(cond: ChannelConditions, k, rho, box=None, starts=8, seed=0, tol=
 
 
 def smallest_gain(cond: ChannelConditions, rho, box=None, k_hi=None, rel_tol=1e-4, starts=6, seed=0):
-    """Bisect the switching gain for the smallest value with no violation (worst case ≤ 0)."""
+    """Bisect the switching gain for the smallest value with no violation (worst case ≤ 0).
+
+    Parameters
+    ----------
+    cond, rho, box, starts, seed
+        As for :func:`worst_case`.
+    k_hi : float, optional
+        The upper end of the bisection (default ``4 (ρ + 1)``); refused if it still violates.
+    rel_tol : float
+        Relative width at which the bisection stops.
+
+    Returns
+    -------
+    float
+        The smallest violation-free gain found (the upper end of the last bracket).
+    """
     lo, hi = 0.0, k_hi if k_hi is not None else 4 * (rho + 1.0)
     if worst_case(cond, hi, rho, box, starts, seed).value > 0:
         raise ParameterError(f"even k = {hi:g} violates the reaching condition in this box")
@@ -255,7 +314,29 @@ def replay(controller: CascadeController, channel, maximiser, k, steps=50, h=1e-
 
 
 def along_trajectory(result, controller: CascadeController, eta, channels=CHANNELS, gains=None) -> dict:
-    """Reaching condition, V and V̇ along a simulated run, per channel (ṡ by finite differences)."""
+    """Reaching condition, V and V̇ along a simulated run, per channel (ṡ by finite differences).
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run that recorded ``s_<channel>`` (and ``khat_<channel>`` for an adaptive law).
+    controller : CascadeController
+        The controller flown (its gains set the boundary layer).
+    eta : float
+        The reaching margin η.
+    channels : sequence of str
+        The channels checked.
+    gains : dict, optional
+        The gains flown, if not the controller's.
+
+    Returns
+    -------
+    dict
+        Per channel: the boundary layer, the fraction of time outside it and of that where the condition
+        holds, the worst violation and when, the reaching time and its bound ``|s(0)|/η``, the lumped
+        disturbance measured (max, 99th percentile), ``V`` along the run, and for an adaptive law k̂'s final and
+        largest values against ``k* = ρ₉₉ + η``.
+    """
     h = result.h
     g_all = controller.gains(gains)
     out = {}

@@ -39,8 +39,21 @@ def legend_above(ax, ncol, fontsize=8):
 
 
 def states_plot(result, channels=POSITION + ("psi",), title=None):
-    """Each state of ``channels`` against its reference; ``result`` may be ``{label: result}`` to overlay
-    several runs (the dashed reference is the first run's: for φ, θ its command-filter output)."""
+    """Each state of ``channels`` against its reference.
+
+    Parameters
+    ----------
+    result : SimulationResult or dict
+        A run, or ``{label: run}`` to overlay several (the dashed reference is the first run's: for φ, θ its
+        command-filter output).
+    channels : sequence of str
+        The states drawn, one axis each.
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     runs = _runs(result)
     first = next(iter(runs.values()))
     fig, axes = plt.subplots(len(channels), 1, sharex=True, figsize=(9, 2.0 * len(channels)), layout="constrained")
@@ -118,7 +131,18 @@ FIGURES = {"position": states_plot, "attitude": attitude_plot, "path3d": path3d_
 
 
 def save_figures(result, out_dir, dpi=110):
-    """Write every figure of :data:`FIGURES` as ``<name>.png`` into ``out_dir``; returns the paths."""
+    """Write every figure of :data:`FIGURES` as ``<name>.png`` into ``out_dir``.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    out_dir : path
+    dpi : int
+
+    Returns
+    -------
+    list of Path
+    """
     out_dir = Path(out_dir)
     paths = []
     for name, fn in FIGURES.items():

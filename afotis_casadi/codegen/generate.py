@@ -75,14 +75,38 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
              params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
-    ``moments``: ``"euler"`` outputs SPEC §1's Euler-axis torques (the simulator's plant), ``"body"`` the
-    rigid-body moments of :func:`afotis_casadi.model.plant.body_moments` (what a real airframe needs).
-    ``prefix`` starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``)
-    and, upper-cased, every macro, so several controllers link into one image. ``target="crazyflie"`` writes
-    a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``, ``app-config``, ``README.md``,
-    ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
-    ``preflight``: the record of :mod:`afotis_casadi.codegen.preflight` (``PreflightResult.to_dict()``, or
-    ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
+    Parameters
+    ----------
+    controller : CascadeController
+        The controller generated.
+    out_dir : path
+        The folder written (atomically: a private sibling renamed into place).
+    gains : dict, optional
+        Gains baked in (default: the controller's).
+    real : {"double", "float"}
+        The C floating type; ``float`` rewrites the literals and the math to float (``sinf``, the project's
+        float power, ...).
+    h : float
+        The control period baked in (s).
+    params : QuadParams
+        The vehicle (nominal parameters and limits) the law is generated for.
+    moments : {"euler", "body"}
+        What ``U2..U4`` are: SPEC §1's Euler-axis torques (the simulator's plant) or the rigid-body moments of
+        :func:`afotis_casadi.model.plant.body_moments` (what a real airframe needs).
+    prefix : str
+        Starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``) and,
+        upper-cased, every macro, so several controllers link into one image.
+    target : {"host", "crazyflie"}
+        ``crazyflie`` writes a Crazyflie out-of-tree controller app instead (``Makefile``, ``Kbuild``,
+        ``app-config``, ``README.md``, ``src/`` with the controller and its adapter ``PREFIXcf_controller.c``).
+    preflight : dict, optional
+        The record of :mod:`afotis_casadi.codegen.preflight` (``PreflightResult.to_dict()``, or
+        ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
+
+    Returns
+    -------
+    Path
+        The folder written.
     """
     if real not in REALS:
         raise ParameterError(f"--real must be double or float, got {real!r}")

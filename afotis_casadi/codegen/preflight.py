@@ -14,7 +14,8 @@
   Crazyflie adapter unwraps it).
 
 It refuses (:class:`PreflightError`, one line) on the first of: a divergence; a torque that swings more than
-:data:`BOUNDS` ``chattering`` full ranges a second (the worst seed of issue 22's acceptance); a torque at its
+:data:`BOUNDS` ``chattering`` full ranges a second (the flyability bound a shipped set meets on its worst S5
+seed); a torque at its
 limit more than ``saturation`` of the time; an adaptive gain k̂ at its projection cap at any control instant
 (bounded by the cap, not by its law); a hover whose tilt wanders (standard deviation of φ, θ over its last
 half above ``hover_tilt_std`` rad: a limit cycle); a setpoint case that sinks more than ``sink`` m below its
@@ -37,13 +38,12 @@ from ..model.disturbances import Disturbances
 from ..model.loop import LoopSettings
 from ..model.params import NOMINAL
 from ..model.references import Reference
-from ..sim.metrics import chattering_index, saturation_fraction
+from ..sim.metrics import TORQUES, chattering_index, saturation_fraction
 from . import sil
 
 #: refusal bounds (module docstring)
 BOUNDS = {"chattering": 2.0, "saturation": 0.02, "hover_tilt_std": 0.05, "sink": 0.3, "yaw_error": math.radians(30)}
 SEEDS = (0, 1, 2)
-TORQUES = ("U2", "U3", "U4")
 
 
 class PreflightError(AfotisError):
@@ -200,7 +200,22 @@ def fly(compiled, controller, params, period, moments="euler") -> PreflightResul
 
 def preflight(controller, gains=None, real="double", h=1e-3, params=None, moments="euler", prefix="afotis_",
               progress=None) -> PreflightResult:
-    """Generate the host C of the request in a private temporary folder, compile it and :func:`fly` it."""
+    """Generate the host C of the request in a private temporary folder, compile it and :func:`fly` it.
+
+    Parameters
+    ----------
+    controller : CascadeController
+        The controller ``afotis codegen`` is asked to generate.
+    gains, real, h, params, moments, prefix
+        As for :func:`afotis_casadi.codegen.generate.generate` (``params``: default the paper's vehicle).
+    progress : callable, optional
+        ``progress(text)`` at each stage (compiling, flying).
+
+    Returns
+    -------
+    PreflightResult
+        The flights, the bounds and the failures (``passed`` when there are none).
+    """
     params = params or NOMINAL
     with tempfile.TemporaryDirectory(prefix="afotis-preflight-") as tmp:
         if progress:

@@ -58,9 +58,41 @@ def closed_loop(controller, reference, disturbances: Disturbances | None = None,
                 memory=False, moments="euler") -> Flight:
     """Fly ``controller`` on ``reference`` through ``loop`` (module docstring); plant step ``h``.
 
-    ``moments``: what the controller's ``U2..U4`` are (its ``controller.json``'s); body moments act on the model
-    through :func:`~afotis_casadi.model.plant.euler_torques`. A state that becomes non-finite, or a tilt beyond 90°,
-    stops the flight with :class:`~afotis_casadi.errors.SimulationDiverged` naming when and which state.
+    Parameters
+    ----------
+    controller : CompiledController or CasadiController
+        The generated controller (its C, or its Python twin).
+    reference : Reference
+        The path flown.
+    disturbances : Disturbances, optional
+        What acts on the plant (seeded); default none.
+    duration : float, optional
+        Seconds (default: the reference's).
+    h : float
+        The plant step (s); the controller runs every ``loop`` control period.
+    params : QuadParams
+        The vehicle flown.
+    ground : bool
+        Ground effect on.
+    x0 : array, optional
+        The initial plant state (default: the reference's).
+    loop : LoopSettings
+        Control period, delay and sensor noise.
+    memory : bool
+        Keep the controller memory of every control step in the result.
+    moments : {"euler", "body"}
+        What the controller's ``U2..U4`` are (its ``controller.json``'s); body moments act on the model
+        through :func:`~afotis_casadi.model.plant.euler_torques`.
+
+    Returns
+    -------
+    Flight
+        Times, states, commands, statuses (and memories).
+
+    Raises
+    ------
+    SimulationDiverged
+        At a state that becomes non-finite or a tilt beyond 90°, naming when and which state.
     """
     disturbances = disturbances or Disturbances()
     duration = reference.duration if duration is None else duration

@@ -45,15 +45,27 @@ def tuned_gains(name: str, variant: str = "ga", vehicle: str = "paper") -> dict 
 
 def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str = True,
         vehicle: str = "paper") -> CascadeController:
-    """The controller registered under ``name`` (fractional ones with operator ``settings``).
+    """The controller registered under ``name``, with its shipped gains.
 
-    ``tuned``: start from the shipped tuned gains (``True`` or ``"ga"``: the genetic-algorithm set, the
-    default; ``"nlp"``: the IPOPT set) when they exist, else from the hand-set defaults (``False`` or
-    ``"hand"``, the CLI's ``--gain-set`` values). ``controller.provenance`` says which. ``vehicle`` selects
-    the set tuned for that vehicle preset (:mod:`afotis_casadi.model.vehicles`); a vehicle without a shipped set
-    falls back to the hand-set defaults, and the provenance says so. ``name`` may also be a user's design,
-    ``FILE.py:FACTORY`` or ``package.module:FACTORY`` (:mod:`afotis_casadi.control.designs`): its own defaults are the
-    gains, whatever ``tuned`` says (no set is shipped for it).
+    Parameters
+    ----------
+    name : str
+        A registered name (``smc``, ``smc-sat``, ``fogsmc``, ``fotismc``, ``afotismc``) or a user's design,
+        ``FILE.py:FACTORY`` or ``package.module:FACTORY`` (:mod:`afotis_casadi.control.designs`), whose own
+        defaults are its gains whatever ``tuned`` says (no set is shipped for it).
+    settings : OperatorSettings, optional
+        How the fractional operators are realised (the fractional controllers only).
+    tuned : bool or str
+        The gains to start from: ``True``/``"ga"`` the shipped default set, ``"nlp"`` or ``"iae"`` the other
+        shipped sets, ``False``/``"hand"`` the hand-set defaults (the CLI's ``--gain-set``). A set not shipped
+        falls back to the hand-set defaults.
+    vehicle : str
+        The vehicle preset (:mod:`afotis_casadi.model.vehicles`) whose tuned set is taken.
+
+    Returns
+    -------
+    CascadeController
+        With ``defaults`` set and ``provenance`` saying where they come from.
     """
     if designs.is_spec(name):
         return designs.load(name)

@@ -87,8 +87,8 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
 
     Bounded adaptation (beyond SPEC §4.4): ``k̂`` is projected onto ``[0, k̂_max]`` with ``k_max="limits"``
     (default): per channel the largest acceleration the actuators can give it (``g tan θmax``, ``U1_max/m −
-    g``, ``U_j,max/I_j``) — a larger switching gain only saturates the actuator. Measured with the GA gains of
-    issue 6 on S1, k̂_ψ reached 12.1 (S2: 13.8) against the yaw bound 0.05/0.0084 = 5.95 rad/s².
+    g``, ``U_j,max/I_j``) — a larger switching gain only saturates the actuator. Unprojected, with a GA set of
+    the paper's vehicle, k̂_ψ reached 12.1 on S1 (S2: 13.8) against the yaw bound 0.05/0.0084 = 5.95 rad/s².
     """
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True, adaptive=True),
                             AdaptiveGain(dead_zone, leakage, k0, k_max=k_max))

@@ -40,10 +40,25 @@ def _solve(b, rhs):
 def derive(ctx, s, sdot_desired) -> DerivedLaw:
     """Derive the law that makes ``ṡ = ṡ_des`` for surface ``s`` in context ``ctx``.
 
+    Parameters
+    ----------
+    ctx : ChannelContext
+        The channel's symbols: ``e``, ``ė``, the drift ``f``, the input gain ``g`` and the control ``u`` of
+        ``ë = f + g u − q̈_d``, and the fractional operators the surface asked for.
+    s : casadi.SX
+        The sliding surface.
+    sdot_desired : casadi.SX
+        The reaching law's ``ṡ_des``.
+
+    Returns
+    -------
+    DerivedLaw
+        ``s``, ``ṡ`` (by the chain rule), the equivalent control and the law ``u``.
+
     Raises
     ------
     DerivationError
-        if ``ṡ`` does not depend on ``u`` (e.g. a surface without ``ė``) or is not affine in ``u``.
+        If ``ṡ`` does not depend on ``u`` (e.g. a surface without ``ė``) or is not affine in ``u``.
     """
     u = ctx.u
     if ca.depends_on(s, u):

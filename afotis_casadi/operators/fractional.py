@@ -46,8 +46,31 @@ def operator(order, method="refined", h=1e-3, N=2, band=(0.02, 50.0), memory=100
              correction=False) -> Operator:
     """Build a realisation of ``D^order`` (negative orders are integrals).
 
-    ``method`` is "gl" (Grünwald–Letnikov, finite ``memory``), "oustaloup" or "refined" (paper preset:
-    refined, N = 2, [0.02, 50] rad/s). Integer orders give exact operators for every method.
+    Parameters
+    ----------
+    order : float
+        ``r``; integer orders give exact operators for every method.
+    method : {"gl", "oustaloup", "refined"}
+        Grünwald–Letnikov with finite ``memory``, Oustaloup, or refined Oustaloup (the paper's preset:
+        refined, N = 2, [0.02, 50] rad/s).
+    h : float
+        The step (s).
+    N : int
+        Oustaloup order (2N + 1 section pairs).
+    band : (float, float)
+        The approximation band [ωb, ωh] (rad/s).
+    memory : int
+        GL's memory length L (samples).
+    discretisation : {"tustin", "zoh"}
+        Per first-order section.
+    correction : bool
+        Refined only: remove the (d/b)^r mid-band bias.
+
+    Returns
+    -------
+    Operator
+        A :class:`~afotis_casadi.operators.grunwald.GrunwaldLetnikov` or
+        :class:`~afotis_casadi.operators.sections.SectionOperator`.
     """
     order = _check_order(order)
     if method not in METHODS:
@@ -64,8 +87,24 @@ def apply(order, signal, h, method="gl", memory=None, N=2, band=(0.02, 50.0), di
           correction=False):
     """Apply ``D^order`` to a sampled signal (zero history before the first sample).
 
-    ``memory=None`` means full memory for GL (every sample back to t = 0), so the result is correct at
-    every point, not only after L samples. Returns an array of the same length as ``signal``.
+    Parameters
+    ----------
+    order : float
+        ``r`` (negative: an integral).
+    signal : array_like
+        Samples at step ``h``.
+    h : float
+        The step (s).
+    method, N, band, discretisation, correction
+        As for :func:`operator`.
+    memory : int, optional
+        GL's memory; ``None`` means every sample back to t = 0, so the result is right at every point, not
+        only after L samples.
+
+    Returns
+    -------
+    ndarray
+        The same length as ``signal``.
     """
     order, h = _check_order(order), _check_h(h)
     signal = np.asarray(signal, dtype=float)

@@ -69,9 +69,24 @@ def inner_band(band):
 
 
 def error_table(op, band=None, n=2000, discrete=True):
-    """Max and RMS error (dB, deg) on a log grid of ``n`` points over ``band`` and over its inner decade.
+    """Max and RMS error (dB, deg) of ``op`` against ``(jω)^r`` over ``band`` and its inner decade.
 
-    ``band`` defaults to the operator's design band.
+    Parameters
+    ----------
+    op : Operator
+        A realised operator.
+    band : (float, float), optional
+        rad/s; default the operator's design band.
+    n : int
+        Points of the log grid.
+    discrete : bool
+        The discrete realisation (``z = e^{jωh}``) or the continuous approximation.
+
+    Returns
+    -------
+    dict
+        ``{label: {"band", "mag_db": {"max", "rms"}, "phase_deg": {"max", "rms"}}}`` for the full band and the
+        inner decade (:func:`format_table` prints it).
     """
     band = _check_band(band if band is not None else getattr(op, "band", (0.02, 50.0)))
     rows = {}
@@ -95,7 +110,23 @@ def format_table(op, table):
 
 
 def bode_plot(op, band=None, discrete=True, n=600):
-    """Bode magnitude and phase of ``op`` against the ideal ``(jω)^r``, two decades around ``band``."""
+    """Bode magnitude and phase of ``op`` against the ideal ``(jω)^r``, two decades around ``band``.
+
+    Parameters
+    ----------
+    op : Operator
+        A realised operator.
+    band : (float, float), optional
+        rad/s; default the operator's design band.
+    discrete : bool
+        The discrete realisation or the continuous approximation.
+    n : int
+        Points of the log grid.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     import matplotlib.pyplot as plt
     band = _check_band(band if band is not None else getattr(op, "band", (0.02, 50.0)))
     hi = band[1] * 100

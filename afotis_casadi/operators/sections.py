@@ -28,7 +28,20 @@ def oustaloup(r, N=2, band=(0.02, 50.0)):
     ``s^r ≈ ωh^r Π_{k=−N..N} (s + ω'_k)/(s + ω_k)``, ``ω'_k = ωb μ^{(k+N+(1−r)/2)/(2N+1)}``,
     ``ω_k = ωb μ^{(k+N+(1+r)/2)/(2N+1)}``, ``μ = ωh/ωb``. DC gain ``ωb^r``.
 
-    Returns ``(gain, zeros, poles)`` of the sections ``(s + zeros_i)/(s + poles_i)``.
+    Parameters
+    ----------
+    r : float
+        The order.
+    N : int
+        2N + 1 zero/pole pairs.
+    band : (float, float)
+        [ωb, ωh] in rad/s.
+
+    Returns
+    -------
+    gain : float
+    zeros, poles : ndarray
+        Of the sections ``(s + zeros_i)/(s + poles_i)``.
     """
     r = _check_order(r)
     N = _check_N(N)
@@ -48,10 +61,27 @@ def refined_oustaloup(r, N=2, band=(0.02, 50.0), b=10.0, d=9.0, correction=False
     """Refined (modified) Oustaloup approximation of ``s^r`` (Xue et al.; FOMCON ``new_fod``; SPEC §3 item 3).
 
     ``(d ωh/b)^r (d s² + b ωh s)/(d(1−r) s² + b ωh s + d r) · Π (s + ω'_k)/(s + ω_k)``. Mid-band it equals
-    ``(d/b)^r s^r`` (−0.46 dB at r = 0.5); ``correction=True`` multiplies by ``(b/d)^r`` to remove that bias.
-    Only valid for 0 < r < 1 (for r < 0 a pole moves to the right half-plane).
+    ``(d/b)^r s^r`` (−0.46 dB at r = 0.5). Only valid for 0 < r < 1 (for r < 0 a pole moves to the right
+    half-plane).
 
-    Returns ``(gain, zeros, poles)`` of first-order sections (the quadratic factor split into two).
+    Parameters
+    ----------
+    r : float
+        The order, in (0, 1).
+    N : int
+        2N + 1 zero/pole pairs.
+    band : (float, float)
+        [ωb, ωh] in rad/s.
+    b, d : float
+        The refinement's weights (Xue et al.'s 10 and 9).
+    correction : bool
+        Multiply by ``(b/d)^r`` to remove the mid-band bias.
+
+    Returns
+    -------
+    gain : float
+    zeros, poles : ndarray
+        Of first-order sections (the quadratic factor split into two).
     """
     r = _check_order(r)
     if not _is_symbolic(r) and not 0 < r < 1:

@@ -32,11 +32,10 @@ from __future__ import annotations
 import dataclasses
 
 from ..model.names import CHANNELS, INPUT_NAMES, POSITION
-from ..sim.metrics import CHATTER_THRESHOLD
+from ..sim.metrics import CHATTER_THRESHOLD, TORQUES
 
 #: an "up to X %" claim is reproduced by a reduction of at least NEAR · X
 NEAR = 0.8
-TORQUES = ("U2", "U3", "U4")
 WORDS = ("reproduces", "smaller", "does not hold")
 
 #: the rule, as the report states it
@@ -137,7 +136,7 @@ def judge(results, scenario="S1") -> list:
 
 
 def _worst_torque(m):
-    return max(m["CI"][u] for u in TORQUES)
+    return max(m["chattering"]["index"][u] for u in TORQUES)  # a run or an S2 percentile, one schema
 
 
 def chattering_verdict(results) -> tuple[Verdict, dict]:
@@ -146,7 +145,7 @@ def chattering_verdict(results) -> tuple[Verdict, dict]:
     places = {"S1": {c: _worst_torque(results["S1"][c]) for c in results["S1"]},
               "S2 median": {c: _worst_torque(results["S2"][c]["median"]) for c in results["S2"]}}
     for v, by_c in (results.get("S5") or {}).items():
-        places[f"S5 {v}"] = {c: m["median"]["chatter_torque"] for c, m in by_c.items() if "median" in m}
+        places[f"S5 {v}"] = {c: m["median"]["chattering_torques"] for c, m in by_c.items() if "median" in m}
         if "afotismc" not in places[f"S5 {v}"]:
             places[f"S5 {v}"]["afotismc"] = float("inf")  # every seed diverged
     above = [(p, d["afotismc"]) for p, d in places.items() if d["afotismc"] > CHATTER_THRESHOLD]

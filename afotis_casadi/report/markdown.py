@@ -161,8 +161,10 @@ def chattering_section(results):
     for c in results["S1"]:
         for label, m in (("S1", results["S1"][c]), ("S2 median", results["S2"][c]["median"]),
                          ("S3 (GE off)", results["S3"][c]["off"]), ("S3 (GE on)", results["S3"][c]["on"])):
-            rows.append([label, c] + [_f(m["CI"][u]) for u in INPUT_NAMES] +
-                        [("∞" if m["SAT"][u] == float("inf") else f"{m['SAT'][u]:.1%}") for u in TORQUES])
+            ch = m["chattering"]
+            rows.append([label, c] + [_f(ch["index"][u]) for u in INPUT_NAMES]
+                        + [("∞" if ch["saturation"][u] == float("inf") else f"{ch['saturation'][u]:.1%}")
+                           for u in TORQUES])
     L += [_table(header, rows), ""]
     v, places = _claims.chattering_verdict(results)
     rows = [[p] + [f"{d[c]:.3g}" if c in d else "—" for c in ("afotismc", "smc", "fogsmc")]
@@ -264,9 +266,9 @@ def s5_section(s5, plan: Plan):
             med = m.get("median", {})
             cell = lambda k, fmt="{:.4g}", med=med: fmt.format(med[k]) if k in med else "—"
             mx = m.get("max", {})
-            rows.append([v, c, cell("IAE_pos"), cell("IAE_psi"), cell("chatter_torque"),
-                         "{:.4g}".format(mx["chatter_torque"]) if "chatter_torque" in mx else "—",
-                         cell("saturation_torque", "{:.1%}") if "saturation_torque" in med else "—",
+            rows.append([v, c, cell("IAE_position"), cell("IAE_psi"), cell("chattering_torques"),
+                         "{:.4g}".format(mx["chattering_torques"]) if "chattering_torques" in mx else "—",
+                         cell("saturation_torques", "{:.1%}") if "saturation_torques" in med else "—",
                          _f(mx["khat_max"]) if "khat_max" in mx else "—",
                          "{:.2%}".format(mx["khat_at_cap"]) if "khat_at_cap" in mx else "—",
                          f"{len(m['diverged'])} / {len(plan.s5_seeds)}", m["gains_source"]])

@@ -9,15 +9,16 @@ sets; :func:`series` flies the runs whose time series the figures need, and :fun
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 from ..control import controllers
 from ..errors import SimulationDiverged
 from ..model import scenarios
-from ..model.names import CHANNELS, POSITION
-from ..model.plant import INPUT_NAMES
+from ..model.names import CHANNELS
 from ..sim import batch, simulate
+from ..sim.metrics import RunMetrics
 from . import claims as _claims
 
 #: The compared controllers (FOTISMC too: AFOTISMC without adaptation).
@@ -84,10 +85,25 @@ def _jobs(plan: Plan, gain_set="ga", jit=True):
 
 
 def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) -> dict:
-    """Metrics of every run of the plan: ``{(scenario, controller, seed): run_job result}`` plus summaries.
+    """Fly every run of ``plan`` (S1–S4) and summarise them.
 
-    Returns ``{"runs": [...], "S1": {c: metrics}, "S2": {c: {"median": …, "p95": …}}, "S3": {c: {"off", "on"}},
-    "S4": {α: metrics}}``.
+    Parameters
+    ----------
+    plan : Plan
+        Durations, seeds, α values and the controllers.
+    evaluator : batch.Evaluator, optional
+        Where the runs fly; default serial.
+    gain_set : str
+        The shipped set flown (``ga``, ``nlp``, ``iae``, ``hand``).
+    progress : callable, optional
+        ``progress(done, total)``.
+
+    Returns
+    -------
+    dict
+        ``{"runs": [...], "S1": {c: metrics}, "S2": {c: {"median", "p95", "samples", ...}}, "S3": {c: {"off",
+        "on"}}, "S4": {α: metrics}}``, every metrics entry of the one run schema
+        (:class:`~afotis_casadi.sim.metrics.RunMetrics`).
     """
     jobs = _jobs(plan, gain_set)
     keys = list(jobs)
@@ -99,16 +115,14 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
         if own:
             evaluator.close()
     runs = {k: r for k, r in zip(keys, results)}
-    out = {"runs": [{"scenario": k[0], "controller": k[1], "seed": k[2], "job": dataclasses.asdict(jobs[k]), **r}
-                    for k, r in runs.items()]}
+    out = {"runs": [{"scenario": k[0], "controller": k[1], "seed": k[2], "job": dataclasses.asdict(jobs[k]),
+                     **r.to_dict()} for k, r in runs.items()]}
     out["S1"] = {c: _metrics(runs[("S1", c, plan.seed)]) for c in plan.controllers}
     out["S2"] = {}
     for c in plan.controllers:
-        rs = [_metrics(runs[("S2", c, s)]) for s in plan.s2_seeds]
-        out["S2"][c] = {q: {kind: {n: float(np.percentile([r[kind][n] for r in rs], p)) for n in rs[0][kind]}
-                            for kind in ("IAE", "ISI", "CI", "SAT")} for q, p in (("median", 50), ("p95", 95))}
-        out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]}
-                                   for kind in ("IAE", "ISI", "CI", "SAT")}
+        rs = [runs[("S2", c, s)].or_infinite() for s in plan.s2_seeds]
+        out["S2"][c] = {q: RunMetrics.percentile(rs, p).to_dict() for q, p in (("median", 50), ("p95", 95))}
+        out["S2"][c]["samples"] = {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]} for kind in ("IAE", "ISI")}
         out["S2"][c]["khat_max"] = max((r["khat_max"] for r in rs if r["khat_max"] is not None), default=None)
         out["S2"][c]["khat_at_cap"] = max((r["khat_at_cap"] for r in rs if r["khat_at_cap"] is not None),
                                           default=None)
@@ -120,16 +134,9 @@ def campaign(plan: Plan = Plan(), evaluator=None, gain_set="ga", progress=None) 
 
 
 def _metrics(r):
-    """A run's metrics; a diverged run counts as infinite IAE/ISI (so a median tolerates a few, a p95 shows them)."""
-    if r["diverged"]:
-        inf = float("inf")
-        return {"IAE": {c: inf for c in CHANNELS}, "ISI": {u: inf for u in INPUT_NAMES},
-                "TV": {u: inf for u in INPUT_NAMES}, "CI": {u: inf for u in INPUT_NAMES},
-                "SAT": {u: inf for u in INPUT_NAMES}, "effort": inf, "khat_max": None, "khat_at_cap": None,
-                "diverged": r["diverged"]}
-    return {"IAE": r["IAE"], "ISI": r["ISI"], "TV": r["TV"], "CI": r["chattering"]["index"],
-            "SAT": r["chattering"]["saturation"], "effort": r["effort"], "khat_max": r.get("khat_max"),
-            "khat_at_cap": r.get("khat_at_cap"), "diverged": None}
+    """A run's metrics as the report keeps them (:meth:`~afotis_casadi.sim.metrics.RunMetrics.or_infinite`: a
+    diverged run ranks last)."""
+    return r.or_infinite().to_dict()
 
 
 def claims(results, scenario="S1") -> list:
@@ -201,6 +208,10 @@ def baseline_flags(s1, hand) -> list:
     return out
 
 
+#: the :meth:`~afotis_casadi.sim.metrics.RunMetrics.row` columns of S5's table (median and max over the seeds)
+S5_COLUMNS = ("IAE_position", "IAE_psi", "chattering_torques", "saturation_torques", "khat_max", "khat_at_cap")
+
+
 def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
     """S5 (SPEC §11) for every vehicle × controller over ``plan.s5_seeds``, each vehicle with its own shipped
     gains: ``{vehicle: {controller: {"median": …, "max": …, "diverged": [(seed, message)]}}}``."""
@@ -225,13 +236,8 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
                     "runs": {str(s): {k: r.get(k) for k in ("IAE", "chattering", "khat_max", "khat_at_cap", "diverged")}
                              for s, r in zip(plan.s5_seeds, rs)}}
             if ok:
-                q = {"IAE_pos": [sum(r["IAE"][ch] for ch in POSITION) for r in ok],
-                     "IAE_psi": [r["IAE"]["psi"] for r in ok],
-                     "chatter_torque": [max(r["chattering"]["index"][u] for u in ("U2", "U3", "U4")) for r in ok],
-                     "saturation_torque": [max(r["chattering"]["saturation"][u] for u in ("U2", "U3", "U4"))
-                                           for r in ok],
-                     "khat_max": [r["khat_max"] for r in ok if r["khat_max"] is not None],
-                     "khat_at_cap": [r["khat_at_cap"] for r in ok if r.get("khat_at_cap") is not None]}
+                rows = [r.row() for r in ok]
+                q = {k: [row[k] for row in rows if not math.isnan(row[k])] for k in S5_COLUMNS}
                 summ["median"] = {k: float(np.median(x)) for k, x in q.items() if x}
                 summ["max"] = {k: float(np.max(x)) for k, x in q.items() if x}
             out[v][c] = summ

@@ -11,7 +11,7 @@ from ..control import controllers
 from ..errors import ParameterError
 from .reproduce import COMPARED
 
-#: The paper's vehicle (issue 13): full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08);
+#: The paper's vehicle: full S1, seed 0, cost Σ IAE + 0.01 effort + w_c Σ_j CI_j (derivations/08);
 #: FOTISMC with w_c = 0.05, warm-started (see :func:`warm_start`): at 0.1 from the defaults it missed the
 #: position goal (Σ IAE 0.811, chattering ≤ 0.48 /s), at 0.1 warm-started it reached 0.706, at 0.05 0.696.
 PAPER_TUNING = {"scenario": "S1", "chatter": 0.1, "chatter_of": {"fotismc": 0.05}}

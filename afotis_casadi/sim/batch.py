@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from ..errors import ParameterError, SimulationDiverged
+from .metrics import RunMetrics
 
 #: Cost assigned to a run that diverged, plus a term that ranks later failures as better (SPEC §9 GA cost).
 DIVERGED_COST = 1e6
@@ -127,13 +128,13 @@ def _simulator(job: Job):
     return _SIMULATORS[key], scen
 
 
-def run_job(job: Job) -> dict:
-    """Fly ``job`` and return ``{"IAE", "ISI", "TV", "effort", "cost", "diverged", "wall"}``.
+def run_job(job: Job) -> RunMetrics:
+    """Fly ``job``: its :class:`~afotis_casadi.sim.metrics.RunMetrics` (IAE, ISI, TV, chattering without the
+    spectrum, reaching times, effort, k̂, cost, wall).
 
     A diverged run is not an error here (a GA explores unstable gains): ``diverged`` holds the message and
     ``cost`` is ``DIVERGED_COST · (2 − t_div/T)``, so runs that fail later rank better.
     """
-    from . import metrics
     t0 = time.perf_counter()
     sim, scen = _simulator(job)
     T = job.duration or sim.reference.duration
@@ -148,21 +149,15 @@ def run_job(job: Job) -> dict:
         r = sim.run(duration=T, disturbances=scen.with_seed(job.seed), gains=dict(job.gains),
                     true_params=true_params, info={"scenario": scen.name, "seed": job.seed}, record="metrics")
     except SimulationDiverged as exc:
-        return {"IAE": None, "ISI": None, "TV": None, "effort": None, "chattering": None, "khat_max": None,
-                "khat_at_cap": None, "reaching_time": None, "diverged": str(exc),
-                "cost": DIVERGED_COST * (2.0 - exc.t / T), "wall": time.perf_counter() - t0}
-    iae = metrics.iae(r)
-    eff = effort_integral(r.U, r.h, sim.params.m * sim.params.g)
-    ch = metrics.chattering(r, spectrum=False)  # the index and the time at a limit; no FFT per run
+        return RunMetrics(diverged=str(exc), cost=DIVERGED_COST * (2.0 - exc.t / T), wall=time.perf_counter() - t0)
     khat = [n for n in r.names if n.startswith("khat_")]
     at_cap = khat_at_cap(r, sim.controller.khat_caps(sim.params)) if khat else 0.0
-    return {"IAE": iae, "ISI": metrics.isi(r), "TV": metrics.total_variation(r), "effort": eff, "chattering": ch,
-            "reaching_time": metrics.reaching_times(r),
-            "khat_max": float(max(r.series(n).max() for n in khat)) if khat else None,
-            "khat_at_cap": at_cap if khat else None,
-            "cost": cost(iae, eff, job.effort, ch, job.chatter, job.saturation, at_cap, job.chatter_limit),
-            "diverged": None,
-            "wall": time.perf_counter() - t0}
+    m = RunMetrics.of(r, spectrum=False, effort=effort_integral(r.U, r.h, sim.params.m * sim.params.g),
+                      khat_max=float(max(r.series(n).max() for n in khat)) if khat else None,
+                      khat_at_cap=at_cap if khat else None)  # no FFT per run: the index and the time at a limit
+    m.cost = cost(m.IAE, m.effort, job.effort, m.chattering, job.chatter, job.saturation, at_cap, job.chatter_limit)
+    m.wall = time.perf_counter() - t0
+    return m
 
 
 class Evaluator:

@@ -22,7 +22,7 @@ from ..files import atomic_folder
 from ..model.names import CHANNELS, INPUT_NAMES
 from . import batch
 
-#: the metrics of a row, in ``results.csv`` column order (besides ``seed`` and ``diverged``)
+#: the columns of :meth:`RunMetrics.row` a row keeps, in ``results.csv`` order (besides ``seed`` and ``diverged``)
 COLUMNS = ([f"IAE_{c}" for c in CHANNELS] + ["IAE_position"] + [f"ISI_{u}" for u in INPUT_NAMES]
            + [f"chattering_{u}" for u in INPUT_NAMES] + [f"saturation_{u}" for u in INPUT_NAMES]
            + [f"reaching_time_{c}" for c in CHANNELS] + ["khat_max"])
@@ -30,18 +30,9 @@ QUANTILES = (("median", 50), ("p5", 5), ("p95", 95))
 
 
 def _row(seed, r) -> dict:
-    row = {"seed": seed, "diverged": r["diverged"] or ""}
-    if r["diverged"]:
-        row.update({c: math.nan for c in COLUMNS})
-        return row
-    row.update({f"IAE_{c}": r["IAE"][c] for c in CHANNELS})
-    row["IAE_position"] = sum(r["IAE"][c] for c in ("x", "y", "z"))
-    row.update({f"ISI_{u}": r["ISI"][u] for u in INPUT_NAMES})
-    row.update({f"chattering_{u}": r["chattering"]["index"][u] for u in INPUT_NAMES})
-    row.update({f"saturation_{u}": r["chattering"]["saturation"][u] for u in INPUT_NAMES})
-    row.update({f"reaching_time_{c}": r["reaching_time"].get(c, math.nan) for c in CHANNELS})
-    row["khat_max"] = math.nan if r["khat_max"] is None else r["khat_max"]
-    return row
+    """``results.csv``'s row of seed ``seed``: its :meth:`~afotis_casadi.sim.metrics.RunMetrics.row` columns."""
+    full = r.row()
+    return {"seed": seed, "diverged": r.diverged or "", **{c: full[c] for c in COLUMNS}}
 
 
 def jobs(controller, scenario, seeds, vehicle="paper", duration=None, gains=None, gain_set="ga", jit=True):
@@ -55,7 +46,37 @@ def jobs(controller, scenario, seeds, vehicle="paper", duration=None, gains=None
 
 def montecarlo_response(controller, scenario, seeds, vehicle="paper", duration=None, gains=None, gain_set="ga",
                         evaluator=None, progress=None, jit=True) -> list:
-    """One metrics row per seed (``seed``, ``diverged`` — the message or ``""`` — and :data:`COLUMNS`)."""
+    """Fly ``controller`` through ``scenario`` once per seed and return one metrics row per seed.
+
+    Parameters
+    ----------
+    controller : str
+        A registered controller or a design ``FILE.py:FACTORY``.
+    scenario : str
+        A scenario name (:data:`afotis_casadi.model.scenarios.SCENARIOS`).
+    seeds : iterable of int
+        The seeds of the disturbance (and noise, parameter) draws.
+    vehicle : str
+        The vehicle preset flown (its shipped gains with ``gain_set``).
+    duration : float, optional
+        Seconds to fly (default: the scenario's path).
+    gains : dict, optional
+        Gain overrides on top of ``gain_set``.
+    gain_set : str
+        ``ga`` (the shipped default), ``nlp``, ``iae`` or ``hand``.
+    evaluator : batch.Evaluator, optional
+        Where the runs fly (serial, local processes, Dask); default serial.
+    progress : callable, optional
+        ``progress(done, total)`` after each run.
+    jit : bool
+        Fly the compiled loop (default) or CasADi's VM.
+
+    Returns
+    -------
+    list of dict
+        Per seed: ``seed``, ``diverged`` (the message or ``""``) and the :data:`COLUMNS` of
+        :meth:`~afotis_casadi.sim.metrics.RunMetrics.row`.
+    """
     js = jobs(controller, scenario, seeds, vehicle, duration, gains, gain_set, jit)
     own = evaluator is None
     evaluator = evaluator or batch.Evaluator()

@@ -19,10 +19,27 @@ def tune_cmaes(problem: TuningProblem, budget=1250, pop_size=None, seed=0, evalu
     """Tune with CMA-ES (``cma.CMAEvolutionStrategy``) on the true cost, with the GA's accounting.
 
     The search runs in the unit cube ``[0, 1]ⁿ`` both tuners use (bounds by ``cma``'s ``BoundTransform``),
-    starting at the problem's start gains with step ``sigma0``. ``budget`` counts gain sets, as the GA's
-    does: ``budget // pop_size`` generations of ``pop_size`` (default ``cma``'s ``4 + ⌊3 ln n⌋``), each
-    generation evaluated in one batch through ``evaluator`` (local processes or Dask). ``seed`` seeds
-    ``cma``'s sampler (as ``seed + 1``: ``cma`` reads 0 as "seed from the clock").
+    starting at the problem's start gains.
+
+    Parameters
+    ----------
+    problem : TuningProblem
+    budget : int
+        Gain sets, as the GA counts them: ``budget // pop_size`` generations.
+    pop_size : int, optional
+        Default ``cma``'s ``4 + ⌊3 ln n⌋``.
+    seed : int
+        Seeds ``cma``'s sampler (as ``seed + 1``: ``cma`` reads 0 as "seed from the clock").
+    evaluator : batch.Evaluator, optional
+        Where each generation flies (one batch); default serial.
+    progress : callable, optional
+        ``progress(text)`` after each generation.
+    sigma0 : float
+        The initial step in the unit cube.
+
+    Returns
+    -------
+    TuningResult
     """
     import cma
 

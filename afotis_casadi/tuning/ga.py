@@ -14,10 +14,28 @@ from .problem import TuningProblem, TuningResult, _check_budget, true_costs
 def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=None, progress=None) -> TuningResult:
     """Tune with pymoo's genetic algorithm on the true cost (the paper's baseline, SPEC §9).
 
-    ``budget // pop_size`` generations of ``pop_size`` (default 25 × 50 = 1250 simulations). The initial
-    population is seeded uniform in the unit cube with the controller's defaults as one member, so the GA
+    The initial population is seeded uniform in the unit cube with the start gains as one member, so the GA
     starts from at least what the NLP starts from. Operators are pymoo's GA defaults (tournament selection,
-    SBX crossover, polynomial mutation); ``seed`` fixes them and the initial population.
+    SBX crossover, polynomial mutation).
+
+    Parameters
+    ----------
+    problem : TuningProblem
+        The controller, the box, the runs and the cost.
+    budget : int
+        Simulations: ``budget // pop_size`` generations of ``pop_size`` (default 25 × 50 = 1250).
+    pop_size : int
+        The population.
+    seed : int
+        Fixes the operators and the initial population.
+    evaluator : batch.Evaluator, optional
+        Where each generation flies (one batch); default serial.
+    progress : callable, optional
+        ``progress(text)`` after each generation.
+
+    Returns
+    -------
+    TuningResult
     """
     from pymoo.algorithms.soo.nonconvex.ga import GA
     from pymoo.core.callback import Callback
