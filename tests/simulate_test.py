@@ -405,3 +405,38 @@ def test_simulator_for_scenario_takes_its_reference_ground_and_loop():
     assert simulate.Simulator.for_scenario(ctrl, land).step.n_instructions() == direct.step.n_instructions()
     other = references.r155()
     assert simulate.Simulator.for_scenario(ctrl, s5, reference=other, loop=loop_mod.IDEAL).loop == loop_mod.IDEAL
+
+
+def test_prefault_maps_pages_without_changing_their_contents():
+    """``compiled.prefault`` faults an array's pages in on a thread while it is being written: every value
+    written before, during and after it stays."""
+    from afotis_casadi.sim import compiled
+    a = np.empty((22, 200_000))
+    a[:, :1000] = 7.0
+    thread = compiled.prefault(a)
+    a[:, 1000:] = np.arange(a.shape[1] - 1000)
+    if thread is not None:
+        thread.join()
+    assert np.all(a[:, :1000] == 7.0) and np.array_equal(a[3, 1000:], np.arange(a.shape[1] - 1000))
+
+
+def test_prefault_takes_the_page_faults_off_the_writer():
+    """Writing a prefaulted fresh array costs (almost) no page faults; the same write to a fresh array that
+    was not prefaulted costs many (Linux ≥ 5.14; elsewhere prefault is off and the loop faults as before)."""
+    import resource
+    import sys
+
+    from afotis_casadi.sim import compiled
+    if not sys.platform.startswith("linux"):
+        pytest.skip("MADV_POPULATE_WRITE is Linux's")
+
+    def faults_writing(a):
+        f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        a[:] = 1.0
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0
+    b, c = np.empty(8_000_000), np.empty(8_000_000)  # 64 MB each
+    thread = compiled.prefault(b)
+    if thread is None:
+        pytest.skip("madvise is not available here")
+    thread.join()
+    assert faults_writing(b) < max(2, faults_writing(c) // 4)

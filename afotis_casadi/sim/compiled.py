@@ -18,7 +18,9 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -65,6 +67,43 @@ def compiler() -> str | None:
         if cand and shutil.which(cand):
             return cand
     return None
+
+
+#: ``madvise`` advice: fault pages in writable without touching their contents (Linux ≥ 5.14)
+_MADV_POPULATE_WRITE = 23
+_PAGE = 4096
+
+
+def prefault(*arrays) -> threading.Thread | None:
+    """Fault the pages of fresh output ``arrays`` in on another thread, ahead of the loop that writes them.
+
+    A run's outputs are tens of MB of fresh memory (S1's metric columns alone are 27 MB); the kernel's page
+    faults and zero-fill then land inside the loop, on its critical path. ``madvise(MADV_POPULATE_WRITE)``
+    maps the pages without writing to them, so it may run while the loop writes (ctypes releases the GIL for
+    the call). Returns the started thread (join it before freeing the arrays), or ``None`` where the advice
+    is not available (the loop then faults the pages itself, as before).
+    """
+    if not hasattr(os, "sysconf") or not sys.platform.startswith("linux"):
+        return None
+    libc = ctypes.CDLL(None, use_errno=True)
+    ranges = []
+    for a in arrays:
+        start = -(-a.ctypes.data // _PAGE) * _PAGE
+        end = (a.ctypes.data + a.nbytes) // _PAGE * _PAGE
+        if end > start:
+            ranges.append((start, end - start))
+    if not ranges:
+        return None
+    libc.madvise.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int]
+
+    def populate():
+        for start, n in ranges:
+            if libc.madvise(start, n, _MADV_POPULATE_WRITE) != 0:
+                return  # EINVAL on an older kernel: nothing prefaulted, nothing changed
+
+    thread = threading.Thread(target=populate, name="afotis-prefault", daemon=True)
+    thread.start()
+    return thread
 
 
 _IDENTITY: dict = {}

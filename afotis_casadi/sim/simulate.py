@@ -20,7 +20,7 @@ from ..model.disturbances import Disturbances
 from ..model.loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
 from ..model.params import NOMINAL, PARAM_NAMES, QuadParams
 from ..model.references import Reference, builtin
-from .compiled import CompileError, Rollout, Sampler
+from .compiled import CompileError, Rollout, Sampler, prefault
 from .hoisting import hoist_parameters
 from .result import SimulationResult
 from .step import TILT_LIMIT, LoopLayout, build_step, exogenous
@@ -239,6 +239,7 @@ class Simulator:
         cols = np.empty((len(keep), n_steps))  # a contiguous series a column: the metrics read them so
         n_out = n_steps if every == 1 else 0 if every is None else -(-n_steps // every)
         xs, rec = np.empty((n_out + 1, X.size)), np.empty((n_out, len(self.names)))
+        filling = prefault(cols, xs, rec) if fast is not None else None
         x_now = X
         if fast is not None:  # the C loop keeps the rows and columns itself and stops at a diverged state
             keep_c, x_last = np.asarray(keep, dtype=np.int64), np.empty(X.size)
@@ -279,6 +280,8 @@ class Simulator:
         if every != 1:
             full = {self.names[i]: cols[j] for j, i in enumerate(keep)}
             t = t[::every] if every is not None else t[:0]
+        if filling is not None:
+            filling.join()  # done long before: it is only faulting pages in
         self.timing.update(run_s=time.perf_counter() - t_run, steps=n_steps)
         run_info = {"controller": self.controller.name, "reference": self.reference.name, "h": self.h,
                     "duration": n_steps * self.h, "integrator": self.integrator, "ground_effect": self.ground,
