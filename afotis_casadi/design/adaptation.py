@@ -34,6 +34,18 @@ class AdaptiveGain:
     (``tunable=False``) with the constructor's values as their defaults, so each shipped set can carry its
     own (scaled to its vehicle's sensor noise, derivations/06); ``k0`` and ``k_max`` are settings.
     Without leakage ``k̂`` is non-decreasing.
+
+    Parameters
+    ----------
+    dead_zone : float
+        ε_dz ≥ 0, the default of the gain ``dead_zone``.
+    leakage : float
+        σk ≥ 0 (1/s), the default of the gain ``leakage``.
+    k0 : float
+        k̂(0) and the leakage's target.
+    k_max : float, "limits" or None
+        The projection cap: a number, each channel's actuator authority
+        (:meth:`~afotis_casadi.control.cascade.CascadeController.channel_authority`), or none.
     """
 
     def __init__(self, dead_zone=0.0, leakage=0.0, k0=0.0, k_max=None):

@@ -107,9 +107,24 @@ class Design:
     def symbolic_law(self, names, gains=None, h=1e-3, opaque=False, khat_max=None):
         """Derive the law in a fresh symbolic context (symbols ``e, ė, t, f, g, q̈_d`` per channel).
 
-        Returns a :class:`SymbolicLaw` ``(law, ctx, memory, updates, signals)``; ``gains`` maps gain names
-        to expressions (fresh symbols named after the gains by default). Operator outputs and other context
-        signals are still symbols in ``law`` (see :meth:`ChannelContext.bind_signals`).
+        Parameters
+        ----------
+        names : tuple of str
+            The loop's channels (``("x", "y", "z")``, ...).
+        gains : dict, optional
+            Gain name → expression; default fresh symbols named after the gains.
+        h : float
+            The control period the operators are realised at (s).
+        opaque : bool
+            Keep operator outputs as opaque symbols (for display).
+        khat_max : optional
+            The adaptation's cap, per channel (``None``: uncapped).
+
+        Returns
+        -------
+        SymbolicLaw
+            ``(law, ctx, memory, updates, signals)``; operator outputs and other context signals are still symbols
+            in ``law`` (see :meth:`ChannelContext.bind_signals`).
         """
         ctx = ChannelContext.symbolic(names, h=h, opaque=opaque, settings=self.settings)
         k = gains if gains is not None else {g.name: ca.SX.sym(g.name) for g in self.gain_specs()}
@@ -132,8 +147,21 @@ class Design:
     def law(self, bind, k, mem, h):
         """The law with the cascade's expressions bound to the symbols.
 
-        ``bind``: a :class:`Binding` (or a mapping of its names); ``mem`` maps memory names to the
-        controller-memory slices. Returns :class:`LawTerms` ``(u, updates, signals)``.
+        Parameters
+        ----------
+        bind : Binding
+            What the cascade binds (or a mapping of its names).
+        k : dict
+            Gain name → expression.
+        mem : dict
+            Memory name → the controller-memory slice.
+        h : float
+            The control period (s).
+
+        Returns
+        -------
+        LawTerms
+            ``(u, updates, signals)``.
         """
         bind = Binding.of(bind)
         law, ctx, mem_sym, updates, signals = self.symbolic_law(bind.names, k, h, khat_max=bind.khat_max)

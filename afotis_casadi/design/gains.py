@@ -25,7 +25,23 @@ class GainSpec:
     default: float | None = None
 
     def check(self, value, label=None):
-        """``value`` as float if it lies in the domain; otherwise a ParameterError naming ``label``."""
+        """``value`` as a float if it lies in the domain.
+
+        Parameters
+        ----------
+        value : float
+        label : str
+            The name the error shows (e.g. ``lam_pos``).
+
+        Returns
+        -------
+        float
+
+        Raises
+        ------
+        ParameterError
+            Naming ``label``, the value and the domain.
+        """
         label = label or self.name
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise ParameterError(f"gain {label} must be a finite number, got {value!r}")

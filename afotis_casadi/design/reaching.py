@@ -16,8 +16,17 @@ SWITCHES = ("sign", "sat", "tanh")
 def switch(kind, s, eps=None):
     """``sign(s)``, ``sat(s/ε)`` or ``tanh(s/ε)``.
 
-    A sign law with a boundary layer ``ε > 0`` is ``sat(s/ε)`` (the law that flies); ``ε = 0`` (or ``None``)
-    is ``sign(s)`` exactly.
+    Parameters
+    ----------
+    kind : {"sign", "sat", "tanh"}
+    s : casadi.SX
+    eps : float or casadi.SX, optional
+        The boundary layer ε; a sign law with ``ε > 0`` is ``sat(s/ε)`` (the law that flies), ``ε = 0`` (or
+        ``None``) is ``sign(s)`` exactly.
+
+    Returns
+    -------
+    casadi.SX
     """
     if kind == "sign":
         if eps is None or (not isinstance(eps, (ca.SX, ca.MX)) and eps == 0):
@@ -36,8 +45,13 @@ class ReachingLaw:
 
     Parameters
     ----------
-    kind : "sign", "sat" or "tanh".
-    linear : include the linear term ``−ks s`` (gain ``ks``).
+    kind : {"sign", "sat", "tanh"}
+        The switching function σ (:func:`switch`); its boundary layer ``eps`` is a gain.
+    linear : bool
+        Include the linear term ``−ks s`` (gain ``ks``).
+    adaptive : bool
+        The switching gain is an adaptive ``k̂`` (:class:`~afotis_casadi.design.adaptation.AdaptiveGain`)
+        instead of the gain ``k``.
     """
 
     def __init__(self, kind="sign", linear=False, adaptive=False):
@@ -55,7 +69,20 @@ class ReachingLaw:
         self.gains = tuple(g)
 
     def rate(self, s, k, k_switch=None):
-        """The desired ``ṡ``; ``k_switch`` overrides the switching gain (adaptive laws)."""
+        """The desired ``ṡ = −ks s − k σ(s)``.
+
+        Parameters
+        ----------
+        s : casadi.SX
+        k : dict
+            Gain name → expression (``k``, ``eps``, ``ks`` as declared).
+        k_switch : casadi.SX, optional
+            The switching gain in place of ``k["k"]`` (an adaptive law's ``k̂``).
+
+        Returns
+        -------
+        casadi.SX
+        """
         ksw = k["k"] if k_switch is None else k_switch
         out = -ksw * switch(self.kind, s, k.get("eps"))
         if self.linear:

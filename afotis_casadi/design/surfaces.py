@@ -24,7 +24,19 @@ def sig(e, gamma, width=None):
     ``width = δ`` gives the regularised law that flies (derivations/05, "Regularised sig"): the pure power for
     ``|e| ≥ δ`` and, inside, the odd cubic ``δ^γ [(3 − γ)/2 · e/δ + (γ − 1)/2 · (e/δ)³]`` that meets it with
     equal value and slope at ``|e| = δ`` (C¹), with slope ``(3 − γ)/2 · δ^{γ−1}`` at 0 instead of ``∞``.
-    ``δ = 0`` is the pure law exactly.
+
+    Parameters
+    ----------
+    e : casadi.SX
+        The argument (elementwise).
+    gamma : float or casadi.SX
+        The exponent γ.
+    width : float or casadi.SX, optional
+        δ ≥ 0; ``None`` or 0 is the pure law exactly.
+
+    Returns
+    -------
+    casadi.SX
     """
     pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
     if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
@@ -49,7 +61,25 @@ class Surface:
         return []
 
     def expression(self, ctx, k, mem):
-        """``(s, memory_updates)`` for context ``ctx``, gains ``k`` (dict of SX) and memory ``mem``."""
+        """The sliding variable and the memory this surface updates.
+
+        Parameters
+        ----------
+        ctx : ChannelContext
+            The channel's symbols: ``ctx.e``, ``ctx.edot``, ``ctx.t``, ``ctx.n``, ``ctx.h`` and
+            ``ctx.fractional(order, signal)`` for a fractional operator of a signal.
+        k : dict
+            Gain name → expression (SX), the surface's :attr:`gains`.
+        mem : dict
+            Memory name → SX symbol, as :meth:`memory` declares.
+
+        Returns
+        -------
+        s : casadi.SX
+            One entry per channel.
+        updates : dict
+            Memory name → its next value.
+        """
         raise NotImplementedError
 
     def operators(self):
