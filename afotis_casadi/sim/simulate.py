@@ -33,13 +33,31 @@ def _available_memory():
         return 8 * 2 ** 30
 
 
-
-
 class Simulator:
     """A compiled closed loop for one controller, reference and plant configuration.
 
     Building the graph costs a few hundred ms; :meth:`run` can then be called for many gains, parameter
-    sets and disturbance draws without rebuilding.
+    sets and disturbance draws without rebuilding. :meth:`for_scenario` builds the one of a scenario.
+
+    Parameters
+    ----------
+    controller : CascadeController
+    reference : Reference
+        The path flown.
+    h : float
+        The plant step (s); the controller runs every ``loop`` control period.
+    params : QuadParams
+        The vehicle: the controller's nominal parameters, and the plant's unless :meth:`run` is given others.
+    ground : bool
+        Ground effect on.
+    integrator : {"euler", "rk4"}
+    chunk : int
+        Steps a chunk: CasADi's VM holds ``chunk`` steps at a time, and progress is reported a chunk at a time.
+    jit : bool
+        Fly the loop compiled with the C compiler (:class:`~afotis_casadi.sim.compiled.Rollout`, cached
+        across processes) instead of CasADi's VM; the numbers are the same.
+    loop : LoopSettings
+        Control period, delay and sensor noise.
     """
 
     def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
