@@ -119,3 +119,25 @@ def test_a_peer_that_is_not_a_dask_scheduler_is_named_not_waited_for(reply):
         for conn in held:
             conn.close()
         listener.close()
+
+
+def test_a_body_moment_job_flies_what_simulate_flies_with_body_moments():
+    """``Job.moments`` reaches the simulator: the batch metrics of a body-moment run are ``simulate``'s, and
+    differ from the Euler-torque run of the same job (S5's sensor noise enters the body map)."""
+    from afotis_casadi import tuning
+    from afotis_casadi.control import controllers
+    from afotis_casadi.errors import ParameterError
+    from afotis_casadi.model import scenarios, vehicles
+    from afotis_casadi.sim import metrics, simulate
+    job = batch.Job.make("fotismc", "S5", 1, duration=2.0, vehicle="crazyflie", moments="body")
+    r = batch.run_job(job)
+    sim = simulate.Simulator.for_scenario(controllers.get("fotismc", vehicle="crazyflie"), scenarios.get("S5"),
+                                          params=vehicles.params("crazyflie"), moments="body")
+    ref = metrics.iae(sim.run(duration=2.0, disturbances=scenarios.get("S5").with_seed(1), record="metrics"))
+    assert r["IAE"] == ref
+    euler = batch.run_job(batch.Job.make("fotismc", "S5", 1, duration=2.0, vehicle="crazyflie"))
+    assert euler["IAE"] != r["IAE"]
+    problem = tuning.TuningProblem("fotismc", scenarios=("S5",), vehicle="crazyflie", moments="body")
+    assert {j.moments for j in problem.jobs({})} == {"body"} and problem.as_dict()["moments"] == "body"
+    with pytest.raises(ParameterError, match="moments"):
+        tuning.TuningProblem("fotismc", moments="yaw")

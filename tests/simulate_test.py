@@ -440,3 +440,32 @@ def test_prefault_takes_the_page_faults_off_the_writer():
         pytest.skip("madvise is not available here")
     thread.join()
     assert faults_writing(b) < max(2, faults_writing(c) // 4)
+
+
+def test_body_moments_fly_the_same_noise_free_ideal_loop_and_differ_under_noise():
+    """``moments="body"`` commands the body moments of the generated C (at the measured state) and the
+    model turns them back into Euler torques at the true state: with ideal actuators, no noise and no torque
+    at its limit the two maps cancel to rounding, though the commands themselves differ; with sensor noise the
+    measured state is not the true one, and the flights differ (what the preflight of a real vehicle sees)."""
+    import dataclasses
+
+    import casadi as ca
+
+    from afotis_casadi.model import vehicles
+    from afotis_casadi.model.references import Reference
+    big = NOMINAL.replace(limits=dataclasses.replace(NOMINAL.lim, U2_max=50.0, U3_max=50.0, U4_max=5.0))
+    x0 = np.zeros(12)
+    x0[2] = 1.0
+    ref = Reference("hold", 3.0, lambda t: ca.vertcat(0.05, -0.03, 1.02, 0.05), x0)
+    runs = {m: simulate.Simulator(controllers.get("afotismc"), ref, params=big, moments=m).run()
+            for m in ("euler", "body")}
+    assert max(np.max(np.abs(runs["euler"][f"U{i}"])) / 50.0 for i in (2, 3)) < 0.9  # no torque at a limit
+    assert np.max(np.abs(runs["euler"].x - runs["body"].x)) < 1e-10
+    assert max(np.max(np.abs(runs["euler"][f"U{i}"] - runs["body"][f"U{i}"])) for i in (2, 3, 4)) > 1e-2
+    assert runs["body"].info["moments"] == "body" and "moments" not in runs["euler"].info
+    cf = controllers.get("afotismc", vehicle="crazyflie")
+    noisy = {m: simulate.Simulator.for_scenario(cf, scenarios.get("S5"), params=vehicles.params("crazyflie"),
+                                                moments=m).run(duration=2.0) for m in ("euler", "body")}
+    assert np.max(np.abs(noisy["euler"].x - noisy["body"].x)) > 1e-6
+    with pytest.raises(ParameterError, match="moments"):
+        simulate.Simulator(controllers.get("smc"), references.r155(), moments="torques")

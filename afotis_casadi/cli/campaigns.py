@@ -13,6 +13,7 @@ from .options import (
     compile_option,
     controller_option,
     gain_set_option,
+    moments_option,
     scenario_option,
     seed_count_option,
     vehicle_option,
@@ -58,6 +59,7 @@ def _add_tune(sub):
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
     batch_options(p, workers=1)
     compile_option(p)
+    moments_option(p)
     p.add_argument("--out", required=True, help="output folder (written only when tuning succeeded)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
@@ -77,13 +79,13 @@ def _tune_problem(args, key, ctrl, start, seeds):
             chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
             aggregate=args.aggregate or rp.aggregate, names=names or rp.names,
             bounds={**rp.bounds, **bounds}, runs=rp.runs if not args.seeds else
-            retune.robust_runs(args.vehicle, tuple(seeds)))
+            retune.robust_runs(args.vehicle, tuple(seeds)), moments=args.moments)
     return tuning.TuningProblem(key, start=start,
                                 scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
                                 seeds=tuple(seeds), horizon=args.horizon, effort=args.effort, names=names,
                                 bounds=bounds, jit=not args.no_compile, vehicle=args.vehicle,
                                 chatter=args.chatter or 0.0, saturation=args.saturation or 0.0,
-                                aggregate=args.aggregate or "sum")
+                                aggregate=args.aggregate or "sum", moments=args.moments)
 
 
 def cmd_tune(args):

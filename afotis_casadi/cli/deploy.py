@@ -17,7 +17,15 @@ from .common import (
     add_command,
     load_gains_file,
 )
-from .options import controller_option, gain_options, gain_set_option, quiet_option, scenario_option, vehicle_option
+from .options import (
+    controller_option,
+    gain_options,
+    gain_set_option,
+    moments_option,
+    quiet_option,
+    scenario_option,
+    vehicle_option,
+)
 
 
 def _add_codegen(sub):
@@ -29,9 +37,8 @@ def _add_codegen(sub):
     p.add_argument("--h", type=float, help="control period baked in (default 0.001 s for the paper's vehicle, "
                                            "0.002 s — S5's 500 Hz, where its gains were tuned — for the others)")
     vehicle_option(p)
-    p.add_argument("--moments", choices=["euler", "body"],
-                   help="what U2..U4 are: the plant's Euler-axis torques (default for the paper's vehicle) or the "
-                        "body moments a rigid airframe needs (default for the real vehicles; docs/codegen.md)")
+    moments_option(p, default=None, help_default="the model's Euler-axis torques (default for the paper's "
+                                                 "vehicle; body moments for the real vehicles)")
     p.add_argument("--prefix", default="afotis_", metavar="NAME_",
                    help="prefix of every external C symbol, type and file (macros: upper case), so several "
                         "controllers link into one image (default afotis_)")

@@ -18,7 +18,15 @@ from .common import (
     add_command,
     load_gains_file,
 )
-from .options import compile_option, controller_option, gain_options, quiet_option, scenario_option, vehicle_option
+from .options import (
+    compile_option,
+    controller_option,
+    gain_options,
+    moments_option,
+    quiet_option,
+    scenario_option,
+    vehicle_option,
+)
 
 
 def _add_simulate(sub):
@@ -37,6 +45,7 @@ def _add_simulate(sub):
     gain_options(p)
     p.add_argument("--h", type=float, default=1e-3, help="step size in s (default 0.001)")
     p.add_argument("--integrator", choices=["euler", "rk4"], default="euler")
+    moments_option(p)
     p.add_argument("--control-period", type=float, metavar="T_C",
                    help="controller period, a whole multiple of --h, with zero-order hold (default: the "
                         "scenario's; S5 0.002)")
@@ -88,7 +97,8 @@ def simulate_from_args(args):
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=args.h, reference=ref,
                                           ground=args.ground_effect or scen.ground_effect,
-                                          integrator=args.integrator, jit=not args.no_compile, loop=loop)
+                                          integrator=args.integrator, jit=not args.no_compile, loop=loop,
+                                          moments=args.moments)
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
                      record=run_record(args, sim.h),

@@ -107,6 +107,14 @@ def compile_option(p):
                    new="the compiled loop is the default (--no-compile for the VM)")
 
 
+def moments_option(p, default="euler", help_default="the model's Euler-axis torques, the default"):
+    """``--moments``: what U2..U4 are, the model's Euler-axis torques or the body moments a rigid airframe
+    needs (what a generated controller for a real vehicle commands)."""
+    p.add_argument("--moments", choices=["euler", "body"], default=default,
+                   help=f"what U2..U4 are: {help_default}, or the body moments a rigid airframe needs (what "
+                        f"`afotis codegen` generates for the real vehicles; docs/codegen.md)")
+
+
 def seed_count_option(p, help_text="number of seeds"):
     """``--n-seeds N`` (``--seeds N`` its old spelling here; elsewhere ``--seeds`` lists seeds). Not an
     argparse ``required`` option, so the old spelling can stand for it: a command that needs it checks."""

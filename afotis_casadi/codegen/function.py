@@ -10,7 +10,7 @@ from ..control.cascade import CascadeController
 from ..errors import ParameterError
 from ..model.loop import check_step
 from ..model.params import NOMINAL, QuadParams
-from ..model.plant import body_moments
+from ..model.plant import body_command
 
 MOMENTS = ("euler", "body")
 
@@ -63,10 +63,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     U, mem_next, _, _ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
                                         ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
     if moments == "body":
-        lim = params.lim
-        tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
-        U = body_moments(state, U, ca.SX(params.vector()))
-        U = ca.vertcat(U[0], ca.fmin(ca.fmax(U[1:4], -tau_max), tau_max))
+        U = body_command(state, U, ca.SX(params.vector()), params.lim)
     # the sum of U here; the generated C adds each new memory entry as it stores it (accumulate_check), so
     # the wrapper's test covers every output at one add an entry, where the value is still in a register.
     # Non-finite iff an output is (or the sum overflows, which only a diverged law reaches).

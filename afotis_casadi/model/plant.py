@@ -126,6 +126,14 @@ def body_moments(x, U, p):
     return ca.vertcat(U[0], tau)
 
 
+def body_command(x, U, p, lim):
+    """What a deployed controller commands a rigid airframe: ``[U1, τ]`` of :func:`body_moments` at the state
+    it measures, the moments clipped to the torque limits ``lim`` (``U2_max``, ``U3_max``, ``U4_max``)."""
+    tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
+    B = body_moments(x, U, p)
+    return ca.vertcat(B[0], ca.fmin(ca.fmax(B[1:4], -tau_max), tau_max))
+
+
 def euler_torques(x, tau, p):
     """The inverse of :func:`body_moments`: the SPEC §1 Euler-axis torques ``U2..U4`` under which the model
     moves as a rigid body does under the body moments ``τ`` (``[U1, τx, τy, τz]`` in, ``[U1, U2, U3, U4]``

@@ -45,6 +45,7 @@ class Job:
     chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
     chatter_limit : with a chattering term, also ``HINGE_WEIGHT · Σ_j max(0, CI_j − limit)`` (a soft bound).
     gain_set : ``ga``, ``nlp`` or ``hand``: the base gains ``gains`` override.
+    moments : ``euler`` (the model's torques) or ``body`` (the body moments a generated controller commands).
     """
     controller: str
     scenario: str = "S1"
@@ -61,6 +62,7 @@ class Job:
     saturation: float = 0.0
     gain_set: str = "ga"
     chatter_limit: float | None = None
+    moments: str = "euler"
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
@@ -119,12 +121,12 @@ def _simulator(job: Job):
     ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
     # per thread: a Dask worker may run several jobs at once, and a simulator's buffers are not shared
     key = (job.controller, scen.reference, ground, job.h, job.jit, job.vehicle, scen.loop, job.gain_set,
-           threading.get_ident())
+           job.moments, threading.get_ident())
     if key not in _SIMULATORS:
         from ..model import vehicles
         ctrl = controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle)
         _SIMULATORS[key] = simulate.Simulator.for_scenario(ctrl, scen, params=vehicles.params(job.vehicle), h=job.h,
-                                                           ground=ground, jit=job.jit)
+                                                           ground=ground, jit=job.jit, moments=job.moments)
     return _SIMULATORS[key], scen
 
 

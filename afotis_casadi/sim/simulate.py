@@ -58,16 +58,20 @@ class Simulator:
         across processes) instead of CasADi's VM; the numbers are the same.
     loop : LoopSettings
         Control period, delay and sensor noise.
+    moments : {"euler", "body"}
+        What the controller commands: the model's Euler-axis torques (SPEC §1), or the body moments a
+        generated controller for a real airframe commands (:func:`~afotis_casadi.sim.step.build_step`).
     """
 
     def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
                  params: QuadParams = NOMINAL, ground: bool = False, integrator: str = "euler",
-                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL):
+                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL, moments: str = "euler"):
         t0 = time.perf_counter()
         self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
         self.ground, self.integrator, self.jit, self.loop = ground, integrator, bool(jit), loop
+        self.moments = moments
         self.step, self.names, self.layout = build_step(controller, reference, h, params, ground, integrator,
-                                                        loop=loop)
+                                                        loop=loop, moments=moments)
         self._step_hoisted, self._theta = hoist_parameters(self.step)
         self.chunk = int(chunk)
         if self.chunk < 1:
@@ -93,7 +97,7 @@ class Simulator:
         reference
             A reference other than the scenario's (``simulate --reference FILE``).
         **kw
-            ``integrator``, ``chunk``, ``jit``, ``loop`` (a loop other than the scenario's).
+            ``integrator``, ``chunk``, ``jit``, ``loop`` (a loop other than the scenario's), ``moments``.
 
         Returns
         -------
@@ -312,6 +316,8 @@ class Simulator:
                                   "omega_min": self.params.omega_min, "omega_max": self.params.omega_max}
         if self.loop != IDEAL:
             run_info["loop"] = self.loop.describe()
+        if self.moments != "euler":
+            run_info["moments"] = self.moments
         run_info.update(info or {})
         return SimulationResult(t=t, x=xs[:-1, :plant.N_STATE], x_final=xs[-1, :plant.N_STATE],
                                 record=rec, names=list(self.names),

@@ -36,6 +36,8 @@ from ..model.references import REF_NAMES, Reference
 
 N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
+#: what the command's U2..U4 are: the model's Euler-axis torques, or the body moments of a deployed controller
+MOMENTS = ("euler", "body")
 _K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
 TILT_LIMIT = math.pi / 2
 
@@ -173,8 +175,14 @@ def vehicle_step_function(h, params: QuadParams, ground=False, integrator="euler
 
 def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
                ground: bool = False, integrator: str = "euler", smooth: float | None = None,
-               loop: LoopSettings = IDEAL):
+               loop: LoopSettings = IDEAL, moments: str = "euler"):
     """The closed-loop step function and the names of its record columns.
+
+    ``moments="body"`` flies what a generated controller for a real airframe commands: the law's Euler-axis
+    torques mapped to body moments at the measured state with the nominal parameters and clipped to the
+    torque limits (:func:`~afotis_casadi.model.plant.body_command`, as ``afotis codegen --moments body``),
+    acting on the model through :func:`~afotis_casadi.model.plant.euler_torques` at the true state. The
+    record's ``U1..U4`` are then the commanded thrust and body moments.
 
     Returns
     -------
@@ -185,6 +193,9 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     check_step(h)
     if integrator not in INTEGRATORS:
         raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
+    if moments not in MOMENTS:
+        raise ParameterError(f"moments must be 'euler' (the model's Euler-axis torques) or 'body' (the body "
+                             f"moments a deployed controller commands), got {moments!r}")
     n_ratio = loop.ratio(h)
     lay = LoopLayout(controller.n_memory, params.motors, loop.sampled(h), loop.delay, loop.noise is not None)
     Tc = h * n_ratio
@@ -202,6 +213,8 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
 
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
     U, mem_next, errors, signals = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    if moments == "body":
+        U = plant.body_command(x_seen, U, p_nom, params.lim)
     if lay.noise:
         errors = errors - noise[0:6]  # the record's errors are the true ones (e is affine in x)
 
@@ -220,7 +233,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
         hold_next = ca.vertcat(U, ca.if_else(tick, line_next, line))
     omega = X[lay.i_omega:lay.i_omega + 4] if lay.motors else None
     x_next, omega_next, U_act = vehicle_step(x, U, omega, exo[:N_EXO], p_true, p_nom, h, params, ground,
-                                             integrator, smooth)
+                                             integrator, smooth, moments)
     if lay.motors:
         extra_next.append(omega_next)
         extra_rec += [U_act, omega]

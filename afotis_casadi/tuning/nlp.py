@@ -70,7 +70,8 @@ class _Objective:
             scen = scenarios.get(s)
             key = (scen.reference, scen.ground_effect, scen.loop)
             if key not in sims:
-                sims[key] = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=problem.h, jit=problem.jit)
+                sims[key] = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=problem.h, jit=problem.jit,
+                                                            moments=problem.moments)
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
             plant = scen.with_seed(seed)

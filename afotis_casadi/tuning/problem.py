@@ -15,6 +15,7 @@ from ..errors import ParameterError
 from ..files import atomic_folder
 from ..model import scenarios, vehicles
 from ..sim import batch
+from ..sim.step import MOMENTS
 from .box import gain_box
 
 # -- problem and result ------------------------------------------------------------------------------------
@@ -44,6 +45,8 @@ class TuningProblem:
         ``saturation``: a fraction of time is piecewise constant in the gains).
     runs : explicit (scenario, seed) pairs instead of every scenario × seed.
     chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.sim.batch.cost`).
+    moments : ``"body"`` tunes what a generated controller for a real airframe commands (body moments at
+        the measured state, :func:`afotis_casadi.sim.step.build_step`); default the model's Euler torques.
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
         case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
         :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).
@@ -65,6 +68,7 @@ class TuningProblem:
     aggregate: str = "sum"
     runs: tuple | None = None
     chatter_limit: float | None = None
+    moments: str = "euler"
 
     @property
     def cascade(self):
@@ -73,6 +77,8 @@ class TuningProblem:
 
     def __post_init__(self):
         vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
+        if self.moments not in MOMENTS:
+            raise ParameterError(f"moments must be one of {', '.join(MOMENTS)}, got {self.moments!r}")
         if self.aggregate not in AGGREGATES:
             raise ParameterError(f"unknown aggregate {self.aggregate!r} (known: {', '.join(AGGREGATES)})")
         for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
@@ -118,7 +124,7 @@ class TuningProblem:
         T = self.horizon if horizon == "tuning" else horizon
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
                                jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
-                               saturation=self.saturation, chatter_limit=self.chatter_limit)
+                               saturation=self.saturation, chatter_limit=self.chatter_limit, moments=self.moments)
                 for s, seed in self.cases]
 
     def as_dict(self):
@@ -129,7 +135,7 @@ class TuningProblem:
                 "eps_abs": self.eps_abs, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
                 "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
-                "chatter_limit": self.chatter_limit}
+                "chatter_limit": self.chatter_limit, "moments": self.moments}
 
     def combine(self, costs) -> float:
         """The problem's cost from its runs' costs (:attr:`aggregate`)."""
