@@ -114,14 +114,8 @@ def bode_plot(op, band=None, discrete=True, n=600):
 
     Parameters
     ----------
-    op : Operator
-        A realised operator.
-    band : (float, float), optional
-        rad/s; default the operator's design band.
-    discrete : bool
-        The discrete realisation or the continuous approximation.
-    n : int
-        Points of the log grid.
+    op, band, discrete, n
+        As for :func:`error_table` (``n`` points, default 600).
 
     Returns
     -------
