@@ -77,6 +77,8 @@ def test_codegen_refuses_the_hand_set_on_the_crazyflie_and_passes_the_shipped_on
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "preflight failed on S5: S5 seed 0: diverged" in err[0] and "--no-preflight" in err[0]
     assert not bad.exists() and list(tmp_path.iterdir()) == []
+    # the generated C commands body moments: the refusal names the tuning of that loop
+    assert "`afotis tune --controller afotismc --vehicle crazyflie --moments body` tunes the loop" in err[0]
 
     good = tmp_path / "good"
     assert main(["codegen", "--controller", "afotismc", "--target", "crazyflie", "--out", str(good)]) == 0
@@ -108,3 +110,4 @@ def test_the_paper_sign_laws_are_refused_for_their_chattering(name):
     res = preflight.fly(codegen.CasadiController(c), c, vehicles.params("paper"), 1e-3, "euler")
     s1 = next(r for r in res.runs if r["case"] == "S1")
     assert s1["chattering"] > 10 and res.failures[0].startswith("S1 seed 0: U")
+    assert "afotis tune" not in preflight.refusal(res) and "--no-preflight" in preflight.refusal(res)

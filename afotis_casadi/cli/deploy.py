@@ -92,7 +92,10 @@ def cmd_codegen(args):
         res = preflight.preflight(ctrl, gains, real=args.real, h=h, params=params, moments=moments, prefix=pre,
                                   progress=say)
         if not res.passed:
-            raise preflight.PreflightError(preflight.refusal(res))
+            # the shipped sets are tuned in the model's Euler torques: body moments fly another loop
+            retune = (f"afotis tune --controller {args.controller} --vehicle {args.vehicle} --moments body"
+                      if moments == "body" else None)
+            raise preflight.PreflightError(preflight.refusal(res, retune))
         record = res.to_dict()
     out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments,
                            prefix=pre, target=args.target, preflight=record)

@@ -228,8 +228,10 @@ def preflight(controller, gains=None, real="double", h=1e-3, params=None, moment
         return fly(compiled, controller, params, h, moments)
 
 
-def refusal(result: PreflightResult) -> str:
-    """The one-line refusal of a failed preflight."""
+def refusal(result: PreflightResult, retune: str | None = None) -> str:
+    """The one-line refusal of a failed preflight; ``retune``, the command that tunes the loop this code
+    flies, is named when given."""
     more = f" (and {len(result.failures) - 1} more)" if len(result.failures) > 1 else ""
+    how = f"`{retune}` tunes the loop this code flies; " if retune else ""
     return (f"preflight failed on {result.scenario}: {result.failures[0]}{more}; nothing written "
-            f"(--no-preflight generates anyway)")
+            f"({how}--no-preflight generates anyway)")
