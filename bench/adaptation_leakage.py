@@ -7,7 +7,7 @@ Run: ``python bench/adaptation_leakage.py``.
 import numpy as np
 
 from afotis_casadi.control import controllers
-from afotis_casadi.model import references, scenarios
+from afotis_casadi.model import names, references, scenarios
 from afotis_casadi.sim import metrics, simulate
 
 
@@ -21,7 +21,7 @@ def main():
             for sd in seeds:
                 r = sim.run(disturbances=scenarios.get(scen).with_seed(sd))
                 iae, ci = metrics.iae(r), metrics.chattering(r)["index"]
-                kh = max(float(np.max(r[f"khat_{ch}"])) for ch in controllers.CHANNELS)
+                kh = max(float(np.max(r[f"khat_{ch}"])) for ch in names.CHANNELS)
                 print(f"{leak:8g} {scen:>5} {sd:4d} {iae['x'] + iae['y'] + iae['z']:8.4f} {iae['psi']:8.4f} "
                       f"{max(ci['U2'], ci['U3'], ci['U4']):7.3f} {kh:9.4f}", flush=True)
 

@@ -8,7 +8,7 @@ from afotis_casadi.design.declaration import Design
 from afotis_casadi.design.reaching import ReachingLaw
 from afotis_casadi.design.surfaces import Surface
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.model import plant, references, scenarios
+from afotis_casadi.model import names, plant, references, scenarios
 from afotis_casadi.model.params import NOMINAL
 from afotis_casadi.operators.fractional import OperatorSettings
 from afotis_casadi.sim import metrics, simulate
@@ -119,7 +119,7 @@ def _reaching_residual(c, r, ch, terms=None):
     ``terms`` describes a design that is not registered (tests/designs_test.py): ``{"lam": gain name of e's
     coefficient, "lam_y": of the operator output's, "y": the output's record prefix, "order", "integer_part"}``.
     """
-    loop = "pos" if ch in controllers.POSITION else "att"
+    loop = "pos" if ch in names.POSITION else "att"
     g = c.gains()
     gk = lambda n: g.get(f"{n}_{loop}", 0.0)
     s = r[f"s_{ch}"]
@@ -154,7 +154,7 @@ def _reaching_residual(c, r, ch, terms=None):
         ydd = np.r_[ydd[0], ydd]  # centred at k, length N − 1
         wide = np.max([np.roll(ydd, j) for j in range(-3, 4)], axis=0)  # |ÿ| over ±3 steps
         # per-section discretisation: O(p_max h) relative to ẏ (derivations/02), p_max the fastest pole
-        loop_design = c.position if ch in controllers.POSITION else c.attitude
+        loop_design = c.position if ch in names.POSITION else c.attitude
         if terms is not None:
             order = terms["order"](gk)
             op = loop_design.settings.build(order, H, terms["integer_part"])
@@ -188,10 +188,10 @@ def _away_from_corners(r, ref, width=0.01):
 
 
 def _unsaturated(c, r, ch):
-    if ch in controllers.POSITION:
+    if ch in names.POSITION:
         ok = (r["U1"] > 0) & (r["U1"] < NOMINAL.U1_max) & (np.abs(r["phi_cmd"]) < 0.5) & (np.abs(r["theta_cmd"]) < 0.5)
     else:
-        j = controllers.ATTITUDE.index(ch)
+        j = names.ATTITUDE.index(ch)
         ok = np.abs(r.U[:, 1 + j]) < NOMINAL.u_max()[1 + j]
     return ok[:-1] & ok[1:]
 
@@ -254,16 +254,16 @@ def test_khat_bounded_below_its_cap_and_nondecreasing_without_leakage(afotis_run
     assert g["leakage_att"] > 0 and g["leakage_pos"] > 0
     caps = c.khat_caps(NOMINAL)
     for r in afotis_runs:
-        for ch in controllers.CHANNELS:
+        for ch in names.CHANNELS:
             kh = r[f"khat_{ch}"]
             assert kh[0] == 0.0 and kh.min() >= 0.0
             assert kh.max() < 2 * g["eps_pos"] / H
             assert kh.max() < (1 - 1e-9) * caps[ch], ch
-        assert max(r[f"khat_{ch}"].max() for ch in controllers.CHANNELS) > 0.1  # it does adapt
-        assert min(np.diff(r[f"khat_{ch}"]).min() for ch in controllers.CHANNELS) < 0
+        assert max(r[f"khat_{ch}"].max() for ch in names.CHANNELS) > 0.1  # it does adapt
+        assert min(np.diff(r[f"khat_{ch}"]).min() for ch in names.CHANNELS) < 0
     r = simulate.Simulator(c, references.r155()).run(duration=20.0, disturbances=scenarios.get("S1").with_seed(1),
                                                      gains={"leakage_pos": 0.0, "leakage_att": 0.0})
-    for ch in controllers.CHANNELS:
+    for ch in names.CHANNELS:
         assert np.all(np.diff(r[f"khat_{ch}"]) >= 0), ch
 
 
@@ -272,7 +272,7 @@ def test_fogsmc_global_surface_starts_at_zero():
     sim = simulate.Simulator(c, references.r155())
     for scen in ("S1", "S2"):
         r = sim.run(duration=1.0, disturbances=scenarios.get(scen).with_seed(0))
-        for ch in controllers.CHANNELS:
+        for ch in names.CHANNELS:
             assert r[f"s_{ch}"][0] == 0.0
             assert r[f"sigma0_{ch}"][5] == r[f"sigma0_{ch}"][500]  # σ(0) is held after the first step
         # at t = 0 the vehicle is on the ground 1 m below z_d: σ(0) is not zero, S is
@@ -391,7 +391,7 @@ def test_paper_objective_sets_shipped_and_smc_tracks_every_channel():
     jobs = [batch.Job.make("smc", "S1", 0, reproduce.gains_of("smc", g), jit=True) for g in sets]
     with batch.Evaluator(workers=2) as ev:
         res = dict(zip(sets, ev.map(jobs)))
-    pos = {g: sum(r["IAE"][ch] for ch in controllers.POSITION) for g, r in res.items()}
+    pos = {g: sum(r["IAE"][ch] for ch in names.POSITION) for g, r in res.items()}
     psi = {g: r["IAE"]["psi"] for g, r in res.items()}
     assert pos["iae"] <= 2 * min(pos.values()) and psi["iae"] <= 2 * min(psi.values())
     metrics_of = {g: reproduce._metrics(r) for g, r in res.items()}

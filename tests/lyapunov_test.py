@@ -8,7 +8,7 @@ from afotis_casadi.analysis import lyapunov as L
 from afotis_casadi.cli import main
 from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
-from afotis_casadi.model import references, scenarios
+from afotis_casadi.model import names, references, scenarios
 from afotis_casadi.sim import simulate
 
 RHO, ETA = 1.34, 0.1  # wind-like bound in x (SPEC §6: 0.8 + 0.4 + 0.08 + 0.056 ≈ 1.34)
@@ -84,7 +84,7 @@ def test_along_s2_flights_reports_every_channel(name):
     c = controllers.get(name)
     r = simulate.Simulator(c, references.r155()).run(disturbances=scenarios.get("S2").with_seed(1))
     rep = L.along_trajectory(r, c, ETA)
-    assert set(rep) == set(controllers.CHANNELS)
+    assert set(rep) == set(names.CHANNELS)
     for ch, e in rep.items():
         assert 0 <= e["holds_fraction"] <= 1 and 0 < e["fraction_outside"] < 1
         s = r[f"s_{ch}"]

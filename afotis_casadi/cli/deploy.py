@@ -8,6 +8,7 @@ import numpy as np
 
 from ..control import designs
 from ..errors import ParameterError
+from ..model import names
 from .common import (
     _controller,
     _nonneg_int,
@@ -145,7 +146,7 @@ def cmd_lyapunov(args):
     from ..sim import simulate
     params = vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
-    channels = [args.channel] if args.channel else list(controllers.CHANNELS)
+    channels = [args.channel] if args.channel else list(names.CHANNELS)
     for ch in channels:
         lyapunov.check_channel(ch)
     box, rho_file, eta_file = lyapunov.load_box(args.box) if args.box else ({}, None, None)
@@ -166,7 +167,7 @@ def cmd_lyapunov(args):
         entry = {k: v for k, v in along[ch].items() if k not in ("V", "Vdot")}
         rho = rho_given if rho_given is not None else entry["rho_measured_p99"]
         cond = lyapunov.channel_conditions(ctrl, ch, eta, h=sim.h * scen.loop.ratio(sim.h), params=params)
-        loop = "pos" if ch in controllers.POSITION else "att"
+        loop = "pos" if ch in names.POSITION else "att"
         g = ctrl.gains()
         k_now = g.get(f"k_{loop}", entry.get("khat_final", 0.0)) * (g.get("k_yaw", 1.0) if ch == "psi" else 1.0)
         wc = lyapunov.worst_case(cond, k_now, rho, box, starts=args.starts, seed=args.seed)

@@ -22,9 +22,10 @@ The package follows the pipeline: :mod:`.function` (the Function), :mod:`.passes
 from __future__ import annotations
 
 from ..errors import CodegenError
+from ..model.plant import MOMENTS, check_moments
 from .bindings import CompiledController, step_time
 from .build import build
-from .function import MOMENTS, PREFIX, check_moments, check_prefix, controller_function
+from .function import PREFIX, check_prefix, controller_function
 from .generate import (
            CRAZYFLIE_LOOP_HZ,
            HOST_TOOLS,

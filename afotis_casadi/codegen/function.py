@@ -10,22 +10,11 @@ from ..control.cascade import CascadeController
 from ..errors import ParameterError
 from ..model.loop import check_step
 from ..model.params import NOMINAL, QuadParams
-from ..model.plant import body_command
+from ..model.plant import body_command, check_moments
+from ..sim.csource import SINGLE_ASSIGNMENT
 
-MOMENTS = ("euler", "body")
-
-
-MOMENTS = ("euler", "body")
 _MOMENTS_DOC = {"euler": "Euler-axis torques of the plant (the simulator's; afotis-casadi derivations/01)",
                 "body": "body-frame moments for a rigid airframe (plant.body_moments)"}
-
-
-def check_moments(moments):
-    """``moments`` if it is ``'euler'`` or ``'body'`` (:data:`MOMENTS`), else a :class:`ParameterError`."""
-    if moments not in MOMENTS:
-        raise ParameterError(f"moments must be 'euler' (the plant's Euler-axis torques) or 'body' (rigid-body "
-                             f"moments), got {moments!r}")
-    return moments
 
 
 PREFIX = "afotis_"
@@ -68,8 +57,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     # the wrapper's test covers every output at one add an entry, where the value is still in a register.
     # Non-finite iff an output is (or the sum overflows, which only a diverged law reaches).
     check = ca.sum1(U)
-    # cse: one evaluation of each repeated subexpression (e.g. sin ψ_d and cos ψ_d, used by two loops)
+    # each repeated subexpression once (e.g. sin ψ_d and cos ψ_d, used by two loops), one variable per operation
     f = ca.Function(f"{prefix}ctrl_casadi", [state, ref, mem, t], [ca.densify(U), ca.densify(mem_next), check],
-                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"],
-                    {"cse": True, "live_variables": False})  # single assignment: csource.scheduled reorders it
+                    ["state", "ref", "mem", "t"], ["U", "mem_next", "check"], SINGLE_ASSIGNMENT)
     return f, np.asarray(controller.initial_memory(), dtype=float), controller.memory_layout()

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ParameterError
-from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
 from ..operators.fractional import OperatorSettings
 from . import designs
-from .cascade import CascadeController  # noqa: F401 (re-exported)
+from .cascade import CascadeController
 from .library import afotismc, fogsmc, fotismc, smc
 
 REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc": fogsmc, "fotismc": fotismc,

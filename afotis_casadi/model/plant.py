@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import casadi as ca
 
+from ..errors import ParameterError
 from .names import DIST_NAMES, INPUT_NAMES, STATE_NAMES  # noqa: F401 (re-exported)
 from .params import PARAM_NAMES
 
@@ -124,6 +125,19 @@ def body_moments(x, U, p):
     omega_dot = ca.mtimes(W_inv, f + U[1:4] / inertia - W_dot_omega)
     tau = inertia * omega_dot + ca.cross(omega, inertia * omega)
     return ca.vertcat(U[0], tau)
+
+
+#: what a command's U2..U4 are: the model's Euler-axis torques (SPEC §1), or the body moments a rigid airframe
+#: needs (:func:`body_command`, what a generated controller for a real vehicle sends)
+MOMENTS = ("euler", "body")
+
+
+def check_moments(moments):
+    """``moments`` if it is ``'euler'`` or ``'body'`` (:data:`MOMENTS`), else a :class:`ParameterError`."""
+    if moments not in MOMENTS:
+        raise ParameterError(f"moments must be 'euler' (the plant's Euler-axis torques) or 'body' (rigid-body "
+                             f"moments), got {moments!r}")
+    return moments
 
 
 def body_command(x, U, p, lim):

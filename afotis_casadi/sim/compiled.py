@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import AfotisError
 from ..resources import template_text
 from . import csource
-from .csource import fused_selects, lean, scheduled
+from .csource import SINGLE_ASSIGNMENT, fused_selects, lean, scheduled
 
 # Value-safe flags: errno only (sqrt becomes one instruction); CasADi's exported helpers (casadi_fabs, ...)
 # inlined rather than called through the PLT; no FMA contraction, so this machine's instruction set
@@ -83,7 +83,7 @@ def prefault(*arrays) -> threading.Thread | None:
     the call). Returns the started thread (join it before freeing the arrays), or ``None`` where the advice
     is not available (the loop then faults the pages itself, as before).
     """
-    if not hasattr(os, "sysconf") or not sys.platform.startswith("linux"):
+    if not sys.platform.startswith("linux"):
         return None
     libc = ctypes.CDLL(None, use_errno=True)
     ranges = []
@@ -179,10 +179,6 @@ def _lean_scheduled(source):
 
 
 _DRIVER = template_text("loops/rollout.c.in")
-
-#: options of a generated SX Function the rewrites may reorder: one variable per operation, and common
-#: subexpressions eliminated (identical operations on identical operands give identical values)
-SINGLE_ASSIGNMENT = {"live_variables": False, "cse": True}
 
 
 _SAMPLER = template_text("loops/sampler.c.in")
@@ -316,9 +312,8 @@ class AdjointRollout:
         wrt = ca.vertcat(ins[0], *[ins[4 + i] for i in self.diff])
         vjp = ca.jtimes(x_next, wrt, lam, True)
         nx = f.nnz_in(0)
-        single = SINGLE_ASSIGNMENT
-        fwd = ca.Function("afotis_f", ins, [x_next], single)
-        bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]], single)
+        fwd = ca.Function("afotis_f", ins, [x_next], SINGLE_ASSIGNMENT)
+        bwd = ca.Function("afotis_vjp", ins + [lam], [vjp[:nx], vjp[nx:]], SINGLE_ASSIGNMENT)
         cg = ca.CodeGenerator("afotis_adjoint.c", {"with_header": False})
         cg.add(fwd)
         cg.add(bwd)

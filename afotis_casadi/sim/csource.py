@@ -15,6 +15,10 @@ import re
 # fmax/fmin as expressions (C99: a NaN argument gives the other one), so the compiler inlines them instead of
 # calling libm ~50 times a step. Equal to glibc's bit for bit but where IEEE 754 leaves the choice open
 # (which zero of fmax(0, -0); which NaN of two): the compiled loops equal CasADi's VM.
+#: options of a generated SX Function that :func:`scheduled` may reorder: one variable per operation, and
+#: common subexpressions eliminated (identical operations on identical operands give identical values)
+SINGLE_ASSIGNMENT = {"live_variables": False, "cse": True}
+
 FMAX_EXACT = "x>y ? x : y>x ? y : x==y ? x : x!=x ? y : x"
 FMIN_EXACT = "x<y ? x : y<x ? y : x==y ? x : x!=x ? y : x"
 #: fmax/fmin of the generated controller: one comparison each. Equal to C99's (and glibc's, ties of ±0

@@ -107,6 +107,11 @@ def reaching_times(result, tol=1e-2) -> dict:
 
 #: the torque inputs, whose chattering the claims and the S5 tables judge
 TORQUES = ("U2", "U3", "U4")
+#: the columns of :meth:`RunMetrics.row`, in order
+ROW_COLUMNS = ([f"IAE_{c}" for c in CHANNELS] + ["IAE_position"] + [f"ISI_{u}" for u in INPUT_NAMES]
+               + [f"chattering_{u}" for u in INPUT_NAMES] + [f"saturation_{u}" for u in INPUT_NAMES]
+               + [f"reaching_time_{c}" for c in CHANNELS]
+               + ["chattering_torques", "saturation_torques", "khat_max", "khat_at_cap"])
 
 
 @dataclasses.dataclass
@@ -194,14 +199,10 @@ class RunMetrics(Mapping):
         return max(self.chattering["saturation"][u] for u in TORQUES)
 
     def row(self) -> dict:
-        """The metrics flat, one column each (``results.csv`` of Monte Carlo, the S5 table's quantiles);
-        NaN for a diverged run."""
-        names = ([f"IAE_{c}" for c in CHANNELS] + ["IAE_position"] + [f"ISI_{u}" for u in INPUT_NAMES]
-                 + [f"chattering_{u}" for u in INPUT_NAMES] + [f"saturation_{u}" for u in INPUT_NAMES]
-                 + [f"reaching_time_{c}" for c in CHANNELS] + ["chattering_torques", "saturation_torques",
-                                                               "khat_max", "khat_at_cap"])
+        """The metrics flat, one column each (:data:`ROW_COLUMNS`: ``results.csv`` of Monte Carlo, the S5
+        table's quantiles); NaN for a diverged run."""
         if self.diverged:
-            return dict.fromkeys(names, math.nan)
+            return dict.fromkeys(ROW_COLUMNS, math.nan)
         nan = lambda v: math.nan if v is None else v  # noqa: E731
         row = {f"IAE_{c}": self.IAE[c] for c in CHANNELS}
         row["IAE_position"] = self.iae_position

@@ -19,13 +19,11 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..files import atomic_folder
-from ..model.names import CHANNELS, INPUT_NAMES
 from . import batch
+from .metrics import ROW_COLUMNS
 
 #: the columns of :meth:`RunMetrics.row` a row keeps, in ``results.csv`` order (besides ``seed`` and ``diverged``)
-COLUMNS = ([f"IAE_{c}" for c in CHANNELS] + ["IAE_position"] + [f"ISI_{u}" for u in INPUT_NAMES]
-           + [f"chattering_{u}" for u in INPUT_NAMES] + [f"saturation_{u}" for u in INPUT_NAMES]
-           + [f"reaching_time_{c}" for c in CHANNELS] + ["khat_max"])
+COLUMNS = [c for c in ROW_COLUMNS if c not in ("chattering_torques", "saturation_torques", "khat_at_cap")]
 QUANTILES = (("median", 50), ("p5", 5), ("p95", 95))
 
 

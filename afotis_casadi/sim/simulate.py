@@ -17,7 +17,7 @@ from ..control.cascade import CascadeController
 from ..errors import ParameterError, SimulationDiverged
 from ..model import plant
 from ..model.disturbances import Disturbances
-from ..model.loop import IDEAL, MAX_STEP, MIN_STEP, LoopSettings, check_step  # noqa: F401 (re-exported)
+from ..model.loop import IDEAL, LoopSettings
 from ..model.params import NOMINAL, PARAM_NAMES, QuadParams
 from ..model.references import Reference, builtin
 from .compiled import CompileError, Rollout, Sampler, prefault

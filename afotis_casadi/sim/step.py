@@ -36,8 +36,6 @@ from ..model.references import REF_NAMES, Reference
 
 N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
 INTEGRATORS = ("euler", "rk4")
-#: what the command's U2..U4 are: the model's Euler-axis torques, or the body moments of a deployed controller
-MOMENTS = ("euler", "body")
 _K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
 TILT_LIMIT = math.pi / 2
 
@@ -193,9 +191,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     check_step(h)
     if integrator not in INTEGRATORS:
         raise ParameterError(f"unknown integrator {integrator!r} (known: {', '.join(INTEGRATORS)})")
-    if moments not in MOMENTS:
-        raise ParameterError(f"moments must be 'euler' (the model's Euler-axis torques) or 'body' (the body "
-                             f"moments a deployed controller commands), got {moments!r}")
+    plant.check_moments(moments)
     n_ratio = loop.ratio(h)
     lay = LoopLayout(controller.n_memory, params.motors, loop.sampled(h), loop.delay, loop.noise is not None)
     Tc = h * n_ratio

@@ -13,9 +13,8 @@ from ..analysis.plots import tuning_history_plot
 from ..control import controllers
 from ..errors import ParameterError
 from ..files import atomic_folder
-from ..model import scenarios, vehicles
+from ..model import plant, scenarios, vehicles
 from ..sim import batch
-from ..sim.step import MOMENTS
 from .box import gain_box
 
 # -- problem and result ------------------------------------------------------------------------------------
@@ -77,8 +76,7 @@ class TuningProblem:
 
     def __post_init__(self):
         vehicles.params(self.vehicle)  # refuse an unknown vehicle up front
-        if self.moments not in MOMENTS:
-            raise ParameterError(f"moments must be one of {', '.join(MOMENTS)}, got {self.moments!r}")
+        plant.check_moments(self.moments)
         if self.aggregate not in AGGREGATES:
             raise ParameterError(f"unknown aggregate {self.aggregate!r} (known: {', '.join(AGGREGATES)})")
         for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
