@@ -7,7 +7,8 @@ any k̂ sits at its projection cap, and the divergences — the figures of the "
 acceptance (derivations/08, "Robust tuning"). Unseen cases are ``bench/validate_heldout.py``'s.
 
 Usage: ``python bench/flyability.py [--vehicles paper,crazyflie,hummingbird] [--controllers smc,fogsmc,fotismc,afotismc]
-[--seeds 10] [--s2-seeds 100] [--workers 2] [--json F]``
+[--seeds 10] [--s2-seeds 100] [--workers 2] [--json F] [--gains F.json] [--gain NAME=VALUE ...]
+[--moments euler|body]``
 """
 from __future__ import annotations
 
@@ -48,14 +49,33 @@ def main(argv=None):
     p.add_argument("--s2-seeds", type=int, default=100)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json")
+    p.add_argument("--gains", help="a gains file (tune's gains.json) to fly instead of the shipped set: needs one "
+                                   "vehicle and one controller")
+    p.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
+                   help="a gain override applied to every set flown (repeatable)")
+    p.add_argument("--moments", choices=["euler", "body"], default="euler",
+                   help="what U2..U4 are (body: what the generated C commands a real airframe)")
     a = p.parse_args(argv)
+    gains = None
+    if a.gains:
+        if "," in a.vehicles or "," in a.controllers:
+            p.error("--gains needs one --vehicles and one --controllers")
+        data = json.loads(open(a.gains).read())
+        gains = data.get("gains", data)
+    for item in a.gain:
+        name, _, value = item.partition("=")
+        try:
+            gains = {**(gains or {}), name: float(value)}
+        except ValueError:
+            p.error(f"--gain wants NAME=VALUE, got {item!r}")
     plan = []
     for v in a.vehicles.split(","):
         for c in a.controllers.split(","):
             plan.append((v, c, "S5", range(a.seeds)))
             if v == "paper":
                 plan += [(v, c, "S1", range(1)), (v, c, "S2", range(a.s2_seeds))]
-    jobs = [batch.Job.make(c, sc, s, vehicle=v, jit=True) for v, c, sc, seeds in plan for s in seeds]
+    jobs = [batch.Job.make(c, sc, s, gains=gains, vehicle=v, jit=True, moments=a.moments)
+            for v, c, sc, seeds in plan for s in seeds]
     t0 = time.perf_counter()
     with batch.Evaluator(workers=a.workers) as ev:
         res = ev.map(jobs)

@@ -57,9 +57,11 @@ def test_body_moments_through_the_rigid_body_fly_as_the_euler_model_without_roto
 
 def test_a_limit_cycling_design_is_refused_by_its_hover():
     """Weak attitude surfaces (λ1 = 5 instead of 39) wobble in hover under S5's sensor noise: ±0.5 rad with a
-    chattering index far below the 2 /s bound, so only the hover check names it."""
+    chattering index far below the 2 /s bound, so only the hover check names it (without the complementary
+    filter of the angles: with it this design falls over, which S5 names too)."""
     c = controllers.get("fotismc", vehicle="crazyflie")
-    twin = codegen.CasadiController(c, gains={"lam1_att": 5.0}, params=CF, h=0.002, moments="body")
+    twin = codegen.CasadiController(c, gains={"lam1_att": 5.0, "fe_pos": 0.0, "fe_att": 0.0}, params=CF, h=0.002,
+                                    moments="body")
     res = preflight.fly(twin, c, CF, 0.002, "body")
     hover = next(r for r in res.runs if r["case"] == "hover")
     assert hover["chattering"] < preflight.BOUNDS["chattering"]

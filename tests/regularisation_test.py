@@ -82,6 +82,54 @@ def test_measurement_filter_equals_scipy_butterworth():
         assert y0.tolist() == u[0].tolist()  # cutoff 0: the measurement itself
 
 
+def _estimator():
+    z, st, q, v, fe = (ca.SX.sym(n, k) for n, k in (("z", 3), ("st", 1), ("q", 3), ("v", 3), ("fe", 1)))
+    return ca.Function("E", [z, st, q, v, fe], list(MeasurementFilter.estimate(z, st, q, v, fe, 0.002)))
+
+
+def _estimate(E, q, v, fe):
+    z, out = np.zeros(3), []
+    for k, (qk, vk) in enumerate(zip(q, v)):
+        y, z = (np.asarray(a).ravel() for a in E(z, float(k > 0), qk, vk, fe))
+        out.append(y)
+    return np.array(out)
+
+
+def test_complementary_filter_is_exact_at_constant_rate_and_attenuates_angle_noise():
+    E, T, fe = _estimator(), 0.002, 2.0
+    t = np.arange(500) * T
+    # a ramp q = q0 + b t measured exactly with its rate b: the estimate is the ramp from the first step on
+    q0, b = np.array([0.3, -1.0, 2.0]), np.array([0.5, 0.0, -2.0])
+    q = q0 + np.outer(t, b)
+    assert np.max(np.abs(_estimate(E, q, np.tile(b, (t.size, 1)), fe) - q)) < 1e-12
+    # white noise on a constant, rate 0: a first-order recursion q̂⁺ = (1 − k) q̂ + k n, variance σ² k/(2 − k)
+    rng, fe = np.random.default_rng(3), 20.0  # a fast crossover: short correlation, a tight sample std
+    n = 3.5e-3 * rng.standard_normal((12000, 3))
+    est = _estimate(E, n, np.zeros_like(n), fe)[100:]
+    k = 1 - math.exp(-2 * math.pi * fe * T)
+    assert np.std(est, axis=0) == pytest.approx(3.5e-3 * math.sqrt(k / (2 - k)), rel=0.03)
+    # off, and the first step, give the measurement itself
+    assert _estimate(E, q[:3], np.zeros((3, 3)), 0.0).tolist() == q[:3].tolist()
+    first = np.asarray(E(np.full(3, 9.0), 0.0, q[0], b, fe)[0]).ravel()
+    assert first.tolist() == q[0].tolist()
+
+
+def test_estimate_leaves_a_noise_free_flight_and_cuts_angle_noise_in_the_torques():
+    """S1 (ideal sensing) flies the same with the complementary filter on; S5's angle noise no longer reaches
+    the torques raw."""
+    c = controllers.get("afotismc")
+    from afotis_casadi.sim.metrics import RunMetrics
+    s1, s5 = scenarios.get("S1"), scenarios.get("S5")
+    a, b = (simulate.Simulator.for_scenario(c, s1).run(duration=20.0, disturbances=s1.with_seed(0), gains=g)
+            for g in ({}, {"fe_pos": 1.0, "fe_att": 1.0}))
+    # (with S1's explicit Euler plant the filter's prediction q̂ + T q̇ is the plant's own step: identical)
+    assert np.max(np.abs(a.x - b.x)) < 2e-3
+    off, on = (RunMetrics.of(simulate.Simulator.for_scenario(c, s5).run(duration=8.0, disturbances=s5.with_seed(0),
+                                                                       gains=g), spectrum=False)
+               for g in ({}, {"fe_att": 0.5}))
+    assert on["chattering"]["index"]["U4"] < 0.5 * off["chattering"]["index"]["U4"]
+
+
 def test_bad_widths_and_cutoffs_are_named():
     c = controllers.get("afotismc")
     with pytest.raises(ParameterError, match="delta_att = -0.01"):
@@ -91,6 +139,10 @@ def test_bad_widths_and_cutoffs_are_named():
     with pytest.raises(ParameterError, match=r"fc_att = 250 Hz is at or above the Nyquist frequency 250 Hz"):
         c.gain_vector({"fc_att": 250.0}, period=0.002)
     c.gain_vector({"fc_att": 249.0}, period=0.002)
+    with pytest.raises(ParameterError, match=r"crossover fe_pos = 300 Hz is at or above the Nyquist frequency 250"):
+        c.gain_vector({"fe_pos": 300.0}, period=0.002)
+    with pytest.raises(ParameterError, match=r"fe_att = -1"):
+        c.gain_vector({"fe_att": -1.0})
     with pytest.raises(ParameterError, match="order must be 1 or 2"):
         MeasurementFilter(3)
     c.gain_vector({"ff_cmd": 1.0})  # [0, 1], both ends allowed
@@ -109,10 +161,11 @@ def test_zero_widths_and_no_filter_fly_the_paper_law_bit_for_bit():
     dist = scenarios.get("S5").with_seed(0)
     loop = scenarios.get("S5").loop
     runs = [simulate.Simulator(ctrl, ref, loop=loop).run(duration=2.0, disturbances=dist, gains=g)
-            for ctrl, g in ((c, {"delta_pos": 0.0, "delta_att": 0.0, "fc_pos": 0.0, "fc_att": 0.0}), (bare, {}))]
+            for ctrl, g in ((c, {"delta_pos": 0.0, "delta_att": 0.0, "fc_pos": 0.0, "fc_att": 0.0, "fe_pos": 0.0,
+                                 "fe_att": 0.0}), (bare, {}))]
     assert np.array_equal(runs[0].x, runs[1].x)
     # and a filter that is on, or the feed-forward off, changes the flight
-    for g in ({"fc_att": 40.0}, {"ff_cmd": 0.0}):
+    for g in ({"fc_att": 40.0}, {"ff_cmd": 0.0}, {"fe_att": 2.0}):
         on = simulate.Simulator(c, ref, loop=loop).run(duration=2.0, disturbances=dist, gains=g)
         assert not np.array_equal(on.x, runs[0].x)
 

@@ -263,6 +263,20 @@ def test_ensemble_aggregates():
     assert max(smooth) <= J <= max(smooth) + LSE_TEMPERATURE * np.log(len(smooth)) + 1e-12
     with pytest.raises(ParameterError, match="unknown aggregate 'median'"):
         tuning.TuningProblem("fotismc", aggregate="median")
+    # run weights: Σ w J and Σ w J / Σ w, the NLP's dJ/dJ_i the same weights
+    w = (3.0, 1.0, 0.5, 2.0)
+    for agg, want in (("sum", np.dot(w, runs)), ("mean", np.dot(w, runs) / sum(w))):
+        pw = tuning.TuningProblem("fotismc", aggregate=agg, weights=w, **kw)
+        assert tuning.true_costs(pw, [{}])[0] == pytest.approx(want, rel=1e-12)
+        J, dJdJi = _Objective(pw)._combine(runs)
+        assert J == pytest.approx(want, rel=1e-12)
+        assert dJdJi.tolist() == pytest.approx(np.asarray(w) / (sum(w) if agg == "mean" else 1.0))
+    with pytest.raises(ParameterError, match="weights: 2 for 4 runs"):
+        tuning.TuningProblem("fotismc", weights=(1.0, 2.0), **kw)
+    with pytest.raises(ParameterError, match="a run's weight must be a finite number > 0, got -1"):
+        tuning.TuningProblem("fotismc", weights=(1.0, -1, 1.0, 1.0), **kw)
+    with pytest.raises(ParameterError, match="not the max"):
+        tuning.TuningProblem("fotismc", aggregate="max", weights=w, **kw)
 
 
 def test_cmaes_is_reproducible_elitist_bounded_and_parallel_equals_serial():

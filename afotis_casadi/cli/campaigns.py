@@ -74,12 +74,13 @@ def _tune_problem(args, key, ctrl, start, seeds):
     if args.objective == "flight" and not args.scenario:
         rp = retune.robust_problem(key, args.vehicle, seeds[0], start=start)
         sat = args.saturation if args.saturation is not None else (rp.saturation if derivative_free else 0.0)
+        runs = rp.runs if not args.seeds else retune.robust_runs(args.vehicle, tuple(seeds))
+        aggregate = args.aggregate or rp.aggregate
         return dataclasses.replace(
             rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_compile,
             chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
-            aggregate=args.aggregate or rp.aggregate, names=names or rp.names,
-            bounds={**rp.bounds, **bounds}, runs=rp.runs if not args.seeds else
-            retune.robust_runs(args.vehicle, tuple(seeds)), moments=args.moments)
+            aggregate=aggregate, names=names or rp.names, bounds={**rp.bounds, **bounds}, runs=runs,
+            weights=None if aggregate == "max" else retune.robust_weights(args.vehicle, runs), moments=args.moments)
     return tuning.TuningProblem(key, start=start,
                                 scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
                                 seeds=tuple(seeds), horizon=args.horizon, effort=args.effort, names=names,
@@ -92,8 +93,9 @@ def cmd_tune(args):
     """tune a controller's gains: IPOPT through the rolled-out loop, CMA-ES or a GA
 
     Tune a controller's gains (derivations/08). The default objective, flight, is the one the shipped sets are
-    tuned on: the mean over S5 and S5-uncertain (two seeds; and S1 on the paper's vehicle) of Σ IAE + w·effort +
-    chattering terms, with the regularisation settings tuned too. --objective paper is S1's Σ IAE + w·effort;
+    tuned on: the mean over S5 and S5-uncertain (two seeds; and S1, weighted as all of them, on the paper's
+    vehicle) of Σ IAE + w·effort + chattering terms, with the regularisation settings tuned too. --objective
+    paper is S1's Σ IAE + w·effort;
     --scenario picks runs yourself. nlp: IPOPT with exact gradients of the law that flies; cmaes: CMA-ES; ga:
     pymoo's genetic algorithm (both on the true cost, paper budget 1250). Starts from the set `afotis simulate`
     flies (the shipped one for --vehicle) unless --gains or --from hand. Writes gains.json (accepted by `afotis

@@ -49,7 +49,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     gvec = controller.gain_vector(gains, period=h)
     nm = controller.n_memory
     state, ref, mem, t = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm), ca.SX.sym("t")
-    U, mem_next, _, _ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
+    U, mem_next, *_ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
                                         ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
     if moments == "body":
         U = body_command(state, U, ca.SX(params.vector()), params.lim)

@@ -49,6 +49,7 @@ class ControllerStep(NamedTuple):
     mem_next: Any   #: the next controller memory (:meth:`CascadeController.memory_layout`)
     errors: Any     #: the six tracking errors
     signals: dict   #: recorded signal name → SX
+    seen: Any = None  #: the positions and angles the surfaces used (the estimate, or the measurement)
 
 
 @dataclasses.dataclass
@@ -61,8 +62,9 @@ class CascadeController:
     position, attitude : :class:`Design` of each loop.
     defaults : default gains by full name (``lam_pos``, ``k_att``, …).
     filter_wn, filter_zeta : command-filter natural frequency and damping (SPEC §2).
-    sensing : low-pass filter of the measured velocities and rates (:mod:`afotis_casadi.design.sensing`), with
-        the per-loop cutoff gains ``fc_pos``, ``fc_att`` (0 = off); ``None`` = no filter in the graph.
+    sensing : low-pass filter of the measured velocities and rates and complementary filter of the positions and
+        angles (:mod:`afotis_casadi.design.sensing`), with the per-loop cutoffs ``fc_pos``, ``fc_att`` and
+        crossovers ``fe_pos``, ``fe_att`` (0 = off); ``None`` = no filter in the graph.
     """
     name: str
     position: Design
@@ -81,7 +83,7 @@ class CascadeController:
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             out += [(f"{g.name}_{LOOP_SUFFIX[loop]}", g) for g in design.gain_specs()]
         if self.sensing is not None:
-            out += [(f"{self.sensing.gain.name}_{sfx}", self.sensing.gain) for sfx in LOOP_SUFFIX.values()]
+            out += [(f"{g.name}_{sfx}", g) for g in self.sensing.gains for sfx in LOOP_SUFFIX.values()]
         out.append(("wn_cmd", GainSpec("wn_cmd", **POSITIVE, tunable=False, default=self.filter_wn,
                                        doc="command filter's natural frequency ω_n (rad/s), SPEC §2")))
         out.append(("ff_cmd", GainSpec("ff_cmd", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
@@ -125,7 +127,8 @@ class CascadeController:
         g = self.gains(overrides)
         if period is not None and self.sensing is not None:
             for sfx in LOOP_SUFFIX.values():
-                check_cutoff(f"fc_{sfx}", g[f"fc_{sfx}"], period)
+                for spec in self.sensing.gains:
+                    check_cutoff(f"{spec.name}_{sfx}", g[f"{spec.name}_{sfx}"], period)
         return np.array([g[n] for n in self.gain_names])
 
     # -- memory -----------------------------------------------------------------------------------
@@ -133,7 +136,7 @@ class CascadeController:
         """``[(name, size)]`` of the controller memory, in state-vector order."""
         layout = [("cmd_filter", 4), ("omega_r", 1)]
         if self.sensing is not None:
-            layout.append(("sensing", 2 * self.sensing.n_state(3)))
+            layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", 7)]
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
         return layout
@@ -148,7 +151,7 @@ class CascadeController:
         the designs' own initial values, e.g. k̂ = k0)."""
         parts = [np.zeros(4), np.zeros(1)]
         if self.sensing is not None:
-            parts.append(np.zeros(2 * self.sensing.n_state(3)))
+            parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(7)]
         for design in (self.position, self.attitude):
             parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
         return np.concatenate(parts)
@@ -209,7 +212,7 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        cascade = {"fc_pos", "fc_att", "wn_cmd", "ff_cmd"}
+        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "wn_cmd", "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
@@ -218,13 +221,18 @@ class CascadeController:
         r, rd, rdd = ref
         sensing_next = []
         if self.sensing is not None:
-            # the surfaces see filtered velocities and rates (a flight controller never uses them raw)
+            # the surfaces see filtered velocities and rates (a flight controller never uses them raw) and
+            # positions and angles fused with the raw rates (its estimator)
             ns = self.sensing.n_state(3)
-            zs = m["sensing"]
+            zs, ze = m["sensing"], m["estimate"]
             vel, z_vel = self.sensing.step(zs[:ns], x[6:9], k["fc_pos"], h)
             rates, z_rates = self.sensing.step(zs[ns:], x[9:12], k["fc_att"], h)
-            x = ca.vertcat(x[0:6], vel, rates)
-            sensing_next = [z_vel, z_rates]
+            est = [self.sensing.estimate(ze[i:i + 3], ze[6], x[i:i + 3], x[i + 6:i + 9], k[f"fe_{sfx}"], h)
+                   for i, sfx in ((0, "pos"), (3, "att"))]
+            # off: the prediction rests at 0 (a generated step with the estimate off stores constants)
+            z_est = [ca.if_else(k[f"fe_{sfx}"] > 0, z, ca.SX.zeros(3)) for (_, z), sfx in zip(est, ("pos", "att"))]
+            x = ca.vertcat(est[0][0], est[1][0], vel, rates)
+            sensing_next = [z_vel, z_rates, *z_est, ca.SX(1.0)]
 
         # position loop (SPEC §2 step 1)
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
@@ -290,4 +298,4 @@ class CascadeController:
                     signals[f"{key}_{c}"] = val[i]
         signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
                         "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
-        return ControllerStep(U, mem_next, errors, signals)
+        return ControllerStep(U, mem_next, errors, signals, x[0:6])

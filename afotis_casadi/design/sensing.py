@@ -1,4 +1,5 @@
-"""Measurement low-pass filter of the velocities and angular rates the surfaces use (derivations/01, "Sensing").
+"""Measurement handling of a flight controller (derivations/01, "Measurement filter"): a low-pass filter of the
+velocities and angular rates the surfaces use, and a complementary filter of the positions and angles.
 
 A flight controller does not differentiate noisy measurements raw: the velocities ``ẋ, ẏ, ż`` (position
 loop) and the Euler-angle rates ``φ̇, θ̇, ψ̇`` (attitude loop) pass through a low-pass filter at the control
@@ -15,6 +16,17 @@ it. Realised in transposed direct form II, state zero (the vehicle starts at res
     order 1:  b0 = K/(1 + K),          a1 = (K − 1)/(K + 1)
     order 2:  b0 = K²/(1 + √2K + K²),  b1 = 2 b0,  a1 = 2(K² − 1)/(1 + √2K + K²),  a2 = (1 − √2K + K²)/(1 + √2K + K²)
     y = b0 u + z1;  z1⁺ = b1 u − a1 y + z2;  z2⁺ = b0 u − a2 y          (order 1: z1⁺ = b0 u − a1 y)
+
+The positions and angles themselves (the ``e`` of every surface) come from a complementary filter of the
+measured value ``q_m`` and the measured rate ``v_m`` (the raw one: its noise is integrated, not amplified),
+with the crossover ``f_e`` (Hz) a gain per loop (``fe_pos``, ``fe_att``; 0 = off, the measurement itself):
+
+    q̂_k = z_k + k_e (q_m,k − z_k),   z_{k+1} = q̂_k + T_c v_m,k,   k_e = 1 − e^{−2π f_e T_c}
+
+(``H(s) ≈ ω_e/(s + ω_e)`` on ``q_m`` plus ``1/(s + ω_e)`` on ``v_m``: unit gain at DC, exact for motion at
+constant rate). The first step takes ``q̂ = q_m`` (a flag in the memory), so the estimate starts where the
+vehicle is. A flight controller's attitude estimator does the same with the gyro and the accelerometer or a
+motion-capture fix; without it the angle noise reaches the torques through the surfaces' proportional terms.
 """
 from __future__ import annotations
 
@@ -37,6 +49,11 @@ class MeasurementFilter:
     """
     gain = GainSpec("fc", **NONNEGATIVE, tunable=False, default=0.0,
                     doc="cutoff (Hz) of the measurement low-pass on the loop's rates (0: off)")
+    estimate_gain = GainSpec("fe", **NONNEGATIVE, tunable=False, default=0.0,
+                             doc="crossover (Hz) of the complementary filter of the loop's positions or angles "
+                                 "with its rates (0: off)")
+    #: the gains per loop, in gain-vector order
+    gains = (gain, estimate_gain)
 
     def __init__(self, order: int = 2):
         if isinstance(order, bool) or order not in ORDERS:
@@ -74,15 +91,25 @@ class MeasurementFilter:
         on = fc > 0
         return ca.if_else(on, y, u), ca.if_else(on, z_next, ca.SX.zeros(z_next.shape))
 
+    @staticmethod
+    def estimate(z, started, q, v, fe, T):
+        """``(q̂, z⁺)``: the complementary filter's estimate of ``q`` now (``q`` itself when ``fe = 0`` or on the
+        first step, ``started = 0``) and its next prediction (module docstring)."""
+        k_e = 1 - ca.exp(-2 * math.pi * fe * T)
+        q_hat = ca.if_else(ca.logic_and(fe > 0, started > 0), z + k_e * (q - z), q)
+        return q_hat, q_hat + T * v
+
     def describe(self) -> str:
         """One line: the filter's order and discretisation."""
         kind = "Butterworth" if self.order == 2 else "first order"
-        return f"measurement low-pass: order {self.order} ({kind}), Tustin"
+        return f"measurement low-pass: order {self.order} ({kind}), Tustin; complementary filter of the " \
+               f"positions and angles"
 
 
 def check_cutoff(name: str, fc: float, period: float):
-    """Refuse a cutoff at or above the Nyquist frequency ``1/(2 T_c)`` of the control rate."""
+    """Refuse a cutoff (or crossover) at or above the Nyquist frequency ``1/(2 T_c)`` of the control rate."""
     nyquist = 0.5 / period
     if fc >= nyquist:
-        raise ParameterError(f"measurement filter cutoff {name} = {fc:g} Hz is at or above the Nyquist frequency "
+        what = "complementary filter crossover" if name.startswith("fe_") else "measurement filter cutoff"
+        raise ParameterError(f"{what} {name} = {fc:g} Hz is at or above the Nyquist frequency "
                              f"{nyquist:g} Hz of the {1 / period:g} Hz control rate")

@@ -26,7 +26,8 @@ ROBUST_TUNING = {"seeds": 2, "aggregate": "mean", "chatter": 0.1, "chatter_limit
                  "ga_budget": 1000, "pop_size": 50}
 
 
-REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "delta_pos": (1e-4, 0.05),
+REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "fe_pos": (0.05, 20.0),
+                         "fe_att": (0.05, 20.0), "delta_pos": (1e-4, 0.05),
                          "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
                          "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
                          "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0),
@@ -40,9 +41,19 @@ def robust_runs(vehicle, seeds):
     return tuple(([("S1", seeds[0])] if vehicle == "paper" else []) + runs)
 
 
+def robust_weights(vehicle, runs):
+    """Per run of :func:`robust_runs`, its weight in the mean: on the paper's vehicle S1 counts as much as the
+    S5 runs together (with weight 1 the mean gave S1's accuracy away for S5's smoothness: Σ position IAE
+    0.67 → 2.36), elsewhere every run 1 (``None``)."""
+    if vehicle != "paper":
+        return None
+    n_s5 = sum(1 for s, _ in runs if s != "S1")
+    return tuple(float(n_s5) if s == "S1" else 1.0 for s, _ in runs)
+
+
 #: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
 #: widths near their lower bounds, SPEC §2's command filter without its acceleration feed-forward)
-REGULARISATION_START = {"fc": 100.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
+REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
                         "wn_cmd": 40.0, "ff_cmd": 0.0}
 
 
@@ -66,7 +77,8 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, satura
                                 runs=runs, vehicle=vehicle, chatter=rt["chatter"],
                                 saturation=rt["saturation"] if saturation is None else saturation,
                                 chatter_limit=rt["chatter_limit"],
-                                aggregate=rt["aggregate"], names=names, bounds=extra)
+                                aggregate=rt["aggregate"], names=names, bounds=extra,
+                                weights=robust_weights(vehicle, runs))
 
 
 def _shipped(name, out_dir, vehicle):

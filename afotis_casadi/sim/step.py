@@ -208,11 +208,13 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     x_seen = x + noise if lay.noise else x
 
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
-    U, mem_next, errors, signals = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    cs = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    U, mem_next, signals = cs.U, cs.mem_next, cs.signals
     if moments == "body":
         U = plant.body_command(x_seen, U, p_nom, params.lim)
-    if lay.noise:
-        errors = errors - noise[0:6]  # the record's errors are the true ones (e is affine in x)
+    # the record's errors are the true ones: e is affine in what the surfaces saw (the measurement, or its
+    # estimate), e = seen − desired; without noise or estimate that is x itself and e + (x − x) is e exactly
+    errors = cs.errors + (x[0:6] - cs.seen)
 
     extra_next, extra_rec, extra_names = [], [], []
     if lay.sampled:

@@ -99,10 +99,9 @@ class _Objective:
         """``(J, dJ/dJ_i weights)`` of the runs' costs; ``max`` becomes log-sum-exp for IPOPT."""
         v = np.asarray(values, dtype=float)
         agg = self.problem.aggregate
-        if agg == "sum":
-            return float(v.sum()), np.ones(v.size)
-        if agg == "mean":
-            return float(v.mean()), np.full(v.size, 1.0 / v.size)
+        if agg in ("sum", "mean"):
+            w = self.problem.run_weights()
+            return float(np.dot(w, v)), w
         if not np.all(np.isfinite(v)):
             return float(np.max(v)), np.full(v.size, np.nan)
         tau = LSE_TEMPERATURE

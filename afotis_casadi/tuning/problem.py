@@ -49,6 +49,8 @@ class TuningProblem:
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
         case; the NLP route minimises its smooth upper bound ``m + τ log Σ exp((J_i − m)/τ)``, ``τ`` =
         :data:`LSE_TEMPERATURE`, within ``τ log n`` of the max).
+    weights : per run (in :attr:`cases` order) the weight of its cost in ``sum`` (``Σ w_i J_i``) and ``mean``
+        (``Σ w_i J_i / Σ w_i``); ``None``: every run 1. Not with ``max``.
     """
     controller: str
     start: dict | None = None
@@ -68,6 +70,7 @@ class TuningProblem:
     runs: tuple | None = None
     chatter_limit: float | None = None
     moments: str = "euler"
+    weights: tuple | None = None
 
     @property
     def cascade(self):
@@ -96,6 +99,16 @@ class TuningProblem:
         if not (math.isfinite(self.effort) and self.effort >= 0):
             raise ParameterError(f"effort weight must be a finite number >= 0, got {self.effort!r}")
         self.box = gain_box(self._controller, self.names, self.bounds)
+        if self.weights is not None:
+            w = tuple(self.weights)
+            if len(w) != len(self.cases):
+                raise ParameterError(f"weights: {len(w)} for {len(self.cases)} runs")
+            for x in w:
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not (math.isfinite(x) and x > 0):
+                    raise ParameterError(f"a run's weight must be a finite number > 0, got {x!r}")
+            if self.aggregate == "max":
+                raise ParameterError("run weights combine with the sum or the mean, not the max")
+            self.weights = tuple(float(x) for x in w)
 
     @property
     def cases(self):
@@ -133,12 +146,20 @@ class TuningProblem:
                 "eps_abs": self.eps_abs, "h": self.h,
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
                 "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
-                "chatter_limit": self.chatter_limit, "moments": self.moments}
+                "chatter_limit": self.chatter_limit, "moments": self.moments,
+                **({"weights": list(self.weights)} if self.weights is not None else {})}
+
+    def run_weights(self) -> np.ndarray:
+        """``dJ/dJ_i`` of :meth:`combine` for ``sum`` and ``mean`` (the runs' weights, normalised for the mean)."""
+        w = np.ones(len(self.cases)) if self.weights is None else np.asarray(self.weights)
+        return w / w.sum() if self.aggregate == "mean" else w
 
     def combine(self, costs) -> float:
-        """The problem's cost from its runs' costs (:attr:`aggregate`)."""
+        """The problem's cost from its runs' costs (:attr:`aggregate`, :attr:`weights`)."""
         costs = np.asarray(costs, dtype=float)
-        return float({"sum": np.sum, "mean": np.mean, "max": np.max}[self.aggregate](costs))
+        if self.aggregate == "max":
+            return float(np.max(costs))
+        return float(np.dot(self.run_weights(), costs))
 
 
 @dataclasses.dataclass
