@@ -11,7 +11,7 @@ counted while the bench's ``bench_in_step`` flag is set), the image's ``.text`` 
 libc it pulls in), ``.data``/``.bss``, ``sizeof(afotis_ctrl_t)`` and the deepest stack the run reached
 (the RAM below the stack top is painted and checked), and the largest difference between the emulated
 commands and the host's float build of the same code, relative to each command's limit.
-Targets: AFOTISMC ≤ 2,000 instructions/step (1,707 on the paper's vehicle and 1,940 with ``--vehicle crazyflie``
+Targets: AFOTISMC ≤ 2,000 instructions/step (1,698 on the paper's vehicle and 1,977 with ``--vehicle crazyflie``
 at ``-Os``; docs/codegen.md has the table), SMC ≤ 1,000, ``.text`` ≤ 16 KiB, struct + stack ≤ 2 KiB. Instructions are not cycles: at 168 MHz an M4F runs roughly 1–1.5 cycles per instruction here.
 """
 from __future__ import annotations
@@ -159,7 +159,16 @@ def main():
                     help="optimisation level (default -Os, the Crazyflie firmware's; write --opt=-O2)")
     ap.add_argument("--vehicle", default="paper", choices=vehicles.names(),
                     help="the vehicle's shipped gains, period and moment convention, as afotis codegen --vehicle")
+    ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
+                    help="a gain override of the generated set (repeatable)")
     a = ap.parse_args()
+    gains = {}
+    for item in a.gain:
+        name, _, value = item.partition("=")
+        try:
+            gains[name] = float(value)
+        except ValueError:
+            ap.error(f"--gain wants NAME=VALUE, got {item!r}")
     M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt]
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
@@ -171,7 +180,8 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.controllers.split(","):
             ctrl, params, h, moments = setup(name, a.vehicle)
-            folder = codegen.generate(ctrl, Path(tmp) / name, real=a.real, h=h, params=params, moments=moments)
+            folder = codegen.generate(ctrl, Path(tmp) / name, gains=gains or None, real=a.real, h=h, params=params,
+                                      moments=moments)
             states, refs = recorded_flight(name, a.steps, a.vehicle)
             write_data(folder, states, refs)
             elf, sizes, syms = cross_compile(folder)

@@ -110,7 +110,7 @@ def test_complementary_filter_is_exact_at_constant_rate_and_attenuates_angle_noi
     assert np.std(est, axis=0) == pytest.approx(3.5e-3 * math.sqrt(k / (2 - k)), rel=0.03)
     # off, and the first step, give the measurement itself
     assert _estimate(E, q[:3], np.zeros((3, 3)), 0.0).tolist() == q[:3].tolist()
-    first = np.asarray(E(np.full(3, 9.0), 0.0, q[0], b, fe)[0]).ravel()
+    first = np.asarray(E(np.zeros(3), 0.0, q[0], b, fe)[0]).ravel()  # the initial memory: z = 0, not started
     assert first.tolist() == q[0].tolist()
 
 

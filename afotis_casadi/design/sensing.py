@@ -24,9 +24,10 @@ with the crossover ``f_e`` (Hz) a gain per loop (``fe_pos``, ``fe_att``; 0 = off
     q̂_k = z_k + k_e (q_m,k − z_k),   z_{k+1} = q̂_k + T_c v_m,k,   k_e = 1 − e^{−2π f_e T_c}
 
 (``H(s) ≈ ω_e/(s + ω_e)`` on ``q_m`` plus ``1/(s + ω_e)`` on ``v_m``: unit gain at DC, exact for motion at
-constant rate). The first step takes ``q̂ = q_m`` (a flag in the memory), so the estimate starts where the
-vehicle is. A flight controller's attitude estimator does the same with the gyro and the accelerometer or a
-motion-capture fix; without it the angle noise reaches the torques through the surfaces' proportional terms.
+constant rate). The first step takes ``q̂ = q_m`` (a flag in the memory turns the gain to 1, and the prediction
+starts at 0), so the estimate starts where the vehicle is. A flight controller's attitude estimator does the
+same with the gyro and the accelerometer or a motion-capture fix; without it the angle noise reaches the
+torques through the surfaces' proportional terms.
 """
 from __future__ import annotations
 
@@ -96,7 +97,10 @@ class MeasurementFilter:
         """``(q̂, z⁺)``: the complementary filter's estimate of ``q`` now (``q`` itself when ``fe = 0`` or on the
         first step, ``started = 0``) and its next prediction (module docstring)."""
         k_e = 1 - ca.exp(-2 * math.pi * fe * T)
-        q_hat = ca.if_else(ca.logic_and(fe > 0, started > 0), z + k_e * (q - z), q)
+        # one scalar gain, 1 on the first step: then z = 0 (the initial memory) and z + 1·(q − 0) is q exactly;
+        # no select a signal (a generated step with the estimate on pays 4 operations a signal)
+        gain = 1 - started * (1 - k_e)
+        q_hat = ca.if_else(fe > 0, z + gain * (q - z), q)
         return q_hat, q_hat + T * v
 
     def describe(self) -> str:
