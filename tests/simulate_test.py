@@ -209,6 +209,33 @@ def test_compiled_loop_is_bit_identical_to_the_vm(tmp_path, monkeypatch):
     assert list((tmp_path / "cache").glob("*.so")) and not list((tmp_path / "cache").glob(".build-*"))
 
 
+@pytest.mark.parametrize("jit", [False, True])
+def test_switches_left_out_of_the_graph_fly_the_same_numbers(jit):
+    """A step built with its zero switch gains as constants (filters, widths) is smaller and flies the same
+    flight bit for bit (the recorded true errors, x − (x + noise) folded by CasADi, to rounding); a set that
+    turns one of them on is refused by that simulator."""
+    from afotis_casadi.model import vehicles
+    cf = vehicles.params("crazyflie")
+    for ctrl, params, scen, T in ((controllers.get("afotismc"), NOMINAL, scenarios.get("S1"), 6.0),
+                                  (controllers.get("fotismc", vehicle="crazyflie"), cf, scenarios.get("S5"), 3.0)):
+        off = ctrl.switches_off()
+        g = ctrl.gains()
+        specs = dict(ctrl.gain_specs())
+        assert off and all(specs[n].switch and g[n] == 0 for n in off)
+        assert [n for n, sp in specs.items() if sp.switch and g[n] == 0 and n not in off] == []
+        full, lean = (simulate.Simulator.for_scenario(ctrl, scen, params=params, jit=jit, off=o) for o in ((), off))
+        assert lean.step.n_instructions() < full.step.n_instructions()
+        a, b = (s.run(duration=T, disturbances=scen.with_seed(2)) for s in (full, lean))
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.U, b.U)
+        assert np.max(np.abs(a.record - b.record)) <= 1e-15 * np.max(np.abs(a.record))
+        if scen.loop.noise is None:
+            assert np.array_equal(a.record, b.record)
+        with pytest.raises(ParameterError, match=f"built with {off[0]} = 0"):
+            lean.run(duration=0.01, gains={off[0]: 0.01})
+    with pytest.raises(ParameterError, match="'lam1_att' is not a switch gain"):
+        simulate.Simulator(controllers.get("afotismc"), references.r155(), off=("lam1_att",))
+
+
 def test_second_process_loads_the_cached_loop(tmp_path):
     """`afotis simulate` twice: the second run finds the libraries the first compiled (no new library, and a
     fraction of the first's compile time), with the same numbers."""

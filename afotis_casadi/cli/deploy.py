@@ -157,7 +157,7 @@ def cmd_lyapunov(args):
     if not 1 <= args.starts <= lyapunov.MAX_STARTS:
         raise ParameterError(f"--starts must lie in [1, {lyapunov.MAX_STARTS}], got {args.starts}")
     scen = scenarios.get(args.scenario)
-    sim = simulate.Simulator.for_scenario(ctrl, scen, params=params)
+    sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, off=ctrl.switches_off())
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=scen.with_seed(args.seed), progress=progress)
     along = lyapunov.along_trajectory(result, ctrl, eta, channels)

@@ -98,7 +98,7 @@ def simulate_from_args(args):
     sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=args.h, reference=ref,
                                           ground=args.ground_effect or scen.ground_effect,
                                           integrator=args.integrator, jit=not args.no_compile, loop=loop,
-                                          moments=args.moments)
+                                          moments=args.moments, off=ctrl.switches_off(gains))
     progress = None if args.quiet else simulate.progress_printer(f"{ctrl.name} {scen.name}")
     result = sim.run(duration=args.duration, disturbances=dist, gains=gains, progress=progress,
                      record=run_record(args, sim.h),

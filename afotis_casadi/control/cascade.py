@@ -107,6 +107,12 @@ class CascadeController:
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
         return tuple(f"{g.name}_yaw" for g in self.attitude.gain_specs() if g.name in YAW_GAINS)
 
+    def switches_off(self, overrides=None) -> tuple:
+        """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
+        ``overrides`` updates: features a graph built for that set may leave out."""
+        g = self.gains(overrides)
+        return tuple(n for n, spec in self.gain_specs() if spec.switch and g[n] == 0)
+
     def gains(self, overrides=None) -> dict:
         """Validated gains: the defaults updated by ``overrides`` (unknown names are an error)."""
         overrides = dict(overrides or {})

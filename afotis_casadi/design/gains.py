@@ -13,7 +13,10 @@ class GainSpec:
 
     ``default`` is the value a controller takes when its defaults do not name the gain (a regularisation
     width added to a law, whose 0 is the unregularised law); ``None`` means the controller must give it.
-    ``tunable=False`` marks a fixed setting that tuning leaves alone unless asked.
+    ``tunable=False`` marks a fixed setting that tuning leaves alone unless asked. ``switch=True`` marks a gain
+    whose 0 switches a feature off exactly (a filter cutoff, a regularisation width): a simulator built for a
+    set with it at 0 leaves the feature out of its graph (:class:`~afotis_casadi.sim.simulate.Simulator`'s
+    ``off``), with the same numbers.
     """
     name: str
     lower: float = 0.0
@@ -23,6 +26,7 @@ class GainSpec:
     closed_upper: bool = False
     doc: str = ""
     default: float | None = None
+    switch: bool = False
 
     def check(self, value, label=None):
         """``value`` as a float if it lies in the domain.

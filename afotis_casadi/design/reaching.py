@@ -62,7 +62,7 @@ class ReachingLaw:
         if kind != "sign":
             g.append(GainSpec("eps", **POSITIVE, tunable=False, doc="boundary-layer width ε"))
         else:
-            g.append(GainSpec("eps", **NONNEGATIVE, tunable=False, default=0.0,
+            g.append(GainSpec("eps", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                               doc="boundary-layer width ε of sign (0: sign itself)"))
         if linear:
             g.append(GainSpec("ks", **POSITIVE, doc="linear reaching gain"))

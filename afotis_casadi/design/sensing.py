@@ -48,9 +48,9 @@ class MeasurementFilter:
     ----------
     order : 1 or 2 (Butterworth).
     """
-    gain = GainSpec("fc", **NONNEGATIVE, tunable=False, default=0.0,
+    gain = GainSpec("fc", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                     doc="cutoff (Hz) of the measurement low-pass on the loop's rates (0: off)")
-    estimate_gain = GainSpec("fe", **NONNEGATIVE, tunable=False, default=0.0,
+    estimate_gain = GainSpec("fe", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                              doc="crossover (Hz) of the complementary filter of the loop's positions or angles "
                                  "with its rates (0: off)")
     #: the gains per loop, in gain-vector order

@@ -161,7 +161,7 @@ class FractionalTerminalIntegralSurface(Surface):
     gains = (GainSpec("lam1", **POSITIVE, doc="λ1"), GainSpec("lam2", **POSITIVE, doc="λ2"),
              GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
              GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"),
-             GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0,
+             GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                       doc="width δ of sig^γ's finite-slope region (0: the paper's law)"))
 
     def __init__(self, settings: OperatorSettings = OperatorSettings()):

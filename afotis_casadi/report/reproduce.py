@@ -155,7 +155,7 @@ def series(plan: Plan, gain_set="ga"):
     def fly(ctrl, name, duration, ground):
         scen = scenarios.get(name)
         try:
-            return simulate.Simulator.for_scenario(ctrl, scen, ground=ground).run(
+            return simulate.Simulator.for_scenario(ctrl, scen, ground=ground, off=ctrl.switches_off()).run(
                 duration=duration, disturbances=scen.with_seed(plan.seed))
         except SimulationDiverged:
             return None

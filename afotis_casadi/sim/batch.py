@@ -114,20 +114,32 @@ _SIMULATORS: dict = {}
 
 
 def _simulator(job: Job):
-    from ..control import controllers
     from ..model import scenarios
     from . import simulate
     scen = scenarios.get(job.scenario)
     ground = scen.ground_effect if job.ground_effect is None else job.ground_effect
     # per thread: a Dask worker may run several jobs at once, and a simulator's buffers are not shared
+    ctrl = _controller(job)
+    # built for the set's switches that are 0 (its features left out of the step): a tuner's sets share them
+    off = ctrl.switches_off(dict(job.gains))
     key = (job.controller, scen.reference, ground, job.h, job.jit, job.vehicle, scen.loop, job.gain_set,
-           job.moments, threading.get_ident())
+           job.moments, off, threading.get_ident())
     if key not in _SIMULATORS:
         from ..model import vehicles
-        ctrl = controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle)
         _SIMULATORS[key] = simulate.Simulator.for_scenario(ctrl, scen, params=vehicles.params(job.vehicle), h=job.h,
-                                                           ground=ground, jit=job.jit, moments=job.moments)
+                                                           ground=ground, jit=job.jit, moments=job.moments, off=off)
     return _SIMULATORS[key], scen
+
+
+_CONTROLLERS: dict = {}
+
+
+def _controller(job: Job):
+    from ..control import controllers
+    key = (job.controller, job.gain_set, job.vehicle)
+    if key not in _CONTROLLERS:
+        _CONTROLLERS[key] = controllers.get(job.controller, tuned=job.gain_set, vehicle=job.vehicle)
+    return _CONTROLLERS[key]
 
 
 def run_job(job: Job) -> RunMetrics:

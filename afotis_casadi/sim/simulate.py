@@ -61,17 +61,21 @@ class Simulator:
     moments : {"euler", "body"}
         What the controller commands: the model's Euler-axis torques (SPEC §1), or the body moments a
         generated controller for a real airframe commands (:func:`~afotis_casadi.sim.step.build_step`).
+    off : names of switch gains built as a constant 0 (``controller.switches_off(gains)``): the features they
+        switch off leave the step (S1's AFOTISMC step: the measurement filters and ``sig``'s finite-slope
+        regions), the numbers are the same; :meth:`run` then refuses a set with one of them non-zero.
     """
 
     def __init__(self, controller: CascadeController, reference: Reference, h: float = 1e-3,
                  params: QuadParams = NOMINAL, ground: bool = False, integrator: str = "euler",
-                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL, moments: str = "euler"):
+                 chunk: int = 5000, jit: bool = False, loop: LoopSettings = IDEAL, moments: str = "euler",
+                 off=()):
         t0 = time.perf_counter()
         self.controller, self.reference, self.h, self.params = controller, reference, float(h), params
         self.ground, self.integrator, self.jit, self.loop = ground, integrator, bool(jit), loop
-        self.moments = moments
+        self.moments, self.off = moments, tuple(off)
         self.step, self.names, self.layout = build_step(controller, reference, h, params, ground, integrator,
-                                                        loop=loop, moments=moments)
+                                                        loop=loop, moments=moments, off=self.off)
         self._step_hoisted, self._theta = hoist_parameters(self.step)
         self.chunk = int(chunk)
         if self.chunk < 1:
@@ -244,6 +248,11 @@ class Simulator:
                                  f"GiB available): shorten --duration, enlarge --h, keep every N-th step "
                                  f"(--decimate N) or only what the metrics read (record='metrics')")
         gvec = self.controller.gain_vector(gains, period=self.h * self.loop.ratio(self.h))
+        if self.off:
+            on = [(n, v) for n, v in zip(self.controller.gain_names, gvec) if n in self.off and v != 0]
+            if on:
+                raise ParameterError(f"this simulator is built with {on[0][0]} = 0 (its feature left out); "
+                                     f"{on[0][0]} = {on[0][1]:g} needs one built without it in `off`")
         t = np.arange(n_steps) * self.h
         exo, drawn = self._exogenous_cached(disturbances, n_steps, t)
         p_true = (true_params or drawn).vector()

@@ -173,8 +173,12 @@ def vehicle_step_function(h, params: QuadParams, ground=False, integrator="euler
 
 def build_step(controller: CascadeController, reference: Reference, h: float, params: QuadParams = NOMINAL,
                ground: bool = False, integrator: str = "euler", smooth: float | None = None,
-               loop: LoopSettings = IDEAL, moments: str = "euler"):
+               loop: LoopSettings = IDEAL, moments: str = "euler", off=()):
     """The closed-loop step function and the names of its record columns.
+
+    ``off`` names switch gains (:meth:`CascadeController.switches_off`) the law is built with at a constant 0:
+    the features they switch off leave the graph (CasADi folds each select on them), the numbers stay those
+    of the gain at 0, and the step's ``gains`` input ignores their entries.
 
     ``moments="body"`` flies what a generated controller for a real airframe commands: the law's Euler-axis
     torques mapped to body moments at the measured state with the nominal parameters and clipped to the
@@ -203,12 +207,18 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     p_true = ca.SX.sym("p_true", plant.N_PARAM)
     p_nom = ca.SX.sym("p_nom", plant.N_PARAM)
     gains = ca.SX.sym("gains", len(controller.gain_names))
+    switches = {n for n, spec in controller.gain_specs() if spec.switch}
+    for name in off:
+        if name not in switches:
+            raise ParameterError(f"{name!r} is not a switch gain of {controller.name} (switches: "
+                                 f"{', '.join(sorted(switches)) or 'none'})")
+    g_law = ca.vertcat(*[ca.SX(0.0) if n in off else gains[i] for i, n in enumerate(controller.gain_names)])
     x, mem = X[:plant.N_STATE], X[plant.N_STATE:plant.N_STATE + nm]
     noise = exo[N_EXO + (1 if lay.sampled else 0):] if lay.noise else None
     x_seen = x + noise if lay.noise else x
 
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
-    cs = controller.step(t, x_seen, ref, mem, p_nom, gains, Tc, params)
+    cs = controller.step(t, x_seen, ref, mem, p_nom, g_law, Tc, params)
     U, mem_next, signals = cs.U, cs.mem_next, cs.signals
     if moments == "body":
         U = plant.body_command(x_seen, U, p_nom, params.lim)

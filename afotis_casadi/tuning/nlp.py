@@ -64,6 +64,8 @@ class _Objective:
         self.problem = problem
         params = vehicles.params(problem.vehicle)
         ctrl = problem.cascade
+        # switches at 0 in the start set that the box does not move are left out of the graph, as simulate does
+        off = tuple(n for n in ctrl.switches_off() if n not in problem.box.names)
         sims, self.costs = {}, []
         t0 = time.perf_counter()
         for s, seed in problem.cases:
@@ -71,7 +73,7 @@ class _Objective:
             key = (scen.reference, scen.ground_effect, scen.loop)
             if key not in sims:
                 sims[key] = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=problem.h, jit=problem.jit,
-                                                            moments=problem.moments)
+                                                            moments=problem.moments, off=off)
             sim = sims[key]
             T = problem.horizon or sim.reference.duration
             plant = scen.with_seed(seed)
