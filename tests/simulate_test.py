@@ -212,8 +212,7 @@ def test_compiled_loop_is_bit_identical_to_the_vm(tmp_path, monkeypatch):
 @pytest.mark.parametrize("jit", [False, True])
 def test_switches_left_out_of_the_graph_fly_the_same_numbers(jit):
     """A step built with its zero switch gains as constants (filters, widths) is smaller and flies the same
-    flight bit for bit (the recorded true errors, x − (x + noise) folded by CasADi, to rounding); a set that
-    turns one of them on is refused by that simulator."""
+    flight bit for bit; a set that turns one of them on is refused by that simulator."""
     from afotis_casadi.model import vehicles
     cf = vehicles.params("crazyflie")
     for ctrl, params, scen, T in ((controllers.get("afotismc"), NOMINAL, scenarios.get("S1"), 6.0),
@@ -226,10 +225,7 @@ def test_switches_left_out_of_the_graph_fly_the_same_numbers(jit):
         full, lean = (simulate.Simulator.for_scenario(ctrl, scen, params=params, jit=jit, off=o) for o in ((), off))
         assert lean.step.n_instructions() < full.step.n_instructions()
         a, b = (s.run(duration=T, disturbances=scen.with_seed(2)) for s in (full, lean))
-        assert np.array_equal(a.x, b.x) and np.array_equal(a.U, b.U)
-        assert np.max(np.abs(a.record - b.record)) <= 1e-15 * np.max(np.abs(a.record))
-        if scen.loop.noise is None:
-            assert np.array_equal(a.record, b.record)
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.record, b.record)
         with pytest.raises(ParameterError, match=f"built with {off[0]} = 0"):
             lean.run(duration=0.01, gains={off[0]: 0.01})
     with pytest.raises(ParameterError, match="'lam1_att' is not a switch gain"):

@@ -49,7 +49,7 @@ class ControllerStep(NamedTuple):
     mem_next: Any   #: the next controller memory (:meth:`CascadeController.memory_layout`)
     errors: Any     #: the six tracking errors
     signals: dict   #: recorded signal name → SX
-    seen: Any = None  #: the positions and angles the surfaces used (the estimate, or the measurement)
+    desired: Any = None  #: the positions and angles the errors are taken from (``x_d, y_d, z_d, φ_f, θ_f, ψ_d``)
 
 
 @dataclasses.dataclass
@@ -304,4 +304,4 @@ class CascadeController:
                     signals[f"{key}_{c}"] = val[i]
         signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
                         "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
-        return ControllerStep(U, mem_next, errors, signals, x[0:6])
+        return ControllerStep(U, mem_next, errors, signals, ca.vertcat(r[0:3], eta_d))

@@ -222,9 +222,9 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     U, mem_next, signals = cs.U, cs.mem_next, cs.signals
     if moments == "body":
         U = plant.body_command(x_seen, U, p_nom, params.lim)
-    # the record's errors are the true ones: e is affine in what the surfaces saw (the measurement, or its
-    # estimate), e = seen − desired; without noise or estimate that is x itself and e + (x − x) is e exactly
-    errors = cs.errors + (x[0:6] - cs.seen)
+    # the record's errors are the true ones, x − desired (the law's own e is taken from what it measured or
+    # estimated); without noise and estimate the law's e is this very expression
+    errors = x[0:6] - cs.desired
 
     extra_next, extra_rec, extra_names = [], [], []
     if lay.sampled:
