@@ -227,8 +227,8 @@ def _state_names():
 def cmd_list(args):
     from ..control import controllers
     from ..model import scenarios
-    print("controllers (gains of the paper's vehicle's default set; widths, cutoffs and dead zones 0 = off; "
-          "yaw ratios: ψ uses <name>_att · <name>_yaw, 1 = the attitude value):")
+    print("controllers (gains of the paper's vehicle's default set; widths, cutoffs, crossovers and dead zones "
+          "0 = off; yaw ratios: ψ uses <name>_att · <name>_yaw, 1 = the attitude value):")
     for name in controllers.REGISTRY:
         c = controllers.get(name)
         print(f"  {name:<10} {c.description} [{c.provenance.get('source')}]")
