@@ -27,7 +27,7 @@ import numpy as np
 
 from ..design.declaration import Binding, Design
 from ..design.gains import POSITIVE, GainSpec
-from ..design.sensing import MeasurementFilter, check_cutoff
+from ..design.sensing import ESTIMATE_STATES, MeasurementFilter, check_cutoff
 from ..errors import ParameterError
 from ..model import plant
 from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
@@ -142,7 +142,7 @@ class CascadeController:
         """``[(name, size)]`` of the controller memory, in state-vector order."""
         layout = [("cmd_filter", 4), ("omega_r", 1)]
         if self.sensing is not None:
-            layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", 7)]
+            layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", ESTIMATE_STATES)]
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
         return layout
@@ -157,7 +157,7 @@ class CascadeController:
         the designs' own initial values, e.g. k̂ = k0)."""
         parts = [np.zeros(4), np.zeros(1)]
         if self.sensing is not None:
-            parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(7)]
+            parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(ESTIMATE_STATES)]
         for design in (self.position, self.attitude):
             parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
         return np.concatenate(parts)

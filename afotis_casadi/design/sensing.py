@@ -39,6 +39,8 @@ from ..errors import ParameterError
 from .gains import NONNEGATIVE, GainSpec
 
 ORDERS = (1, 2)
+#: the complementary filter's memory: the predictions of 3 positions and 3 angles, and the started flag
+ESTIMATE_STATES = 7
 
 
 class MeasurementFilter:
