@@ -53,6 +53,21 @@ def test_tune_nlp_with_bounds_and_subset(capsys, tmp_path):
     assert res["details"]["relative_difference"] <= 1e-9
 
 
+def test_flight_objective_with_a_tune_subset_keeps_its_other_settings_fixed(capsys, tmp_path):
+    """--tune on the flight objective tunes that subset inside the objective's own bounds and leaves its other
+    regularisation settings (here the complementary filter's) where the start set has them."""
+    from afotis_casadi.control import controllers
+    start = controllers.get("fotismc", vehicle="hummingbird").gains()
+    out = tmp_path / "ga"
+    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "hummingbird", "--method", "ga",
+                              "--horizon", "0.3", "--budget", "4", "--pop-size", "4", "--tune", "lam1_pos,fc_att",
+                              "--no-compile", "--out", out, "--json", "--quiet")
+    assert code == 0, err
+    res = json.loads(text)
+    assert set(res["problem"]["bounds"]) == {"lam1_pos", "fc_att"} and res["problem"]["bounds"]["fc_att"] == [5, 100]
+    assert res["gains"]["fe_att"] == start["fe_att"] == 2.0 and res["gains"]["fe_pos"] == start["fe_pos"]
+
+
 def test_tune_nlp_failure_is_a_failure(capsys, tmp_path, monkeypatch):
     """An IPOPT error status on every start: exit 2, one line with the status, nothing written, no NaN flood."""
     from afotis_casadi.tuning import nlp

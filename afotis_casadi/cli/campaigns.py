@@ -79,7 +79,9 @@ def _tune_problem(args, key, ctrl, start, seeds):
         return dataclasses.replace(
             rp, start=rp.start, horizon=args.horizon, effort=args.effort, jit=not args.no_compile,
             chatter=rp.chatter if args.chatter is None else args.chatter, saturation=sat,
-            aggregate=aggregate, names=names or rp.names, bounds={**rp.bounds, **bounds}, runs=runs,
+            aggregate=aggregate, names=names or rp.names, runs=runs,
+            # the objective's own bounds of the gains tuned (a --tune list may leave some of its settings fixed)
+            bounds={**{k: v for k, v in rp.bounds.items() if k in (names or rp.names)}, **bounds},
             weights=None if aggregate == "max" else retune.robust_weights(args.vehicle, runs), moments=args.moments)
     return tuning.TuningProblem(key, start=start,
                                 scenarios=tuple(_csv_list(args.scenario or "S1", "--scenario")),
