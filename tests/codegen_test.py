@@ -530,3 +530,31 @@ def test_fast_atan2_asin_error_bound(tmp_path):
             assert r == want and np.signbit(r) == np.signbit(want), (a, b, r, want)
     assert np.isnan(lib.t_a2(np.nan, 1.0)) and np.isnan(lib.t_as(1.5)) and np.isnan(lib.t_as(np.nan))
     assert lib.t_as(1.0) == np.float32(np.pi / 2) and np.signbit(lib.t_as(-0.0))
+
+
+def test_generated_estimate_is_its_graph_bit_for_bit(tmp_path):
+    """The complementary filter in the generated double C (both loops on, Crazyflie, body moments) gives its
+    CasADi twin's commands and memory bit for bit, step after step on noisy measurements; its first step
+    starts the estimate at the measurement."""
+    from afotis_casadi.model import vehicles
+    cf = vehicles.params("crazyflie")
+    c = controllers.get("afotismc", vehicle="crazyflie")
+    g = {"fe_pos": 2.0, "fe_att": 3.0}
+    folder = codegen.generate(c, tmp_path / "c", gains=g, h=2e-3, params=cf, moments="body")
+    codegen.build(folder, "shared")
+    cc = codegen.CompiledController(folder)
+    twin = codegen.CasadiController(c, gains=g, params=cf, h=2e-3, moments="body")
+    rng = np.random.default_rng(5)
+    x, r = np.zeros(12), np.zeros(12)
+    x[2], r[2] = 0.5, 1.0
+    for k in range(300):
+        xs = x + rng.normal(0, [1e-3] * 3 + [3.5e-3] * 3 + [1e-2] * 3 + [3.5e-3] * 3)
+        (Uc, sc), (Ut, st) = cc.step(xs, r), twin.step(xs, r)
+        assert sc == st == 0 and np.array_equal(Uc, Ut), k
+        x[6:9] += 1e-3 * (r[0:3] - x[0:3])
+        x[0:3] += 2e-3 * x[6:9]
+    assert np.array_equal(cc.memory, twin.memory)
+    layout = dict(c.memory_layout())
+    assert list(layout)[:4] == ["cmd_filter", "omega_r", "sensing", "estimate"]
+    i0 = 4 + 1 + layout["sensing"]
+    assert cc.memory[i0 + 6] == 1.0  # started
