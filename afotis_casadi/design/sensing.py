@@ -100,7 +100,7 @@ class MeasurementFilter:
         first step, ``started = 0``) and its next prediction (module docstring)."""
         k_e = 1 - ca.exp(-2 * math.pi * fe * T)
         # one scalar gain, 1 on the first step: then z = 0 (the initial memory) and z + 1·(q − 0) is q exactly;
-        # no select a signal (a generated step with the estimate on pays 4 operations a signal)
+        # no select a signal (a generated step with the estimate on pays 5 operations a signal)
         gain = 1 - started * (1 - k_e)
         q_hat = ca.if_else(fe > 0, z + gain * (q - z), q)
         return q_hat, q_hat + T * v
