@@ -25,7 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from afotis_casadi import codegen
+from afotis_casadi.cli.common import parse_gains
 from afotis_casadi.control import controllers
+from afotis_casadi.errors import ParameterError
 from afotis_casadi.model import references, scenarios, vehicles
 from afotis_casadi.sim import simulate
 
@@ -162,13 +164,10 @@ def main():
     ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                     help="a gain override of the generated set (repeatable)")
     a = ap.parse_args()
-    gains = {}
-    for item in a.gain:
-        name, _, value = item.partition("=")
-        try:
-            gains[name] = float(value)
-        except ValueError:
-            ap.error(f"--gain wants NAME=VALUE, got {item!r}")
+    try:
+        gains = parse_gains(a.gain)
+    except ParameterError as exc:
+        ap.error(str(exc))
     M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt]
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")

@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from afotis_casadi.cli.common import load_gains_file, parse_gains
+from afotis_casadi.errors import ParameterError
 from afotis_casadi.sim import batch
 
 TORQUES = ("U2", "U3", "U4")
@@ -56,18 +58,12 @@ def main(argv=None):
     p.add_argument("--moments", choices=["euler", "body"], default="euler",
                    help="what U2..U4 are (body: what the generated C commands a real airframe)")
     a = p.parse_args(argv)
-    gains = None
-    if a.gains:
-        if "," in a.vehicles or "," in a.controllers:
-            p.error("--gains needs one --vehicles and one --controllers")
-        data = json.loads(open(a.gains).read())
-        gains = data.get("gains", data)
-    for item in a.gain:
-        name, _, value = item.partition("=")
-        try:
-            gains = {**(gains or {}), name: float(value)}
-        except ValueError:
-            p.error(f"--gain wants NAME=VALUE, got {item!r}")
+    if a.gains and ("," in a.vehicles or "," in a.controllers):
+        p.error("--gains needs one --vehicles and one --controllers")
+    try:
+        gains = {**(load_gains_file(a.gains, a.controllers) if a.gains else {}), **parse_gains(a.gain)} or None
+    except ParameterError as exc:
+        p.error(str(exc))
     plan = []
     for v in a.vehicles.split(","):
         for c in a.controllers.split(","):

@@ -57,7 +57,8 @@ def _controller(args):
     return controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
 
 
-def _parse_gains(items):
+def parse_gains(items):
+    """``{name: value}`` of ``--gain NAME=VALUE`` items (a one-line refusal of anything else)."""
     out = {}
     for item in items:
         name, sep, value = item.partition("=")

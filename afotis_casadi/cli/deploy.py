@@ -12,11 +12,11 @@ from ..model import names
 from .common import (
     _controller,
     _nonneg_int,
-    _parse_gains,
     _positive_float,
     _vehicle_params,
     add_command,
     load_gains_file,
+    parse_gains,
 )
 from .options import (
     controller_option,
@@ -75,7 +75,7 @@ def cmd_codegen(args):
         args.vehicle = "crazyflie" if args.target == "crazyflie" else "paper"
     args.real = args.real or ("float" if args.target == "crazyflie" else "double")
     ctrl = _controller(args)
-    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
     ctrl.gains(gains)
     params = _vehicle_params(args)
     h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"

@@ -11,12 +11,12 @@ from ..errors import ParameterError
 from .common import (
     _controller,
     _nonneg_int,
-    _parse_gains,
     _positive_float,
     _positive_int,
     _vehicle_params,
     add_command,
     load_gains_file,
+    parse_gains,
 )
 from .options import (
     compile_option,
@@ -93,7 +93,7 @@ def simulate_from_args(args):
             raise ParameterError(f"--wind-speed must be a number in [0, 60] m/s (W20; 60 m/s is beyond any "
                                  f"flyable gust), got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
-    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **_parse_gains(args.gain)}
+    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=args.h, reference=ref,
                                           ground=args.ground_effect or scen.ground_effect,

@@ -233,12 +233,10 @@ class CascadeController:
             zs, ze = m["sensing"], m["estimate"]
             vel, z_vel = self.sensing.step(zs[:ns], x[6:9], k["fc_pos"], h)
             rates, z_rates = self.sensing.step(zs[ns:], x[9:12], k["fc_att"], h)
-            est = [self.sensing.estimate(ze[i:i + 3], ze[6], x[i:i + 3], x[i + 6:i + 9], k[f"fe_{sfx}"], h)
-                   for i, sfx in ((0, "pos"), (3, "att"))]
-            # off: the prediction rests at 0 (a generated step with the estimate off stores constants)
-            z_est = [ca.if_else(k[f"fe_{sfx}"] > 0, z, ca.SX.zeros(3)) for (_, z), sfx in zip(est, ("pos", "att"))]
-            x = ca.vertcat(est[0][0], est[1][0], vel, rates)
-            sensing_next = [z_vel, z_rates, *z_est, ca.SX(1.0)]
+            pos, z_pos = self.sensing.estimate(ze[0:3], ze[6], x[0:3], x[6:9], k["fe_pos"], h)
+            ang, z_ang = self.sensing.estimate(ze[3:6], ze[6], x[3:6], x[9:12], k["fe_att"], h)
+            x = ca.vertcat(pos, ang, vel, rates)
+            sensing_next = [z_vel, z_rates, z_pos, z_ang, ca.SX(1.0)]  # (the started flag)
 
         # position loop (SPEC §2 step 1)
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]

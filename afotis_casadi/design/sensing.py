@@ -97,13 +97,15 @@ class MeasurementFilter:
     @staticmethod
     def estimate(z, started, q, v, fe, T):
         """``(q̂, z⁺)``: the complementary filter's estimate of ``q`` now (``q`` itself when ``fe = 0`` or on the
-        first step, ``started = 0``) and its next prediction (module docstring)."""
+        first step, ``started = 0``) and its next prediction (module docstring; 0 while the filter is off)."""
         k_e = 1 - ca.exp(-2 * math.pi * fe * T)
         # one scalar gain, 1 on the first step: then z = 0 (the initial memory) and z + 1·(q − 0) is q exactly;
         # no select a signal (a generated step with the estimate on pays 5 operations a signal)
         gain = 1 - started * (1 - k_e)
-        q_hat = ca.if_else(fe > 0, z + gain * (q - z), q)
-        return q_hat, q_hat + T * v
+        on = fe > 0
+        q_hat = ca.if_else(on, z + gain * (q - z), q)
+        # off: the prediction rests at 0, so a generated step with the estimate off stores constants
+        return q_hat, ca.if_else(on, q_hat + T * v, ca.SX.zeros(q.shape))
 
     def describe(self) -> str:
         """One line: the filter's order and discretisation."""
