@@ -1,6 +1,7 @@
 """Generated controllers on an emulated Cortex-M4F (issue 14): instructions per step, image size, RAM.
 
-Run: ``python bench/bench_m4f.py [--controllers smc,fogsmc,fotismc,afotismc] [--steps 200]`` (needs
+Run: ``python bench/bench_m4f.py [--controllers smc,fogsmc,fotismc,afotismc] [--steps 200] [--vehicle V]
+[--opt=-O2] [--gain NAME=VALUE ...]`` (needs
 ``arm-none-eabi-gcc`` with newlib — Debian: ``gcc-arm-none-eabi libnewlib-arm-none-eabi`` — and the PyPI
 ``unicorn`` engine, in the ``bench`` extra). Each controller is generated in float, cross-compiled with
 ``-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard -Os -fno-math-errno`` (the Crazyflie firmware's
