@@ -21,7 +21,7 @@ of ``plant.body_moments``, sent as rotorpy's ``cmd_moment``. ``--moments euler``
 torques as body moments instead (what the Labbadi model assumes, and what the first cross-check did).
 
 Run: ``python bench/peer_rotorpy.py [--vehicles crazyflie,hummingbird] [--controllers afotismc,fotismc]
-[--gain-set ga|hand] [--moments body|euler] [--json F]`` (needs ``pip install -e '.[bench]'``).
+[--gain-set ga|hand] [--moments body|euler] [--json F] [--gain NAME=VALUE ...]`` (needs ``pip install -e '.[bench]'``).
 """
 import argparse
 import json
@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from afotis_casadi import codegen
+from afotis_casadi.cli.common import parse_gains
 from afotis_casadi.control import controllers
 from afotis_casadi.model import scenarios, vehicles
 
@@ -149,7 +150,10 @@ def main(argv=None):
     ap.add_argument("--real", default="double", choices=["double", "float"],
                     help="the generated C's real type (float: what an M4F flies)")
     ap.add_argument("--json", help="also write the table as JSON to this file")
+    ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
+                    help="a gain override applied to every controller flown (repeatable)")
     args = ap.parse_args(argv)
+    overrides = parse_gains(args.gain)
     try:
         import rotorpy.vehicles.crazyflie_params as cf
         import rotorpy.vehicles.hummingbird_params as hb
@@ -168,7 +172,8 @@ def main(argv=None):
             flyers = [("se3", None, "rotorpy SE3Control")]
             for cname in args.controllers.split(","):
                 ctrl = controllers.get(cname, tuned=args.gain_set, vehicle=vname)
-                folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), params=params, h=dt,
+                gains = ctrl.gains({k: v for k, v in overrides.items() if k in ctrl.gain_names})
+                folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), gains=gains, params=params, h=dt,
                                           moments=args.moments, real=args.real)
                 flyers.append((cname, codegen.CompiledController(folder), ctrl.provenance.get("source")))
             for case in args.cases.split(","):

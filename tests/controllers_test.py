@@ -89,7 +89,9 @@ def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
                 v = rng.uniform(0, 10, 3)
             args.append(v)
         for gname in k:
-            if gname in ("delta", "dead_zone", "leakage") or (gname == "eps" and design.reaching.kind == "sign"):
+            if gname == "emax":  # the saturated error is beyond SPEC §4 (its own hand form: regularisation_test)
+                args.append(0.0)
+            elif gname in ("delta", "dead_zone", "leakage") or (gname == "eps" and design.reaching.kind == "sign"):
                 # widths: half the draws 0 (the paper's law), the rest across the region e and s visit
                 args.append(0.0 if rng.random() < 0.5 else rng.uniform(0.01, 1.0))
             else:

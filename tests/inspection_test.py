@@ -10,11 +10,16 @@ from afotis_casadi.control import controllers
 @pytest.mark.parametrize("name", list(controllers.REGISTRY))
 @pytest.mark.parametrize("channel", ["x", "phi"])
 def test_printed_law_is_the_derived_law(name, channel):
-    # the text `afotis derive` prints, parsed back by sympy, evaluates to the engine's law
+    # the text `afotis derive` prints, parsed back by sympy, evaluates to the engine's law (the features the
+    # shipped set switches off, a switch gain at 0, left out of both)
     c = controllers.get(name)
     rep = inspection.law_report(c, channel)
     design = c.position if channel == "x" else c.attitude
-    law, ctx, *_ = design.symbolic_law((channel,), opaque=True)
+    sfx = "pos" if channel == "x" else "att"
+    own = {f"{gs.name}_{sfx}" for gs in design.gain_specs()}
+    assert set(rep["off"]) == own & set(c.switches_off())
+    k = {gs.name: ca.SX(0) if f"{gs.name}_{sfx}" in rep["off"] else ca.SX.sym(gs.name) for gs in design.gain_specs()}
+    law, ctx, *_ = design.symbolic_law((channel,), gains=k, opaque=True)
     syms = ca.symvar(ca.vertcat(law.u, law.u_eq))
     F = ca.Function("F", syms, [law.u_eq, law.u])
     names = [str(s) for s in syms]
@@ -144,7 +149,7 @@ def test_derive_uses_a_designs_own_definition_and_the_exact_integrators_rule():
     e, kappa = sp.Symbol("e"), sp.Symbol("kappa")
     assert sp.simplify(sp.diff(sdot, kappa) - e) == 0  # κ ∫e contributes κ e to ṡ
     fot = inspection.format_report(inspection.law_report(controllers.get("fotismc"), "x"))
-    assert "surface (as declared): s = ė + λ1 e + λ2 D^(α−1)[sig^γ_δ(e)]" in fot
+    assert "surface (as declared): s = ė + λ1 sat_E(e) + λ2 D^(α−1)[sig^γ_δ(sat_E(e))]" in fot
     assert "d_Ifrac_sig_e" in fot  # a realised operator keeps its named rule
 
 

@@ -9,7 +9,7 @@ import scipy.signal
 from afotis_casadi.control import controllers
 from afotis_casadi.design.reaching import switch
 from afotis_casadi.design.sensing import MeasurementFilter
-from afotis_casadi.design.surfaces import sig
+from afotis_casadi.design.surfaces import sat, sig
 from afotis_casadi.errors import ParameterError
 from afotis_casadi.model import references, scenarios
 from afotis_casadi.sim import simulate
@@ -52,6 +52,72 @@ def test_width_to_zero_recovers_the_paper_law():
         for d, dd in zip((1e-2, 1e-4, 1e-8), dist):
             assert dd <= d ** gamma
         assert [float(f(v, gamma, 0.0)[0]) for v in e] == pure.tolist()
+
+
+def test_saturated_error_is_c2_bounded_and_exact_near_zero():
+    e, E = ca.SX.sym("e"), ca.SX.sym("E")
+    y = sat(e, E)
+    dy = ca.jacobian(y, e)
+    f = ca.Function("f", [e, E], [y, dy, ca.jacobian(dy, e)])
+    level = 0.3
+    for v in np.linspace(-level / 2, level / 2, 31):  # e itself up to E/2, bit for bit
+        assert float(f(v, level)[0]) == v
+    for v in (level / 2 * (1 - 1e-9), level / 2 * (1 + 1e-9)):  # value, slope 1 and curvature 0 meet (C²)
+        y0, d1, d2 = (float(x) for x in f(v, level))
+        assert y0 == pytest.approx(v, rel=1e-8) and d1 == pytest.approx(1, abs=1e-7) and abs(d2) < 1e-6
+    grid = np.linspace(-50, 50, 2001)
+    vals = np.array([float(f(v, level)[0]) for v in grid])
+    assert np.all(np.abs(vals) <= level) and np.all(np.diff(vals) >= 0)  # bounded by E, monotone
+    assert all(float(f(-v, level)[0]) == -float(f(v, level)[0]) for v in grid)  # odd
+    assert float(f(1e6, level)[0]) == pytest.approx(level, rel=1e-12)  # tends to E
+    # E = 0 is e itself: numerically, as a constant, and as a symbol that is 0 at run time
+    assert float(f(7.5, 0.0)[0]) == 7.5 and sat(e, 0.0) is e and sat(e, ca.SX(0)) is e
+
+
+def test_saturated_error_in_the_derived_law_matches_its_hand_form():
+    """s = ė + λ1 sat_E(e) + λ2 y: the engine's u carries λ1 sat_E'(e) ė, typed here by hand."""
+    from afotis_casadi.design.declaration import Design
+    from afotis_casadi.design.reaching import ReachingLaw
+    from afotis_casadi.design.surfaces import FractionalTerminalIntegralSurface
+    design = Design(FractionalTerminalIntegralSurface(), ReachingLaw("sat"))
+    k = {n: ca.SX.sym(n) for n in ("lam1", "lam2", "alpha", "gamma", "delta", "emax", "k", "eps")}
+    law, ctx, _, _, _ = design.symbolic_law(("x", "y", "z"), gains=k, opaque=True)
+    (_, y, _, _), = ctx.signals
+    dy = ctx.rules["Ifrac_sig_e"][0]
+    b = k["emax"] / 2
+    a = ca.fabs(ctx.e)
+    slope = ca.if_else(a <= b, 1, 1 / ca.cosh((a - b) / b) ** 2)
+    s = ctx.edot + k["lam1"] * sat(ctx.e, k["emax"]) + k["lam2"] * y
+    hand = (ctx.qdd_d - ctx.f - k["lam1"] * slope * ctx.edot - k["lam2"] * dy
+            - k["k"] * ca.fmin(ca.fmax(s / k["eps"], -1), 1)) / ctx.g
+    syms = [ctx.e, ctx.edot, ctx.f, ctx.g, ctx.qdd_d, y, dy] + list(k.values())
+    F = ca.Function("F", syms, [law.u, hand])
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    for _ in range(500):
+        gains = [rng.uniform(0.5, 20), rng.uniform(0.1, 5), 0.5, 0.6, 0.0, rng.uniform(0.05, 2), rng.uniform(0.1, 5),
+                 rng.uniform(0.01, 1)]
+        args = [rng.normal(size=3) * 2, rng.normal(size=3), rng.normal(size=3), rng.uniform(0.1, 300, 3),
+                rng.normal(size=3), rng.normal(size=3), rng.normal(size=3)] + gains
+        u, h = (np.array(v).ravel() for v in F(*args))
+        worst = max(worst, np.max(np.abs(u - h) / np.maximum(1, np.abs(h))))
+    assert worst <= 1e-12
+
+
+def test_saturated_error_breaks_the_tilt_cap_limit_cycle():
+    """The paper vehicle's S1 set on S5 without noise rides the 0.5 rad tilt cap in a bang-bang cycle after
+    AGILE's steps; bounding the approach speed (emax_pos) ends it, and S1 barely notices."""
+    from afotis_casadi.model import vehicles
+    from afotis_casadi.sim.metrics import RunMetrics
+    c = controllers.get("afotismc")
+    sc = scenarios.get("S5-quiet")
+    sim = simulate.Simulator.for_scenario(c, sc, params=vehicles.params("paper"))
+    off, on = (RunMetrics.of(sim.run(disturbances=sc.with_seed(0), gains={"emax_pos": E}), spectrum=False)
+               for E in (0.0, 0.1))
+    ci = lambda m: max(m["chattering"]["index"][u] for u in ("U2", "U3"))
+    assert ci(off) > 10 and ci(on) < 0.3 * ci(off)
+    iae = lambda m: sum(m["IAE"][q] for q in "xyz")
+    assert iae(on) < iae(off)
 
 
 def test_sign_boundary_layer():

@@ -52,7 +52,11 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         raise ParameterError(f"unknown channel {channel!r} (known: {', '.join(CHANNELS)})")
     loop = "position" if channel in POSITION else "attitude"
     design = controller.position if loop == "position" else controller.attitude
-    law, ctx, mem, updates, _ = design.symbolic_law((channel,), h=h, opaque=True)
+    # the law the controller's set flies: a switch gain at 0 there is its feature left out (e.g. sat_E(e) = e)
+    sfx = LOOP_SUFFIX[loop]
+    off = [gs.name for gs in design.gain_specs() if f"{gs.name}_{sfx}" in controller.switches_off()]
+    k = {gs.name: ca.SX(0) if gs.name in off else ca.SX.sym(gs.name) for gs in design.gain_specs()}
+    law, ctx, mem, updates, _ = design.symbolic_law((channel,), gains=k, h=h, opaque=True)
     law, exact = _exact_rules(law, ctx, mem)
     f, g = channel_model(channel)
 
@@ -79,14 +83,14 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         if entry["symbol"] in ctx.realisations:
             entry["realisation"] = ctx.realisations[entry["symbol"]]
     # operation counts of the law as evaluated (operators realised, bound in the loop's 3 channels)
-    full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), h=h)
+    full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), gains=k, h=h)
     bound = full_ctx.bind_signals([full.u])[0]
     counts = {k: ca.Function(k, [ca.vertcat(*ca.symvar(v))], [v]).n_instructions()
               for k, v in (("s", law.s), ("sdot", law.sdot), ("u_eq", law.u_eq), ("u", law.u))}
     counts["u_realised_loop_of_3"] = ca.Function("u", [ca.vertcat(*ca.symvar(bound))], [bound]).n_instructions()
     report = {
         "controller": controller.name, "description": controller.description, "channel": channel, "loop": loop,
-        "gains": [f"{gs.name}_{LOOP_SUFFIX[loop]}" for gs in design.gain_specs()],
+        "gains": [f"{gs.name}_{sfx}" for gs in design.gain_specs()], "off": [f"{n}_{sfx}" for n in off],
         "surface": both(law.s), "sdot": both(law.sdot), "dsdot_du": both(law.b), "u_eq": both(law.u_eq),
         "u": both(law.u), "f": both(f), "g": both(g), "operators": operators, "operation_counts": counts,
         "reaching_law": _both_forms(design.reaching), "definition": definition,
@@ -129,7 +133,10 @@ def format_report(rep, latex=False):
     key = "latex" if latex else "text"
     m = (lambda tex: f"${tex}$") if latex else (lambda txt: txt)
     lines = [f"{rep['controller']} — channel {rep['channel']} ({rep['loop']} loop; common gains "
-             f"{', '.join(rep['gains'])})", rep["description"], ""]
+             f"{', '.join(rep['gains'])})", rep["description"]]
+    if rep.get("off"):
+        lines.append(f"off in the set shown (0, features left out of the law): {', '.join(rep['off'])}")
+    lines.append("")
     definition = rep.get("definition", {}).get(key)
     if definition:
         lines += [f"surface (as declared): {m(definition)}", ""]

@@ -51,6 +51,36 @@ def sig(e, gamma, width=None):
     return ca.if_else(ca.fabs(e) < width, inner, pure)
 
 
+def sat(e, level=None):
+    """The error's smooth saturation ``sat_E(e)``: ``e`` itself for ``|e| ≤ E/2``, and beyond,
+    ``sign(e) (E/2 + E/2 · tanh((|e| − E/2)/(E/2)))``, which meets it with equal value, slope (1) and
+    curvature (0) at ``|e| = E/2`` (C²) and tends to ``±E``. In a surface ``s = ė + λ e + …`` it bounds the
+    approach speed on ``s = 0`` to ``λ E``: a flight controller's velocity limit (derivations/05, "Saturated
+    error").
+
+    Parameters
+    ----------
+    e : casadi.SX
+        The argument (elementwise).
+    level : float or casadi.SX, optional
+        E ≥ 0; ``None`` or 0 is ``e`` exactly (no saturation).
+
+    Returns
+    -------
+    casadi.SX
+    """
+    symbolic = isinstance(level, (ca.SX, ca.MX)) and not level.is_constant()
+    if level is None or (not symbolic and float(ca.DM(level)) == 0):
+        return e
+    b = ca.fmax(level / 2, _WIDTH_FLOOR) if symbolic else level / 2
+    a = ca.fabs(e)
+    outer = ca.sign(e) * (b + b * ca.tanh((a - b) / b))
+    inside = a <= b
+    if symbolic:  # E = 0 at run time is off too
+        inside = ca.logic_or(inside, level <= 0)
+    return ca.if_else(inside, e, outer)
+
+
 class Surface:
     """Base class: ``gains`` lists :class:`GainSpec`; :meth:`expression` builds ``s``."""
     gains: tuple = ()
@@ -162,7 +192,9 @@ class FractionalTerminalIntegralSurface(Surface):
              GainSpec("alpha", **UNIT_OPEN, doc="fractional order α"),
              GainSpec("gamma", **UNIT_OPEN, doc="terminal exponent γ"),
              GainSpec("delta", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
-                      doc="width δ of sig^γ's finite-slope region (0: the paper's law)"))
+                      doc="width δ of sig^γ's finite-slope region (0: the paper's law)"),
+             GainSpec("emax", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
+                      doc="E, the error's smooth saturation level, an approach-speed limit λ1 E (0: off)"))
 
     def __init__(self, settings: OperatorSettings = OperatorSettings()):
         self.settings = settings
@@ -177,14 +209,16 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def expression(self, ctx, k, mem):
         op = self.settings.build(k["alpha"] - 1, ctx.h, integer_part=-1)
-        u = sig(ctx.e, k["gamma"], k.get("delta"))
+        e = sat(ctx.e, k.get("emax"))
+        u = sig(e, k["gamma"], k.get("delta"))
         x_next, y_val = op.step(mem["op"], u)
         y = ca.SX.sym("Ifrac_sig_e", ctx.n)
         ctx.add_signal("Ifrac_sig_e", y, op.derivative(mem["op"], u), y_val)
-        return ctx.edot + k["lam1"] * ctx.e + k["lam2"] * y, {"op": x_next}
+        return ctx.edot + k["lam1"] * e + k["lam2"] * y, {"op": x_next}
 
     def latex(self):
-        return r"s = \dot e + \lambda_1 e + \lambda_2 D^{\alpha-1}\left[\mathrm{sig}^{\gamma}_{\delta}(e)\right]"
+        return (r"s = \dot e + \lambda_1 \mathrm{sat}_E(e) + \lambda_2 D^{\alpha-1}"
+                r"\left[\mathrm{sig}^{\gamma}_{\delta}(\mathrm{sat}_E(e))\right]")
 
     def text(self):
-        return "s = ė + λ1 e + λ2 D^(α−1)[sig^γ_δ(e)]"
+        return "s = ė + λ1 sat_E(e) + λ2 D^(α−1)[sig^γ_δ(sat_E(e))]"

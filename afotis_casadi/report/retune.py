@@ -31,7 +31,7 @@ REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "fe_pos
                          "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
                          "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
                          "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0),
-                         "ff_cmd": (0.0, 1.0)}
+                         "ff_cmd": (0.0, 1.0), "emax_pos": (0.02, 2.0)}
 
 
 def robust_runs(vehicle, seeds):
@@ -54,7 +54,7 @@ def robust_weights(vehicle, runs):
 #: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
 #: widths near their lower bounds, SPEC §2's command filter without its acceleration feed-forward)
 REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
-                        "wn_cmd": 40.0, "ff_cmd": 0.0}
+                        "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5}
 
 
 def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None):
