@@ -10,9 +10,10 @@ Problems (each controller's deployable variant, every method from the same start
   at ``retune.REGULARISATION_START`` where the start has them at 0.
 
 The NLP gets ``--wall-share`` (default 10 %) of the GA's wall, building and compiling included, when the
-GA runs first. Start (the same for every method): ``warm`` (default) is the set ``afotis retune`` starts from — the
-vehicle's shipped set, AFOTISMC from the vehicle's FOTISMC set — with the regularisation start where a
-setting is missing or 0; ``hand`` the hand-set defaults (they diverge on the Crazyflie: the NLP then starts
+GA runs first. On ``paper-S1`` it uses horizon continuation (``--nlp-prefix``, default the first 50 s of
+S1's 155 s first, then judged on the whole run; ``tuning.continuation``). Start (the same for every method): ``warm`` (default) is the set ``afotis tune`` starts from — the
+vehicle's shipped set, what ``afotis simulate`` flies — with the regularisation start where a setting is
+missing or 0; ``hand`` the hand-set defaults (they diverge on the Crazyflie: the NLP then starts
 from its screening). Every tuner gets its
 budget (GA and CMA-ES in gain sets, the NLP in forward-run equivalents; all reported in runs) and the same
 two local workers. Prints per problem, controller and method: the true cost, the mean Σ IAE and Σ position
@@ -21,7 +22,7 @@ the wall and the wall as a share of the GA's; then whether the NLP met the goal 
 ≤ 10 % of the GA's wall).
 
 Run: ``python bench/rematch.py [--problems crazyflie-S5,paper-S1] [--controllers fotismc,afotismc]
-[--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--json F]``.
+[--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--nlp-prefix paper-S1=50|none] [--json F]``.
 """
 import argparse
 import json
@@ -52,9 +53,8 @@ def _regularised_start(name, start=None):
 def _start(name, vehicle, kind):
     if kind == "hand":
         return {}
-    folder = controllers.tuned_path("x", vehicle=vehicle).parent
-    start = retune.warm_start(name, folder, vehicle) if name == "afotismc" and vehicle != "paper" else None
-    return {k: v for k, v in (start or controllers.get(name, vehicle=vehicle).gains()).items()
+    # the set `afotis tune` starts from: what `afotis simulate` flies on the vehicle
+    return {k: v for k, v in controllers.get(name, vehicle=vehicle).gains().items()
             if not (k in retune.REGULARISATION_BOUNDS and not v > 0)}
 
 
@@ -82,6 +82,20 @@ def flown(problem, gains, ev):
             "cap_max": float(max(r.get("khat_at_cap") or 0.0 for r in ok))}
 
 
+def nlp_prefix(a):
+    """``{problem: seconds}`` of ``--nlp-prefix``."""
+    if a.nlp_prefix.strip().lower() == "none":
+        return {}
+    out = {}
+    for item in a.nlp_prefix.split(","):
+        kind, _, sec = item.partition("=")
+        try:
+            out[kind.strip()] = float(sec)
+        except ValueError:
+            raise SystemExit(f"--nlp-prefix expects PROBLEM=SECONDS, got {item!r}") from None
+    return out
+
+
 def run(kind, name, method, a, ev, ga_wall=None):
     p = problem_of(kind, name, a.start)
     say = print if a.verbose else None
@@ -95,7 +109,7 @@ def run(kind, name, method, a, ev, ga_wall=None):
         wall = a.wall_share * ga_wall if ga_wall and a.wall_share else None
         budget = a.nlp_budget or (10 ** 6 if wall else {"crazyflie-S5": 600, "paper-S1": 80}[kind])
         r = tuning.tune_nlp(p, budget=budget, starts=a.starts, screen=a.screen, seed=a.seed, evaluator=ev,
-                            progress=say, wall=wall)
+                            progress=say, wall=wall, prefix=nlp_prefix(a).get(kind))
     wall = time.perf_counter() - t0
     row = {"problem": kind, "controller": name, "method": method, "cost": r.cost, "start_cost": r.cost_default,
            "runs": r.evaluations, "wall": wall, "gains": r.gains, **flown(p, r.gains, ev)}
@@ -104,6 +118,7 @@ def run(kind, name, method, a, ev, ga_wall=None):
         row["ipopt"] = [f["ipopt_status"] for f in r.details["starts"]]
         row["projected_gradient"] = r.details["projected_gradient"]
         row["build_s"] = r.details["build_s"]  # graphs, code generation and compile (0.x s when cached)
+        row["prefix"] = r.details.get("prefix")
     return row
 
 
@@ -118,6 +133,9 @@ def main():
                                                     "paper-S1 80)")
     ap.add_argument("--wall-share", type=float, default=0.1,
                     help="the NLP's wall as a share of the GA's (default 0.1, the goal; 0: its budget instead)")
+    ap.add_argument("--nlp-prefix", default="paper-S1=50",
+                    help="the NLP's horizon continuation per problem, PROBLEM=SECONDS,... (default paper-S1=50: "
+                         "the first third of S1 first; 'none' for none)")
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--screen", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)

@@ -109,6 +109,8 @@ def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path
     (["--scenario", "S9"], "unknown scenario 'S9'"),
     (["--bound", "k_pos=1"], "NAME=LO:HI"),
     (["--workers", "0"], "workers must be"),
+    (["--prefix", "0.2"], "prefix 0.2 s is not shorter than the runs' horizon 0.2 s"),
+    (["--method", "ga", "--prefix", "0.1"], "--method ga takes no --prefix"),
 ])
 def test_tune_bad_input_one_line_nothing_written(capsys, tmp_path, args, needle):
     out = tmp_path / "never"

@@ -353,3 +353,37 @@ def test_multistart_counts_are_bounded_by_the_budget():
             check_multistart(starts, screen, budget)
     with pytest.raises(ParameterError, match=re.escape("--starts must lie")):
         check_multistart(0, 0, 50, prefix="--")
+
+
+def test_nlp_horizon_continuation_ranks_by_the_whole_runs_flown_cost():
+    """IPOPT first on the first second of each 3 s run: what it saw is the flown cost of that second, and the
+    result is the whole runs' flown cost, no worse than the start's, with prefix runs counted at 1/3 of a run."""
+    p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos", "lam1_att", "ks_att"))
+    r = tuning.tune_nlp(p, budget=40, prefix=1.0)
+    first = r.details["stages"][0]
+    assert first["horizon"] == 1.0 and first["relative_difference"] <= 1e-9
+    # the prefix stage's result flown over its second is the cost IPOPT saw there
+    short = tuning.TuningProblem("afotismc", horizon=1.0, jit=False, start=p.start, names=p.names)
+    assert first["cost"] == pytest.approx(tuning.true_cost(short, first["gains"]), rel=1e-9)
+    assert r.cost == pytest.approx(tuning.true_cost(p, r.gains), rel=1e-12)
+    assert r.cost_default == pytest.approx(tuning.true_cost(p, p.full_gains(p.z_start)), rel=1e-12)
+    assert r.cost <= r.cost_default
+    assert r.cost < r.cost_default  # and here it pays: the first second's gains fly the 3 s better
+    assert r.evaluations <= 40 * 1.1
+    assert r.problem["prefix"] == 1.0 and r.history[0]["horizon"] == 1.0
+    # a prefix stage's run counts a third of a whole run in the budget
+    assert first["evaluations"] / 3 <= r.evaluations
+
+
+def test_nlp_prefix_is_checked_in_one_line():
+    p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos",))
+    for bad in (0, -1.0, float("nan"), True, "5"):
+        with pytest.raises(ParameterError, match="prefix must be a number of seconds > 0"):
+            tuning.tune_nlp(p, budget=10, prefix=bad)
+    for bad in (3.0, 10.0):
+        with pytest.raises(ParameterError, match=rf"prefix {bad:g} s is not shorter than the runs' horizon 3 s"):
+            tuning.tune_nlp(p, budget=10, prefix=bad)
+    from afotis_casadi.tuning.continuation import run_horizon
+    assert run_horizon(tuning.TuningProblem("fotismc", scenarios=("S1", "S5"))) == 28.0  # the shortest path

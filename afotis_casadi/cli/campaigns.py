@@ -46,6 +46,9 @@ def _add_tune(sub):
                                                         "ends first)")
     p.add_argument("--screen", type=int, default=0,
                    help="nlp: Sobol points evaluated first; the extra starts are the best of them")
+    p.add_argument("--prefix", type=_positive_float,
+                   help="nlp: horizon continuation, IPOPT first on the first PREFIX seconds of every run, then "
+                        "judged (and continued while budget and wall remain) on the whole runs (derivations/08)")
     p.add_argument("--pop-size", type=int, help="ga / cmaes: population size (default ga 50, cmaes 4 + 3 ln n)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
     p.add_argument("--chatter", type=float,
@@ -130,6 +133,11 @@ def cmd_tune(args):
     problem = _tune_problem(args, key, hand, start, seeds)
     if args.method == "nlp":
         tuning.check_nlp(problem)  # one line before any graph is built
+        if args.prefix is not None:
+            from ..tuning.continuation import check_prefix
+            check_prefix(problem, args.prefix)
+    elif args.prefix is not None:
+        raise ParameterError(f"--prefix is the NLP's horizon continuation; --method {args.method} takes no --prefix")
     pop = args.pop_size or (50 if args.method == "ga" else None)
     if args.method == "ga" and budget < pop:
         raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {pop})")
@@ -140,7 +148,8 @@ def cmd_tune(args):
                      f"{'custom' if args.scenario else args.objective}) from: {source}")
         if args.method == "nlp":
             result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
-                                     progress=progress, screen=args.screen, wall=args.wall)
+                                     progress=progress, screen=args.screen, wall=args.wall,
+                                     prefix=args.prefix)
         elif args.method == "cmaes":
             result = tuning.tune_cmaes(problem, budget=int(budget), pop_size=pop, seed=args.seed, evaluator=ev,
                                        progress=progress)
@@ -154,7 +163,8 @@ def cmd_tune(args):
         print(result.to_json())
     else:
         print(f"{args.method} tuning of {hand.name} on {', '.join(f'{s}/{k}' for s, k in problem.cases)} "
-              f"({problem.aggregate}), horizon {args.horizon or 'full'}, from {source}: cost "
+              f"({problem.aggregate}), horizon {args.horizon or 'full'}"
+              f"{f' (the first {args.prefix:g} s first)' if args.prefix else ''}, from {source}: cost "
               f"{result.cost_default:.6g} (start) -> {result.cost:.6g}, {result.evaluations:.1f} evaluations, "
               f"{result.wall:.1f} s")
         defaults = problem.cascade.gains()

@@ -11,6 +11,7 @@ from ..errors import ParameterError, TuningFailed
 from ..model import scenarios, vehicles
 from ..sim import simulate
 from ..sim.batch import DIVERGED_COST
+from . import continuation
 from .cost import RolloutCost, nondifferentiable
 from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget, true_costs
 
@@ -296,7 +297,7 @@ def check_multistart(starts, screen, budget, prefix=""):
 
 
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
-             ipopt_options=None, screen=0, wall=None) -> TuningResult:
+             ipopt_options=None, screen=0, wall=None, prefix=None) -> TuningResult:
     """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
 
     The objective is :class:`RolloutCost` of the law that flies (its regularisation widths > 0, checked by
@@ -318,6 +319,9 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     progress : ``progress(text)`` called once per iteration.
     wall : seconds for the whole call (``None``: no limit), building and compiling included: IPOPT is
         stopped when the next iteration (its mean wall so far) and the final check would not fit.
+    prefix : seconds; horizon continuation (:mod:`afotis_casadi.tuning.continuation`): IPOPT first on the first
+        ``prefix`` seconds of every run, its result judged (and, with budget and wall left, continued) on the
+        whole runs. ``None``: the whole runs from the start.
 
     Raises
     ------
@@ -331,17 +335,29 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     check_nlp(problem)
     t_start = time.perf_counter()
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
-    obj = _Objective(problem, threads)
-    try:
-        return _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall)
-    finally:
-        obj.close()
+
+    def stage(prob, stage_budget, stage_wall, z_first, multistart=True):
+        t0 = time.perf_counter()  # the stage's wall includes building its objective
+        obj = _Objective(prob, threads)
+        try:
+            return _tune(prob, obj, stage_budget, starts if multistart else 1, seed, evaluator, progress,
+                         ipopt_options, screen if multistart else 0, t0, stage_wall, z_first)
+        finally:
+            obj.close()
+
+    if prefix is not None:
+        continuation.check_prefix(problem, prefix)
+        return continuation.tune_prefix_first(
+            problem, prefix, lambda p, b, w, z: stage(p, b, w, z, multistart=z is None), budget, wall, evaluator,
+            progress, t_start)
+    return stage(problem, budget, wall, None)
 
 
-def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall=None):
+def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall=None,
+          z_first=None):
     box = problem.box
     n = len(box.names)
-    z_default = problem.z_start
+    z_default = problem.z_start if z_first is None else np.asarray(z_first, dtype=float)
     n_cases = len(problem.cases)
     g_default = box.to_gains(z_default)
     t0 = time.perf_counter()

@@ -1,0 +1,105 @@
+"""Horizon continuation for the NLP: IPOPT first on the first seconds of every run, then on the whole runs.
+
+An iteration of the NLP costs a forward run and an adjoint sweep over every step of every run, so on a long
+path (S1: 155 s, 155,000 steps) a wall of a few seconds buys only a few iterations. On the first ``prefix``
+seconds the same law and the same cost, only shorter, give as many more iterations as the horizon is
+shorter. The prefix stage's result is then judged, and continued when budget and wall remain, on the whole
+runs. Every value IPOPT sees is the cost ``simulate`` reports for its horizon (the prefix's, then the
+whole run's), and the result is ranked by the whole runs' flown cost (derivations/08, "Horizon
+continuation").
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+from ..errors import ParameterError
+from ..model import references, scenarios
+from .problem import TuningProblem, TuningResult, true_costs
+
+
+def run_horizon(problem: TuningProblem) -> float:
+    """The shortest run of ``problem`` in seconds (its horizon, or its shortest scenario path)."""
+    if problem.horizon is not None:
+        return float(problem.horizon)
+    return min(references.builtin(scenarios.get(s).reference).duration for s, _ in problem.cases)
+
+
+def check_prefix(problem: TuningProblem, prefix):
+    """``prefix`` as a float if it is a number of seconds in (0, the runs' horizon); else a one-line error."""
+    if isinstance(prefix, bool) or not isinstance(prefix, (int, float)) or not math.isfinite(prefix) \
+            or prefix <= 0:
+        raise ParameterError(f"prefix must be a number of seconds > 0, got {prefix!r}")
+    T = run_horizon(problem)
+    if prefix >= T:
+        raise ParameterError(f"prefix {prefix:g} s is not shorter than the runs' horizon {T:g} s (continuation "
+                             f"needs a shorter first stage; leave the prefix out to tune on the whole runs)")
+    return float(prefix)
+
+
+def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evaluator, progress, t_start):
+    """Run ``stage`` on the first ``prefix`` seconds, then on the whole runs from its result if IPOPT ended
+    that stage by itself with budget and wall left for three more iterations.
+
+    Parameters
+    ----------
+    stage : ``stage(problem, budget, wall, z_first) -> TuningResult``, one NLP stage (``z_first``: its start in
+        unit coordinates of ``problem``'s box, ``None`` for the problem's start).
+    budget : forward-run equivalents of whole runs; a prefix run counts ``prefix / T`` of one.
+    wall : seconds for everything (``None``: no limit), measured from ``t_start``.
+
+    Returns
+    -------
+    TuningResult
+        The best of the start, the prefix stage's point and the whole-run stage's point by the whole runs'
+        flown cost; ``details["stages"]`` keeps each stage's figures.
+    """
+    prefix = check_prefix(problem, prefix)
+    ratio = prefix / run_horizon(problem)
+    short = dataclasses.replace(problem, horizon=prefix)
+    t0 = time.perf_counter()
+    c_start = float(true_costs(problem, [problem.full_gains(problem.z_start)], evaluator)[0])
+    t_full = time.perf_counter() - t0  # one whole-run cost; the prefix stage's result costs one more
+    spent = 2.0  # the start's and the prefix result's whole-run costs
+    left = None if wall is None else wall - (time.perf_counter() - t_start) - t_full
+    if left is not None and left <= 0:
+        raise ParameterError(f"wall {wall:g} s leaves nothing for the NLP after the start's cost ({t_full:.2g} s)")
+    r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None)
+    spent += r1.evaluations * ratio
+    z1 = problem.box.to_unit([r1.gains[k] for k in problem.box.names])
+    c1 = float(true_costs(problem, [r1.gains], evaluator)[0])
+    if progress:
+        progress(f"nlp prefix {prefix:g} s: cost {r1.cost:.6g} there, {c1:.6g} on the whole runs (start "
+                 f"{c_start:.6g}), {time.perf_counter() - t_start:.1f} s")
+    candidates = [(c_start, problem.full_gains(problem.z_start), "start"), (c1, r1.gains, "prefix")]
+    stages = [{"horizon": prefix, **_stage_figures(r1)}]
+    history = [{**h, "evaluations": h["evaluations"] * ratio, "horizon": prefix} for h in r1.history]
+    ended_itself = all(s["stopped_by"] == "ipopt" for s in r1.details["starts"])
+    per_iteration = (r1.wall / max(1, len(r1.history))) / ratio  # an iteration on the whole runs, estimated
+    left = None if wall is None else wall - (time.perf_counter() - t_start)
+    if ended_itself and budget - spent > 0 and (left is None or left > 3 * per_iteration + 2 * t_full):
+        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z1)
+        spent += r2.evaluations
+        candidates.append((r2.cost, r2.gains, "whole"))
+        stages.append({"horizon": run_horizon(problem), **_stage_figures(r2)})
+        offset = history[-1]["evaluations"] if history else 0.0
+        history += [{**h, "evaluations": h["evaluations"] + offset, "horizon": None} for h in r2.history]
+    cost, gains, which = min(candidates, key=lambda c: c[0])
+    last = r2 if which == "whole" else r1
+    details = {**last.details, "prefix": prefix, "stages": stages, "winner": which,
+               "relative_difference": max(s["relative_difference"] for s in stages),
+               "starts": [f for s in stages for f in s["starts"]],
+               "build_s": sum(s["build_s"] for s in stages)}
+    if which == "start":  # no stage improved on it: its gradient is the prefix stage's (reported as such)
+        details["projected_gradient"] = r1.details.get("projected_gradient")
+    return TuningResult("nlp", {**problem.as_dict(), "prefix": prefix}, gains, cost, c_start, spent,
+                        time.perf_counter() - t_start, history, details)
+
+
+def _stage_figures(r: TuningResult) -> dict:
+    d = r.details
+    return {"gains": r.gains, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
+            "wall": r.wall,
+            "relative_difference": d["relative_difference"], "starts": d["starts"], "build_s": d["build_s"],
+            "iterations": len(r.history)}
