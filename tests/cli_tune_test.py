@@ -87,7 +87,7 @@ def test_tune_nlp_failure_is_a_failure(capsys, tmp_path, monkeypatch):
 def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path):
     out = tmp_path / "never"
     code, _, err = run_cli(capsys, "tune", "--controller", "fotismc", "--objective", "paper", "--horizon", "0.2",
-                           "--no-compile", "--out", out)
+                           "--from", "hand", "--no-compile", "--out", out)
     assert code == 2 and err.count("\n") == 1
     assert "delta_pos = 0" in err and "--method ga or --method cmaes" in err
     assert not out.exists()

@@ -302,8 +302,9 @@ def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
     # objective they were tuned for (its weights are in the provenance)
     from afotis_casadi.sim import batch
     tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
-    # GA sets; AFOTISMC's adaptation settings then by CMA-ES on the same scenario (derivations/06)
-    assert tuned.provenance["source"] == ("tuned (cmaes)" if name == "afotismc" else "tuned (ga)")
+    # GA sets; AFOTISMC's adaptation settings then by CMA-ES on the same scenario (derivations/06); FOTISMC's
+    # is the NLP's of the rematch (derivations/08)
+    assert tuned.provenance["source"] == {"afotismc": "tuned (cmaes)", "fotismc": "tuned (nlp)"}.get(name, "tuned (ga)")
     assert tuned.gains() != hand.gains()
     problem = tuned.provenance["problem"]
     costs = []

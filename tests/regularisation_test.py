@@ -276,11 +276,18 @@ def test_robust_problem_ensemble_and_settings_inside_their_bounds():
     cf = retune.robust_problem("fotismc", "crazyflie", start={"fc_att": 1000.0, "lam1_att": 20.0})
     assert [s for s, _ in cf.cases] == ["S5", "S5", "S5-uncertain", "S5-uncertain", "S5-fast"]
     g = cf.full_gains(cf.z_start)
+    held = retune.held_off("fotismc", "crazyflie")
     for n, (lo, hi) in retune.REGULARISATION_BOUNDS.items():
-        if n in g:
+        if n in g and n not in held:
             assert lo <= g[n] <= hi, n
     assert g["lam1_att"] == pytest.approx(20.0) and g["fc_att"] == 100.0  # outside its bounds: the set start
     assert set(retune.REGULARISATION_BOUNDS) & set(cf.box.names) >= {"fc_pos", "fc_att", "delta_att", "wn_cmd"}
+    # the Crazyflie keeps what its shipped set switches off (the M4F budget): held at 0, not in the box
+    shipped = controllers.get("fotismc", vehicle="crazyflie").gains()
+    assert set(held) == {n for n in retune.REGULARISATION_BOUNDS if shipped.get(n, 1.0) == 0} >= {"fe_pos", "emax_pos"}
+    assert all(g[n] == 0.0 and n not in cf.box.names for n in held)
+    hb = retune.robust_problem("fotismc", "hummingbird")
+    assert retune.held_off("fotismc", "hummingbird") == () and {"fe_pos", "emax_pos"} <= set(hb.box.names)
 
 
 def test_fixed_settings_are_tuned_only_inside_given_bounds():

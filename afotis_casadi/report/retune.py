@@ -60,17 +60,36 @@ REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dea
                         "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5}
 
 
+#: vehicles whose robust tuning keeps the features their shipped sets have switched off (a switch gain at 0)
+#: off: the Crazyflie's generated AFOTISMC step must stay within 2,000 M4F instructions (docs/codegen.md), and
+#: the position estimate (~32) and the error saturation (~450, three tanh) would take it past that
+HOLD_SWITCHES_OFF = ("crazyflie",)
+
+
+def held_off(name, vehicle):
+    """The regularisation settings of controller ``name`` that robust tuning on ``vehicle`` holds at 0: on a
+    vehicle of :data:`HOLD_SWITCHES_OFF`, those its shipped set has at 0."""
+    if vehicle not in HOLD_SWITCHES_OFF:
+        return ()
+    shipped = controllers.get(name, vehicle=vehicle)
+    off = set(shipped.switches_off())
+    return tuple(n for n in REGULARISATION_BOUNDS if n in off)
+
+
 def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None):
     """The robust :class:`~afotis_casadi.tuning.TuningProblem` of controller ``name`` on ``vehicle``: the
     controller's tunable gains and its regularisation settings (:data:`REGULARISATION_BOUNDS`) over the
     ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
-    :data:`REGULARISATION_START`). ``saturation`` replaces :data:`ROBUST_TUNING`'s weight of the time at the
-    limits (0 for the NLP, which cannot differentiate a fraction of time)."""
+    :data:`REGULARISATION_START`; those :func:`held_off` held at 0). ``saturation`` replaces
+    :data:`ROBUST_TUNING`'s weight of the time at the limits (0 for the NLP, which cannot differentiate a
+    fraction of time)."""
     rt = ROBUST_TUNING
     ctrl = controllers.get(name, tuned=False)
-    extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names}
+    held = held_off(name, vehicle)
+    extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names and n not in held}
     names = tuple(n for n, gs in ctrl.gain_specs() if gs.tunable) + tuple(extra)
     start = {k: v for k, v in (start or {}).items() if k in ctrl.gain_names}
+    start.update(dict.fromkeys(held, 0.0))
     for n, (lo, hi) in extra.items():
         if not lo <= start.get(n, -1.0) <= hi:
             start[n] = REGULARISATION_START[n if n.endswith("_cmd") else n.rsplit("_", 1)[0]]
