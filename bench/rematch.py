@@ -2,7 +2,8 @@
 
 Problems (each controller's deployable variant, every method from the same start):
 
-* ``crazyflie-S5``: the robust ensemble of the shipped sets (``retune.robust_problem``: S5 and
+* ``crazyflie-S5``: flown in the body moments the generated controller sends (``--moments body``, the
+  default; ``euler``: the model's Euler torques), the robust ensemble of the shipped sets (``retune.robust_problem``: S5 and
   S5-uncertain at seeds 0 and 1, the gains and the regularisation settings), without the time-at-saturation
   term for every method (the NLP cannot differentiate it; the time at the limits is reported instead);
 * ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (SPEC §9 with the
@@ -25,6 +26,7 @@ Run: ``python bench/rematch.py [--problems crazyflie-S5,paper-S1] [--controllers
 [--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--nlp-prefix paper-S1=50|none] [--json F]``.
 """
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -58,10 +60,10 @@ def _start(name, vehicle, kind):
             if not (k in retune.REGULARISATION_BOUNDS and not v > 0)}
 
 
-def problem_of(kind, name, start_kind):
+def problem_of(kind, name, start_kind, moments="body"):
     if kind == "crazyflie-S5":
-        return retune.robust_problem(name, "crazyflie", 0, start=_start(name, "crazyflie", start_kind),
-                                        saturation=0.0)
+        p = retune.robust_problem(name, "crazyflie", 0, start=_start(name, "crazyflie", start_kind), saturation=0.0)
+        return dataclasses.replace(p, moments=moments)
     if kind == "paper-S1":
         start = _regularised_start(name, _start(name, "paper", start_kind))
         return tuning.TuningProblem(name, start=start, scenarios=("S1",), seeds=(0,), chatter=0.1)
@@ -97,7 +99,7 @@ def nlp_prefix(a):
 
 
 def run(kind, name, method, a, ev, ga_wall=None):
-    p = problem_of(kind, name, a.start)
+    p = problem_of(kind, name, a.start, a.moments)
     say = print if a.verbose else None
     t0 = time.perf_counter()
     if method == "ga":
@@ -136,6 +138,9 @@ def main():
     ap.add_argument("--nlp-prefix", default="paper-S1=50",
                     help="the NLP's horizon continuation per problem, PROBLEM=SECONDS,... (default paper-S1=50: "
                          "the first third of S1 first; 'none' for none)")
+    ap.add_argument("--moments", choices=["euler", "body"], default="body",
+                    help="crazyflie-S5 flown in the body moments the generated controller sends a Crazyflie "
+                         "(default: what flies) or in the model's Euler torques")
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--screen", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
