@@ -54,9 +54,10 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
     design = controller.position if loop == "position" else controller.attitude
     # the law the controller's set flies: a switch gain at 0 there is its feature left out (e.g. sat_E(e) = e)
     sfx = LOOP_SUFFIX[loop]
-    off = [gs.name for gs in design.gain_specs() if f"{gs.name}_{sfx}" in controller.switches_off()]
-    k = {gs.name: ca.SX(0) if gs.name in off else ca.SX.sym(gs.name) for gs in design.gain_specs()}
-    law, ctx, mem, updates, _ = design.symbolic_law((channel,), gains=k, h=h, opaque=True)
+    switched_off = set(controller.switches_off())
+    off = [gs.name for gs in design.gain_specs() if f"{gs.name}_{sfx}" in switched_off]
+    gains = {gs.name: ca.SX(0) if gs.name in off else ca.SX.sym(gs.name) for gs in design.gain_specs()}
+    law, ctx, mem, updates, _ = design.symbolic_law((channel,), gains=gains, h=h, opaque=True)
     law, exact = _exact_rules(law, ctx, mem)
     f, g = channel_model(channel)
 
@@ -83,7 +84,7 @@ def law_report(controller: CascadeController, channel: str, h: float = 1e-3) -> 
         if entry["symbol"] in ctx.realisations:
             entry["realisation"] = ctx.realisations[entry["symbol"]]
     # operation counts of the law as evaluated (operators realised, bound in the loop's 3 channels)
-    full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), gains=k, h=h)
+    full, full_ctx, *_ = design.symbolic_law(("a", "b", "c"), gains=gains, h=h)
     bound = full_ctx.bind_signals([full.u])[0]
     counts = {k: ca.Function(k, [ca.vertcat(*ca.symvar(v))], [v]).n_instructions()
               for k, v in (("s", law.s), ("sdot", law.sdot), ("u_eq", law.u_eq), ("u", law.u))}

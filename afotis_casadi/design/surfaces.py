@@ -16,6 +16,17 @@ from .gains import NONNEGATIVE, POSITIVE, UNIT_OPEN, GainSpec
 _WIDTH_FLOOR = 1e-100
 
 
+def _symbolic(x):
+    """Whether ``x`` is a non-constant expression (a gain the graph keeps as a symbol)."""
+    return isinstance(x, (ca.SX, ca.MX)) and not x.is_constant()
+
+
+def _off(x):
+    """Whether a width or level ``x`` switches its feature off: ``None``, or a numeric or constant 0 (a switch
+    gain built as a constant, ``Simulator(off=…)``)."""
+    return x is None or (not _symbolic(x) and float(ca.DM(x)) == 0)
+
+
 def sig(e, gamma, width=None):
     """``sig^γ(e) = |e|^γ sign(e)``, with 1e-300 added to ``|e|`` inside the power so AD never meets
     ``0^γ log 0`` (the value is exact: the sign factor is 0 at e = 0, and the sum is ``|e|`` for
@@ -39,9 +50,9 @@ def sig(e, gamma, width=None):
     casadi.SX
     """
     pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
-    if width is None or (not isinstance(width, (ca.SX, ca.MX)) and width == 0):
+    if _off(width):
         return pure
-    if isinstance(width, (ca.SX, ca.MX)) and not width.is_constant():
+    if _symbolic(width):
         d = ca.fmax(width, _WIDTH_FLOOR)
         x = ca.fmin(ca.fmax(e / d, -1), 1)  # a symbolic width may reach the floor: keep the cubic finite
     else:  # a numeric width > 0: the cubic is only selected for |e/δ| < 1, and stays finite outside
@@ -69,9 +80,9 @@ def sat(e, level=None):
     -------
     casadi.SX
     """
-    symbolic = isinstance(level, (ca.SX, ca.MX)) and not level.is_constant()
-    if level is None or (not symbolic and float(ca.DM(level)) == 0):
+    if _off(level):
         return e
+    symbolic = _symbolic(level)
     b = ca.fmax(level / 2, _WIDTH_FLOOR) if symbolic else level / 2
     a = ca.fabs(e)
     outer = ca.sign(e) * (b + b * ca.tanh((a - b) / b))

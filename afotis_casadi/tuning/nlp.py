@@ -345,8 +345,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         finally:
             obj.close()
 
-    if prefix is not None:
-        continuation.check_prefix(problem, prefix)
+    if prefix is not None:  # (it checks the prefix first)
         return continuation.tune_prefix_first(
             problem, prefix, lambda p, b, w, z: stage(p, b, w, z, multistart=z is None), budget, wall, evaluator,
             progress, t_start)
