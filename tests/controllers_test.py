@@ -361,8 +361,9 @@ def test_memory_is_exposed_by_name():
     layout = dict(c.memory_layout())
     n_op = 7  # 7 refined sections (N = 2) per channel, the first with the integrator merged into it
     # the measurement filter: a Butterworth biquad (2 states) per filtered signal, 3 velocities + 3 rates
-    # and the complementary filter: a prediction per position and angle, and the started flag
-    assert layout == {"cmd_filter": 4, "omega_r": 1, "sensing": 2 * 6, "estimate": 3 + 3 + 1,
+    # and the complementary filter: a prediction per position and angle, and the started flag; the observer:
+    # a prediction and a disturbance estimate per velocity and rate
+    assert layout == {"cmd_filter": 4, "omega_r": 1, "sensing": 2 * 6, "estimate": 3 + 3 + 1, "observer": 2 * 6,
                       "op_pos": 3 * n_op, "khat_pos": 3,
                       "op_att": 3 * n_op, "khat_att": 3}
     fog = dict(controllers.get("fogsmc", GL).memory_layout())

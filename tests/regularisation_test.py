@@ -309,7 +309,8 @@ def test_generated_c_of_the_regularised_law_equals_its_graph(tmp_path, name):
     c = controllers.get(name, tuned="hand")
     gains = {"eps_pos": 0.3, "eps_att": 0.05, "fc_pos": 12.0, "fc_att": 60.0, "wn_cmd": 18.0}
     if name == "afotismc":
-        gains.update(delta_pos=0.02, delta_att=0.005, dead_zone_att=0.2, leakage_att=0.3)
+        gains.update(delta_pos=0.02, delta_att=0.005, dead_zone_att=0.2, leakage_att=0.3, fo_pos=2.0, fo_att=3.0,
+                     fe_pos=1.0, emax_pos=0.2, emax_z=0.0, lam1_z=2.0, lam2_yaw=0.5)
     folder = codegen.generate(c, tmp_path / name, gains=gains)
     codegen.build(folder, "shared")
     ref, dist = references.r155(), scenarios.get("S1").with_seed(2)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..design.declaration import Binding, Design
 from ..design.gains import POSITIVE, GainSpec
-from ..design.sensing import ESTIMATE_STATES, MeasurementFilter, check_cutoff
+from ..design.sensing import ESTIMATE_STATES, OBSERVER_STATES, MeasurementFilter, check_cutoff
 from ..errors import ParameterError
 from ..model import plant
 from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
@@ -40,6 +40,11 @@ from ..model.params import QuadParams
 #: Operator orders and exponents stay shared (the realised operators are built once per loop). Fixed settings
 #: (``tunable=False``): a tuner moves them only when asked.
 YAW_GAINS = ("lam", "lam1", "lam2", "k", "ks", "eps", "gamma_a", "dead_zone", "leakage")
+#: position gains that may differ on the vertical channel: z uses ``<name>_pos · <name>_z``, a ratio (default 1).
+#: The vertical channel's authority (``U1_max/m − g``) is not the horizontal one's (``g tan θmax``), and the
+#: horizontal channels are what reaches the torques: a take-off wants a stiff z, a noisy velocity a soft x, y.
+#: ``emax_z = 0`` leaves the vertical error unsaturated.
+VERTICAL_GAINS = YAW_GAINS + ("emax",)
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
 
 
@@ -95,6 +100,11 @@ class CascadeController:
                                            default=1.0, doc=f"ratio of the yaw channel's {g.name} to {g.name}_att "
                                                             f"(ψ uses {g.name}_att · {g.name}_yaw)"))
                 for g in self.attitude.gain_specs() if g.name in YAW_GAINS]
+        out += [(f"{g.name}_z", GainSpec(f"{g.name}_z", lower=0.0, closed_lower=g.closed_lower or g.name == "emax",
+                                         tunable=False, default=1.0,
+                                         doc=f"ratio of the vertical channel's {g.name} to {g.name}_pos "
+                                             f"(z uses {g.name}_pos · {g.name}_z)"))
+                for g in self.position.gain_specs() if g.name in VERTICAL_GAINS]
         return out
 
     @property
@@ -106,6 +116,11 @@ class CascadeController:
     def yaw_gain_names(self):
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
         return tuple(f"{g.name}_yaw" for g in self.attitude.gain_specs() if g.name in YAW_GAINS)
+
+    @property
+    def vertical_gain_names(self):
+        """The vertical channel's gain ratios (``<name>_z``, :data:`VERTICAL_GAINS`)."""
+        return tuple(f"{g.name}_z" for g in self.position.gain_specs() if g.name in VERTICAL_GAINS)
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -142,7 +157,8 @@ class CascadeController:
         """``[(name, size)]`` of the controller memory, in state-vector order."""
         layout = [("cmd_filter", 4), ("omega_r", 1)]
         if self.sensing is not None:
-            layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", ESTIMATE_STATES)]
+            layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", ESTIMATE_STATES),
+                       ("observer", 2 * OBSERVER_STATES)]
         for loop, design in (("position", self.position), ("attitude", self.attitude)):
             layout += [(f"{name}_{LOOP_SUFFIX[loop]}", size) for name, size, _ in design.memory(3)]
         return layout
@@ -157,7 +173,7 @@ class CascadeController:
         the designs' own initial values, e.g. k̂ = k0)."""
         parts = [np.zeros(4), np.zeros(1)]
         if self.sensing is not None:
-            parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(ESTIMATE_STATES)]
+            parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(ESTIMATE_STATES), np.zeros(2 * OBSERVER_STATES)]
         for design in (self.position, self.attitude):
             parts += [np.broadcast_to(np.asarray(init, float), (size,)) for _, size, init in design.memory(3)]
         return np.concatenate(parts)
@@ -218,23 +234,29 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "wn_cmd", "ff_cmd"}
+        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "wn_cmd", "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
             ka[n[:-4]] = ca.vertcat(ka[n[:-4]], ka[n[:-4]], ka[n[:-4]] * k[n])
+        for n in self.vertical_gain_names:  # per channel (x, y, z)
+            kp[n[:-2]] = ca.vertcat(kp[n[:-2]], kp[n[:-2]], kp[n[:-2]] * k[n])
         m = self._split_memory(mem)
         r, rd, rdd = ref
         sensing_next = []
         if self.sensing is not None:
             # the surfaces see filtered velocities and rates (a flight controller never uses them raw) and
             # positions and angles fused with the raw rates (its estimator)
-            ns = self.sensing.n_state(3)
-            zs, ze = m["sensing"], m["estimate"]
-            vel, z_vel = self.sensing.step(zs[:ns], x[6:9], k["fc_pos"], h)
-            rates, z_rates = self.sensing.step(zs[ns:], x[9:12], k["fc_att"], h)
+            ns, no = self.sensing.n_state(3), OBSERVER_STATES
+            zs, ze, zo = m["sensing"], m["estimate"], m["observer"]
+            # the observer first (it corrects its prediction with the raw measurement), then the low-pass
+            vel_o, d_vel = self.sensing.observe(zo[:no], ze[6], x[6:9], k["fo_pos"], h)
+            rates_o, d_rates = self.sensing.observe(zo[no:], ze[6], x[9:12], k["fo_att"], h)
+            vel, z_vel = self.sensing.step(zs[:ns], vel_o, k["fc_pos"], h)
+            rates, z_rates = self.sensing.step(zs[ns:], rates_o, k["fc_att"], h)
             pos, z_pos = self.sensing.estimate(ze[0:3], ze[6], x[0:3], x[6:9], k["fe_pos"], h)
             ang, z_ang = self.sensing.estimate(ze[3:6], ze[6], x[3:6], x[9:12], k["fe_att"], h)
+            x_obs = ca.vertcat(pos, ang, vel_o, rates_o)  # the state the observer predicts from
             x = ca.vertcat(pos, ang, vel, rates)
             sensing_next = [z_vel, z_rates, z_pos, z_ang, ca.SX(1.0)]  # (the started flag)
 
@@ -290,6 +312,12 @@ class CascadeController:
         # Ω_r only feeds the gyroscopic term Jr Ω_r: a vehicle modelled without rotor inertia does not need it
         omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
 
+        if self.sensing is not None:
+            # the model's accelerations under the command sent now (SPEC §1, no ground effect, Ω_r of this
+            # command): what the observer predicts the rates from
+            acc = plant.dynamics(x_obs, U, ca.SX.zeros(6), p_nom, omega_r=omega_r)[6:12]
+            sensing_next += [self.sensing.predict(vel_o, d_vel, acc[0:3], k["fo_pos"], h),
+                             self.sensing.predict(rates_o, d_rates, acc[3:6], k["fo_att"], h)]
         mem_next = [cf_next, omega_r] + sensing_next
         for design, upd in ((self.position, mem_p), (self.attitude, mem_a)):
             mem_next += [upd[name] for name, _, _ in design.memory(3)]

@@ -1,5 +1,6 @@
 """Measurement handling of a flight controller (derivations/01, "Measurement filter"): a low-pass filter of the
-velocities and angular rates the surfaces use, and a complementary filter of the positions and angles.
+velocities and angular rates the surfaces use, a complementary filter of the positions and angles, and a
+model-based observer of the velocities and rates.
 
 A flight controller does not differentiate noisy measurements raw: the velocities ``ẋ, ẏ, ż`` (position
 loop) and the Euler-angle rates ``φ̇, θ̇, ψ̇`` (attitude loop) pass through a low-pass filter at the control
@@ -28,6 +29,21 @@ constant rate). The first step takes ``q̂ = q_m`` (a flag in the memory turns t
 starts at 0), so the estimate starts where the vehicle is. A flight controller's attitude estimator does the
 same with the gyro and the accelerometer or a motion-capture fix; without it the angle noise reaches the
 torques through the surfaces' proportional terms.
+
+The velocities and rates may instead come from a **model-based observer** (beyond SPEC §11), with the crossover
+``f_o`` (Hz) a gain per loop (``fo_pos``, ``fo_att``; 0 = off). A low-pass filter lags the motion it smooths;
+the observer predicts the motion from the command the controller itself sends (the model's acceleration
+``a(x̂, U)``, SPEC §1) and takes only the slow part from the measurement ``v_m``, with a disturbance estimate
+``d̂`` so a steady unknown acceleration (wind, drag, a wrong mass) leaves no bias:
+
+    ν_k = v_m,k − z_k,   v̂_k = z_k + k1 ν_k,   d̂_{k+1} = d̂_k + k2 ν_k,
+    z_{k+1} = v̂_k + T_c (a(x̂_k, U_k) + d̂_{k+1}),   k1 = 1 − p²,  k2 = (1 − p)²/T_c,  p = e^{−2π f_o T_c}
+
+Its estimation error obeys ``ε⁺ = [[1 − k1 − T_c k2, T_c], [−k2, 1]] ε`` (velocity and disturbance errors), whose
+characteristic polynomial ``λ² − 2pλ + p²`` has the double pole ``p``: critically damped at ``f_o``, zero
+steady-state error for a constant disturbance. The measurement enters with ``k1`` (0.05 at 2 Hz and 500 Hz),
+so its white noise reaches the surfaces twenty times smaller, without the lag of a 2 Hz low-pass. On the
+first step ``v̂ = v_m``. With a low-pass on too (``fc``), it filters the observer's estimate.
 """
 from __future__ import annotations
 
@@ -39,6 +55,8 @@ from ..errors import ParameterError
 from .gains import NONNEGATIVE, GainSpec
 
 ORDERS = (1, 2)
+#: the observer's memory per loop: the predictions of 3 velocities (or rates) and 3 disturbance estimates
+OBSERVER_STATES = 6
 #: the complementary filter's memory: the predictions of 3 positions and 3 angles, and the started flag
 ESTIMATE_STATES = 7
 
@@ -55,8 +73,11 @@ class MeasurementFilter:
     estimate_gain = GainSpec("fe", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                              doc="crossover (Hz) of the complementary filter of the loop's positions or angles "
                                  "with its rates (0: off)")
+    observer_gain = GainSpec("fo", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
+                             doc="crossover (Hz) of the model-based observer of the loop's rates, from the "
+                                 "commanded acceleration (0: off)")
     #: the gains per loop, in gain-vector order
-    gains = (gain, estimate_gain)
+    gains = (gain, estimate_gain, observer_gain)
 
     def __init__(self, order: int = 2):
         if isinstance(order, bool) or order not in ORDERS:
@@ -107,17 +128,41 @@ class MeasurementFilter:
         # off: the prediction rests at 0, so a generated step with the estimate off stores constants
         return q_hat, ca.if_else(on, q_hat + T * v, ca.SX.zeros(q.shape))
 
+    @staticmethod
+    def observer_gains(fo, T):
+        """``(k1, k2)`` of the observer at crossover ``fo`` (Hz) and period ``T`` (module docstring)."""
+        p = ca.exp(-2 * math.pi * fo * T)
+        return 1 - p ** 2, (1 - p) ** 2 / T
+
+    @classmethod
+    def observe(cls, z, started, v, fo, T):
+        """``(v̂, d̂⁺)``: the observer's estimate of the rates ``v`` now (``v`` itself when ``fo = 0`` or on the
+        first step) and its next disturbance estimate; ``z`` holds the prediction and ``d̂``."""
+        n = v.numel()
+        k1, k2 = cls.observer_gains(fo, T)
+        nu = v - z[0:n]
+        on = fo > 0
+        v_hat = ca.if_else(on, z[0:n] + (1 - started * (1 - k1)) * nu, v)
+        return v_hat, ca.if_else(on, z[n:2 * n] + started * k2 * nu, ca.SX.zeros(n))
+
+    @staticmethod
+    def predict(v_hat, d_next, acc, fo, T):
+        """The observer's next memory ``[z⁺, d̂⁺]``, ``z⁺ = v̂ + T (a + d̂⁺)`` (0 while it is off)."""
+        z_next = ca.vertcat(v_hat + T * (acc + d_next), d_next)
+        return ca.if_else(fo > 0, z_next, ca.SX.zeros(z_next.shape))
+
     def describe(self) -> str:
         """One line: the filter's order and discretisation."""
         kind = "Butterworth" if self.order == 2 else "first order"
         return f"measurement low-pass: order {self.order} ({kind}), Tustin; complementary filter of the " \
-               f"positions and angles"
+               f"positions and angles; model-based observer of the velocities and rates"
 
 
 def check_cutoff(name: str, fc: float, period: float):
     """Refuse a cutoff (or crossover) at or above the Nyquist frequency ``1/(2 T_c)`` of the control rate."""
     nyquist = 0.5 / period
     if fc >= nyquist:
-        what = "complementary filter crossover" if name.startswith("fe_") else "measurement filter cutoff"
+        what = {"fe_": "complementary filter crossover", "fo_": "observer crossover"}.get(
+            name[:3], "measurement filter cutoff")
         raise ParameterError(f"{what} {name} = {fc:g} Hz is at or above the Nyquist frequency "
                              f"{nyquist:g} Hz of the {1 / period:g} Hz control rate")

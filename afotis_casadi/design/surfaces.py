@@ -8,6 +8,7 @@ operator output when the law is assembled.
 from __future__ import annotations
 
 import casadi as ca
+import numpy as np
 
 from ..operators.fractional import OperatorSettings
 from .gains import NONNEGATIVE, POSITIVE, UNIT_OPEN, GainSpec
@@ -23,8 +24,8 @@ def _symbolic(x):
 
 def _off(x):
     """Whether a width or level ``x`` switches its feature off: ``None``, or a numeric or constant 0 (a switch
-    gain built as a constant, ``Simulator(off=…)``)."""
-    return x is None or (not _symbolic(x) and float(ca.DM(x)) == 0)
+    gain built as a constant, ``Simulator(off=…)``); a vector (a gain per channel) only when every entry is."""
+    return x is None or (not _symbolic(x) and not np.any(ca.DM(x).full()))
 
 
 def sig(e, gamma, width=None):
@@ -82,7 +83,8 @@ def sat(e, level=None):
     """
     if _off(level):
         return e
-    symbolic = _symbolic(level)
+    # a symbolic level, or one per channel with a 0 entry (``emax_z = 0``), takes the guarded form
+    symbolic = _symbolic(level) or not np.all(ca.DM(level).full())
     b = ca.fmax(level / 2, _WIDTH_FLOOR) if symbolic else level / 2
     a = ca.fabs(e)
     outer = ca.sign(e) * (b + b * ca.tanh((a - b) / b))
