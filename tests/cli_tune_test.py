@@ -111,6 +111,17 @@ def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path
     (["--workers", "0"], "workers must be"),
     (["--prefix", "0.2"], "prefix 0.2 s is not shorter than the runs' horizon 0.2 s"),
     (["--method", "ga", "--prefix", "0.1"], "--method ga takes no --prefix"),
+    (["--weight", "S1=2"], "--weight S1: no run of that scenario in the objective (its runs: S5, S5-uncertain, "
+                           "S5-fast)"),
+    (["--weight", "S5=-1"], "--weight expects SCENARIO=W with W a positive number, got 'S5=-1'"),
+    (["--weight", "S5=nan"], "got 'S5=nan'"),
+    (["--weight", "S5"], "got 'S5'"),
+    (["--weight", "S5=2", "--aggregate", "max"], "not with --aggregate max"),
+    (["--sigma0", "0.1"], "--sigma0 is CMA-ES's initial step in (0, 1]; got 0.1 with --method nlp"),
+    (["--method", "cmaes", "--sigma0", "2"], "got 2 with --method cmaes"),
+    (["--saturation-limit", "0.01"], "--saturation-limit bounds the time at a limit"),
+    (["--method", "cmaes", "--saturation-limit", "1.5"], "saturation limit must be a fraction of time in [0, 1), "
+                                                          "got 1.5"),
 ])
 def test_tune_bad_input_one_line_nothing_written(capsys, tmp_path, args, needle):
     out = tmp_path / "never"
@@ -127,3 +138,25 @@ def test_gains_file_of_another_controller_is_refused(capsys, tmp_path):
     f.write_text(json.dumps({"controller": "fotismc", "gains": {"lam1_pos": 2.0}}))
     code, _, err = run_cli(capsys, "simulate", "--controller", "smc", "--gains", f, "--duration", "0.1")
     assert code == 2 and "holds gains of 'fotismc', not of 'smc'" in err
+
+
+def test_run_weights_and_saturation_limit_reach_the_cost(capsys, tmp_path):
+    """--weight S=W weighs S's runs in the objective's mean; --saturation-limit makes the saturation term a
+    hinge: the tuned set's recorded cost is its runs' costs recomputed that way."""
+    from afotis_casadi.sim import batch
+    out = tmp_path / "cma"
+    code, text, err = run_cli(capsys, "tune", "--controller", "fotismc", "--vehicle", "crazyflie", "--horizon",
+                              "0.3", "--method", "cmaes", "--budget", "8", "--pop-size", "4", "--sigma0", "0.05",
+                              "--weight", "S5-fast=3", "--saturation-limit", "0.004", "--no-compile", "--out", out,
+                              "--json", "--quiet")
+    assert code == 0, err
+    res = json.loads(text)
+    p = res["problem"]
+    assert p["weights"] == [3.0 if s == "S5-fast" else 1.0 for s, _ in p["runs"]]
+    assert p["saturation_limit"] == 0.004 and res["details"]["sigma0"] == 0.05
+    jobs = [batch.Job.make("fotismc", s, seed, res["gains"], duration=0.3, effort=p["effort"], vehicle="crazyflie",
+                           chatter=p["chatter"], saturation=p["saturation"], chatter_limit=p["chatter_limit"],
+                           saturation_limit=0.004) for s, seed in p["runs"]]
+    costs = np.array([batch.run_job(j).cost for j in jobs])
+    w = np.array(p["weights"])
+    assert res["cost"] == pytest.approx(float(w @ costs / w.sum()), rel=1e-12)

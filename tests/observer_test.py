@@ -135,3 +135,66 @@ def test_vertical_ratios_scale_z_only_and_emax_z_zero_leaves_z_unsaturated():
     assert np.array_equal(sat_xy[:2], sat_all[:2]) and sat_xy[2] == base[2] and sat_all[2] != base[2]
     with pytest.raises(ParameterError, match="lam1_z = -1"):
         c.gain_vector({"lam1_z": -1.0})
+
+
+def _step(c, params, x, mem, gains):
+    """One controller step at hover reference (0, 0, 1), numbers in, numbers out."""
+    st = c.step(0.0, ca.SX(ca.DM(x)), (ca.SX(ca.DM([0, 0, 1, 0])), ca.SX.zeros(4), ca.SX.zeros(4)),
+                ca.SX(ca.DM(mem)), ca.SX(ca.DM(params.vector())), ca.SX(ca.DM(c.gain_vector(gains))), 2e-3, params)
+    ev = lambda v: np.asarray(ca.DM(ca.evalf(v))).ravel()  # noqa: E731
+    return ev(st.U), ev(st.mem_next), {k: float(ca.evalf(v)) for k, v in st.signals.items()}
+
+
+def _observer_memory(c, d_pos):
+    mem = np.asarray(c.initial_memory(), dtype=float).copy()
+    off = 0
+    for name, size in c.memory_layout():
+        if name == "estimate":
+            mem[off + 6] = 1.0  # started
+        if name == "observer":
+            mem[off + 3:off + 6] = d_pos  # the position loop's d̂
+            obs = off
+        off += size
+    return mem, obs
+
+
+def test_horizontal_prediction_does_not_scale_with_a_wrong_mass():
+    """The observer predicts the horizontal acceleration from the tilt and its own vertical estimate: a
+    controller that believes 0.74 or 0.52 kg for a 0.6 kg vehicle, with d̂_z explaining the vertical miss,
+    predicts the true horizontal acceleration ``dir_h U1/m_true`` (the model's ``dir_h U1/m`` would be off by
+    ``m_true/m``)."""
+    from afotis_casadi.model import plant, vehicles
+    c = controllers.get("afotismc", vehicle="paper")
+    g, T = {"fo_pos": 2.0}, 2e-3
+    x = np.zeros(12)
+    x[2], x[3], x[4] = 1.0, 0.1, -0.15  # tilted, at rest (no drag term)
+    direction = np.asarray(ca.DM(ca.evalf(plant.translational_direction(x[3], x[4], x[5])))).ravel()
+    for m in (0.74, 0.52):
+        p = dataclasses.replace(vehicles.params("paper"), m=m)
+        U, _, _ = _step(c, p, x, _observer_memory(c, np.zeros(3))[0], g)
+        dz = direction[2] * U[0] * (1 / 0.6 - 1 / m)  # the vertical acceleration the model misses
+        mem, obs = _observer_memory(c, np.array([0.0, 0.0, dz]))
+        U2, nxt, _ = _step(c, p, x, mem, g)  # prediction = measurement (0): no innovation, d̂ stays
+        assert U2[0] == U[0]
+        a_h = (nxt[obs:obs + 2] - x[6:8]) / T
+        assert np.allclose(a_h, direction[0:2] * U[0] / 0.6, rtol=1e-9, atol=0)
+        assert not np.allclose(a_h, direction[0:2] * U[0] / m, rtol=1e-3, atol=0)
+
+
+def test_disturbance_compensation_is_the_estimate_as_known_drift():
+    """dc_pos = 1: the position law's virtual control is the one without it minus d̂ (g = 1)."""
+    c = controllers.get("afotismc", vehicle="paper")
+    from afotis_casadi.model import vehicles
+    p = vehicles.params("paper")
+    x = np.zeros(12)
+    x[0:3] = [0.02, -0.01, 1.01]
+    d = np.array([0.3, -0.2, 0.1])
+    mem, obs = _observer_memory(c, d)
+    mem[obs:obs + 3] = x[6:9]
+    base = {"fo_pos": 2.0}
+    _, _, s0 = _step(c, p, x, mem, {**base, "dc_pos": 0.0})
+    _, _, s1 = _step(c, p, x, mem, {**base, "dc_pos": 1.0})
+    du = np.array([s1[f"u_{a}"] - s0[f"u_{a}"] for a in "xyz"])
+    assert np.allclose(du, -d, rtol=0, atol=1e-12)
+    _, _, sh = _step(c, p, x, mem, {**base, "dc_pos": 0.5})
+    assert np.allclose([sh[f"u_{a}"] - s0[f"u_{a}"] for a in "xyz"], -0.5 * d, rtol=0, atol=1e-12)

@@ -256,6 +256,11 @@ def test_time_at_the_khat_cap_and_its_cost():
     ch = {"index": {"U1": 0.1, "U2": 0.2, "U3": 0.3, "U4": 0.4}, "saturation": {"U1": 0.0, "U2": 0.01, "U3": 0.0, "U4": 0.0}}
     c = batch.cost({"x": 1.0, "y": 2.0}, 10.0, 0.01, ch, w_chatter=0.5, w_saturation=10.0, khat_at_cap=0.25)
     assert c == pytest.approx(3.0 + 0.1 + 0.5 * 1.0 + 10.0 * (0.01 + 0.25))
+    # a saturation limit counts only the time beyond it, per input (U2: 0.01 − 0.004), and keeps the cap term
+    c = batch.cost({"x": 1.0, "y": 2.0}, 10.0, 0.01, ch, w_chatter=0.5, w_saturation=10.0, khat_at_cap=0.25,
+                   saturation_limit=0.004)
+    assert c == pytest.approx(3.0 + 0.1 + 0.5 * 1.0 + 10.0 * (0.006 + 0.25))
+    assert batch.cost({"x": 1.0}, 0.0, 0.0, ch, w_saturation=10.0, saturation_limit=0.02) == pytest.approx(1.0)
 
 
 def test_khat_caps_are_the_channel_authority():

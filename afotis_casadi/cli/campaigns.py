@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from pathlib import Path
 
 from ..control import designs
@@ -50,16 +51,25 @@ def _add_tune(sub):
                    help="nlp: horizon continuation, IPOPT first on the first PREFIX seconds of every run, then "
                         "judged (and continued while budget and wall remain) on the whole runs (derivations/08)")
     p.add_argument("--pop-size", type=int, help="ga / cmaes: population size (default ga 50, cmaes 4 + 3 ln n)")
+    p.add_argument("--sigma0", type=_positive_float,
+                   help="cmaes: initial step size in the box's unit-cube coordinates (default 0.3; 0.05 refines "
+                        "around the start)")
     p.add_argument("--effort", type=float, default=0.01, help="weight of ∫(U1−mg)²+U2²+U3²+U4² dt (default 0.01)")
     p.add_argument("--chatter", type=float,
                    help="weight of the summed chattering index Σ_j TV_j/(T U_j,max) (default: the objective's)")
     p.add_argument("--saturation", type=float,
                    help="weight of the fraction of time at the input limits (default: the objective's; "
                         "ga and cmaes only)")
+    p.add_argument("--saturation-limit", type=float, metavar="FRACTION",
+                   help="ga / cmaes: count only each input's time at its limit beyond FRACTION (e.g. 0.01: a soft "
+                        "bound of 1 %%)")
     vehicle_option(p, params=False)
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--tune", help="comma-separated gains to tune (default: the objective's)")
     p.add_argument("--bound", action="append", default=[], metavar="NAME=LO:HI", help="search bounds of a gain")
+    p.add_argument("--weight", action="append", default=[], metavar="SCENARIO=W",
+                   help="weight of every run of SCENARIO in the sum or mean (default: the objective's; the flight "
+                        "objective weighs the paper vehicle's S1 as all its S5 runs together)")
     batch_options(p, workers=1)
     compile_option(p)
     moments_option(p)
@@ -67,8 +77,47 @@ def _add_tune(sub):
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
 
 
+def _parse_weights(items):
+    out = {}
+    for item in items:
+        name, sep, w = item.partition("=")
+        try:
+            value = float(w)
+        except ValueError:
+            value = None
+        if not sep or value is None or not math.isfinite(value) or value <= 0:
+            raise ParameterError(f"--weight expects SCENARIO=W with W a positive number, got {item!r}")
+        out[name.strip()] = value
+    return out
+
+
+def _weighted(problem, weights):
+    """``problem`` with the runs of each scenario in ``weights`` weighted so (``--weight``)."""
+    if not weights:
+        return problem
+    cases = problem.cases
+    unknown = sorted(set(weights) - {s for s, _ in cases})
+    if unknown:
+        raise ParameterError(f"--weight {unknown[0]}: no run of that scenario in the objective (its runs: "
+                             f"{', '.join(dict.fromkeys(s for s, _ in cases))})")
+    if problem.aggregate == "max":
+        raise ParameterError("--weight weighs runs in the sum or the mean, not with --aggregate max")
+    base = problem.weights or (1.0,) * len(cases)
+    return dataclasses.replace(problem, weights=tuple(weights.get(s, w) for (s, _), w in zip(cases, base)))
+
+
 def _tune_problem(args, key, ctrl, start, seeds):
     """The :class:`TuningProblem` the options describe (see ``afotis tune --help``)."""
+    problem = _weighted(_tune_problem_unweighted(args, key, ctrl, start, seeds), _parse_weights(args.weight))
+    if args.saturation_limit is not None:
+        if args.method == "nlp":
+            raise ParameterError("--saturation-limit bounds the time at a limit, which the NLP cannot differentiate: "
+                                 "use --method cmaes or ga")
+        problem = dataclasses.replace(problem, saturation_limit=args.saturation_limit)
+    return problem
+
+
+def _tune_problem_unweighted(args, key, ctrl, start, seeds):
     from .. import tuning
     from ..report import retune
     derivative_free = args.method != "nlp"
@@ -120,6 +169,9 @@ def cmd_tune(args):
     check_multistart(args.starts, args.screen, budget, prefix="--")
     if args.pop_size is not None and args.pop_size < 2:
         raise ParameterError(f"--pop-size must be >= 2, got {args.pop_size}")
+    if args.sigma0 is not None and (args.method != "cmaes" or args.sigma0 > 1):
+        raise ParameterError(f"--sigma0 is CMA-ES's initial step in (0, 1]; got {args.sigma0:g} with --method "
+                             f"{args.method}")
     hand = controllers.get(args.controller, tuned=False)
     key = hand.provenance.get("design", hand.name)  # a user's design is rebuilt from its file in every worker
     flown = controllers.get(args.controller, tuned=args.start_from == "tuned", vehicle=args.vehicle)
@@ -152,7 +204,7 @@ def cmd_tune(args):
                                      prefix=args.prefix)
         elif args.method == "cmaes":
             result = tuning.tune_cmaes(problem, budget=int(budget), pop_size=pop, seed=args.seed, evaluator=ev,
-                                       progress=progress)
+                                       progress=progress, **({"sigma0": args.sigma0} if args.sigma0 else {}))
         else:
             result = tuning.tune_ga(problem, budget=int(budget), pop_size=pop, seed=args.seed,
                                     evaluator=ev, progress=progress)

@@ -234,7 +234,8 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "wn_cmd", "ff_cmd"}
+        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd",
+                   "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
@@ -244,6 +245,7 @@ class CascadeController:
         m = self._split_memory(mem)
         r, rd, rdd = ref
         sensing_next = []
+        known_p = known_a = 0  # the observer's disturbance estimates the law takes as known drift (dc_*)
         if self.sensing is not None:
             # the surfaces see filtered velocities and rates (a flight controller never uses them raw) and
             # positions and angles fused with the raw rates (its estimator)
@@ -257,6 +259,7 @@ class CascadeController:
             pos, z_pos = self.sensing.estimate(ze[0:3], ze[6], x[0:3], x[6:9], k["fe_pos"], h)
             ang, z_ang = self.sensing.estimate(ze[3:6], ze[6], x[3:6], x[9:12], k["fe_att"], h)
             x_obs = ca.vertcat(pos, ang, vel_o, rates_o)  # the state the observer predicts from
+            known_p, known_a = k["dc_pos"] * d_vel, k["dc_att"] * d_rates
             x = ca.vertcat(pos, ang, vel, rates)
             sensing_next = [z_vel, z_rates, z_pos, z_ang, ca.SX(1.0)]  # (the started flag)
 
@@ -264,7 +267,7 @@ class CascadeController:
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
         lim = params.lim
         khat_max_p, khat_max_a = self.channel_authority(q, lim)
-        bind_p = Binding(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9], g=ca.SX.ones(3),
+        bind_p = Binding(e=x[0:3] - r[0:3], edot=x[6:9] - rd[0:3], t=t, f=-drag * x[6:9] + known_p, g=ca.SX.ones(3),
                          qdd_d=rdd[0:3], names=POSITION, khat_max=khat_max_p)
         u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
@@ -300,7 +303,7 @@ class CascadeController:
         ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
         bind_a = Binding(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
-                         f=plant.rotational_drift(x, p_nom, m["omega_r"][0]), g=1 / inertia, qdd_d=ddeta_d,
+                         f=plant.rotational_drift(x, p_nom, m["omega_r"][0]) + known_a, g=1 / inertia, qdd_d=ddeta_d,
                          names=ATTITUDE, khat_max=khat_max_a)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
@@ -316,6 +319,14 @@ class CascadeController:
             # the model's accelerations under the command sent now (SPEC §1, no ground effect, Ω_r of this
             # command): what the observer predicts the rates from
             acc = plant.dynamics(x_obs, U, ca.SX.zeros(6), p_nom, omega_r=omega_r)[6:12]
+            # the horizontal acceleration from the tilt and the vertical one the observer believes
+            # (a_h = (dir_h/dir_z)(a_z + g + d̂_z)): a wrong mass or thrust constant, which d̂_z takes up in
+            # hover, then does not scale the horizontal prediction (with U1/m it did: −29 % mass drove a roll
+            # limit cycle at 6 /s on S2)
+            direction = plant.translational_direction(x_obs[3], x_obs[4], x_obs[5])
+            vert = direction[2] * U[0] / q["m"] + d_vel[2]
+            acc_h = direction[0:2] / ca.fmax(direction[2], 0.1) * vert - drag[0:2] * vel_o[0:2]
+            acc = ca.vertcat(acc_h, acc[2:6])
             sensing_next += [self.sensing.predict(vel_o, d_vel, acc[0:3], k["fo_pos"], h),
                              self.sensing.predict(rates_o, d_rates, acc[3:6], k["fo_att"], h)]
         mem_next = [cf_next, omega_r] + sensing_next

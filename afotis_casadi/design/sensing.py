@@ -44,6 +44,10 @@ characteristic polynomial ``λ² − 2pλ + p²`` has the double pole ``p``: cri
 steady-state error for a constant disturbance. The measurement enters with ``k1`` (0.05 at 2 Hz and 500 Hz),
 so its white noise reaches the surfaces twenty times smaller, without the lag of a 2 Hz low-pass. On the
 first step ``v̂ = v_m``. With a low-pass on too (``fc``), it filters the observer's estimate.
+
+The disturbance estimate may also enter the law (``dc_pos``, ``dc_att`` ∈ [0, 1], 0 = off): the drift the
+derivation sees becomes ``f + κ d̂``, so the equivalent control cancels the share ``κ`` of what the observer
+has estimated, and the switching term is left with the rest (disturbance-observer-based SMC).
 """
 from __future__ import annotations
 
@@ -76,8 +80,12 @@ class MeasurementFilter:
     observer_gain = GainSpec("fo", **NONNEGATIVE, tunable=False, default=0.0, switch=True,
                              doc="crossover (Hz) of the model-based observer of the loop's rates, from the "
                                  "commanded acceleration (0: off)")
+    compensation_gain = GainSpec("dc", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True, tunable=False,
+                                 default=0.0, switch=True,
+                                 doc="share of the observer's disturbance estimate d̂ the law treats as known "
+                                     "drift (0: none; needs fo)")
     #: the gains per loop, in gain-vector order
-    gains = (gain, estimate_gain, observer_gain)
+    gains = (gain, estimate_gain, observer_gain, compensation_gain)
 
     def __init__(self, order: int = 2):
         if isinstance(order, bool) or order not in ORDERS:

@@ -31,7 +31,8 @@ REGULARISATION_BOUNDS = {"fc_pos": (5.0, 100.0), "fc_att": (5.0, 100.0), "fe_pos
                          "delta_att": (1e-4, 0.05), "eps_pos": (0.01, 1.0), "eps_att": (0.01, 1.0),
                          "dead_zone_pos": (0.01, 1.0), "dead_zone_att": (0.01, 1.0),
                          "leakage_pos": (0.01, 1.0), "leakage_att": (0.01, 1.0), "wn_cmd": (8.0, 40.0),
-                         "ff_cmd": (0.0, 1.0), "emax_pos": (0.05, 5.0)}
+                         "ff_cmd": (0.0, 1.0), "emax_pos": (0.05, 5.0), "fo_pos": (0.2, 20.0),
+                         "fo_att": (0.2, 20.0)}
 
 
 def robust_runs(vehicle, seeds):
@@ -57,7 +58,7 @@ def robust_weights(vehicle, runs):
 #: never finds it; measured on the Crazyflie's AFOTISMC ensemble, from 2 m the NLP ended at 3.07, from 0.5 m
 #: at 2.99, derivations/08)
 REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
-                        "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5}
+                        "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5, "fo": 2.0}
 
 
 #: vehicles whose robust tuning keeps the features their shipped sets have switched off (a switch gain at 0)

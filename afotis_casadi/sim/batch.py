@@ -44,6 +44,7 @@ class Job:
     vehicle : vehicle preset (SPEC §11); its shipped gain set is the base of ``gains``.
     chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
     chatter_limit : with a chattering term, also ``HINGE_WEIGHT · Σ_j max(0, CI_j − limit)`` (a soft bound).
+    saturation_limit : the saturation term counts only the time at a limit beyond this fraction, per input.
     gain_set : ``ga``, ``nlp`` or ``hand``: the base gains ``gains`` override.
     moments : ``euler`` (the model's torques) or ``body`` (the body moments a generated controller commands).
     """
@@ -63,6 +64,7 @@ class Job:
     gain_set: str = "ga"
     chatter_limit: float | None = None
     moments: str = "euler"
+    saturation_limit: float | None = None
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
@@ -84,17 +86,20 @@ HINGE_WEIGHT = 10.0
 
 
 def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0,
-         khat_at_cap=0.0, chatter_limit=None) -> float:
+         khat_at_cap=0.0, chatter_limit=None, saturation_limit=None) -> float:
     """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (SPEC §9 plus the
     chattering terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is
     :func:`afotis_casadi.sim.metrics.chattering`; ``cap`` the fraction of time an adaptive gain sits at its
     projection bound (a gain held by its cap is an actuator held at its limit, derivations/06). With
     ``chatter_limit``, ``HINGE_WEIGHT · Σ_j max(0, CI_j − chatter_limit)`` is added: a soft bound on every
-    input's index."""
+    input's index. With ``saturation_limit``, ``Σ_j sat_j`` becomes ``Σ_j max(0, sat_j − saturation_limit)``:
+    a soft bound on every input's time at its limit (a near-time-optimal manoeuvre keeps its time there)."""
     c = sum(iae.values()) + weight * effort_value
     if chatter is not None:
-        c += w_chatter * sum(chatter["index"].values()) + w_saturation * (sum(chatter["saturation"].values())
-                                                                          + khat_at_cap)
+        sat = chatter["saturation"].values()
+        if saturation_limit is not None:
+            sat = [max(0.0, v - saturation_limit) for v in sat]
+        c += w_chatter * sum(chatter["index"].values()) + w_saturation * (sum(sat) + khat_at_cap)
         if chatter_limit is not None:
             c += HINGE_WEIGHT * sum(max(0.0, v - chatter_limit) for v in chatter["index"].values())
     return float(c)
@@ -169,7 +174,8 @@ def run_job(job: Job) -> RunMetrics:
     m = RunMetrics.of(r, spectrum=False, effort=effort_integral(r.U, r.h, sim.params.m * sim.params.g),
                       khat_max=float(max(r.series(n).max() for n in khat)) if khat else None,
                       khat_at_cap=at_cap if khat else None)  # no FFT per run: the index and the time at a limit
-    m.cost = cost(m.IAE, m.effort, job.effort, m.chattering, job.chatter, job.saturation, at_cap, job.chatter_limit)
+    m.cost = cost(m.IAE, m.effort, job.effort, m.chattering, job.chatter, job.saturation, at_cap, job.chatter_limit,
+                  job.saturation_limit)
     m.wall = time.perf_counter() - t0
     return m
 

@@ -44,6 +44,7 @@ class TuningProblem:
         ``saturation``: a fraction of time is piecewise constant in the gains).
     runs : explicit (scenario, seed) pairs instead of every scenario × seed.
     chatter_limit : soft bound on each input's chattering index (see :func:`afotis_casadi.sim.batch.cost`).
+    saturation_limit : the saturation term counts each input's time at its limit beyond this fraction only.
     moments : ``"body"`` tunes what a generated controller for a real airframe commands (body moments at
         the measured state, :func:`afotis_casadi.sim.step.build_step`); default the model's Euler torques.
     aggregate : how the runs' costs combine: ``"sum"`` (default, as before), ``"mean"`` or ``"max"`` (the worst
@@ -69,6 +70,7 @@ class TuningProblem:
     aggregate: str = "sum"
     runs: tuple | None = None
     chatter_limit: float | None = None
+    saturation_limit: float | None = None
     moments: str = "euler"
     weights: tuple | None = None
 
@@ -85,6 +87,9 @@ class TuningProblem:
         for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
                 raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
+        lim = self.saturation_limit
+        if lim is not None and (isinstance(lim, bool) or not isinstance(lim, (int, float)) or not 0 <= lim < 1):
+            raise ParameterError(f"saturation limit must be a fraction of time in [0, 1), got {lim!r}")
         # hand-set defaults, not the shipped tuned gains: re-tuning must not depend on a previous tuning
         self._controller = controllers.get(self.controller, tuned=False)  # public as .cascade
         self._controller.defaults.update(self._controller.gains(self.start))
@@ -135,7 +140,8 @@ class TuningProblem:
         T = self.horizon if horizon == "tuning" else horizon
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
                                jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
-                               saturation=self.saturation, chatter_limit=self.chatter_limit, moments=self.moments)
+                               saturation=self.saturation, chatter_limit=self.chatter_limit, moments=self.moments,
+                               saturation_limit=self.saturation_limit)
                 for s, seed in self.cases]
 
     def as_dict(self):
@@ -147,6 +153,7 @@ class TuningProblem:
                 "jit": self.jit, "vehicle": self.vehicle, "chatter": self.chatter, "saturation": self.saturation,
                 "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
                 "chatter_limit": self.chatter_limit, "moments": self.moments,
+                **({"saturation_limit": self.saturation_limit} if self.saturation_limit is not None else {}),
                 **({"weights": list(self.weights)} if self.weights is not None else {})}
 
     def run_weights(self) -> np.ndarray:
