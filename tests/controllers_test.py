@@ -2,6 +2,7 @@
 import casadi as ca
 import numpy as np
 import pytest
+from s1_sets import s1_controller
 
 from afotis_casadi.control import controllers
 from afotis_casadi.design.declaration import Design
@@ -221,7 +222,9 @@ def test_reaching_law_mismatch_is_first_order_in_h(name):
     ref = references.land()
     med = []
     for h in (1e-3, 5e-4):
-        c = controllers.get(name)
+        # the paper vehicle's stiff S1 sets for the fractional laws: the shipped ones estimate the rates
+        # (observer), so their law sees estimates, not the state this residual is formed from
+        c = s1_controller(name) if name in ("fotismc", "afotismc") else controllers.get(name)
         r = simulate.Simulator(c, ref, h=h).run(duration=15.0)
         resid, _, _ = _residual_at(c, r, "z", h)
         keep = _away_from_corners(r, ref)
@@ -304,7 +307,7 @@ def test_tuned_gains_fly_s1_and_s3_and_beat_the_hand_set_on_s1(name):
     tuned, hand = controllers.get(name), controllers.get(name, tuned=False)
     # GA sets; AFOTISMC's adaptation settings then by CMA-ES on the same scenario (derivations/06); FOTISMC's
     # is the NLP's of the rematch (derivations/08)
-    assert tuned.provenance["source"] == {"afotismc": "tuned (cmaes)", "fotismc": "tuned (nlp)"}.get(name, "tuned (ga)")
+    assert tuned.provenance["source"] == {"afotismc": "tuned (cmaes)", "fotismc": "tuned (cmaes)"}.get(name, "tuned (ga)")
     assert tuned.gains() != hand.gains()
     problem = tuned.provenance["problem"]
     costs = []
@@ -409,7 +412,8 @@ def test_yaw_gains_default_to_the_attitude_loop_and_act_on_psi_only(name):
     """``<g>_yaw`` (a ratio) at 1 is SPEC §4's one gain per loop: a set that names no yaw ratio flies as one
     whose attitude gains are given again as ψ's; a ratio ≠ 1 changes the yaw torque first and φ, θ's only
     later, through the dynamics."""
-    c = controllers.get(name)
+    # (the paper vehicle's shipped FOTISMC and AFOTISMC sets tune their yaw ratios; their S1 sets did not)
+    c = s1_controller(name) if name in ("fotismc", "afotismc") else controllers.get(name)
     g = c.gains()
     assert c.yaw_gain_names and all(g[n] == 1.0 for n in c.yaw_gain_names)
     sim = simulate.Simulator(c, references.r155())

@@ -3,6 +3,7 @@ import json
 
 import numpy as np
 import pytest
+from s1_sets import s1_controller, s1_file
 
 from afotis_casadi.analysis import lyapunov as L
 from afotis_casadi.cli import main
@@ -81,7 +82,7 @@ def test_adaptive_conditions_include_khat(fot_x):
 
 @pytest.mark.parametrize("name", ["fotismc", "afotismc"])
 def test_along_s2_flights_reports_every_channel(name):
-    c = controllers.get(name)
+    c = s1_controller(name)  # a stiff S1 set: every channel leaves its boundary layer on S2
     r = simulate.Simulator(c, references.r155()).run(disturbances=scenarios.get("S2").with_seed(1))
     rep = L.along_trajectory(r, c, ETA)
     assert set(rep) == set(names.CHANNELS)
@@ -118,11 +119,11 @@ def test_cli_writes_report_and_plots(tmp_path, capsys):
     box = tmp_path / "box.toml"
     box.write_text("e = [-0.5, 0.5]\nrho = 1.34\neta = 0.1\n")
     code = main(["lyapunov", "--controller", "fotismc", "--scenario", "S1", "--channel", "x", "--box", str(box),
-                 "--duration", "20", "--out", str(tmp_path / "o"), "--quiet", "--json"])
+                 "--gains", str(s1_file("fotismc")), "--duration", "20", "--out", str(tmp_path / "o"), "--quiet", "--json"])
     assert code == 0
     rep = json.loads(capsys.readouterr().out)
     w = rep["channels"]["x"]["worst_case"]
-    g = controllers.get("fotismc").gains()  # the CLI uses the shipped tuned gains
+    g = s1_controller("fotismc").gains()  # the set the CLI was given
     assert w["rho"] == 1.34 and w["k"] == g["k_pos"]
     assert abs(w["k_min_numeric"] - (1.34 + 0.1 - g["ks_pos"] * g["eps_pos"])) < 2e-3
     # the worst case violates the condition exactly when the switching gain is below the smallest safe one

@@ -6,6 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.linalg
+from s1_sets import s1_controller
 
 from afotis_casadi.control import controllers
 from afotis_casadi.design.sensing import MeasurementFilter
@@ -84,7 +85,7 @@ def test_observer_noise_matches_its_lyapunov_variance():
 
 
 def test_observer_leaves_s1_and_takes_the_velocity_noise_off_the_torques():
-    c = controllers.get("afotismc", vehicle="paper")
+    c = s1_controller("afotismc")
     s1, s5 = scenarios.get("S1"), scenarios.get("S5")
     a, b = (RunMetrics.of(simulate.Simulator.for_scenario(c, s1).run(duration=20.0, disturbances=s1.with_seed(0),
                                                                      gains=g), spectrum=False)
@@ -124,7 +125,7 @@ def _surfaces(c, gains, e):
 
 
 def test_vertical_ratios_scale_z_only_and_emax_z_zero_leaves_z_unsaturated():
-    c = controllers.get("afotismc", vehicle="paper")
+    c = s1_controller("afotismc")
     e = np.array([0.8, -0.6, 1.0])
     base = _surfaces(c, {}, e)
     assert np.array_equal(_surfaces(c, {"lam1_z": 1.0, "emax_z": 1.0}, e), base)  # ratio 1: the law itself
@@ -164,7 +165,7 @@ def test_horizontal_prediction_does_not_scale_with_a_wrong_mass():
     predicts the true horizontal acceleration ``dir_h U1/m_true`` (the model's ``dir_h U1/m`` would be off by
     ``m_true/m``)."""
     from afotis_casadi.model import plant, vehicles
-    c = controllers.get("afotismc", vehicle="paper")
+    c = s1_controller("afotismc")
     g, T = {"fo_pos": 2.0}, 2e-3
     x = np.zeros(12)
     x[2], x[3], x[4] = 1.0, 0.1, -0.15  # tilted, at rest (no drag term)
@@ -183,7 +184,7 @@ def test_horizontal_prediction_does_not_scale_with_a_wrong_mass():
 
 def test_disturbance_compensation_is_the_estimate_as_known_drift():
     """dc_pos = 1: the position law's virtual control is the one without it minus d̂ (g = 1)."""
-    c = controllers.get("afotismc", vehicle="paper")
+    c = s1_controller("afotismc")
     from afotis_casadi.model import vehicles
     p = vehicles.params("paper")
     x = np.zeros(12)

@@ -5,6 +5,7 @@ import casadi as ca
 import numpy as np
 import pytest
 import scipy.signal
+from s1_sets import s1_controller
 
 from afotis_casadi.control import controllers
 from afotis_casadi.design.reaching import switch
@@ -109,7 +110,7 @@ def test_saturated_error_breaks_the_tilt_cap_limit_cycle():
     AGILE's steps; bounding the approach speed (emax_pos) ends it, and S1 barely notices."""
     from afotis_casadi.model import vehicles
     from afotis_casadi.sim.metrics import RunMetrics
-    c = controllers.get("afotismc")
+    c = s1_controller("afotismc")
     sc = scenarios.get("S5-quiet")
     sim = simulate.Simulator.for_scenario(c, sc, params=vehicles.params("paper"))
     off, on = (RunMetrics.of(sim.run(disturbances=sc.with_seed(0), gains={"emax_pos": E}), spectrum=False)
@@ -183,7 +184,7 @@ def test_complementary_filter_is_exact_at_constant_rate_and_attenuates_angle_noi
 def test_estimate_leaves_a_noise_free_flight_and_cuts_angle_noise_in_the_torques():
     """S1 (ideal sensing) flies the same with the complementary filter on; S5's angle noise no longer reaches
     the torques raw."""
-    c = controllers.get("afotismc")
+    c = s1_controller("afotismc")
     from afotis_casadi.sim.metrics import RunMetrics
     s1, s5 = scenarios.get("S1"), scenarios.get("S5")
     a, b = (simulate.Simulator.for_scenario(c, s1).run(duration=20.0, disturbances=s1.with_seed(0), gains=g)

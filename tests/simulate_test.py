@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from s1_sets import s1_controller
 
 from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError, SimulationDiverged
@@ -480,7 +481,7 @@ def test_body_moments_fly_the_same_noise_free_ideal_loop_and_differ_under_noise(
     x0 = np.zeros(12)
     x0[2] = 1.0
     ref = Reference("hold", 3.0, lambda t: ca.vertcat(0.05, -0.03, 1.02, 0.05), x0)
-    runs = {m: simulate.Simulator(controllers.get("afotismc"), ref, params=big, moments=m).run()
+    runs = {m: simulate.Simulator(s1_controller("afotismc"), ref, params=big, moments=m).run()
             for m in ("euler", "body")}
     assert max(np.max(np.abs(runs["euler"][f"U{i}"])) / 50.0 for i in (2, 3)) < 0.9  # no torque at a limit
     assert np.max(np.abs(runs["euler"].x - runs["body"].x)) < 1e-10

@@ -21,7 +21,6 @@ from .common import (
 from .options import (
     controller_option,
     gain_options,
-    gain_set_option,
     moments_option,
     quiet_option,
     scenario_option,
@@ -121,7 +120,7 @@ def _add_lyapunov(sub):
     scenario_option(p, default="S2")
     p.add_argument("--channel", help="one channel (default: all six)")
     vehicle_option(p, params=False)
-    gain_set_option(p)
+    gain_options(p)
     p.add_argument("--box", help="TOML box: e, edot, mem, f, qdd_d, khat = [lo, hi]; optional rho, eta")
     p.add_argument("--eta", type=float, help="η of the reaching condition (default 0.1)")
     p.add_argument("--rho", type=float, help="disturbance bound for the worst case (default: measured, p99)")
@@ -146,6 +145,8 @@ def cmd_lyapunov(args):
     from ..sim import simulate
     params = vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
+    overrides = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
+    ctrl.defaults.update(ctrl.gains(overrides))  # the set checked is the set flown (and the one tune wrote)
     channels = [args.channel] if args.channel else list(names.CHANNELS)
     for ch in channels:
         lyapunov.check_channel(ch)
