@@ -111,6 +111,10 @@ def test_observer_off_is_the_law_without_it_and_its_crossover_is_checked():
         c.gain_vector({"fo_att": 300.0}, period=0.002)
     with pytest.raises(ParameterError, match=r"fo_pos = -1"):
         c.gain_vector({"fo_pos": -1.0})
+    with pytest.raises(ParameterError, match=r"dc_att = 0.5 compensates the observer's disturbance estimate, but "
+                                             r"fo_att = 0 \(the observer is off\)"):
+        c.gain_vector({"dc_att": 0.5})
+    c.gain_vector({"dc_att": 0.5, "fo_att": 2.0})
 
 
 def _surfaces(c, gains, e):

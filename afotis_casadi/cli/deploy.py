@@ -15,8 +15,7 @@ from .common import (
     _positive_float,
     _vehicle_params,
     add_command,
-    load_gains_file,
-    parse_gains,
+    gain_overrides,
 )
 from .options import (
     controller_option,
@@ -74,7 +73,7 @@ def cmd_codegen(args):
         args.vehicle = "crazyflie" if args.target == "crazyflie" else "paper"
     args.real = args.real or ("float" if args.target == "crazyflie" else "double")
     ctrl = _controller(args)
-    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
+    gains = gain_overrides(args, ctrl)
     ctrl.gains(gains)
     params = _vehicle_params(args)
     h = args.h if args.h is not None else (1e-3 if args.vehicle == "paper"
@@ -145,7 +144,7 @@ def cmd_lyapunov(args):
     from ..sim import simulate
     params = vehicles.params(args.vehicle)
     ctrl = controllers.get(args.controller, tuned=args.gain_set, vehicle=args.vehicle)
-    overrides = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
+    overrides = gain_overrides(args, ctrl)
     ctrl.defaults.update(ctrl.gains(overrides))  # the set checked is the set flown (and the one tune wrote)
     channels = [args.channel] if args.channel else list(names.CHANNELS)
     for ch in channels:

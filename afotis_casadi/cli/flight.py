@@ -15,8 +15,7 @@ from .common import (
     _positive_int,
     _vehicle_params,
     add_command,
-    load_gains_file,
-    parse_gains,
+    gain_overrides,
 )
 from .options import (
     compile_option,
@@ -93,7 +92,7 @@ def simulate_from_args(args):
             raise ParameterError(f"--wind-speed must be a number in [0, 60] m/s (W20; 60 m/s is beyond any "
                                  f"flyable gust), got {args.wind_speed!r}")
         dist = dataclasses.replace(dist, wind_like=False, dryden_w20=args.wind_speed)
-    gains = {**(load_gains_file(args.gains, ctrl) if args.gains else {}), **parse_gains(args.gain)}
+    gains = gain_overrides(args, ctrl)
     ctrl.gains(gains)  # validate before building anything
     sim = simulate.Simulator.for_scenario(ctrl, scen, params=params, h=args.h, reference=ref,
                                           ground=args.ground_effect or scen.ground_effect,
@@ -228,16 +227,18 @@ def cmd_list(args):
     from ..control import controllers
     from ..model import scenarios
     print("controllers (gains of the paper's vehicle's default set; widths, cutoffs, crossovers and dead zones "
-          "0 = off; yaw ratios: ψ uses <name>_att · <name>_yaw, 1 = the attitude value):")
+          "0 = off; yaw ratios: ψ uses <name>_att · <name>_yaw, vertical ratios: z uses <name>_pos · <name>_z, "
+          "1 = the loop's value):")
     for name in controllers.REGISTRY:
         c = controllers.get(name)
         print(f"  {name:<10} {c.description} [{c.provenance.get('source')}]")
         values = c.gains()
-        yaw = set(c.yaw_gain_names)
-        fixed = {n for n, gs in c.gain_specs() if not gs.tunable} - yaw
-        for label, names in (("gains", [n for n in c.gain_names if n not in fixed | yaw]),
+        yaw, vert = set(c.ratio_names("yaw")), set(c.ratio_names("z"))
+        fixed = {n for n, gs in c.gain_specs() if not gs.tunable} - yaw - vert
+        for label, names in (("gains", [n for n in c.gain_names if n not in fixed | yaw | vert]),
                              ("regularisation", [n for n in c.gain_names if n in fixed]),
-                             ("yaw ratios", [n for n in c.gain_names if n in yaw])):
+                             ("yaw ratios", [n for n in c.gain_names if n in yaw]),
+                             ("vertical ratios", [n for n in c.gain_names if n in vert])):
             print(f"  {'':<10} {label}: " + ", ".join(f"{n}={values[n]:.4g}" for n in names))
     print("scenarios:")
     for s in scenarios.SCENARIOS.values():

@@ -45,6 +45,9 @@ YAW_GAINS = ("lam", "lam1", "lam2", "k", "ks", "eps", "gamma_a", "dead_zone", "l
 #: horizontal channels are what reaches the torques: a take-off wants a stiff z, a noisy velocity a soft x, y.
 #: ``emax_z = 0`` leaves the vertical error unsaturated.
 VERTICAL_GAINS = YAW_GAINS + ("emax",)
+#: the channel ratios: suffix → (loop, the channel's index in the loop, the gains that may have one, its name,
+#: its symbol)
+CHANNEL_RATIOS = {"yaw": ("attitude", 2, YAW_GAINS, "yaw", "ψ"), "z": ("position", 2, VERTICAL_GAINS, "vertical", "z")}
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
 
 
@@ -95,16 +98,15 @@ class CascadeController:
                                        tunable=False,
                                        default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
                                                         "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
-        # ratios, fixed settings unless asked (tune --tune NAME_yaw,...); 1 = the attitude value
-        out += [(f"{g.name}_yaw", GainSpec(f"{g.name}_yaw", lower=0.0, closed_lower=g.closed_lower, tunable=False,
-                                           default=1.0, doc=f"ratio of the yaw channel's {g.name} to {g.name}_att "
-                                                            f"(ψ uses {g.name}_att · {g.name}_yaw)"))
-                for g in self.attitude.gain_specs() if g.name in YAW_GAINS]
-        out += [(f"{g.name}_z", GainSpec(f"{g.name}_z", lower=0.0, closed_lower=g.closed_lower or g.name == "emax",
-                                         tunable=False, default=1.0,
-                                         doc=f"ratio of the vertical channel's {g.name} to {g.name}_pos "
-                                             f"(z uses {g.name}_pos · {g.name}_z)"))
-                for g in self.position.gain_specs() if g.name in VERTICAL_GAINS]
+        # ratios, fixed settings unless asked (tune --tune NAME_yaw,...); 1 = the loop's value
+        for sfx, (loop, _, allowed, label, symbol) in CHANNEL_RATIOS.items():
+            lsfx = LOOP_SUFFIX[loop]
+            out += [(f"{g.name}_{sfx}", GainSpec(f"{g.name}_{sfx}", lower=0.0,
+                                                 closed_lower=g.closed_lower or g.name == "emax", tunable=False,
+                                                 default=1.0, doc=f"ratio of the {label} channel's {g.name} to "
+                                                                  f"{g.name}_{lsfx} ({symbol} uses {g.name}_{lsfx} · "
+                                                                  f"{g.name}_{sfx})"))
+                    for g in self._design(loop).gain_specs() if g.name in allowed]
         return out
 
     @property
@@ -112,15 +114,18 @@ class CascadeController:
         """The gains' names in the order of :meth:`gain_vector` (position, attitude, loop settings)."""
         return tuple(n for n, _ in self.gain_specs())
 
+    def _design(self, loop):
+        return self.position if loop == "position" else self.attitude
+
+    def ratio_names(self, sfx):
+        """The gain ratios ``<name>_<sfx>`` of one channel (:data:`CHANNEL_RATIOS`: ``yaw``, ``z``)."""
+        loop, _, allowed, _, _ = CHANNEL_RATIOS[sfx]
+        return tuple(f"{g.name}_{sfx}" for g in self._design(loop).gain_specs() if g.name in allowed)
+
     @property
     def yaw_gain_names(self):
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
-        return tuple(f"{g.name}_yaw" for g in self.attitude.gain_specs() if g.name in YAW_GAINS)
-
-    @property
-    def vertical_gain_names(self):
-        """The vertical channel's gain ratios (``<name>_z``, :data:`VERTICAL_GAINS`)."""
-        return tuple(f"{g.name}_z" for g in self.position.gain_specs() if g.name in VERTICAL_GAINS)
+        return self.ratio_names("yaw")
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -144,12 +149,17 @@ class CascadeController:
 
     def gain_vector(self, overrides=None, period=None) -> np.ndarray:
         """The gain vector; with the control ``period`` (s), also refuses filter cutoffs at or above its
-        Nyquist frequency."""
+        Nyquist frequency. A disturbance compensation without its observer (``dc_* > 0``, ``fo_* = 0``: no
+        estimate to compensate) is refused too."""
         g = self.gains(overrides)
-        if period is not None and self.sensing is not None:
+        if self.sensing is not None:
             for sfx in LOOP_SUFFIX.values():
-                for spec in self.sensing.gains:
-                    check_cutoff(f"{spec.name}_{sfx}", g[f"{spec.name}_{sfx}"], period)
+                if g[f"dc_{sfx}"] > 0 and g[f"fo_{sfx}"] == 0:
+                    raise ParameterError(f"dc_{sfx} = {g[f'dc_{sfx}']:g} compensates the observer's disturbance "
+                                         f"estimate, but fo_{sfx} = 0 (the observer is off): set fo_{sfx} > 0")
+                if period is not None:
+                    for n in ("fc", "fe", "fo"):
+                        check_cutoff(f"{n}_{sfx}", g[f"{n}_{sfx}"], period)
         return np.array([g[n] for n in self.gain_names])
 
     # -- memory -----------------------------------------------------------------------------------
@@ -238,10 +248,12 @@ class CascadeController:
                    "ff_cmd"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
-        for n in self.yaw_gain_names:  # per channel (φ, θ, ψ): the laws act elementwise
-            ka[n[:-4]] = ca.vertcat(ka[n[:-4]], ka[n[:-4]], ka[n[:-4]] * k[n])
-        for n in self.vertical_gain_names:  # per channel (x, y, z)
-            kp[n[:-2]] = ca.vertcat(kp[n[:-2]], kp[n[:-2]], kp[n[:-2]] * k[n])
+        # a gain with a channel ratio becomes one value per channel (the laws act elementwise)
+        for sfx, (loop, i, *_) in CHANNEL_RATIOS.items():
+            loop_gains = ka if loop == "attitude" else kp
+            for n in self.ratio_names(sfx):
+                g = loop_gains[n[:-len(sfx) - 1]]
+                loop_gains[n[:-len(sfx) - 1]] = ca.vertcat(*[g * k[n] if j == i else g for j in range(3)])
         m = self._split_memory(mem)
         r, rd, rdd = ref
         sensing_next = []
