@@ -533,13 +533,13 @@ def test_fast_atan2_asin_error_bound(tmp_path):
 
 
 def test_generated_estimate_is_its_graph_bit_for_bit(tmp_path):
-    """The complementary filter in the generated double C (both loops on, Crazyflie, body moments) gives its
-    CasADi twin's commands and memory bit for bit, step after step on noisy measurements; its first step
-    starts the estimate at the measurement."""
+    """The complementary filter in the generated double C (both loops on, Crazyflie, body moments with yaw
+    de-prioritised, ``ff_body`` 0.4) gives its CasADi twin's commands and memory bit for bit, step after step on
+    noisy measurements; its first step starts the estimate at the measurement."""
     from afotis_casadi.model import vehicles
     cf = vehicles.params("crazyflie")
     c = controllers.get("afotismc", vehicle="crazyflie")
-    g = {"fe_pos": 2.0, "fe_att": 3.0}
+    g = {"fe_pos": 2.0, "fe_att": 3.0, "ff_body": 0.4}
     folder = codegen.generate(c, tmp_path / "c", gains=g, h=2e-3, params=cf, moments="body")
     codegen.build(folder, "shared")
     cc = codegen.CompiledController(folder)

@@ -148,3 +148,46 @@ def test_body_moments_are_the_identity_at_level_rest():
     Us = np.array([20.0, 0.3, -0.2, 0.1])
     xs = np.r_[1.0, 2.0, 3.0, 0, 0, 0.7, 1.0, -1.0, 0.5, 0, 0, 0]  # position, yaw and velocity do not matter
     assert np.array_equal(np.asarray(F(xs, Us, NOMINAL.vector())).ravel(), Us)
+
+
+def test_yaw_coupling_zero_leaves_the_yaw_moment_to_the_yaw_law():
+    """``coupling`` κ = 0: on an independent Newton–Euler body the commanded moments give
+    ``ω̇_z = cφ cθ (f_ψ + U4/Iz)`` (the yaw law's own demand) and the same ``ω̇_x, ω̇_y`` as the exact map; κ
+    between 0 and 1 weighs the two ``ω̇_z``; a symbolic κ = 1 gives the exact map bit for bit (the simulator
+    carries κ as a gain symbol, the generated C as a number; κ = 0 likewise)."""
+    rng = np.random.default_rng(11)
+    from afotis_casadi.model import vehicles
+    p = vehicles.params("hummingbird")
+    I = np.array([p.Ix, p.Iy, p.Iz])
+    x, U, pv, k = ca.SX.sym("x", 12), ca.SX.sym("U", 4), ca.SX.sym("p", plant.N_PARAM), ca.SX.sym("k")
+    F = ca.Function("tau", [x, U, pv, k], [plant.body_moments(x, U, pv, k)])
+    exact = ca.Function("tau", [x, U, pv], [plant.body_moments(x, U, pv)])
+    zero = ca.Function("tau", [x, U, pv], [plant.body_moments(x, U, pv, 0.0)])
+    worst = 0.0
+    for _ in range(300):
+        xs = np.zeros(12)
+        xs[3:6] = rng.uniform(-0.8, 0.8, 3)
+        xs[9:12] = rng.uniform(-5, 5, 3)
+        Us = np.r_[5.0, rng.uniform(-0.1, 0.1, 3)]
+        t1 = np.asarray(exact(xs, Us, p.vector())).ravel()
+        assert np.array_equal(np.asarray(F(xs, Us, p.vector(), 1.0)).ravel(), t1)
+        t0, th = (np.asarray(F(xs, Us, p.vector(), kk)).ravel() for kk in (0.0, 0.3))
+        assert np.array_equal(np.asarray(zero(xs, Us, p.vector())).ravel(), t0)
+        omega = np.linalg.solve(_W(xs[3:6]), xs[9:12])
+        wd0, wd1, wdh = ((tt[1:] - np.cross(omega, I * omega)) / I for tt in (t0, t1, th))
+        phi, th_, deta = xs[3], xs[4], xs[9:12]
+        f_psi = deta[0] * deta[1] * (I[0] - I[1]) / I[2]
+        own = np.cos(phi) * np.cos(th_) * (f_psi + Us[3] / I[2])
+        worst = max(worst, abs(wd0[2] - own) / max(1.0, abs(own)), np.max(np.abs(wd0[:2] - wd1[:2])),
+                    abs(wdh[2] - (0.3 * wd1[2] + 0.7 * own)) / max(1.0, abs(own)))
+    assert worst < 1e-9
+
+
+def test_yaw_coupling_is_a_bounded_gain_named_in_its_error():
+    from afotis_casadi.control import controllers
+    from afotis_casadi.errors import ParameterError
+    c = controllers.get("fotismc")
+    assert c.gains()["ff_body"] == 1.0
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ParameterError, match="ff_body"):
+            c.gains({"ff_body": bad})

@@ -493,3 +493,26 @@ def test_body_moments_fly_the_same_noise_free_ideal_loop_and_differ_under_noise(
     assert np.max(np.abs(noisy["euler"].x - noisy["body"].x)) > 1e-6
     with pytest.raises(ParameterError, match="moments"):
         simulate.Simulator(controllers.get("smc"), references.r155(), moments="torques")
+
+
+def test_the_simulator_flies_the_generated_yaw_coupling():
+    """``ff_body`` < 1 (yaw de-prioritised in the body map) is one law in the simulator and in the generated
+    controller: on a noise-free Hummingbird flight at the control period (AGILE to its first step), the simulator's commanded body
+    moments are the CasADi controller's (what the C is generated from, bit for bit: codegen tests) at every
+    step, and they differ from the exact map's."""
+    from afotis_casadi import codegen
+    from afotis_casadi.model import vehicles
+    p = vehicles.params("hummingbird")
+    c = controllers.get("fotismc", vehicle="hummingbird")
+    g = {"ff_body": 0.0}
+    ref = references.builtin("AGILE")
+    runs = {k: simulate.Simulator(c, ref, h=0.002, params=p, moments="body").run(duration=4.0, gains={"ff_body": k})
+            for k in (0.0, 1.0)}
+    r = runs[0.0]
+    twin = codegen.CasadiController(c, gains=g, params=p, h=0.002, moments="body")
+    refs = np.column_stack([r[n] for n in r.names[:12]])
+    U = np.column_stack([r[f"U{i}"] for i in range(1, 5)])
+    for k in range(r.t.size - 1):
+        u, status = twin.step(r.x[k], refs[k])
+        assert status == 0 and np.max(np.abs(u - U[k])) <= 1e-12 * max(1.0, np.max(np.abs(U[k]))), k
+    assert np.max(np.abs(runs[1.0]["U4"] - r["U4"])) > 1e-3 * p.lim.U4_max

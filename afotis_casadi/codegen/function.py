@@ -10,7 +10,7 @@ from ..control.cascade import CascadeController
 from ..errors import ParameterError
 from ..model.loop import check_step
 from ..model.params import NOMINAL, QuadParams
-from ..model.plant import body_command, check_moments
+from ..model.plant import check_moments
 from ..sim.csource import SINGLE_ASSIGNMENT
 
 _MOMENTS_DOC = {"euler": "Euler-axis torques of the plant (the simulator's; afotis-casadi derivations/01)",
@@ -52,7 +52,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     U, mem_next, *_ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
                                         ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
     if moments == "body":
-        U = body_command(state, U, ca.SX(params.vector()), params.lim)
+        U = controller.body_command(state, U, ca.SX(params.vector()), gvec, params.lim)
     # the sum of U here; the generated C adds each new memory entry as it stores it (accumulate_check), so
     # the wrapper's test covers every output at one add an entry, where the value is still in a register.
     # Non-finite iff an output is (or the sum overflows, which only a diverged law reaches).

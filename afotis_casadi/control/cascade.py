@@ -98,6 +98,11 @@ class CascadeController:
                                        tunable=False,
                                        default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
                                                         "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
+        out.append(("ff_body", GainSpec("ff_body", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
+                                        tunable=False, default=1.0,
+                                        doc="share κ of the roll and pitch motion's coupling the body-moment map "
+                                            "feeds into the yaw moment (1: the exact map; 0: yaw de-prioritised, "
+                                            "τ_z from the yaw law alone; body moments only)")))
         # ratios, fixed settings unless asked (tune --tune NAME_yaw,...); 1 = the loop's value
         for sfx, (loop, _, allowed, label, symbol) in CHANNEL_RATIOS.items():
             lsfx = LOOP_SUFFIX[loop]
@@ -126,6 +131,15 @@ class CascadeController:
     def yaw_gain_names(self):
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
         return self.ratio_names("yaw")
+
+    def body_command(self, x, U, p_nom, gains, lim):
+        """The body moments this controller commands a rigid airframe for its Euler-axis torques ``U``
+        (:func:`~afotis_casadi.model.plant.body_command` with the yaw coupling ``ff_body`` of ``gains``, a
+        gain vector: numbers, or SX as in a closed-loop step)."""
+        kappa = gains[self.gain_names.index("ff_body")]
+        if isinstance(kappa, (int, float, np.floating)):
+            kappa = float(kappa)
+        return plant.body_command(x, U, p_nom, lim, coupling=kappa)
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -245,7 +259,7 @@ class CascadeController:
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
         cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd",
-                   "ff_cmd"}
+                   "ff_cmd", "ff_body"}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         # a gain with a channel ratio becomes one value per channel (the laws act elementwise)

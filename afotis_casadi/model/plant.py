@@ -109,7 +109,7 @@ def rotational_drift(x, p, omega_r):
     return ca.vertcat(f_phi, f_th, f_psi)
 
 
-def body_moments(x, U, p):
+def body_moments(x, U, p, coupling=1.0):
     """Body moments that make a rigid body follow the SPEC §1 attitude model (deployment map, SPEC §11).
 
     SPEC §1 treats ``U2..U4`` as torques about the Euler axes: ``η̈ = f(η̇) + U/I`` with the inertial
@@ -120,9 +120,17 @@ def body_moments(x, U, p):
 
     ``Ẇ = φ̇ ∂W/∂φ + θ̇ ∂W/∂θ``. Gyroscopic and drag terms of the model are left out: they act on the real
     vehicle too. Returns ``[U1, τx, τy, τz]``; at level attitude and rest it is the identity.
+
+    ``coupling`` κ weighs what the roll and pitch motion asks of the yaw moment (yaw de-prioritisation):
+    ``ω̇_z = κ ω̇_z,exact + (1 − κ) cφ cθ (f_ψ + U4/Iz)``. κ = 1 is the exact map; κ = 0 makes ``τ_z`` the yaw
+    law's own demand and leaves the kinematic coupling (``−sφ θ̈ − cφ φ̇ θ̇ − …``) to the yaw loop as a
+    disturbance, as a flight controller that gives yaw the lowest priority does.
     """
     inertia, W_inv, omega, f, W_dot_omega = _rigid_terms(x, p)
     omega_dot = ca.mtimes(W_inv, f + U[1:4] / inertia - W_dot_omega)
+    if not (isinstance(coupling, (int, float)) and coupling == 1):
+        own = W_inv[2, 2] * (f[2] + U[3] / inertia[2])
+        omega_dot = ca.vertcat(omega_dot[0:2], coupling * omega_dot[2] + (1 - coupling) * own)
     tau = inertia * omega_dot + ca.cross(omega, inertia * omega)
     return ca.vertcat(U[0], tau)
 
@@ -140,11 +148,12 @@ def check_moments(moments):
     return moments
 
 
-def body_command(x, U, p, lim):
+def body_command(x, U, p, lim, coupling=1.0):
     """What a deployed controller commands a rigid airframe: ``[U1, τ]`` of :func:`body_moments` at the state
-    it measures, the moments clipped to the torque limits ``lim`` (``U2_max``, ``U3_max``, ``U4_max``)."""
+    it measures (with its yaw ``coupling``), the moments clipped to the torque limits ``lim`` (``U2_max``,
+    ``U3_max``, ``U4_max``)."""
     tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
-    B = body_moments(x, U, p)
+    B = body_moments(x, U, p, coupling)
     return ca.vertcat(B[0], ca.fmin(ca.fmax(B[1:4], -tau_max), tau_max))
 
 

@@ -221,7 +221,7 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     cs = controller.step(t, x_seen, ref, mem, p_nom, g_law, Tc, params)
     U, mem_next, signals = cs.U, cs.mem_next, cs.signals
     if moments == "body":
-        U = plant.body_command(x_seen, U, p_nom, params.lim)
+        U = controller.body_command(x_seen, U, p_nom, g_law, params.lim)
     # the record's errors are the true ones, x − desired (the law's own e is taken from what it measured or
     # estimated); without noise and estimate the law's e is this very expression
     errors = x[0:6] - cs.desired
