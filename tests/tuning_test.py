@@ -387,3 +387,37 @@ def test_nlp_prefix_is_checked_in_one_line():
             tuning.tune_nlp(p, budget=10, prefix=bad)
     from afotis_casadi.tuning.continuation import run_horizon
     assert run_horizon(tuning.TuningProblem("fotismc", scenarios=("S1", "S5"))) == 28.0  # the shortest path
+
+
+def test_continuation_continues_from_the_start_when_the_prefix_optimum_does_not_carry_over():
+    """The whole-run stage starts from the prefix stage's point when that flies the whole runs at least as well
+    as the start, else from the start (a prefix optimum that does not carry over is no start for the rest);
+    the result is the best of the candidates on the whole runs."""
+    from afotis_casadi.tuning.continuation import tune_prefix_first
+    from afotis_casadi.tuning.problem import TuningResult
+    p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos", "lam1_att", "ks_att"))
+    c_start = tuning.true_cost(p, p.full_gains(p.z_start))
+    lam0 = p.full_gains(p.z_start)["lam1_pos"]
+    for lam1, carries in ((0.4 * lam0, False), (1.3 * lam0, True)):  # (hand-set λ1 2: 1.13 and 0.96 against 0.99)
+        seen = []
+
+        def stage(prob, budget, wall, z_first, seen=seen, lam1=lam1):
+            seen.append((prob.horizon, None if z_first is None else np.asarray(z_first).copy()))
+            if prob.horizon == 1.0:  # the prefix stage: a point of our choosing
+                g = {**prob.full_gains(prob.z_start), "lam1_pos": lam1}
+            else:
+                g = prob.full_gains(np.asarray(z_first))
+            cost = tuning.true_cost(prob, g)
+            return TuningResult("nlp", prob.as_dict(), g, cost, cost, 1.0, 0.01, [{"evaluations": 1.0, "wall": 0.01,
+                                                                                  "cost": cost}],
+                                {"starts": [{"stopped_by": "ipopt"}], "relative_difference": 0.0, "build_s": 0.0})
+
+        r = tune_prefix_first(p, 1.0, stage, 40, None, None, None, 0.0)
+        (h1, z1), (h2, z2) = seen
+        assert h1 == 1.0 and z1 is None and h2 == 3.0
+        z_prefix = p.box.to_unit([r.details["stages"][0]["gains"][k] for k in p.box.names])
+        c_prefix = tuning.true_cost(p, r.details["stages"][0]["gains"])
+        assert (c_prefix <= c_start) == carries
+        assert np.allclose(z2, z_prefix if carries else p.z_start)
+        assert r.cost == min(c_start, c_prefix, r.details["stages"][1]["cost"])

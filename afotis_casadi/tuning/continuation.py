@@ -39,8 +39,9 @@ def check_prefix(problem: TuningProblem, prefix):
 
 
 def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evaluator, progress, t_start):
-    """Run ``stage`` on the first ``prefix`` seconds, then on the whole runs from its result if IPOPT ended
-    that stage by itself with budget and wall left for three more iterations.
+    """Run ``stage`` on the first ``prefix`` seconds, then on the whole runs — from its result, or from the start
+    where that result flies the whole runs worse — if IPOPT ended that stage by itself with budget and wall
+    left for three more iterations.
 
     Parameters
     ----------
@@ -79,7 +80,10 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     per_iteration = (r1.wall / max(1, len(r1.history))) / ratio  # an iteration on the whole runs, estimated
     left = None if wall is None else wall - (time.perf_counter() - t_start)
     if ended_itself and budget - spent > 0 and (left is None or left > 3 * per_iteration + 2 * t_full):
-        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z1)
+        # from the better of the two on the whole runs: a prefix optimum that does not carry over (the paper
+        # vehicle's AFOTISMC on S1, whose start is the flight ensemble's optimum) is no start for the rest
+        z_whole = z1 if c1 <= c_start else problem.z_start
+        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z_whole)
         spent += r2.evaluations
         candidates.append((r2.cost, r2.gains, "whole"))
         stages.append({"horizon": run_horizon(problem), **_stage_figures(r2)})

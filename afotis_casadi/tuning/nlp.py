@@ -318,7 +318,7 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
         its number of local workers is also the number of threads the runs' rollouts use.
     progress : ``progress(text)`` called once per iteration.
     wall : seconds for the whole call (``None``: no limit), building and compiling included: IPOPT is
-        stopped when the next iteration (its mean wall so far) and the final check would not fit.
+        stopped when the next iteration (as long as the longest so far) and the final check would not fit.
     prefix : seconds; horizon continuation (:mod:`afotis_casadi.tuning.continuation`): IPOPT first on the first
         ``prefix`` seconds of every run, its result judged (and, with budget and wall left, continued) on the
         whole runs. ``None``: the whole runs from the start.
@@ -401,9 +401,12 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             if progress:
                 progress(f"nlp start {k + 1}/{len(z_starts)} iter {len(history)}: cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
-            if wall is not None:  # stop cleanly when the next iteration (its mean so far) passes the deadline
+            if wall is not None:  # stop cleanly when the next iteration could pass the deadline
                 now = time.perf_counter()
-                per_iteration = (now - t_start - started) / max(1, sum(1 for h in history if h["start"] == k))
+                # the longest iteration of this start so far, not the mean: one with a long line search ran
+                # the mean estimate past a 10 % wall on a slow VM phase (derivations/08, "The run after")
+                times = [started] + [h["wall"] for h in history if h["start"] == k]
+                per_iteration = max(b - a for a, b in zip(times, times[1:]))
                 if now + per_iteration > obj.deadline:
                     obj.timed_out = True
                     return True
