@@ -364,6 +364,10 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
     t_one = time.perf_counter() - t0  # one cost of every run (the final check costs about two)
     cost_default = problem.combine(start_values)
     start_flies = bool(np.all(np.isfinite(start_values)))
+    if wall is not None and start_flies:
+        # the final check flies the winner on the batch path; its first use in a process loads the compiled
+        # loop (about 1 s on S1), which would land after the deadline: pay it now, on the start
+        true_costs(problem, [problem.full_gains(z_default)], evaluator)
     screened = []
     n_screen = n_cases  # the start's cost above; then the screening
     if screen:
