@@ -389,35 +389,57 @@ def test_nlp_prefix_is_checked_in_one_line():
     assert run_horizon(tuning.TuningProblem("fotismc", scenarios=("S1", "S5"))) == 28.0  # the shortest path
 
 
-def test_continuation_continues_from_the_start_when_the_prefix_optimum_does_not_carry_over():
-    """The whole-run stage starts from the prefix stage's point when that flies the whole runs at least as well
-    as the start, else from the start (a prefix optimum that does not carry over is no start for the rest);
-    the result is the best of the candidates on the whole runs."""
-    from afotis_casadi.tuning.continuation import tune_prefix_first
+def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
+    """The prefix stage's point is flown on the whole runs every MONITOR_EVERY iterations; MONITOR_PATIENCE
+    checks without a better whole-run cost end it, and the whole runs continue from the best point by whole-run
+    cost: a watched point, the prefix stage's own point, or the start (a prefix optimum that does not carry
+    over is no start for the rest); the result is the best candidate on the whole runs. (The prefix stage here
+    walks a path of λ1 of our choosing: with the hand-set λ1 = 2 the 3 s runs cost 0.99, at 0.4 λ1 1.13, 0.7 λ1
+    1.04, 1.3 λ1 0.96 and 2 λ1 0.91 — the test checks which are better.)"""
+    from afotis_casadi.tuning import continuation
     from afotis_casadi.tuning.problem import TuningResult
     p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
                              names=("lam1_pos", "lam1_att", "ks_att"))
-    c_start = tuning.true_cost(p, p.full_gains(p.z_start))
-    lam0 = p.full_gains(p.z_start)["lam1_pos"]
-    for lam1, carries in ((0.4 * lam0, False), (1.3 * lam0, True)):  # (hand-set λ1 2: 1.13 and 0.96 against 0.99)
+    g0 = p.full_gains(p.z_start)
+    c_start = tuning.true_cost(p, g0)
+    every, patience = continuation.MONITOR_EVERY, continuation.MONITOR_PATIENCE
+
+    def z_of(f):
+        return p.box.to_unit([{**g0, "lam1_pos": f * g0["lam1_pos"]}[k] for k in p.box.names])
+
+    cost = {f: tuning.true_cost(p, p.full_gains(z_of(f))) for f in (0.4, 0.7, 1.3, 2.0)}
+    assert cost[0.4] > cost[0.7] > c_start > cost[1.3] > cost[2.0]
+    cases = {"does not carry": ([0.4] * every, p.z_start, "ipopt"),
+             "carries": ([1.3] * every, z_of(1.3), "ipopt"),
+             "carries, then not": ([1.3] * every + [2.0] * every + [0.7] * every + [0.4] * every * 3, z_of(2.0),
+                                   "monitor")}
+    for label, (path, z_want, how) in cases.items():
         seen = []
 
-        def stage(prob, budget, wall, z_first, seen=seen, lam1=lam1):
+        def stage(prob, budget, wall, z_first, monitor=None, seen=seen, path=path):
             seen.append((prob.horizon, None if z_first is None else np.asarray(z_first).copy()))
-            if prob.horizon == 1.0:  # the prefix stage: a point of our choosing
-                g = {**prob.full_gains(prob.z_start), "lam1_pos": lam1}
-            else:
-                g = prob.full_gains(np.asarray(z_first))
-            cost = tuning.true_cost(prob, g)
-            return TuningResult("nlp", prob.as_dict(), g, cost, cost, 1.0, 0.01, [{"evaluations": 1.0, "wall": 0.01,
-                                                                                  "cost": cost}],
-                                {"starts": [{"stopped_by": "ipopt"}], "relative_difference": 0.0, "build_s": 0.0})
+            stopped, z = "ipopt", np.asarray(z_first if z_first is not None else prob.z_start)
+            if prob.horizon == 1.0:
+                n = 0
+                for f in path:
+                    z, n = z_of(f), n + 1
+                    if monitor(z):
+                        stopped = "monitor"
+                        break
+                seen.append(n)
+            g = prob.full_gains(z)
+            c = tuning.true_cost(prob, g)
+            return TuningResult("nlp", prob.as_dict(), g, c, c, 1.0, 0.01, [{"evaluations": 1.0, "wall": 0.01,
+                                                                           "cost": c}],
+                                {"starts": [{"stopped_by": stopped}], "relative_difference": 0.0, "build_s": 0.0})
 
-        r = tune_prefix_first(p, 1.0, stage, 40, None, None, None, 0.0)
-        (h1, z1), (h2, z2) = seen
-        assert h1 == 1.0 and z1 is None and h2 == 3.0
-        z_prefix = p.box.to_unit([r.details["stages"][0]["gains"][k] for k in p.box.names])
-        c_prefix = tuning.true_cost(p, r.details["stages"][0]["gains"])
-        assert (c_prefix <= c_start) == carries
-        assert np.allclose(z2, z_prefix if carries else p.z_start)
-        assert r.cost == min(c_start, c_prefix, r.details["stages"][1]["cost"])
+        r = continuation.tune_prefix_first(p, 1.0, stage, 400, None, None, None, 0.0)
+        (h1, z1), steps, (h2, z2) = seen
+        assert h1 == 1.0 and z1 is None and h2 == 3.0, label
+        assert r.details["stages"][0]["starts"][0]["stopped_by"] == how, label
+        if how == "monitor":  # checks at every·(1, 2, 3, 4): better, better, worse, worse -> stop
+            assert steps == every * (2 + patience), label
+        assert len(r.details["watch"]) == steps // every
+        assert np.allclose(z2, z_want), label
+        best = min(c_start, cost[path[-1]], *(w["cost"] for w in r.details["watch"]), r.details["stages"][1]["cost"])
+        assert r.cost == best, label

@@ -14,6 +14,8 @@ import dataclasses
 import math
 import time
 
+import numpy as np
+
 from ..errors import ParameterError
 from ..model import references, scenarios
 from .problem import TuningProblem, TuningResult, true_costs
@@ -38,52 +40,85 @@ def check_prefix(problem: TuningProblem, prefix):
     return float(prefix)
 
 
+#: the prefix stage's point is flown on the whole runs every MONITOR_EVERY iterations; after MONITOR_PATIENCE
+#: such checks without a better whole-run cost the prefix stage ends and the whole runs continue from the best
+#: point seen (measured on S1, AFOTISMC from the flight ensemble's optimum: its prefix points fly the whole run
+#: at 1.824 after 4 iterations and 1.845, 1.854 after 9 and 19, against 1.844 at the start)
+MONITOR_EVERY = 3
+MONITOR_PATIENCE = 2
+
+
 def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evaluator, progress, t_start):
-    """Run ``stage`` on the first ``prefix`` seconds, then on the whole runs — from its result, or from the start
-    where that result flies the whole runs worse — if IPOPT ended that stage by itself with budget and wall
-    left for three more iterations.
+    """Run ``stage`` on the first ``prefix`` seconds, watched on the whole runs, then on the whole runs.
+
+    Every :data:`MONITOR_EVERY` iterations the prefix stage's best point is flown on the whole runs (the
+    validation of the shorter flight); when :data:`MONITOR_PATIENCE` checks in a row do not improve the best
+    whole-run cost, the prefix stage ends there (its optimum no longer carries over). The whole runs then
+    continue from the best point by whole-run cost (the start, a watched point or the prefix stage's result),
+    if budget and wall are left for two more iterations and the prefix stage did not end by them.
 
     Parameters
     ----------
-    stage : ``stage(problem, budget, wall, z_first) -> TuningResult``, one NLP stage (``z_first``: its start in
-        unit coordinates of ``problem``'s box, ``None`` for the problem's start).
+    stage : ``stage(problem, budget, wall, z_first, monitor=None) -> TuningResult``, one NLP stage
+        (``z_first``: its start in unit coordinates of ``problem``'s box, ``None`` for the problem's start;
+        ``monitor(z) -> bool`` is called with the stage's best point after each iteration, ``True`` ends it).
     budget : forward-run equivalents of whole runs; a prefix run counts ``prefix / T`` of one.
     wall : seconds for everything (``None``: no limit), measured from ``t_start``.
 
     Returns
     -------
     TuningResult
-        The best of the start, the prefix stage's point and the whole-run stage's point by the whole runs'
-        flown cost; ``details["stages"]`` keeps each stage's figures.
+        The best of the start, the watched points, the prefix stage's point and the whole-run stage's point
+        by the whole runs' flown cost; ``details["stages"]`` keeps each stage's figures, ``details["watch"]``
+        the checks.
     """
     prefix = check_prefix(problem, prefix)
     ratio = prefix / run_horizon(problem)
     short = dataclasses.replace(problem, horizon=prefix)
     t0 = time.perf_counter()
-    c_start = float(true_costs(problem, [problem.full_gains(problem.z_start)], evaluator)[0])
+    z_start = problem.z_start
+    c_start = float(true_costs(problem, [problem.full_gains(z_start)], evaluator)[0])
     t_full = time.perf_counter() - t0  # one whole-run cost; the prefix stage's result costs one more
     spent = 2.0  # the start's and the prefix result's whole-run costs
     left = None if wall is None else wall - (time.perf_counter() - t_start) - t_full
     if left is not None and left <= 0:
         raise ParameterError(f"wall {wall:g} s leaves nothing for the NLP after the start's cost ({t_full:.2g} s)")
-    r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None)
-    spent += r1.evaluations * ratio
+    watch = {"iterations": 0, "since": 0, "best": (c_start, np.asarray(z_start, dtype=float)), "checks": []}
+
+    def monitor(z):
+        watch["iterations"] += 1
+        if watch["iterations"] % MONITOR_EVERY:
+            return False
+        c = float(true_costs(problem, [problem.full_gains(z)], evaluator)[0])
+        watch["checks"].append({"iteration": watch["iterations"], "cost": c})
+        if c < watch["best"][0]:
+            watch["best"], watch["since"] = (c, np.asarray(z, dtype=float).copy()), 0
+        else:
+            watch["since"] += 1
+        return watch["since"] >= MONITOR_PATIENCE
+
+    r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None, monitor=monitor)
+    spent += r1.evaluations * ratio + len(watch["checks"])
     z1 = problem.box.to_unit([r1.gains[k] for k in problem.box.names])
     c1 = float(true_costs(problem, [r1.gains], evaluator)[0])
     if progress:
         progress(f"nlp prefix {prefix:g} s: cost {r1.cost:.6g} there, {c1:.6g} on the whole runs (start "
-                 f"{c_start:.6g}), {time.perf_counter() - t_start:.1f} s")
-    candidates = [(c_start, problem.full_gains(problem.z_start), "start"), (c1, r1.gains, "prefix")]
+                 f"{c_start:.6g}, best watched {watch['best'][0]:.6g}), {time.perf_counter() - t_start:.1f} s")
+    candidates = [(c_start, problem.full_gains(z_start), "start"), (c1, r1.gains, "prefix")]
+    if watch["best"][0] < c_start:
+        candidates.append((watch["best"][0], problem.full_gains(watch["best"][1]), "watched"))
     stages = [{"horizon": prefix, **_stage_figures(r1)}]
     history = [{**h, "evaluations": h["evaluations"] * ratio, "horizon": prefix} for h in r1.history]
-    ended_itself = all(s["stopped_by"] == "ipopt" for s in r1.details["starts"])
-    per_iteration = (r1.wall / max(1, len(r1.history))) / ratio  # an iteration on the whole runs, estimated
+    ended = {s["stopped_by"] for s in r1.details["starts"]} <= {"ipopt", "monitor"}
+    # an iteration on the whole runs, estimated from the prefix stage's (building and checks left out)
+    steps = np.diff([h["wall"] for h in r1.history])
+    per_iteration = (float(np.median(steps)) if steps.size else r1.wall) / ratio
     left = None if wall is None else wall - (time.perf_counter() - t_start)
-    if ended_itself and budget - spent > 0 and (left is None or left > 3 * per_iteration + 2 * t_full):
-        # from the better of the two on the whole runs: a prefix optimum that does not carry over (the paper
-        # vehicle's AFOTISMC on S1, whose start is the flight ensemble's optimum) is no start for the rest
-        z_whole = z1 if c1 <= c_start else problem.z_start
-        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z_whole)
+    if ended and budget - spent > 0 and (left is None or left > 2 * per_iteration + 2 * t_full):
+        # from the best point on the whole runs so far: a prefix optimum that does not carry over is no start
+        c_from, _, _ = min(candidates, key=lambda c: c[0])
+        z_from = z1 if c_from == c1 else watch["best"][1] if c_from == watch["best"][0] else z_start
+        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z_from)
         spent += r2.evaluations
         candidates.append((r2.cost, r2.gains, "whole"))
         stages.append({"horizon": run_horizon(problem), **_stage_figures(r2)})
@@ -91,7 +126,7 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
         history += [{**h, "evaluations": h["evaluations"] + offset, "horizon": None} for h in r2.history]
     cost, gains, which = min(candidates, key=lambda c: c[0])
     last = r2 if which == "whole" else r1
-    details = {**last.details, "prefix": prefix, "stages": stages, "winner": which,
+    details = {**last.details, "prefix": prefix, "stages": stages, "winner": which, "watch": watch["checks"],
                "relative_difference": max(s["relative_difference"] for s in stages),
                "starts": [f for s in stages for f in s["starts"]],
                "build_s": sum(s["build_s"] for s in stages)}

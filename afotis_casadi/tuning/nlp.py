@@ -95,7 +95,7 @@ class _Objective:
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
         self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
         self.exhausted = False
-        self.timed_out = False
+        self.timed_out = self.stopped_by_monitor = False
         self.deadline = math.inf  # perf_counter time after which values are NaN (IPOPT then stops)
 
     def _combine(self, values):
@@ -336,24 +336,25 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     t_start = time.perf_counter()
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
 
-    def stage(prob, stage_budget, stage_wall, z_first, multistart=True):
+    def stage(prob, stage_budget, stage_wall, z_first, multistart=True, monitor=None):
         t0 = time.perf_counter()  # the stage's wall includes building its objective
         obj = _Objective(prob, threads)
         try:
             return _tune(prob, obj, stage_budget, starts if multistart else 1, seed, evaluator, progress,
-                         ipopt_options, screen if multistart else 0, t0, stage_wall, z_first)
+                         ipopt_options, screen if multistart else 0, t0, stage_wall, z_first, monitor)
         finally:
             obj.close()
 
     if prefix is not None:  # (it checks the prefix first)
         return continuation.tune_prefix_first(
-            problem, prefix, lambda p, b, w, z: stage(p, b, w, z, multistart=z is None), budget, wall, evaluator,
-            progress, t_start)
+            problem, prefix, lambda p, b, w, z, monitor=None: stage(p, b, w, z, multistart=z is None,
+                                                                    monitor=monitor),
+            budget, wall, evaluator, progress, t_start)
     return stage(problem, budget, wall, None)
 
 
 def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall=None,
-          z_first=None):
+          z_first=None, monitor=None):
     box = problem.box
     n = len(box.names)
     z_default = problem.z_start if z_first is None else np.asarray(z_first, dtype=float)
@@ -414,6 +415,9 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                 if now + per_iteration > obj.deadline:
                     obj.timed_out = True
                     return True
+            if monitor is not None and obj.best[1] is not None and monitor(obj.best[1]):
+                obj.stopped_by_monitor = True
+                return True
             return used + _per_iteration(obj) * n_cases > allowance
 
         x = ca.MX.sym("z", n)
@@ -424,7 +428,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
         solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
-        obj.exhausted = obj.timed_out = False
+        obj.exhausted = obj.timed_out = obj.stopped_by_monitor = False
         obj.limit = allowance - n_screen
         if wall is not None:  # this start's share of what is left, less the final check (about 2 costs)
             left = wall - started
@@ -442,13 +446,14 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             restarts += 1
             z_run = z_next
         obj.limit, obj.deadline = math.inf, math.inf
-        if obj.exhausted or obj.timed_out:
-            status = "User_Requested_Stop"  # the budget or the wall, not the solver, ended it
+        if obj.exhausted or obj.timed_out or obj.stopped_by_monitor:
+            status = "User_Requested_Stop"  # the budget, the wall or the monitor, not the solver, ended it
         c_best, z_best = obj.best
         if z_best is None:
             z_best = np.asarray(z0, dtype=float)
         finals.append({"start": k, "z0": np.asarray(z0).tolist(), "cost": c_best, "z": z_best.tolist(),
-                       "stopped_by": "wall" if obj.timed_out else "budget" if obj.exhausted else "ipopt",
+                       "stopped_by": "wall" if obj.timed_out else "budget" if obj.exhausted
+                       else "monitor" if obj.stopped_by_monitor else "ipopt",
                        "gains": problem.full_gains(z_best), "ipopt_status": status, "ok": status in IPOPT_OK,
                        "restarts": restarts, "iterations": sum(1 for h in history if h["start"] == k)})
         spent_before = obj.evaluations() + n_screen
