@@ -10,8 +10,9 @@ aerodynamics on) and each case (hover-to-waypoint steps of 0.3, 1 and 2 m, circl
 
 both through rotorpy's ``cmd_ctbm`` input (collective thrust + body moments, rotorpy's own allocation and
 rotor-speed limits), and prints per run: IAE of x, y, z (m·s), the largest position error, divergence, the
-chattering index of each torque (total variation per second in units of the vehicle's torque limit) and
-the fraction of time each torque is at that limit.
+chattering index of each torque (total variation per second in units of the vehicle's torque limit),
+the fraction of time each torque is at that limit and, for an adaptive law, the largest k̂ and the fraction
+of steps with a k̂ at its projection cap (read from the generated controller's memory).
 
 State mapping (rotorpy → afotis): position and world velocity as they are; the scalar-last quaternion →
 ZYX Euler angles ``(φ, θ, ψ)`` (the plant's ``R = Rz(ψ) Ry(θ) Rx(φ)``); body rates ω → Euler-angle rates
@@ -92,8 +93,21 @@ def case_reference(case, t):
     return CASES[case][2](t)
 
 
-def fly(vehicle_name, quad_params, case, dt, controller=None):
-    """One run on rotorpy; ``controller`` is a :class:`codegen.CompiledController` or None (SE3Control)."""
+def _khat_slices(compiled, caps):
+    """``[(memory slice, caps)]`` of the adaptive gains k̂ in a generated controller's memory."""
+    out, at = [], 0
+    for name, size in compiled.meta["memory_layout"]:
+        chans = {"khat_pos": ("x", "y", "z"), "khat_att": ("phi", "theta", "psi")}.get(name)
+        if chans and any(c in caps for c in chans):
+            out.append((slice(at, at + size), np.array([caps.get(c, np.inf) for c in chans])))
+        at += size
+    return out
+
+
+def fly(vehicle_name, quad_params, case, dt, controller=None, caps=None):
+    """One run on rotorpy; ``controller`` is a :class:`codegen.CompiledController` or None (SE3Control).
+    ``caps`` (``CascadeController.khat_caps``) makes the run also return ``{"max", "at_cap"}`` of its k̂:
+    the largest value and the fraction of steps with a k̂ at its projection cap (else ``None``)."""
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.vehicles.multirotor import Multirotor
     start, T, _ = CASES[case]
@@ -107,6 +121,8 @@ def fly(vehicle_name, quad_params, case, dt, controller=None):
     n = int(round(T / dt))
     err, U = np.zeros((n, 3)), np.zeros((n, 4))
     diverged = None
+    watch = _khat_slices(controller, caps) if controller is not None and caps else []
+    kmax, at_cap = 0.0, 0
     for k in range(n):
         t = k * dt
         r, rd, rdd = case_reference(case, t)
@@ -117,6 +133,10 @@ def fly(vehicle_name, quad_params, case, dt, controller=None):
             U[k] = [u["cmd_thrust"], *u["cmd_moment"]]
         else:
             U[k], _ = controller.step(euler_state(state), np.concatenate([r, rd, rdd]))
+            if watch:
+                mem = controller.memory
+                kmax = max(kmax, *(float(mem[sl].max()) for sl, _ in watch))
+                at_cap += any(np.any(mem[sl] >= (1 - 1e-6) * cap) for sl, cap in watch)
         err[k] = state["x"] - r[:3]
         state = vehicle.step(state, {"cmd_thrust": U[k, 0], "cmd_moment": U[k, 1:]}, dt)
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, 1 - 2 * (state["q"][0] ** 2 + state["q"][1] ** 2)))))
@@ -124,10 +144,11 @@ def fly(vehicle_name, quad_params, case, dt, controller=None):
             diverged = f"t = {t + dt:.2f} s"
             err, U = err[:k + 1], U[:k + 1]
             break
-    return err, U, diverged
+    khat = {"max": kmax, "at_cap": at_cap / U.shape[0]} if watch else None
+    return err, U, diverged, khat
 
 
-def summarise(err, U, dt, u_max, diverged):
+def summarise(err, U, dt, u_max, diverged, khat=None):
     T = U.shape[0] * dt
     tv = np.sum(np.abs(np.diff(U, axis=0)), axis=0)
     return {"IAE": dict(zip("xyz", (np.sum(np.abs(err), axis=0) * dt).tolist())),
@@ -136,7 +157,8 @@ def summarise(err, U, dt, u_max, diverged):
             "diverged": diverged,
             "chattering": dict(zip(("U2", "U3", "U4"), (tv[1:] / (T * u_max[1:])).tolist())),
             "saturation": dict(zip(("U2", "U3", "U4"),
-                                   (np.abs(U[:, 1:]) >= (1 - 1e-6) * u_max[1:]).mean(axis=0).tolist()))}
+                                   (np.abs(U[:, 1:]) >= (1 - 1e-6) * u_max[1:]).mean(axis=0).tolist())),
+            "khat": khat}
 
 
 def main(argv=None):
@@ -169,26 +191,29 @@ def main(argv=None):
             params = vehicles.params(vname)
             u_max = params.u_max()
             qp = rotorpy_params[vname]
-            flyers = [("se3", None, "rotorpy SE3Control")]
+            flyers = [("se3", None, "rotorpy SE3Control", None)]
             for cname in args.controllers.split(","):
                 ctrl = controllers.get(cname, tuned=args.gain_set, vehicle=vname)
                 gains = ctrl.gains({k: v for k, v in overrides.items() if k in ctrl.gain_names})
                 folder = codegen.generate(ctrl, os.path.join(tmp, f"{vname}-{cname}"), gains=gains, params=params, h=dt,
                                           moments=args.moments, real=args.real)
-                flyers.append((cname, codegen.CompiledController(folder), ctrl.provenance.get("source")))
+                flyers.append((cname, codegen.CompiledController(folder), ctrl.provenance.get("source"),
+                               ctrl.khat_caps(params)))
             for case in args.cases.split(","):
-                for name, compiled, source in flyers:
+                for name, compiled, source, caps in flyers:
                     t0 = time.perf_counter()
-                    err, U, div = fly(vname, qp, case, dt, compiled)
+                    err, U, div, khat = fly(vname, qp, case, dt, compiled, caps)
                     row = {"vehicle": vname, "case": case, "controller": name, "gains": source,
-                           **summarise(err, U, dt, u_max, div), "wall_s": time.perf_counter() - t0}
+                           **summarise(err, U, dt, u_max, div, khat), "wall_s": time.perf_counter() - t0}
                     rows.append(row)
                     print(f"{vname:<11} {case:<12} {name:<9} IAE x {row['IAE']['x']:7.3f} y {row['IAE']['y']:7.3f} "
                           f"z {row['IAE']['z']:7.3f} | max err {row['max_error']:6.3f} m | chatter/s "
                           + " ".join(f"{row['chattering'][u]:7.3f}" for u in ("U2", "U3", "U4"))
                           + " | at limit " + " ".join(f"{row['saturation'][u] * 100:5.1f}%" for u in ("U2", "U3", "U4"))
+                          + (f" | k̂ max {khat['max']:.3g}, at cap {100 * khat['at_cap']:.2f}%" if khat else "")
                           + f" | {'DIVERGED ' + div if div else 'ok'}", flush=True)
-    print("\nverdict (per vehicle × case: position IAE vs SE3, chattering ≤ 1 /s on every torque, no divergence):")
+    print("\nverdict (per vehicle × case: position IAE vs SE3, chattering ≤ 1 /s on every torque, no divergence, "
+          "k̂ never at its cap):")
     ok_all = True
     for vname in args.vehicles.split(","):
         for case in args.cases.split(","):
@@ -197,7 +222,7 @@ def main(argv=None):
                 if r["vehicle"] != vname or r["case"] != case or r["controller"] == "se3":
                     continue
                 ok = (r["diverged"] is None and r["IAE_pos"] <= se3["IAE_pos"]
-                      and max(r["chattering"].values()) <= 1.0)
+                      and max(r["chattering"].values()) <= 1.0 and not (r["khat"] and r["khat"]["at_cap"] > 0))
                 ok_all &= ok
                 print(f"  {vname:<11} {case:<12} {r['controller']:<9} IAE {r['IAE_pos']:7.3f} vs SE3 {se3['IAE_pos']:7.3f}, "
                       f"max chatter {max(r['chattering'].values()):6.3f} /s, "

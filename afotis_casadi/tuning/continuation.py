@@ -114,7 +114,10 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     steps = np.diff([h["wall"] for h in r1.history])
     per_iteration = (float(np.median(steps)) if steps.size else r1.wall) / ratio
     left = None if wall is None else wall - (time.perf_counter() - t_start)
-    if ended and budget - spent > 0 and (left is None or left > 2 * per_iteration + 2 * t_full):
+    # the whole-run stage builds its objective and flies its start before IPOPT's first callback can stop it
+    from .nlp import GRADIENT_COST  # (nlp imports this module)
+    first = r1.details["build_s"] + (2 + GRADIENT_COST) * t_full
+    if ended and budget - spent > 0 and (left is None or left > first + 2 * per_iteration + 2 * t_full):
         # from the best point on the whole runs so far: a prefix optimum that does not carry over is no start
         c_from, _, _ = min(candidates, key=lambda c: c[0])
         z_from = z1 if c_from == c1 else watch["best"][1] if c_from == watch["best"][0] else z_start
