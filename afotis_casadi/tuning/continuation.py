@@ -115,8 +115,8 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     per_iteration = (float(np.median(steps)) if steps.size else r1.wall) / ratio
     left = None if wall is None else wall - (time.perf_counter() - t_start)
     # the whole-run stage builds its objective and flies its start before IPOPT's first callback can stop it
-    from .nlp import GRADIENT_COST  # (nlp imports this module)
-    first = r1.details["build_s"] + (2 + GRADIENT_COST) * t_full
+    ratio_g = r1.details.get("gradient_cost_in_forward_runs", math.nan)  # a gradient in forward runs, measured
+    first = r1.details["build_s"] + (2 + (ratio_g if math.isfinite(ratio_g) else 3.0)) * t_full
     if ended and budget - spent > 0 and (left is None or left > first + 2 * per_iteration + 2 * t_full):
         # from the best point on the whole runs so far: a prefix optimum that does not carry over is no start
         c_from, _, _ = min(candidates, key=lambda c: c[0])
