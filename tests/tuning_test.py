@@ -423,7 +423,7 @@ def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
                 n = 0
                 for f in path:
                     z, n = z_of(f), n + 1
-                    if monitor(z):
+                    if monitor(z, 0):
                         stopped = "monitor"
                         break
                 seen.append(n)

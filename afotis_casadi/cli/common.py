@@ -90,10 +90,10 @@ def load_gains_file(path, controller=None):
     return data
 
 
-
 def gain_overrides(args, controller):
     """The gains ``--gains FILE`` and then ``--gain NAME=VALUE`` set (checked against ``controller``)."""
     return {**(load_gains_file(args.gains, controller) if args.gains else {}), **parse_gains(args.gain)}
+
 
 def _say(args):
     """A progress printer to stderr, or ``None`` with ``--quiet``."""

@@ -136,10 +136,7 @@ class CascadeController:
         """The body moments this controller commands a rigid airframe for its Euler-axis torques ``U``
         (:func:`~afotis_casadi.model.plant.body_command` with the yaw coupling ``ff_body`` of ``gains``, a
         gain vector: numbers, or SX as in a closed-loop step)."""
-        kappa = gains[self.gain_names.index("ff_body")]
-        if isinstance(kappa, (int, float, np.floating)):
-            kappa = float(kappa)
-        return plant.body_command(x, U, p_nom, lim, coupling=kappa)
+        return plant.body_command(x, U, p_nom, lim, coupling=gains[self.gain_names.index("ff_body")])
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -258,8 +255,8 @@ class CascadeController:
         """
         q = plant.unpack(p_nom)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
-        cascade = {"fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd",
-                   "ff_cmd", "ff_body"}
+        # the measurement settings carry the loop suffixes too, but belong to the cascade, not to a loop's law
+        cascade = {f"{g.name}_{sfx}" for g in MeasurementFilter.gains for sfx in LOOP_SUFFIX.values()}
         kp = {n[:-4]: v for n, v in k.items() if n.endswith("_pos") and n not in cascade}
         ka = {n[:-4]: v for n, v in k.items() if n.endswith("_att") and n not in cascade}
         # a gain with a channel ratio becomes one value per channel (the laws act elementwise)

@@ -61,7 +61,8 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     ----------
     stage : ``stage(problem, budget, wall, z_first, monitor=None) -> TuningResult``, one NLP stage
         (``z_first``: its start in unit coordinates of ``problem``'s box, ``None`` for the problem's start;
-        ``monitor(z) -> bool`` is called with the stage's best point after each iteration, ``True`` ends it).
+        ``monitor(z, start) -> bool`` is called with the stage's best point and the IPOPT start's index after
+        each iteration, ``True`` ends that start).
     budget : forward-run equivalents of whole runs; a prefix run counts ``prefix / T`` of one.
     wall : seconds for everything (``None``: no limit), measured from ``t_start``.
 
@@ -83,9 +84,12 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     left = None if wall is None else wall - (time.perf_counter() - t_start) - t_full
     if left is not None and left <= 0:
         raise ParameterError(f"wall {wall:g} s leaves nothing for the NLP after the start's cost ({t_full:.2g} s)")
-    watch = {"iterations": 0, "since": 0, "best": (c_start, np.asarray(z_start, dtype=float)), "checks": []}
+    watch = {"start": None, "iterations": 0, "since": 0, "best": (c_start, np.asarray(z_start, dtype=float)),
+             "checks": []}
 
-    def monitor(z):
+    def monitor(z, start):
+        if start != watch["start"]:  # a new IPOPT start of the stage: its own count and patience
+            watch.update(start=start, iterations=0, since=0)
         watch["iterations"] += 1
         if watch["iterations"] % MONITOR_EVERY:
             return False
@@ -104,9 +108,10 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     if progress:
         progress(f"nlp prefix {prefix:g} s: cost {r1.cost:.6g} there, {c1:.6g} on the whole runs (start "
                  f"{c_start:.6g}, best watched {watch['best'][0]:.6g}), {time.perf_counter() - t_start:.1f} s")
-    candidates = [(c_start, problem.full_gains(z_start), "start"), (c1, r1.gains, "prefix")]
+    # (whole-run cost, gains, which, unit point)
+    candidates = [(c_start, problem.full_gains(z_start), "start", z_start), (c1, r1.gains, "prefix", z1)]
     if watch["best"][0] < c_start:
-        candidates.append((watch["best"][0], problem.full_gains(watch["best"][1]), "watched"))
+        candidates.append((watch["best"][0], problem.full_gains(watch["best"][1]), "watched", watch["best"][1]))
     stages = [{"horizon": prefix, **_stage_figures(r1)}]
     history = [{**h, "evaluations": h["evaluations"] * ratio, "horizon": prefix} for h in r1.history]
     ended = {s["stopped_by"] for s in r1.details["starts"]} <= {"ipopt", "monitor"}
@@ -119,15 +124,14 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     first = r1.details["build_s"] + (2 + (ratio_g if math.isfinite(ratio_g) else 3.0)) * t_full
     if ended and budget - spent > 0 and (left is None or left > first + 2 * per_iteration + 2 * t_full):
         # from the best point on the whole runs so far: a prefix optimum that does not carry over is no start
-        c_from, _, _ = min(candidates, key=lambda c: c[0])
-        z_from = z1 if c_from == c1 else watch["best"][1] if c_from == watch["best"][0] else z_start
+        z_from = min(candidates, key=lambda c: c[0])[3]
         r2 = stage(problem, budget - spent, None if left is None else left - t_full, z_from)
         spent += r2.evaluations
-        candidates.append((r2.cost, r2.gains, "whole"))
+        candidates.append((r2.cost, r2.gains, "whole", None))
         stages.append({"horizon": run_horizon(problem), **_stage_figures(r2)})
         offset = history[-1]["evaluations"] if history else 0.0
         history += [{**h, "evaluations": h["evaluations"] + offset, "horizon": None} for h in r2.history]
-    cost, gains, which = min(candidates, key=lambda c: c[0])
+    cost, gains, which, _ = min(candidates, key=lambda c: c[0])
     last = r2 if which == "whole" else r1
     details = {**last.details, "prefix": prefix, "stages": stages, "winner": which, "watch": watch["checks"],
                "relative_difference": max(s["relative_difference"] for s in stages),

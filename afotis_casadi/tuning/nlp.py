@@ -415,7 +415,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                 if now + per_iteration > obj.deadline:
                     obj.timed_out = True
                     return True
-            if monitor is not None and obj.best[1] is not None and monitor(obj.best[1]):
+            if monitor is not None and obj.best[1] is not None and monitor(obj.best[1], k):
                 obj.stopped_by_monitor = True
                 return True
             return used + _per_iteration(obj) * n_cases > allowance
