@@ -390,8 +390,9 @@ def test_nlp_prefix_is_checked_in_one_line():
 
 
 def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
-    """The prefix stage's point is flown on the whole runs every MONITOR_EVERY iterations; MONITOR_PATIENCE
-    checks without a better whole-run cost end it, and the whole runs continue from the best point by whole-run
+    """The prefix stage's point is flown on the whole runs every MONITOR_EVERY iterations (beside the stage,
+    taken in MONITOR_EVERY iterations later); MONITOR_PATIENCE checks without a better whole-run cost end it
+    (at the same iteration however fast the checks run), and the whole runs continue from the best point by whole-run
     cost: a watched point, the prefix stage's own point, or the start (a prefix optimum that does not carry
     over is no start for the rest); the result is the best candidate on the whole runs. (The prefix stage here
     walks a path of λ1 of our choosing: with the hand-set λ1 = 2 the 3 s runs cost 0.99, at 0.4 λ1 1.13, 0.7 λ1
@@ -416,7 +417,7 @@ def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
     for label, (path, z_want, how) in cases.items():
         seen = []
 
-        def stage(prob, budget, wall, z_first, monitor=None, seen=seen, path=path):
+        def stage(prob, budget, wall, z_first, monitor=None, after=0.0, seen=seen, path=path):
             seen.append((prob.horizon, None if z_first is None else np.asarray(z_first).copy()))
             stopped, z = "ipopt", np.asarray(z_first if z_first is not None else prob.z_start)
             if prob.horizon == 1.0:
@@ -433,13 +434,149 @@ def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
                                                                            "cost": c}],
                                 {"starts": [{"stopped_by": stopped}], "relative_difference": 0.0, "build_s": 0.0})
 
-        r = continuation.tune_prefix_first(p, 1.0, stage, 400, None, None, None, 0.0)
+        r = continuation.tune_prefix_first(p, 1.0, stage, 400, None, None, None, 0.0, watched=True)
         (h1, z1), steps, (h2, z2) = seen
         assert h1 == 1.0 and z1 is None and h2 == 3.0, label
         assert r.details["stages"][0]["starts"][0]["stopped_by"] == how, label
-        if how == "monitor":  # checks at every·(1, 2, 3, 4): better, better, worse, worse -> stop
-            assert steps == every * (2 + patience), label
-        assert len(r.details["watch"]) == steps // every
+        if how == "monitor":  # checks at every·(1, 2, 3, 4): better, better, worse, worse, each taken in
+            # every iterations later -> the stop at every·5, with no check sent then
+            assert steps == every * (3 + patience), label
+            assert len(r.details["watch"]) == steps // every - 1
+        else:
+            assert len(r.details["watch"]) == steps // every
         assert np.allclose(z2, z_want), label
         best = min(c_start, cost[path[-1]], *(w["cost"] for w in r.details["watch"]), r.details["stages"][1]["cost"])
         assert r.cost == best, label
+
+
+def test_a_gradient_at_the_point_just_flown_reuses_that_forward_sweep(monkeypatch):
+    """IPOPT asks the value at a trial point, then the gradient there: the kept forward sweep serves the
+    gradient (one forward sweep for both), and its numbers are bit for bit those of a fresh evaluation; a
+    value at another point in between, or a cost that keeps no states, runs the sweep again."""
+    from afotis_casadi.sim import compiled as compiled_mod
+    sweeps = []
+    forward = compiled_mod.AdjointRollout.forward
+
+    def counted(self, *a, **k):
+        sweeps.append(1)
+        return forward(self, *a, **k)
+
+    monkeypatch.setattr(compiled_mod.AdjointRollout, "forward", counted)
+    c, sim = _flown("afotismc")
+    dist = scenarios.get("S5").with_seed(3)
+    kw = dict(effort=0.01, chatter=0.1, chatter_limit=0.9)
+    kept, fresh = tuning.RolloutCost(sim, 0.5, dist, jit=True, **kw), tuning.RolloutCost(sim, 0.5, dist, jit=True, **kw)
+    fresh.release_trajectory()
+    assert kept.trajectory_bytes == (kept.n_steps + 1) * kept.compiled.adjoint.nx * 8 and fresh.trajectory_bytes == 0
+    x1 = kept.x0_gains
+    x2 = x1 * 1.01
+    J = kept(x1)
+    Jg, g = kept.value_and_gradient(x1)
+    assert len(sweeps) == 1 and Jg == J
+    Jf, gf = fresh.value_and_gradient(x1)
+    assert Jf == J and np.array_equal(g, gf) and len(sweeps) == 2
+    kept(x2)
+    Jg2, g2 = kept.value_and_gradient(x1)  # the kept sweep is x2's now: x1's runs again
+    assert len(sweeps) == 4 and Jg2 == J and np.array_equal(g2, g)
+    fresh(x1)
+    fresh.value_and_gradient(x1)
+    assert len(sweeps) == 6
+
+
+def test_nlp_objective_caches_repeated_requests_and_counts_what_it_runs():
+    """The value and gradient at one point cost one forward sweep and one gradient in the count, however
+    often IPOPT asks them (it asks the start's gradient twice); the start's cost flown before IPOPT is the
+    first value it gets."""
+    from afotis_casadi.tuning.nlp import _Objective
+    p = tuning.TuningProblem("afotismc", horizon=0.3, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos", "lam1_att"))
+    obj = _Objective(p)
+    z = p.z_start
+    obj.remember(z, [obj.costs[0](p.box.to_gains(z))])
+    v = obj.value(z)
+    assert obj.n_forward == 0 and v == pytest.approx(tuning.true_cost(p, p.full_gains(z)), rel=1e-12)
+    J1, g1 = obj.value_and_gradient(z)
+    J2, g2 = obj.value_and_gradient(z)
+    assert obj.n_gradient == 1 and J1 == J2 == v and np.array_equal(g1, g2)
+    g2[:] = 0  # the cache hands out copies
+    assert np.array_equal(obj.value_and_gradient(z)[1], g1)
+    z2 = np.clip(z + 0.05, 0, 1)
+    obj.value(z2)
+    obj.value(z2)
+    assert obj.n_forward == 1 and obj.evaluations() == 1 + 3
+
+
+def test_nlp_wall_is_held_per_evaluation_and_a_refused_value_is_never_recorded():
+    """An evaluation is begun only if it ends before the deadline, judged by the longest of the last five of
+    its kind (the first, which loads code and touches fresh memory, only while it is the only one); a
+    gradient at a point not just flown adds a forward sweep. A refused value is one IPOPT accepts (so that it
+    asks the gradient next, whose NaN ends the solve), and it never enters the best point."""
+    import time
+
+    from afotis_casadi.tuning.nlp import GRADIENT_COST, _Objective
+    p = tuning.TuningProblem("afotismc", horizon=0.3, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos",))
+    obj = _Objective(p)
+    obj._took = {"value": [5.0, 0.2, 0.1], "gradient": []}
+    assert obj.expected("value") == 0.2
+    assert obj.expected("gradient") == GRADIENT_COST * 0.2
+    obj._took["gradient"] = [3.0, 0.4]
+    assert obj.expected("gradient") == 0.4 and obj.expected("gradient", reuses=False) == pytest.approx(0.6)
+    obj._took["value"] = [5.0]
+    assert obj.expected("value") == 5.0
+    obj._took = {"value": [1.0, 0.2], "gradient": [1.0, 0.4]}
+    obj.deadline = time.perf_counter() + 0.3  # a value fits, a gradient does not
+    assert not obj._past_deadline("value") and not obj.timed_out
+    assert obj._past_deadline("gradient") and obj.timed_out
+    z = p.z_start
+    obj.best = (2.0, z.copy())
+    v = obj.value(np.clip(z + 0.1, 0, 1))
+    assert v < 2.0 and obj.best == (2.0, obj.best[1]) and np.array_equal(obj.best[1], z) and obj.n_forward == 0
+    assert np.all(np.isnan(obj.value_and_gradient(np.clip(z + 0.1, 0, 1))[1]))
+
+
+def test_ipopt_first_step_spans_first_step_of_the_box(monkeypatch):
+    """IPOPT's first quasi-Newton matrix is ‖∇J(z0)‖∞ / FIRST_STEP times the identity, so its first trial
+    point lies FIRST_STEP from the start in the largest component (IPOPT's default would step the gradient
+    itself)."""
+    from afotis_casadi.tuning import nlp
+    seen = []
+    value = nlp._Objective.value
+
+    def record(self, z):
+        seen.append(np.array(z, dtype=float).ravel())
+        return value(self, z)
+
+    monkeypatch.setattr(nlp._Objective, "value", record)
+    p = tuning.TuningProblem("afotismc", horizon=0.3, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+                             names=("lam1_pos", "lam1_att", "ks_att"))
+    r = tuning.tune_nlp(p, budget=12)
+    z0 = p.z_start
+    trials = [z for z in seen if not np.array_equal(z, z0)]
+    assert trials and r.details["starts"][0]["ok"]
+    assert np.max(np.abs(trials[0] - z0)) == pytest.approx(nlp.FIRST_STEP, rel=1e-3)
+
+
+def test_simulators_of_one_scenario_share_its_samples_and_no_others():
+    """The reference and exogenous samples of a scenario are realised once per process and shared, read-only,
+    by every simulator with the same reference, step, parameters and loop (a tuner or a rematch builds one
+    per controller); another vehicle, seed or loop gets its own."""
+    sc = scenarios.get("S5")
+
+    def sim(name, vehicle="crazyflie", scenario=sc):
+        return simulate.Simulator.for_scenario(controllers.get(name, vehicle=vehicle), scenario,
+                                               params=vehicles.params(vehicle))
+
+    a, b, other = sim("fotismc"), sim("smc"), sim("fotismc", vehicle="hummingbird")
+    n = 400
+    ra, rb = a.reference_samples(n), b.reference_samples(n)
+    (ea, _), (eb, _) = a.exogenous_samples(sc.with_seed(2), n), b.exogenous_samples(sc.with_seed(2), n)
+    assert ra is rb and ea is eb and not ra.flags.writeable and not ea.flags.writeable
+    eo, _ = other.exogenous_samples(sc.with_seed(2), n)
+    assert eo is not ea
+    e3, _ = a.exogenous_samples(sc.with_seed(3), n)
+    assert e3 is not ea and not np.array_equal(e3, ea)
+    t = np.arange(n) * a.h
+    np.testing.assert_array_equal(ea, a.exogenous(sc.with_seed(2), t)[0])  # what it would realise itself
+    ideal = sim("fotismc", scenario=scenarios.get("S1"))
+    assert ideal.reference_samples(n) is not ra

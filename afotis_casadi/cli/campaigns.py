@@ -50,6 +50,9 @@ def _add_tune(sub):
     p.add_argument("--prefix", type=_positive_float,
                    help="nlp: horizon continuation, IPOPT first on the first PREFIX seconds of every run, then "
                         "judged (and continued while budget and wall remain) on the whole runs (derivations/08)")
+    p.add_argument("--watch", action="store_true",
+                   help="nlp with --prefix: fly the prefix stage's point on the whole runs every few iterations "
+                        "and end the stage when that stops improving")
     p.add_argument("--pop-size", type=int, help="ga / cmaes: population size (default ga 50, cmaes 4 + 3 ln n)")
     p.add_argument("--sigma0", type=_positive_float,
                    help="cmaes: initial step size in the box's unit-cube coordinates (default 0.3; 0.05 refines "
@@ -188,8 +191,11 @@ def cmd_tune(args):
         if args.prefix is not None:
             from ..tuning.continuation import check_prefix
             check_prefix(problem, args.prefix)
-    elif args.prefix is not None:
-        raise ParameterError(f"--prefix is the NLP's horizon continuation; --method {args.method} takes no --prefix")
+        elif args.watch:
+            raise ParameterError("--watch watches the horizon continuation: give --prefix SECONDS with it")
+    elif args.prefix is not None or args.watch:
+        flag = "--prefix" if args.prefix is not None else "--watch"
+        raise ParameterError(f"{flag} is for the NLP's horizon continuation; --method {args.method} takes no {flag}")
     pop = args.pop_size or (50 if args.method == "ga" else None)
     if args.method == "ga" and budget < pop:
         raise ParameterError(f"--budget {budget:g} must be at least one population (--pop-size {pop})")
@@ -201,7 +207,7 @@ def cmd_tune(args):
         if args.method == "nlp":
             result = tuning.tune_nlp(problem, budget=budget, starts=args.starts, seed=args.seed, evaluator=ev,
                                      progress=progress, screen=args.screen, wall=args.wall,
-                                     prefix=args.prefix)
+                                     prefix=args.prefix, watch=args.watch)
         elif args.method == "cmaes":
             result = tuning.tune_cmaes(problem, budget=int(budget), pop_size=pop, seed=args.seed, evaluator=ev,
                                        progress=progress, **({"sigma0": args.sigma0} if args.sigma0 else {}))

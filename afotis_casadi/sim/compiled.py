@@ -42,10 +42,10 @@ NATIVE = "-march=native"
 #: vectorizer fuses a multiply with an add/sub pair into vfmsubadd despite -ffp-contract=off (seen on the
 #: scheduled AFOTISMC step: one ulp off the VM at step 298 of S1).
 NO_FMA = "-mno-fma"
-#: the adjoint's flags: -O1 compiles the step and its vector-Jacobian product in a third of -O3's time (5 s
-#: against 14 s for FOTISMC on S5) for an 11 % slower gradient; the numbers are the same (no fast-math, no
-#: contraction)
-ADJOINT_FLAGS = ("-O1",) + FLAGS[1:]
+#: the adjoint's flags: -O2 compiles the step and its vector-Jacobian product faster than -O3 (3.2 s against
+#: 4.4 s for S1's AFOTISMC, -O1 2.4 s) and its gradient is as fast (7 % faster than -O1's); the numbers are
+#: the same (no fast-math, no contraction)
+ADJOINT_FLAGS = ("-O2",) + FLAGS[1:]
 
 
 class CompileError(AfotisError):

@@ -4,10 +4,13 @@ run is checked for divergence and progress is reported.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
+import hashlib
 import math
 import os
 import sys
+import threading
 import time
 
 import casadi as ca
@@ -31,6 +34,27 @@ def _available_memory():
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_AVPHYS_PAGES")
     except (ValueError, OSError, AttributeError):
         return 8 * 2 ** 30
+
+
+#: the last few exogenous and reference sample arrays, shared by every simulator of this process: a tuner or
+#: a rematch builds one simulator per controller for the same scenario and seed, and realising S1's 155,000
+#: steps of reference, gusts and noise costs ~0.3 s each time (the arrays are read-only)
+_SHARED = collections.OrderedDict()
+_SHARED_SIZE = 8
+_SHARED_LOCK = threading.Lock()
+
+
+def _shared(key, make):
+    with _SHARED_LOCK:
+        if key in _SHARED:
+            _SHARED.move_to_end(key)
+            return _SHARED[key]
+    value = make()
+    with _SHARED_LOCK:
+        _SHARED[key] = value
+        while len(_SHARED) > _SHARED_SIZE:
+            _SHARED.popitem(last=False)
+    return value
 
 
 class Simulator:
@@ -126,6 +150,17 @@ class Simulator:
                                             self.step.name_in(), ["X_traj", "Y"])
         return self._rollouts[n]
 
+    def _reference_key(self):
+        """What the reference samples depend on besides the steps (the reference's graph, the step)."""
+        if getattr(self, "_ref_key", None) is None:
+            graph = hashlib.sha256(self.reference.function().serialize().encode()).hexdigest()
+            self._ref_key = (graph, self.h, self.jit)
+        return self._ref_key
+
+    def _exogenous_key(self):
+        """What the exogenous samples depend on besides the disturbances and the steps."""
+        return (self.h, self.params.vector().tobytes(), repr(self.loop), self.layout.sampled, self.layout.noise)
+
     def exogenous(self, disturbances: Disturbances, t):
         """Per-step exogenous samples of this loop ``(exo (N, n_exo), true parameters)``: the disturbances
         (:func:`exogenous`), then the control-instant ticks and the sensor noise when the loop has them."""
@@ -145,12 +180,19 @@ class Simulator:
         key = (repr(disturbances), n_steps)  # its fields hold dicts: the exact repr is the key
         cache = self._exo_cache
         if key not in cache:
-            exo, drawn = self.exogenous(disturbances, t)
-            exo.flags.writeable = False
+            def make():
+                exo, drawn = self.exogenous(disturbances, t)
+                exo.flags.writeable = False
+                return exo, drawn
             if len(cache) >= 2:
                 cache.pop(next(iter(cache)))
-            cache[key] = (exo, drawn)
+            cache[key] = _shared(("exo", *key, self._exogenous_key()), make)
         return cache[key]
+
+    def exogenous_samples(self, disturbances: Disturbances, n_steps: int):
+        """:meth:`exogenous` at the first ``n_steps`` step times, read-only, shared with every simulator of
+        this process with the same reference, step, parameters and loop."""
+        return self._exogenous_cached(disturbances, n_steps, np.arange(n_steps) * self.h)
 
     def initial_state(self, x0=None):
         """``X(0)``: the plant state (default: the reference's), the controller's initial memory, rotors at the
@@ -172,17 +214,23 @@ class Simulator:
     def reference_samples(self, n_steps):
         """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
         if n_steps not in self._refs:
-            t = np.arange(n_steps) * self.h
-            r = None
-            if self.jit:  # compiled (cached across processes): the VM's map costs ~1 s for S1
-                try:
-                    r, rd, rdd = Sampler(self.reference.function()).sample(t)
-                except CompileError:
-                    r = None
-            if r is None:
-                r, rd, rdd = self.reference.evaluate(t)
-            self._refs[n_steps] = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
+            self._refs[n_steps] = _shared(("ref", n_steps, self._reference_key()),
+                                          lambda: self._reference_samples(n_steps))
         return self._refs[n_steps]
+
+    def _reference_samples(self, n_steps):
+        t = np.arange(n_steps) * self.h
+        r = None
+        if self.jit:  # compiled (cached across processes): the VM's map costs ~1 s for S1
+            try:
+                r, rd, rdd = Sampler(self.reference.function()).sample(t)
+            except CompileError:
+                r = None
+        if r is None:
+            r, rd, rdd = self.reference.evaluate(t)
+        out = np.ascontiguousarray(np.column_stack([r, rd, rdd]))
+        out.flags.writeable = False
+        return out
 
     def compiled(self):
         """The loop compiled with the C compiler (:class:`afotis_casadi.sim.compiled.Rollout`, cached across

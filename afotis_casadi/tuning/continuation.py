@@ -10,6 +10,7 @@ continuation").
 """
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import math
 import time
@@ -48,21 +49,28 @@ MONITOR_EVERY = 3
 MONITOR_PATIENCE = 2
 
 
-def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evaluator, progress, t_start):
-    """Run ``stage`` on the first ``prefix`` seconds, watched on the whole runs, then on the whole runs.
+def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evaluator, progress, t_start,
+                      watched=False):
+    """Run ``stage`` on the first ``prefix`` seconds (with ``watched``: watched on the whole runs), then on
+    the whole runs.
 
-    Every :data:`MONITOR_EVERY` iterations the prefix stage's best point is flown on the whole runs (the
-    validation of the shorter flight); when :data:`MONITOR_PATIENCE` checks in a row do not improve the best
-    whole-run cost, the prefix stage ends there (its optimum no longer carries over). The whole runs then
-    continue from the best point by whole-run cost (the start, a watched point or the prefix stage's result),
-    if budget and wall are left for two more iterations and the prefix stage did not end by them.
+    The prefix stage's result is flown on the whole runs. When the stage ended before the budget and the wall
+    did (IPOPT converged, or the watch ended it), the whole runs continue from the best point by whole-run
+    cost (the start, a watched point or the prefix stage's result) if there is room for an iteration.
+
+    The watch (``watched``): every :data:`MONITOR_EVERY` iterations the prefix stage's best point is flown on
+    the whole runs, on another thread beside the stage; when :data:`MONITOR_PATIENCE` checks in a row do not
+    improve the best whole-run cost, the prefix stage ends there (its optimum no longer carries over). Off by
+    default: the whole-run cost along the prefix iterates is not monotone, and on S1 it ended stages that
+    were still carrying (derivations/08, item 7).
 
     Parameters
     ----------
-    stage : ``stage(problem, budget, wall, z_first, monitor=None) -> TuningResult``, one NLP stage
-        (``z_first``: its start in unit coordinates of ``problem``'s box, ``None`` for the problem's start;
-        ``monitor(z, start) -> bool`` is called with the stage's best point and the IPOPT start's index after
-        each iteration, ``True`` ends that start).
+    stage : ``stage(problem, budget, wall, z_first, monitor=None, after=0.0) -> TuningResult``, one NLP
+        stage (``z_first``: its start in unit coordinates of ``problem``'s box, ``None`` for the problem's
+        start; ``monitor(z, start) -> bool`` is called with the stage's best point and the IPOPT start's index
+        after each iteration, ``True`` ends that start; ``after``: time to leave at the end of ``wall`` for
+        work after the stage, in units of the stage's own final check).
     budget : forward-run equivalents of whole runs; a prefix run counts ``prefix / T`` of one.
     wall : seconds for everything (``None``: no limit), measured from ``t_start``.
 
@@ -76,35 +84,66 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     prefix = check_prefix(problem, prefix)
     ratio = prefix / run_horizon(problem)
     short = dataclasses.replace(problem, horizon=prefix)
-    t0 = time.perf_counter()
     z_start = problem.z_start
-    c_start = float(true_costs(problem, [problem.full_gains(z_start)], evaluator)[0])
-    t_full = time.perf_counter() - t0  # one whole-run cost; the prefix stage's result costs one more
-    spent = 2.0  # the start's and the prefix result's whole-run costs
-    left = None if wall is None else wall - (time.perf_counter() - t_start) - t_full
-    if left is not None and left <= 0:
-        raise ParameterError(f"wall {wall:g} s leaves nothing for the NLP after the start's cost ({t_full:.2g} s)")
-    watch = {"start": None, "iterations": 0, "since": 0, "best": (c_start, np.asarray(z_start, dtype=float)),
-             "checks": []}
 
-    def monitor(z, start):
-        if start != watch["start"]:  # a new IPOPT start of the stage: its own count and patience
-            watch.update(start=start, iterations=0, since=0)
-        watch["iterations"] += 1
-        if watch["iterations"] % MONITOR_EVERY:
+    def fly(z):  # the whole runs' flown cost of unit point z, and its seconds
+        t = time.perf_counter()
+        return float(true_costs(problem, [problem.full_gains(z)], evaluator)[0]), time.perf_counter() - t
+
+    # the start's whole-run cost and the watch's checks fly on another thread (the evaluator's workers, or
+    # the second core), beside the prefix stage: the watch costs IPOPT no time
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="afotis-watch")
+    try:
+        first = pool.submit(fly, z_start)
+        watch = {"start": None, "iterations": 0, "since": 0, "best": None, "checks": [], "pending": None}
+
+        def settle():
+            """Take in the pending check (waiting for it if it has not ended)."""
+            if watch["best"] is None:
+                c0, _ = first.result()
+                watch["best"] = (c0, np.asarray(z_start, dtype=float))
+            pending = watch["pending"]
+            if pending is None:
+                return
+            iteration, fut, z = pending
+            watch["pending"] = None
+            c, _ = fut.result()
+            watch["checks"].append({"iteration": iteration, "cost": c})
+            if c < watch["best"][0]:
+                watch["best"], watch["since"] = (c, z), 0
+            else:
+                watch["since"] += 1
+
+        def monitor(z, start):
+            if start != watch["start"]:  # a new IPOPT start of the stage: its own count and patience
+                settle()
+                watch.update(start=start, iterations=0, since=0)
+            watch["iterations"] += 1
+            if watch["iterations"] % MONITOR_EVERY:
+                return False
+            # the check submitted MONITOR_EVERY iterations ago is taken in now (it has flown beside them), so
+            # the stage ends at the same iteration however fast the checks run: same problem, same result
+            settle()
+            if watch["since"] >= MONITOR_PATIENCE:
+                return True
+            zc = np.asarray(z, dtype=float).copy()
+            watch["pending"] = (watch["iterations"], pool.submit(fly, zc), zc)
             return False
-        c = float(true_costs(problem, [problem.full_gains(z)], evaluator)[0])
-        watch["checks"].append({"iteration": watch["iterations"], "cost": c})
-        if c < watch["best"][0]:
-            watch["best"], watch["since"] = (c, np.asarray(z, dtype=float).copy()), 0
-        else:
-            watch["since"] += 1
-        return watch["since"] >= MONITOR_PATIENCE
 
-    r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None, monitor=monitor)
+        left = None if wall is None else wall - (time.perf_counter() - t_start)
+        spent = 2.0  # the start's and the prefix result's whole-run costs
+        # the stage leaves room for its result's whole-run flight after it: about 1/ratio of its own final
+        # check (a flight of the prefix), with the same margin
+        r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None, monitor=monitor if watched else None,
+                   after=1.5 / ratio)
+        z1 = problem.box.to_unit([r1.gains[k] for k in problem.box.names])
+        c1, t1 = fly(z1)
+        settle()
+        c_start, t_full = first.result()
+    finally:
+        pool.shutdown(wait=True)
+    t_full = min(t_full, t1)  # (the first flight may include loading the compiled loop)
     spent += r1.evaluations * ratio + len(watch["checks"])
-    z1 = problem.box.to_unit([r1.gains[k] for k in problem.box.names])
-    c1 = float(true_costs(problem, [r1.gains], evaluator)[0])
     if progress:
         progress(f"nlp prefix {prefix:g} s: cost {r1.cost:.6g} there, {c1:.6g} on the whole runs (start "
                  f"{c_start:.6g}, best watched {watch['best'][0]:.6g}), {time.perf_counter() - t_start:.1f} s")
@@ -119,13 +158,15 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     steps = np.diff([h["wall"] for h in r1.history])
     per_iteration = (float(np.median(steps)) if steps.size else r1.wall) / ratio
     left = None if wall is None else wall - (time.perf_counter() - t_start)
-    # the whole-run stage builds its objective and flies its start before IPOPT's first callback can stop it
+    # the whole-run stage builds its objective, flies its start (the batch check beside it) and takes its
+    # first gradient before its first iteration; it is worth starting when one iteration and the final check
+    # fit after that (the wall is held per evaluation, so a partial iteration's points still count)
     ratio_g = r1.details.get("gradient_cost_in_forward_runs", math.nan)  # a gradient in forward runs, measured
-    first = r1.details["build_s"] + (2 + (ratio_g if math.isfinite(ratio_g) else 3.0)) * t_full
-    if ended and budget - spent > 0 and (left is None or left > first + 2 * per_iteration + 2 * t_full):
+    first = r1.details["build_s"] + (1 + (ratio_g if math.isfinite(ratio_g) else 3.0)) * t_full
+    if ended and budget - spent > 0 and (left is None or left > first + per_iteration + 1.5 * t_full):
         # from the best point on the whole runs so far: a prefix optimum that does not carry over is no start
         z_from = min(candidates, key=lambda c: c[0])[3]
-        r2 = stage(problem, budget - spent, None if left is None else left - t_full, z_from)
+        r2 = stage(problem, budget - spent, left, z_from)
         spent += r2.evaluations
         candidates.append((r2.cost, r2.gains, "whole", None))
         stages.append({"horizon": run_horizon(problem), **_stage_figures(r2)})

@@ -16,7 +16,7 @@ from ..model.names import CHANNELS
 from ..model.params import PARAM_NAMES
 from ..model.plant import INPUT_NAMES
 from ..sim.batch import HINGE_WEIGHT
-from ..sim.compiled import AdjointRollout, CompileError
+from ..sim.compiled import AdjointRollout, CompileError, prefault
 from ..sim.hoisting import hoist_parameters
 from ..sim.simulate import TILT_LIMIT
 
@@ -83,7 +83,7 @@ class RolloutCost:
         settings = (n, float(eps_abs), float(effort), tuple(self.names), int(block), float(chatter), limit)
         base_values = ctrl.gain_vector(gains, period=simulator.h * simulator.loop.ratio(simulator.h))
         t = np.arange(n) * simulator.h
-        exo, drawn = simulator.exogenous(disturbances, t)
+        exo, drawn = simulator.exogenous_samples(disturbances, n)
         refs = simulator.reference_samples(n)
         p = simulator.params
         x0v = np.concatenate([simulator.initial_state(), [0.0]] + ([np.zeros(4), [p.m * p.g, 0, 0, 0]]
@@ -98,11 +98,32 @@ class RolloutCost:
                           np.ascontiguousarray(refs, dtype=float), np.ascontiguousarray(exo, dtype=float),
                           np.ascontiguousarray(drawn.vector(), dtype=float),
                           np.ascontiguousarray(simulator.params.vector(), dtype=float))
+            #: keep the last forward sweep's states, so a gradient at the gains just evaluated (IPOPT asks the
+            #: value at a trial point, then the gradient there) runs the backward sweep only; memory
+            #: ``(n + 1) · n_x`` doubles held between calls (``False``: allocated per call)
+            self.keep_trajectory = True
+            # its pages faulted in on another thread while the caller goes on (129 MB for S1's AFOTISMC)
+            self._X = np.empty((n + 1, self.compiled.adjoint.nx))
+            self._prefault = prefault(self._X)
+            self._forward_of = None  # (full gain vector, final state's cost and its gradient) of self._X
             return
         self.function, self.gradient = _cost_functions(simulator, *settings)
         data = [x0v, t[None, :], refs.T, exo.T, drawn.vector(), simulator.params.vector(), base_values]
         self._value = _Buffered(self.function, data)
         self._value_grad = _Buffered(self.gradient, data)
+
+    @property
+    def trajectory_bytes(self) -> int:
+        """Bytes of the forward sweep's states held between calls (0 on the VM path or when released)."""
+        return 0 if self.compiled is None or not self.keep_trajectory else (self.n_steps + 1) * \
+            self.compiled.adjoint.nx * 8
+
+    def release_trajectory(self):
+        """Stop holding the forward sweep's states between calls (each call allocates its own again)."""
+        if self.compiled is not None:
+            if self._prefault is not None:
+                self._prefault.join()
+            self.keep_trajectory, self._X, self._forward_of, self._prefault = False, None, None, None
 
     def __call__(self, values):
         if self.compiled is not None:
@@ -219,15 +240,27 @@ class _CompiledCost:
         with self._lock:
             theta = np.asarray(self.theta(pt, pn, full), dtype=float).ravel()
         consts = [pt, pn, full, theta]
-        X = np.empty((self.n + 1, self.adjoint.nx))
-        if self.adjoint.forward(self.n, x0, t, ref, exo, consts, X) is not None:
-            return (math.nan, np.full(len(cost._idx), math.nan)) if gradient else (math.nan,)
-        with self._lock:
-            J, dJ = self.final(X[-1])
-        J = float(J)
+        kept = cost._forward_of
+        if kept is not None and np.array_equal(kept[0], full):
+            X, (J, dJ) = cost._X, kept[1]  # the states of this very forward sweep are at hand
+        else:
+            cost._forward_of = None
+            if cost.keep_trajectory:
+                if cost._X is None:
+                    cost._X = np.empty((self.n + 1, self.adjoint.nx))
+                X = cost._X
+            else:
+                X = np.empty((self.n + 1, self.adjoint.nx))
+            if self.adjoint.forward(self.n, x0, t, ref, exo, consts, X) is not None:
+                return (math.nan, np.full(len(cost._idx), math.nan)) if gradient else (math.nan,)
+            with self._lock:
+                J, dJ = self.final(X[-1])
+            J, dJ = float(J), np.asarray(dJ, dtype=float).ravel()
+            if cost.keep_trajectory:
+                cost._forward_of = (full, (J, dJ))
         if not gradient:
             return (J,)
-        _, adj = self.adjoint.backward(self.n, t, ref, exo, consts, X, np.asarray(dJ, dtype=float).ravel())
+        _, adj = self.adjoint.backward(self.n, t, ref, exo, consts, X, dJ)
         with self._lock:
             total = adj[:self.n_gains] + np.asarray(self.theta_vjp(pt, pn, full, adj[self.n_gains:])).ravel()
         return J, total[cost._idx]

@@ -1,6 +1,7 @@
 """The NLP route: IPOPT on the deployed closed loop's cost with exact gradients (SPEC §9, derivations/08)."""
 from __future__ import annotations
 
+import concurrent.futures
 import math
 import time
 
@@ -25,12 +26,23 @@ from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget
 #: 600 evaluations instead of 3.38.
 IPOPT_OPTIONS = {"hessian_approximation": "limited-memory", "limited_memory_max_history": 20,
                  "mu_strategy": "monotone", "mu_init": 1e-6, "bound_push": 1e-8, "bound_frac": 1e-8,
+                 "bound_mult_init_method": "mu-based",
                  "max_iter": 10000, "tol": 1e-8}
 
 #: what one gradient counts in the budget, in forward runs: fixed, so that the same problem, budget and seed
 #: stop at the same iterate on any machine (a measured ratio would make the result depend on the timings).
 #: Measured with the compiled adjoint, Python included: 2.9–3.2 (``gradient_cost_in_forward_runs``).
 GRADIENT_COST = 3.0
+
+#: the share of a ``wall`` kept free besides the measured reserves: the VM's speed drifts within a run
+WALL_MARGIN = 0.02
+
+#: the first L-BFGS step's length in the unit cube (its largest component): IPOPT's first quasi-Newton matrix
+#: is ``σ0 I`` with ``σ0 = ‖∇J(z0)‖∞ / FIRST_STEP`` (``limited_memory_init_val``; IPOPT's default σ0 = 1 makes
+#: the first step the gradient itself). Choice by measurement (derivations/08, item 4): on S1 from the shipped
+#: sets the gradient's largest component is ≈ 0.6, so σ0 = 1 steps a whole box width and backtracks; AFOTISMC,
+#: 4.7 s of wall: 1.819 with σ0 = 1, 1.765 with σ0 = 10
+FIRST_STEP = 0.1
 
 IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "User_Requested_Stop", "Maximum_Iterations_Exceeded",
             "Search_Direction_Becomes_Too_Small", "Feasible_Point_Found")
@@ -52,13 +64,20 @@ def check_nlp(problem: TuningProblem):
             f"method (--method ga or --method cmaes)")
 
 
+#: the runs' forward-sweep states are kept between a value and the gradient at the same point up to this
+#: much memory in all (S1's AFOTISMC: 129 MB a run); beyond it every gradient runs its forward sweep again
+KEEP_TRAJECTORIES_BYTES = 2 << 30
+
+
 class _Objective:
     """The problem's cost over its runs (:class:`RolloutCost` of the deployed loop), in unit-cube
     coordinates, with evaluation counting and a record of the best point seen.
 
-    A gradient evaluation also yields the value; it is cached so IPOPT's value request at the same point
-    costs nothing. ``evaluations`` counts forward runs plus gradients at :data:`GRADIENT_COST` each;
-    ``ratio`` is the measured one (mean gradient time / mean forward time in this run), reported only.
+    A gradient evaluation also yields the value, and both are cached: IPOPT's repeated requests at one point
+    cost nothing (it asks the gradient at the start twice), and a gradient at the point whose value was just
+    flown runs the backward sweep only (:class:`RolloutCost` keeps that forward sweep). ``evaluations``
+    counts forward runs plus gradients at :data:`GRADIENT_COST` each; ``ratio`` is the measured one (mean
+    gradient time / mean forward time in this run), reported only.
     """
 
     def __init__(self, problem: TuningProblem, threads=1):
@@ -81,6 +100,9 @@ class _Objective:
             self.costs.append(RolloutCost(sim, T, plant, problem.eps_abs, problem.effort,
                                           names=problem.box.names, jit=problem.jit, chatter=problem.chatter,
                                           chatter_limit=problem.chatter_limit))
+        if sum(c.trajectory_bytes for c in self.costs) > KEEP_TRAJECTORIES_BYTES:
+            for c in self.costs:
+                c.release_trajectory()
         self.build_time = time.perf_counter() - t0
         # the runs are independent: the compiled sweeps release the GIL, so threads use the cores
         self.threads = max(1, min(int(threads), len(self.costs)))
@@ -90,13 +112,14 @@ class _Objective:
             self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="afotis-nlp")
         self.n_forward = self.n_gradient = 0
         self.t_forward = self.t_gradient = 0.0
-        self._cache = None
+        self._cache = self._grad_cache = None
         self.best = (math.inf, None)  # (true combined cost, z) of the best point evaluated
         self.best_finite = (math.inf, None)  # best point whose gradient was finite (restart point)
         self.limit = math.inf  # evaluations allowed; beyond it values and gradients are NaN (IPOPT stops)
         self.exhausted = False
         self.timed_out = self.stopped_by_monitor = False
-        self.deadline = math.inf  # perf_counter time after which values are NaN (IPOPT then stops)
+        self.deadline = math.inf  # perf_counter time by which every evaluation must have ended
+        self._took = {"value": [], "gradient": []}  # seconds of the evaluations that ran a sweep
 
     def _combine(self, values):
         """``(J, dJ/dJ_i weights)`` of the runs' costs; ``max`` becomes log-sum-exp for IPOPT."""
@@ -142,31 +165,75 @@ class _Objective:
             return self._cache[1]
         if self.evaluations() + len(self.costs) > self.limit:
             self.exhausted = True
-            return math.nan
-        if time.perf_counter() > self.deadline:
-            self.timed_out = True
-            return math.nan
+            return self._refused()
+        if self._past_deadline("value"):
+            return self._refused()
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
         values = self._map(lambda c: c(g))
         J, _ = self._combine(values)
+        self._took["value"].append(time.perf_counter() - t0)
         self.t_forward += time.perf_counter() - t0
         self.n_forward += 1
         self._record(z, values)
         self._cache = (z.copy(), J)
         return J
 
+    def expected(self, kind, reuses=True):
+        """Seconds an evaluation of ``kind`` ("value" or "gradient") is expected to take: the longest of the
+        last five (the first of a kind, which loads the code and touches fresh memory, only while it is the
+        one there is); a gradient at a point not just flown also runs its forward sweep."""
+        def longest(k):
+            took = self._took[k]
+            return max(took[1:][-5:] or took or [math.nan])
+        t = longest(kind)
+        if kind == "gradient":
+            if not math.isfinite(t):
+                t = GRADIENT_COST * longest("value")
+            if not reuses:
+                t += longest("value")
+        return t
+
+    def _past_deadline(self, kind, reuses=True):
+        """Whether an evaluation started now would end after the deadline (then the wall ends this start:
+        the values are NaN, IPOPT stops, and the best point evaluated is the result)."""
+        if self.deadline == math.inf:
+            return False
+        t = self.expected(kind, reuses)
+        if time.perf_counter() + (t if math.isfinite(t) else 0.0) > self.deadline:
+            self.timed_out = True
+        return self.timed_out
+
+    def _refused(self):
+        """The value returned for an evaluation the budget or the wall refuses. A NaN has IPOPT cut its step
+        back (and then try a restoration) about a thousand times, 80 ms of calls on S1; a value it accepts has
+        it ask the gradient next, whose NaN ends the solve at once. It is never recorded: the result is the
+        best point flown (``best``)."""
+        best = self.best[0]
+        return best - abs(best) - 1.0 if math.isfinite(best) else -1.0
+
+    def remember(self, z, values, seconds=None):
+        """Cache the runs' ``values`` at ``z`` (flown outside :meth:`value`, e.g. the start's cost)."""
+        self._cache = (np.asarray(z, dtype=float).ravel().copy(), self._combine(values)[0])
+        if seconds is not None:
+            self._took["value"].append(float(seconds))
+
     def value_and_gradient(self, z):
         z = np.asarray(z, dtype=float).ravel()
+        if self._grad_cache is not None and np.array_equal(self._grad_cache[0], z):
+            J, dz = self._grad_cache[1], self._grad_cache[2]
+            if np.all(np.isfinite(dz)) and J < self.best_finite[0]:
+                self.best_finite = (J, z.copy())
+            return J, dz.copy()
         if self.evaluations() + GRADIENT_COST * len(self.costs) > self.limit:
             self.exhausted = True
             return math.nan, np.full(z.size, np.nan)
-        if time.perf_counter() > self.deadline:
-            self.timed_out = True
+        if self._past_deadline("gradient", reuses=self._cache is not None and np.array_equal(self._cache[0], z)):
             return math.nan, np.full(z.size, np.nan)
         g = self.problem.box.to_gains(z)
         t0 = time.perf_counter()
         parts = self._map(lambda c: c.value_and_gradient(g))
+        self._took["gradient"].append(time.perf_counter() - t0)
         J, w = self._combine([p[0] for p in parts])
         dJ = sum(wi * p[1] for wi, p in zip(w, parts))
         self._record(z, [p[0] for p in parts])
@@ -177,7 +244,9 @@ class _Objective:
         self.t_gradient += time.perf_counter() - t0
         self.n_gradient += 1
         self._cache = (z.copy(), J)
-        return J, dJ * self.problem.box.dgains_dz(z)
+        dz = dJ * self.problem.box.dgains_dz(z)
+        self._grad_cache = (z.copy(), J, dz.copy())
+        return J, dz
 
     def projected_gradient(self, z):
         """``‖P(z − ∇J) − z‖∞`` on the unit cube: 0 at a bound-constrained stationary point."""
@@ -297,7 +366,7 @@ def check_multistart(starts, screen, budget, prefix=""):
 
 
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
-             ipopt_options=None, screen=0, wall=None, prefix=None) -> TuningResult:
+             ipopt_options=None, screen=0, wall=None, prefix=None, watch=False) -> TuningResult:
     """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
 
     The objective is :class:`RolloutCost` of the law that flies (its regularisation widths > 0, checked by
@@ -322,6 +391,8 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     prefix : seconds; horizon continuation (:mod:`afotis_casadi.tuning.continuation`): IPOPT first on the first
         ``prefix`` seconds of every run, its result judged (and, with budget and wall left, continued) on the
         whole runs. ``None``: the whole runs from the start.
+    watch : with a ``prefix``, fly the prefix stage's point on the whole runs every few iterations and end the
+        stage when that stops improving (:func:`afotis_casadi.tuning.continuation.tune_prefix_first`).
 
     Raises
     ------
@@ -336,39 +407,49 @@ def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=Non
     t_start = time.perf_counter()
     threads = evaluator.workers if evaluator is not None and evaluator.backend == "processes" else 1
 
-    def stage(prob, stage_budget, stage_wall, z_first, multistart=True, monitor=None):
+    def stage(prob, stage_budget, stage_wall, z_first, multistart=True, monitor=None, after=0.0):
         t0 = time.perf_counter()  # the stage's wall includes building its objective
         obj = _Objective(prob, threads)
         try:
             return _tune(prob, obj, stage_budget, starts if multistart else 1, seed, evaluator, progress,
-                         ipopt_options, screen if multistart else 0, t0, stage_wall, z_first, monitor)
+                         ipopt_options, screen if multistart else 0, t0, stage_wall, z_first, monitor, after)
         finally:
             obj.close()
 
     if prefix is not None:  # (it checks the prefix first)
         return continuation.tune_prefix_first(
-            problem, prefix, lambda p, b, w, z, monitor=None: stage(p, b, w, z, multistart=z is None,
-                                                                    monitor=monitor),
-            budget, wall, evaluator, progress, t_start)
+            problem, prefix, lambda p, b, w, z, monitor=None, after=0.0: stage(
+                p, b, w, z, multistart=z is None, monitor=monitor, after=after),
+            budget, wall, evaluator, progress, t_start, watched=watch)
     return stage(problem, budget, wall, None)
 
 
 def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options, screen, t_start, wall=None,
-          z_first=None, monitor=None):
+          z_first=None, monitor=None, after=0.0):
     box = problem.box
     n = len(box.names)
     z_default = problem.z_start if z_first is None else np.asarray(z_first, dtype=float)
     n_cases = len(problem.cases)
     g_default = box.to_gains(z_default)
-    t0 = time.perf_counter()
-    start_values = [c(g_default) for c in obj.costs]
-    t_one = time.perf_counter() - t0  # one cost of every run (the final check costs about two)
-    cost_default = problem.combine(start_values)
-    start_flies = bool(np.all(np.isfinite(start_values)))
-    if wall is not None and start_flies:
+    check = None
+    if wall is not None:
         # the final check flies the winner on the batch path; its first use in a process loads the compiled
-        # loop (about 1 s on S1), which would land after the deadline: pay it now, on the start
-        true_costs(problem, [problem.full_gains(z_default)], evaluator)
+        # loop (about 1 s on S1), which would land after the deadline: pay it now, on the start, timed, while
+        # this thread flies the start's cost
+        def timed_check():
+            t = time.perf_counter()
+            true_costs(problem, [problem.full_gains(z_default)], evaluator)
+            return time.perf_counter() - t
+        pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="afotis-check")
+        check = pool.submit(timed_check)
+        pool.shutdown(wait=False)
+    t0 = time.perf_counter()
+    start_values = obj._map(lambda c: c(g_default))
+    t_one = time.perf_counter() - t0  # one cost of every run
+    cost_default = problem.combine(start_values)
+    obj.remember(z_default, start_values, t_one)  # IPOPT's first request is this value
+    start_flies = bool(np.all(np.isfinite(start_values)))
+    t_check = check.result() if check is not None else 2 * t_one
     screened = []
     n_screen = n_cases  # the start's cost above; then the screening
     if screen:
@@ -400,39 +481,45 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
             else (math.inf, None)
         started = time.perf_counter() - t_start  # this start's beginning, for the wall stop
 
-        def on_iteration(z, f, k=k, allowance=allowance, started=started):
+        def on_iteration(z, f, k=k, allowance=allowance):
             used = obj.evaluations() + n_screen
             history.append({"evaluations": used, "wall": time.perf_counter() - t_start, "cost": f, "start": k})
             if progress:
                 progress(f"nlp start {k + 1}/{len(z_starts)} iter {len(history)}: cost {f:.6g}, "
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
-            if wall is not None:  # stop cleanly when the next iteration could pass the deadline
-                now = time.perf_counter()
-                # the longest iteration of this start so far, not the mean: one with a long line search ran
-                # the mean estimate past a 10 % wall on a slow VM phase (derivations/08, "The run after")
-                times = [started] + [h["wall"] for h in history if h["start"] == k]
-                per_iteration = max(b - a for a, b in zip(times, times[1:]))
-                if now + per_iteration > obj.deadline:
-                    obj.timed_out = True
-                    return True
-            if monitor is not None and obj.best[1] is not None and monitor(obj.best[1], k):
+            if obj.timed_out:  # an evaluation was refused for the wall: this start is over
+                return True
+            # the watch flies whole runs (about one final check each): not when it would pass the deadline
+            if monitor is not None and obj.best[1] is not None and time.perf_counter() + t_check <= obj.deadline \
+                    and monitor(obj.best[1], k):
                 obj.stopped_by_monitor = True
                 return True
             return used + _per_iteration(obj) * n_cases > allowance
 
-        x = ca.MX.sym("z", n)
-        value = _Value(obj, n)
-        iteration = _Iteration(n, on_iteration)
-        opts = {"iteration_callback": iteration, "print_time": False, "show_eval_warnings": False,
-                "ipopt": {**IPOPT_OPTIONS, "print_level": 0, "sb": "yes", **(ipopt_options or {})}}
-        solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         restarts, z_run = 0, np.asarray(z0, dtype=float)
         obj.best_finite = (math.inf, None)
         obj.exhausted = obj.timed_out = obj.stopped_by_monitor = False
         obj.limit = allowance - n_screen
-        if wall is not None:  # this start's share of what is left, less the final check (about 2 costs)
+        if wall is not None:
+            # this start's share of what is left, less the final check (1.5 times the start's, for the
+            # VM's drift). The wall is held per evaluation (_Objective._past_deadline): one that would end
+            # after the deadline is not begun, and the best point evaluated so far is the result, so no
+            # partial iteration is lost (derivations/08, item 7)
             left = wall - started
-            obj.deadline = t_start + started + left / (len(z_starts) - k) - 2 * t_one
+            obj.deadline = t_start + started + left / (len(z_starts) - k) - (1.5 + after) * t_check \
+                - WALL_MARGIN * wall
+        first = {}
+        if FIRST_STEP and "limited_memory_init_val" not in (ipopt_options or {}):
+            _, g0 = obj.value_and_gradient(z_run)  # (cached: IPOPT's first request)
+            gmax = float(np.max(np.abs(g0))) if np.all(np.isfinite(g0)) else 0.0
+            if gmax > 0:
+                first = {"limited_memory_init_val": gmax / FIRST_STEP}
+        x = ca.MX.sym("z", n)
+        value = _Value(obj, n)
+        iteration = _Iteration(n, on_iteration)
+        opts = {"iteration_callback": iteration, "print_time": False, "show_eval_warnings": False,
+                "ipopt": {**IPOPT_OPTIONS, **first, "print_level": 0, "sb": "yes", **(ipopt_options or {})}}
+        solver = ca.nlpsol("tuner", "ipopt", {"x": x, "f": value(x)}, opts)
         while True:
             solver(x0=z_run, lbx=0.0, ubx=1.0)
             status = solver.stats()["return_status"]
