@@ -11,7 +11,7 @@ Problems (each controller's deployable variant, every method from the same start
   at ``retune.REGULARISATION_START`` where the start has them at 0.
 
 The NLP gets ``--wall-share`` (default 10 %) of the GA's wall, building and compiling included, when the
-GA runs first. On ``paper-S1`` it uses horizon continuation (``--nlp-prefix``, default the first 50 s of
+GA runs first. On ``paper-S1`` it uses horizon continuation (``--nlp-prefix``, default the first 60 s of
 S1's 155 s first, then judged on the whole run; ``tuning.continuation``). Start (the same for every method): ``warm`` (default) is the set ``afotis tune`` starts from — the
 vehicle's shipped set, what ``afotis simulate`` flies — with the regularisation start where a setting is
 missing or 0; ``hand`` the hand-set defaults (they diverge on the Crazyflie: the NLP then starts
@@ -23,7 +23,7 @@ the wall and the wall as a share of the GA's; then whether the NLP met the goal 
 ≤ 10 % of the GA's wall).
 
 Run: ``python bench/rematch.py [--problems crazyflie-S5,paper-S1] [--controllers fotismc,afotismc]
-[--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--nlp-prefix paper-S1=50|none] [--json F]``.
+[--methods ga,cmaes,nlp] [--ga-budget 1000] [--nlp-budget 600] [--nlp-prefix paper-S1=60|none] [--json F]``.
 """
 import argparse
 import dataclasses
@@ -135,9 +135,9 @@ def main():
                                                     "paper-S1 80)")
     ap.add_argument("--wall-share", type=float, default=0.1,
                     help="the NLP's wall as a share of the GA's (default 0.1, the goal; 0: its budget instead)")
-    ap.add_argument("--nlp-prefix", default="paper-S1=50",
-                    help="the NLP's horizon continuation per problem, PROBLEM=SECONDS,... (default paper-S1=50: "
-                         "the first third of S1 first; 'none' for none)")
+    ap.add_argument("--nlp-prefix", default="paper-S1=60",
+                    help="the NLP's horizon continuation per problem, PROBLEM=SECONDS,... (default paper-S1=60: "
+                         "S1's first 60 s first; 'none' for none)")
     ap.add_argument("--moments", choices=["euler", "body"], default="body",
                     help="crazyflie-S5 flown in the body moments the generated controller sends a Crazyflie "
                          "(default: what flies) or in the model's Euler torques")
