@@ -111,6 +111,8 @@ def test_tune_nlp_refuses_the_paper_law_naming_the_alternatives(capsys, tmp_path
     (["--workers", "0"], "workers must be"),
     (["--prefix", "0.2"], "prefix 0.2 s is not shorter than the runs' horizon 0.2 s"),
     (["--method", "ga", "--prefix", "0.1"], "--method ga takes no --prefix"),
+    (["--watch"], "--watch watches the horizon continuation: give --prefix SECONDS with it"),
+    (["--method", "cmaes", "--watch"], "--method cmaes takes no --watch"),
     (["--weight", "S1=2"], "--weight S1: no run of that scenario in the objective (its runs: S5, S5-uncertain, "
                            "S5-fast)"),
     (["--weight", "S5=-1"], "--weight expects SCENARIO=W with W a positive number, got 'S5=-1'"),

@@ -19,11 +19,11 @@ from .problem import LSE_TEMPERATURE, TuningProblem, TuningResult, _check_budget
 #: IPOPT statuses that end a start normally: converged, or stopped by the budget or by a step too small
 #: to change the cost. Any other status (``Invalid_Number_Detected``, ``Restoration_Failed``, …) is a failure.
 #: IPOPT settings of the tuner: a limited-memory Hessian, and the barrier kept small from the start (monotone
-#: μ from 1e-6, start points pushed only 1e-8 into the box). IPOPT's defaults (μ0 = 0.1, adaptive; push 1e-2)
-#: move the start towards the centre of the box first: measured on the Crazyflie S5 ensemble, AFOTISMC from
-#: a cost of 11.2 its first step went to 31.7 and 600 evaluations ended at the start, against 3.38 with
-#: these (derivations/08). Twenty L-BFGS pairs instead of IPOPT's six: the same run reached 3.29 in the same
-#: 600 evaluations instead of 3.38.
+#: μ from 1e-6, start points pushed only 1e-8 into the box, bound multipliers μ/slack rather than 1). IPOPT's
+#: defaults (μ0 = 0.1, adaptive; push 1e-2) move the start towards the centre of the box first: measured on
+#: the Crazyflie S5 ensemble, AFOTISMC from a cost of 11.2 its first step went to 31.7 and 600 evaluations
+#: ended at the start, against 3.38 with these (derivations/08). Twenty L-BFGS pairs instead of IPOPT's six:
+#: the same run reached 3.29 in the same 600 evaluations instead of 3.38.
 IPOPT_OPTIONS = {"hessian_approximation": "limited-memory", "limited_memory_max_history": 20,
                  "mu_strategy": "monotone", "mu_init": 1e-6, "bound_push": 1e-8, "bound_frac": 1e-8,
                  "bound_mult_init_method": "mu-based",
@@ -38,10 +38,11 @@ GRADIENT_COST = 3.0
 WALL_MARGIN = 0.02
 
 #: the first L-BFGS step's length in the unit cube (its largest component): IPOPT's first quasi-Newton matrix
-#: is ``σ0 I`` with ``σ0 = ‖∇J(z0)‖∞ / FIRST_STEP`` (``limited_memory_init_val``; IPOPT's default σ0 = 1 makes
-#: the first step the gradient itself). Choice by measurement (derivations/08, item 4): on S1 from the shipped
-#: sets the gradient's largest component is ≈ 0.6, so σ0 = 1 steps a whole box width and backtracks; AFOTISMC,
-#: 4.7 s of wall: 1.819 with σ0 = 1, 1.765 with σ0 = 10
+#: is ``σ0 I`` with ``σ0 = ‖∇J(z0)‖∞ / FIRST_STEP`` (``limited_memory_init_val``; with the bound multipliers
+#: starting μ-based, nothing else enters that first step). IPOPT's default σ0 = 1 ignores the gradient's
+#: scale. Choice by measurement (derivations/08, item 4): paper-S1 from the shipped sets, 4.7 s of wall,
+#: AFOTISMC on the whole runs 1.819 with σ0 = 1 and multipliers at 1, 1.753–1.789 with this; the Crazyflie's
+#: ensemble as good or better for all four laws (0.2 cost FOGSMC half its progress there)
 FIRST_STEP = 0.1
 
 IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "User_Requested_Stop", "Maximum_Iterations_Exceeded",
