@@ -86,9 +86,10 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
     short = dataclasses.replace(problem, horizon=prefix)
     z_start = problem.z_start
 
-    def fly(z):  # the whole runs' flown cost of unit point z, and its seconds
+    def fly(z, gains=None):  # the whole runs' flown cost of unit point z (or of these gains), and its seconds
         t = time.perf_counter()
-        return float(true_costs(problem, [problem.full_gains(z)], evaluator)[0]), time.perf_counter() - t
+        gains = problem.full_gains(z) if gains is None else gains
+        return float(true_costs(problem, [gains], evaluator)[0]), time.perf_counter() - t
 
     # the start's whole-run cost and the watch's checks fly on another thread (the evaluator's workers, or
     # the second core), beside the prefix stage: the watch costs IPOPT no time
@@ -137,7 +138,7 @@ def tune_prefix_first(problem: TuningProblem, prefix, stage, budget, wall, evalu
         r1 = stage(short, max(1.0, (budget - spent) / ratio), left, None, monitor=monitor if watched else None,
                    after=1.5 / ratio)
         z1 = problem.box.to_unit([r1.gains[k] for k in problem.box.names])
-        c1, t1 = fly(z1)
+        c1, t1 = fly(z1, r1.gains)  # the very gains returned
         settle()
         c_start, t_full = first.result()
     finally:

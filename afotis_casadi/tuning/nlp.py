@@ -197,7 +197,7 @@ class _Objective:
 
     def _past_deadline(self, kind, reuses=True):
         """Whether an evaluation started now would end after the deadline (then the wall ends this start:
-        the values are NaN, IPOPT stops, and the best point evaluated is the result)."""
+        the evaluation is refused (:meth:`_refused`), IPOPT stops, and the best point flown is the result)."""
         if self.deadline == math.inf:
             return False
         t = self.expected(kind, reuses)
