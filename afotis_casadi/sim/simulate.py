@@ -104,8 +104,7 @@ class Simulator:
         self.chunk = int(chunk)
         if self.chunk < 1:
             raise ParameterError(f"chunk must be >= 1, got {chunk!r}")
-        self._rollouts, self._buffers, self._refs, self._compiled = {}, {}, {}, None
-        self._exo_cache = {}
+        self._rollouts, self._buffers, self._compiled = {}, {}, None
         self.build_time = time.perf_counter() - t0
         #: build, compile (of the rolled-out loop, when ``jit``) and run times of the last :meth:`run`
         self.timing = {"build_s": self.build_time, "compile_s": 0.0, "run_s": 0.0, "steps": 0}
@@ -174,24 +173,19 @@ class Simulator:
         return (np.ascontiguousarray(np.column_stack(cols)) if len(cols) > 1 else exo), drawn
 
     def _exogenous_cached(self, disturbances, n_steps, t):
-        """:meth:`exogenous` for the run's steps, kept for the last two draws: a tuner flies many gain sets
-        through one scenario and seed, and realising its gusts and noise again each time was a sixth of a
-        run. The arrays are read-only (every run reads them; none writes them)."""
-        key = (repr(disturbances), n_steps)  # its fields hold dicts: the exact repr is the key
-        cache = self._exo_cache
-        if key not in cache:
-            def make():
-                exo, drawn = self.exogenous(disturbances, t)
-                exo.flags.writeable = False
-                return exo, drawn
-            if len(cache) >= 2:
-                cache.pop(next(iter(cache)))
-            cache[key] = _shared(("exo", *key, self._exogenous_key()), make)
-        return cache[key]
+        """:meth:`exogenous` for the run's steps, from the process's shared samples: a tuner flies many gain
+        sets through one scenario and seed, and realising its gusts and noise again each time was a sixth of
+        a run. The arrays are read-only (every run reads them; none writes them)."""
+        def make():
+            exo, drawn = self.exogenous(disturbances, t)
+            exo.flags.writeable = False
+            return exo, drawn
+        # the disturbances' fields hold dicts: their exact repr is the key
+        return _shared(("exo", repr(disturbances), n_steps, *self._exogenous_key()), make)
 
     def exogenous_samples(self, disturbances: Disturbances, n_steps: int):
         """:meth:`exogenous` at the first ``n_steps`` step times, read-only, shared with every simulator of
-        this process with the same reference, step, parameters and loop."""
+        this process with the same step, parameters and loop."""
         return self._exogenous_cached(disturbances, n_steps, np.arange(n_steps) * self.h)
 
     def initial_state(self, x0=None):
@@ -212,11 +206,9 @@ class Simulator:
         return np.concatenate(parts)
 
     def reference_samples(self, n_steps):
-        """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12) (cached per length)."""
-        if n_steps not in self._refs:
-            self._refs[n_steps] = _shared(("ref", n_steps, self._reference_key()),
-                                          lambda: self._reference_samples(n_steps))
-        return self._refs[n_steps]
+        """``[r, ṙ, r̈]`` at the ``n_steps`` step times, shape (n_steps, 12), read-only (from the process's
+        shared samples)."""
+        return _shared(("ref", n_steps, *self._reference_key()), lambda: self._reference_samples(n_steps))
 
     def _reference_samples(self, n_steps):
         t = np.arange(n_steps) * self.h

@@ -98,11 +98,10 @@ class RolloutCost:
                           np.ascontiguousarray(refs, dtype=float), np.ascontiguousarray(exo, dtype=float),
                           np.ascontiguousarray(drawn.vector(), dtype=float),
                           np.ascontiguousarray(simulator.params.vector(), dtype=float))
-            #: keep the last forward sweep's states, so a gradient at the gains just evaluated (IPOPT asks the
-            #: value at a trial point, then the gradient there) runs the backward sweep only; memory
-            #: ``(n + 1) · n_x`` doubles held between calls (``False``: allocated per call)
-            self.keep_trajectory = True
-            # its pages faulted in on another thread while the caller goes on (129 MB for S1's AFOTISMC)
+            # the last forward sweep's states are kept, so a gradient at the gains just evaluated (IPOPT asks
+            # the value at a trial point, then the gradient there) runs the backward sweep only: (n + 1) · n_x
+            # doubles held between calls (None after release_trajectory: allocated per call), their pages
+            # faulted in on another thread while the caller goes on (129 MB for S1's AFOTISMC)
             self._X = np.empty((n + 1, self.compiled.adjoint.nx))
             self._prefault = prefault(self._X)
             self._forward_of = None  # (full gain vector, final state's cost and its gradient) of self._X
@@ -115,15 +114,14 @@ class RolloutCost:
     @property
     def trajectory_bytes(self) -> int:
         """Bytes of the forward sweep's states held between calls (0 on the VM path or when released)."""
-        return 0 if self.compiled is None or not self.keep_trajectory else (self.n_steps + 1) * \
-            self.compiled.adjoint.nx * 8
+        return 0 if self.compiled is None or self._X is None else self._X.nbytes
 
     def release_trajectory(self):
         """Stop holding the forward sweep's states between calls (each call allocates its own again)."""
         if self.compiled is not None:
             if self._prefault is not None:
                 self._prefault.join()
-            self.keep_trajectory, self._X, self._forward_of, self._prefault = False, None, None, None
+            self._X, self._forward_of, self._prefault = None, None, None
 
     def __call__(self, values):
         if self.compiled is not None:
@@ -245,18 +243,13 @@ class _CompiledCost:
             X, (J, dJ) = cost._X, kept[1]  # the states of this very forward sweep are at hand
         else:
             cost._forward_of = None
-            if cost.keep_trajectory:
-                if cost._X is None:
-                    cost._X = np.empty((self.n + 1, self.adjoint.nx))
-                X = cost._X
-            else:
-                X = np.empty((self.n + 1, self.adjoint.nx))
+            X = cost._X if cost._X is not None else np.empty((self.n + 1, self.adjoint.nx))
             if self.adjoint.forward(self.n, x0, t, ref, exo, consts, X) is not None:
                 return (math.nan, np.full(len(cost._idx), math.nan)) if gradient else (math.nan,)
             with self._lock:
                 J, dJ = self.final(X[-1])
             J, dJ = float(J), np.asarray(dJ, dtype=float).ravel()
-            if cost.keep_trajectory:
+            if cost._X is not None:
                 cost._forward_of = (full, (J, dJ))
         if not gradient:
             return (J,)

@@ -490,7 +490,7 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
                          f"{used:.1f}/{budget:g} evaluations, {time.perf_counter() - t_start:.1f} s")
             if obj.timed_out:  # an evaluation was refused for the wall: this start is over
                 return True
-            # the watch flies whole runs (about one final check each): not when it would pass the deadline
+            # the watch's check is waited for after the stage: none is sent that could not end by the deadline
             if monitor is not None and obj.best[1] is not None and time.perf_counter() + t_check <= obj.deadline \
                     and monitor(obj.best[1], k):
                 obj.stopped_by_monitor = True
