@@ -30,7 +30,7 @@ from afotis_casadi.cli.common import parse_gains
 from afotis_casadi.control import controllers
 from afotis_casadi.errors import ParameterError
 from afotis_casadi.model import references, scenarios, vehicles
-from afotis_casadi.sim import simulate
+from afotis_casadi.sim import simulate, toolchain
 
 HARNESS = Path(__file__).resolve().parent.parent / "codegen" / "m4f"
 M4F = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os", "-fno-math-errno"]
@@ -103,6 +103,9 @@ def cross_compile(folder):
         objs.append(obj)
     own = subprocess.run(["arm-none-eabi-size", *objs], cwd=folder, capture_output=True, text=True).stdout
     sizes["controller_text"] = sum(int(ln.split()[0]) for ln in own.splitlines()[1:])
+    dis = subprocess.run(["arm-none-eabi-objdump", "-d", *objs], cwd=folder, capture_output=True, text=True).stdout
+    # vfma/vfms in the controller's code: the source's explicit fmaf (range reductions) plus what GCC fused
+    sizes["fused"] = len(toolchain.fused_instructions(dis, "arm-none-eabi"))
     undefined = subprocess.run(["arm-none-eabi-nm", "-u", *objs], cwd=folder, capture_output=True, text=True).stdout
     sizes["undefined"] = sorted({ln.split()[-1] for ln in undefined.splitlines() if ln.strip().startswith("U")})
     return elf, sizes, syms
@@ -162,6 +165,9 @@ def main():
                     help="optimisation level (default -Os, the Crazyflie firmware's; write --opt=-O2)")
     ap.add_argument("--vehicle", default="paper", choices=vehicles.names(),
                     help="the vehicle's shipped gains, period and moment convention, as afotis codegen --vehicle")
+    ap.add_argument("--contract", choices=["off", "fast"], default="off",
+                    help="fast lets GCC fuse multiply-adds into the M4F's vfma (the app's Kbuild keeps off): the "
+                         "last column then shows what that changes against the host's float build")
     ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                     help="a gain override of the generated set (repeatable)")
     a = ap.parse_args()
@@ -169,14 +175,14 @@ def main():
         gains = parse_gains(a.gain)
     except ParameterError as exc:
         ap.error(str(exc))
-    M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt]
+    M4F[:] = [f for f in M4F if not f.startswith("-O")] + [a.opt] + [f"-ffp-contract={a.contract}"]
     if shutil.which("arm-none-eabi-gcc") is None:
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     gcc = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
     print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each; {a.real}; "
           f"vehicle {a.vehicle}")
     print(f"{'controller':<10} {'instr/step':>10} {'max':>6} {'image .text':>11} {'ctrl .text':>10} {'.data':>6} "
-          f"{'.bss':>6} {'struct B':>8} {'stack B':>7} {'struct+stack':>12} {'max |ΔU|/U_max':>14}")
+          f"{'.bss':>6} {'struct B':>8} {'stack B':>7} {'struct+stack':>12} {'vfma':>5} {'max |ΔU|/U_max':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.controllers.split(","):
             ctrl, params, h, moments = setup(name, a.vehicle)
@@ -194,7 +200,7 @@ def main():
             struct = syms["ctrl"][1]
             print(f"{name:<10} {per_step.mean():10.0f} {per_step.max():6d} {sizes['.text']:11d} "
                   f"{sizes['controller_text']:10d} {sizes.get('.data', 0):6d} {sizes.get('.bss', 0):6d} "
-                  f"{struct:8d} {depth:7d} {struct + depth:12d} {dU:14.2e}")
+                  f"{struct:8d} {depth:7d} {struct + depth:12d} {sizes['fused']:5d} {dU:14.2e}")
             bad = [s for s in sizes["undefined"] if s.startswith(("__aeabi_d", "__aeabi_f2d")) or
                    s in ("sin", "cos", "pow", "sqrt", "exp", "atan2", "asin", "tanh", "fabs", "fmax", "fmin")]
             if bad:

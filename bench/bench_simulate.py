@@ -14,6 +14,7 @@ import argparse
 import os
 import platform
 import statistics
+import subprocess
 import tempfile
 import time
 
@@ -101,6 +102,37 @@ def bench_rotorpy(t_final=3.0):
     return (time.perf_counter() - t0) / len(res["time"]) * 1e6
 
 
+#: the loops' instruction-set flags before the AVX-512 fix: FMA3 off, the EVEX FMAs of AVX-512F still on
+OLD_TARGET = ("-march=native", "-mno-fma")
+
+
+def bench_target_flags(name, repeat):
+    """S1 ``run_s`` of the compiled loop with the old and the current target flags, interleaved in one process
+    (each its own library: the cache key holds the flags), and whether the two libraries' code is the same."""
+    from afotis_casadi.sim import compiled, toolchain
+    cc = toolchain.compiler()
+    new = toolchain.target_flags(cc)
+    dist = scenarios.get("S1").with_seed(0)
+    sims, texts = {}, {}
+    for label, flags in (("old", OLD_TARGET), ("new", new)):
+        saved = compiled.toolchain.target_flags
+        compiled.toolchain.target_flags = lambda cc_, march="native", f=flags: f
+        try:
+            sims[label] = simulate.Simulator(controllers.get(name), references.r155(), jit=True)
+            lib = sims[label].compiled().library
+        finally:
+            compiled.toolchain.target_flags = saved
+        texts[label] = subprocess.run(["objcopy", "-O", "binary", "--only-section=.text", str(lib), "/dev/stdout"],
+                                      capture_output=True).stdout
+        sims[label].run(disturbances=dist)
+    times = {"old": [], "new": []}
+    for _ in range(repeat):
+        for label, sim in sims.items():
+            sim.run(disturbances=dist)
+            times[label].append(sim.timing["run_s"])
+    return new, {k: statistics.median(v) for k, v in times.items()}, texts["old"] == texts["new"]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
@@ -132,6 +164,13 @@ def main():
         print(f"rotorpy (Multirotor + SE3Control, 1 ms steps, same run): {rotorpy_us:.1f} µs/step")
     else:
         print("rotorpy not installed: pip install -e '.[bench]' to compare")
+    if not a.no_jit:
+        print(f"\ntarget flags: old {' '.join(OLD_TARGET)} against new (toolchain.target_flags), S1 run_s medians "
+              f"of {a.repeat} interleaved runs")
+        for name in a.controllers.split(","):
+            new, t, same = bench_target_flags(name, a.repeat)
+            print(f"{name:<10} old {t['old']:.4f} s  new {t['new']:.4f} s  ratio {t['new'] / t['old']:.3f}  "
+                  f"code {'identical' if same else 'differs'}  (new: {' '.join(new)})")
     if not a.no_fresh:
         print(f"\nas a user gets it: `afotis simulate --scenario S1 --no-plots --json --out DIR` as {a.fresh} fresh "
               "processes (warm compile cache; medians)")

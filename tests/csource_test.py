@@ -150,8 +150,9 @@ def test_fused_selects_keep_every_value_and_the_sign_of_zero(tmp_path):
 
 
 def test_compiled_loop_holds_no_fused_multiply_add(tmp_path, monkeypatch):
-    """-march=native with -mno-fma: no FMA instruction in the compiled closed loop (GCC 12's SLP vectorizer
-    emitted a vfmsubadd for the scheduled AFOTISMC step despite -ffp-contract=off, one ulp off the VM)."""
+    """-march=native less every FMA (toolchain.target_flags): no FMA instruction in the compiled closed loop on
+    this machine (GCC 12's SLP vectorizer emitted a vfmsubadd for the scheduled AFOTISMC step despite
+    -ffp-contract=off, one ulp off the VM; toolchain_test checks the other targets without running them)."""
     import platform
     import shutil
     import subprocess

@@ -1,8 +1,9 @@
 """CasADi Functions compiled with the system C compiler and cached across processes.
 
 :class:`Rollout` writes a closed-loop step with CasADi's ``CodeGenerator``, adds a C loop around it and
-compiles both to a shared library with ``cc -O3 -march=native -shared -fPIC`` (:data:`FLAGS`; no ``-ffast-math``
-and no FMA contraction: the compiled loop must be bit-identical to the VM), loaded with ctypes. The library
+compiles both to a shared library with ``cc -O3 -march=native -shared -fPIC`` (:data:`FLAGS` and
+:mod:`~afotis_casadi.sim.toolchain`'s target flags: no fast-math, no fused multiply-add in the semantics or
+in the instruction set, so the compiled loop is bit-identical to the VM on every CPU), loaded with ctypes. The library
 is cached under the user's cache folder (``platformdirs``;
 ``AFOTIS_CACHE_DIR`` overrides it), keyed by the SHA-256 of the generated source, the compiler's identity
 and the flags, so a second process with the same graph pays no compile. Building happens in a private
@@ -16,7 +17,6 @@ import ctypes
 import hashlib
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -29,19 +29,13 @@ import numpy as np
 
 from ..errors import AfotisError
 from ..resources import template_text
-from . import csource
+from . import csource, toolchain
 from .csource import SINGLE_ASSIGNMENT, fused_selects, lean, scheduled
 
-# Value-safe flags: errno only (sqrt becomes one instruction); CasADi's exported helpers (casadi_fabs, ...)
-# inlined rather than called through the PLT; no FMA contraction, so this machine's instruction set
-# (-march=native, added when the compiler knows it) changes speed, not numbers. The cache key holds what
-# "native" expands to, so a cache folder shared by different machines never hands one another's code.
-FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-ffp-contract=off")
-NATIVE = "-march=native"
-#: with NATIVE where the compiler takes it (x86): no fused multiply-add instructions at all. GCC 12's SLP
-#: vectorizer fuses a multiply with an add/sub pair into vfmsubadd despite -ffp-contract=off (seen on the
-#: scheduled AFOTISMC step: one ulp off the VM at step 298 of S1).
-NO_FMA = "-mno-fma"
+#: the loop's flags: -O3 and the value-safe ones (:data:`~afotis_casadi.sim.toolchain.VALUE_SAFE`); the
+#: instruction-set flags (:func:`~afotis_casadi.sim.toolchain.target_flags`: this machine's, less every fused
+#: multiply-add) are added per compiler, so the machine changes speed, not numbers
+FLAGS = ("-O3", *toolchain.VALUE_SAFE)
 #: the adjoint's flags: -O2 compiles the step and its vector-Jacobian product faster than -O3 (3.2 s against
 #: 4.4 s for S1's AFOTISMC, -O1 2.4 s) and its gradient is as fast (7 % faster than -O1's); the numbers are
 #: the same (no fast-math, no contraction)
@@ -61,12 +55,7 @@ def cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("afotis-casadi")) / "compiled"
 
 
-def compiler() -> str | None:
-    """The C compiler used (``$CC``, else ``cc`` or ``gcc`` on PATH), or ``None``."""
-    for cand in (os.environ.get("CC"), "cc", "gcc"):
-        if cand and shutil.which(cand):
-            return cand
-    return None
+compiler = toolchain.compiler
 
 
 #: ``madvise`` advice: fault pages in writable without touching their contents (Linux ≥ 5.14)
@@ -106,44 +95,20 @@ def prefault(*arrays) -> threading.Thread | None:
     return thread
 
 
-_IDENTITY: dict = {}
-
-
-def _run(cmd):
-    try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=30, stdin=subprocess.DEVNULL)
-        return p.returncode, p.stdout + p.stderr
-    except (OSError, subprocess.SubprocessError):
-        return 1, ""
-
-
-def _compiler_identity(cc):
-    """(identity text, native target text or None): the compiler's path and version, and the target options
-    ``-march=native`` expands to on this machine (``None`` if the compiler does not take it)."""
-    if cc not in _IDENTITY:
-        _, version = _run([cc, "--version"])
-        code, probe = _run([cc, NATIVE, "-E", "-v", "-x", "c", os.devnull])
-        lines = [ln for ln in probe.splitlines() if "cc1" in ln or "-target-cpu" in ln]
-        native = " ".join(ln.split(os.devnull)[-1] for ln in lines) if code == 0 and lines else None
-        if native is not None and _run([cc, NATIVE, NO_FMA, "-E", "-x", "c", os.devnull])[0] == 0:
-            native += " " + NO_FMA
-        _IDENTITY[cc] = (f"{shutil.which(cc)} {version.splitlines()[0] if version else ''}", native)
-    return _IDENTITY[cc]
-
-
 def build_library(name: str, source: str, flags=FLAGS, native=True, rewrite=None):
     """The path of the cached shared library of C ``source`` (compiled now if it is not in the cache), built
-    with ``flags`` and, if ``native`` and the compiler supports it, for this machine's instruction set.
-    ``rewrite(source)``, if given, is the text compiled; the cache key is ``source`` and the rewrite's
-    qualified name, so a cached library costs no rewrite (the scheduler takes 0.03–0.1 s)."""
+    with ``flags`` and, if ``native``, for this machine's instruction set less its fused multiply-adds
+    (:func:`~afotis_casadi.sim.toolchain.target_flags`). ``rewrite(source)``, if given, is the text compiled;
+    the cache key is ``source``, the rewrite's qualified name, the flags and the compiler's
+    :func:`~afotis_casadi.sim.toolchain.identity` (its version and the expanded target), so a cached library
+    costs no rewrite (the scheduler takes 0.03–0.1 s) and a cache folder shared between machines or
+    compilers never hands one another's code."""
     cc = compiler()
     if cc is None:
         raise CompileError("no C compiler found (set CC, or install cc/gcc)")
-    identity, target = _compiler_identity(cc)
-    if native and target is not None:
-        flags = (*flags, NATIVE, *([NO_FMA] if target.endswith(" " + NO_FMA) else []))
+    flags = (*flags, *(toolchain.target_flags(cc) if native else ()))
     tag = "" if rewrite is None else f"{rewrite.__module__}.{rewrite.__qualname__} {_REWRITES_HASH}"
-    key = hashlib.sha256("\0".join([source, tag, identity, target or "", *flags]).encode()).hexdigest()[:32]
+    key = hashlib.sha256("\0".join([source, tag, toolchain.identity(cc, flags), *flags]).encode()).hexdigest()[:32]
     folder = cache_dir()
     lib = folder / f"{name}_{key}.so"
     if not lib.exists():
@@ -247,8 +212,8 @@ class Rollout:
                      sz_res=step.sz_res(), nx=step.nnz_in(0), nr=step.nnz_in(2), ne=step.nnz_in(3),
                      ny=step.nnz_out(1), fname=step.name(), tilt0=tilt.start, tilt1=tilt.stop)
         source = cg.dump() + _DRIVER.format(**sizes)
-        self.library = build_library(f"{step.name()}_rollout", source, flags,
-                                     rewrite=_lean_scheduled if sx else lean)
+        self._source, self._rewrite = source, _lean_scheduled if sx else lean
+        self.library = build_library(f"{step.name()}_rollout", source, flags, rewrite=self._rewrite)
         self.n_const = step.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
         dp = ctypes.POINTER(ctypes.c_double)
@@ -260,6 +225,10 @@ class Rollout:
         self._dp, self._lib, self._tilt_limit = dp, lib, float(tilt_limit)
         #: code generation, compile (or cache lookup) and load, seconds
         self.compile_s = time.perf_counter() - t0
+
+    def c_text(self) -> str:
+        """The C text the library was compiled from (the generated step, its rewrites and the loop)."""
+        return self._rewrite(self._source)
 
     def run(self, n, k0, x0, t, ref, exo, consts, every, cols, X_kept, Y_kept, Y_cols, x_last):
         """``n`` steps from global step ``k0`` keeping, for every step ``g = k0 + k`` with ``g % every == 0``
@@ -324,6 +293,7 @@ class AdjointRollout:
                      tilt0=tilt.start, tilt1=tilt.stop)
         self._tilt_limit = float(tilt_limit)
         source = cg.dump() + _ADJOINT_DRIVER.format(**sizes)
+        self._source, self._rewrite = source, _lean_scheduled
         self.library = build_library("afotis_adjoint", source, flags, rewrite=_lean_scheduled)
         self.nx, self.n_const = nx, f.n_in() - 4
         lib = ctypes.CDLL(str(self.library))
@@ -336,6 +306,10 @@ class AdjointRollout:
         self._dp, self._lib = dp, lib
         #: code generation, compile (or cache lookup) and load, seconds
         self.compile_s = time.perf_counter() - t0
+
+    def c_text(self) -> str:
+        """The C text the library was compiled from (the step, its vector-Jacobian product and the sweeps)."""
+        return self._rewrite(self._source)
 
     def _ptr(self, a):
         if a.dtype != np.float64 or not a.flags["C_CONTIGUOUS"]:
