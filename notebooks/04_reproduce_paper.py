@@ -40,7 +40,8 @@ with batch.Evaluator(workers=1 if QUICK else 2) as ev:
 for scen in ("S1", "S2"):
     for row in reproduce.claims(results, scen):
         meas = ", ".join(f"{k} {v:+.1f} %" for k, v in row["measured"])
-        print(f"{scen} {row['id']} {row['claim']:<55} {meas:<60} {row['verdict']} ({row['margin_pp']:+.1f} pp)")
+        margin = "" if row["margin_pp"] is None else f" ({row['margin_pp']:+.1f} pp)"
+        print(f"{scen} {row['id']} {row['claim']:<55} {meas:<60} {row['verdict']}{margin}")
 
 # %% [markdown]
 # ## Figures

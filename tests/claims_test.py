@@ -85,21 +85,29 @@ def test_ground_verdict(factors, word):
     assert claims.ground_verdict(_s3(factors)).word == word
 
 
-def _s4(z, e):
-    return {f"{a:g}": {"IAE": {"z": zz}, "effort": ee} for a, zz, ee in zip((0.1, 0.5, 0.9), z, e)}
+def _s4(z, e, isi=(3, 2, 1), chatter=(0.5, 0.5, 0.5)):
+    return {f"{a:g}": {"IAE": {"z": zz}, "effort": ee, "ISI": {"U1": ii},
+                       "chattering": {"index": {"U2": cc, "U3": cc / 2, "U4": cc / 3}}}
+            for a, zz, ee, ii, cc in zip((0.1, 0.5, 0.9), z, e, isi, chatter)}
 
 
-@pytest.mark.parametrize("z, e, word", [
-    ((3, 2, 1), (3, 2, 1), "reproduces"),
-    ((3, 4, 1), (3, 2, 1), "smaller"),           # lower at the largest α, not monotonic
-    ((0.047, 0.1, 0.255), (3, 2, 1), "does not hold"),  # z IAE rises 5.4×: the issue's case
-    ((3, 2, 1), (1, 2, 3), "does not hold"),
+@pytest.mark.parametrize("z, e, isi, chatter, word", [
+    ((3, 2, 1), (3, 2, 1), (3, 2, 1), (0.5, 0.5, 0.5), "reproduces"),
+    ((3, 4, 1), (3, 2, 1), (3, 2, 1), (0.5, 0.5, 0.5), "smaller"),           # lower at the largest α, not monotonic
+    ((0.047, 0.1, 0.255), (3, 2, 1), (3, 2, 1), (0.5, 0.5, 0.5), "does not hold"),  # z IAE rises 5.4×
+    ((3, 2, 1), (1, 2, 3), (3, 2, 1), (0.5, 0.5, 0.5), "does not hold"),
+    # the energy ISI U1 rises at every α while effort falls: the claim on energy does not hold
+    ((3, 2, 1), (3, 2, 1), (8091, 8093, 8095), (0.5, 0.5, 0.5), "does not hold"),
+    # monotonic, but α 0.9 chatters at 1.14 /s: not flyable, so at most smaller
+    ((3, 2, 1), (3, 2, 1), (3, 2, 1), (0.5, 0.8, 1.14), "smaller"),
 ])
-def test_trend_verdict(z, e, word):
-    v = claims.trend_verdict(_s4(z, e))
+def test_trend_verdict(z, e, isi, chatter, word):
+    v = claims.trend_verdict(_s4(z, e, isi, chatter))
     assert v.word == word
     if word == "does not hold":
         assert "higher" in v.detail
+    if max(chatter) > 1:
+        assert "0.9 (1.14 /s)" in v.detail
 
 
 def test_khat_verdict_counts_time_at_the_cap():
@@ -134,3 +142,74 @@ def test_gain_set_choices_are_the_shipped_variants_and_hand():
     from afotis_casadi.cli.options import GAIN_SETS
     from afotis_casadi.control import controllers
     assert GAIN_SETS == (*controllers.TUNED_VARIANTS, "hand")
+
+
+def _run(scenario="S2", seed=0, T=155.0, diverged=None, **iae):
+    base = {c: 0.01 * T for c in ("x", "y", "z", "phi", "theta", "psi")}
+    base.update(iae)
+    return {"scenario": scenario, "controller": "smc", "seed": seed, "IAE": base, "duration": T,
+            "diverged": diverged}
+
+
+def test_failure_rule_on_constructed_runs():
+    """Grounded or flying away (mean |e| above 0.5 m in an axis), lost in yaw (0.5 rad), diverged: failed; a
+    run just inside each bound: not failed."""
+    from afotis_casadi.report import failures
+    assert failures.failure(_run()) is None
+    assert failures.failure(_run(z=0.49 * 155)) is None and failures.failure(_run(psi=0.49 * 155)) is None
+    assert failures.failure(_run(z=100.0)) == "mean |e_z| 0.645 m > 0.5 m"   # the issue's grounded SMC
+    assert "e_ψ" in failures.failure(_run(psi=0.51 * 155))
+    assert failures.failure(_run(diverged="phi beyond π/2 at t = 3 s")).startswith("diverged")
+    assert failures.failure({"IAE": _run()["IAE"]}, duration=155.0) is None
+    with pytest.raises(ValueError, match="duration"):
+        failures.failure({"IAE": _run()["IAE"]})
+
+
+def test_a_baseline_failing_too_many_seeds_makes_its_claims_not_judged():
+    """6 of 100 S2 seeds failed (above 5 %): every S2 claim against that baseline is *not judged*, the others
+    are judged; 5 of 100 is within the rule."""
+    from afotis_casadi.report import failures
+    runs = [_run(seed=s, z=100.0 if s < 6 else 1.0) for s in range(100)]
+    failed = failures.campaign_failures({"runs": runs})
+    assert len(failed["S2"]["smc"]["failed"]) == 6 and failures.too_many(failed, "S2", "smc")
+    assert not failures.too_many(failures.campaign_failures({"runs": runs[1:96] + runs[6:11]}), "S2", "smc")
+    med = {"IAE": {c: 1.0 for c in ("x", "y", "z", "phi", "theta", "psi")}, "ISI": {u: 1.0 for u in
+                                                                                    ("U1", "U2", "U3", "U4")}}
+    better = {"IAE": {c: 0.1 for c in med["IAE"]}, "ISI": {u: 0.1 for u in med["ISI"]}}
+    res = {"S2": {"afotismc": {"median": better}, "smc": {"median": med}, "fogsmc": {"median": med}}}
+    rows = {r["id"]: r for r in claims.judge(res, "S2", failed)}
+    against_smc = [c.id for c in claims.CLAIMS if c.baseline == "smc"]
+    assert all(rows[i]["verdict"] == "not judged" and rows[i]["margin_pp"] is None for i in against_smc)
+    assert "smc fails 6 of 100 S2 runs" in rows["C1"]["detail"]
+    assert all(rows[c.id]["verdict"] == "reproduces" for c in claims.CLAIMS if c.baseline == "fogsmc")
+
+
+def test_paired_bootstrap_on_known_answers():
+    """A constant ratio gives its reduction exactly, interval included; on iid noise around a known reduction
+    the 95 % interval covers the truth in about 95 % of repeated experiments (binomial bounds), it is paired
+    (a shared per-seed factor does not widen it), and the same seed gives the same interval."""
+    import numpy as np
+
+    from afotis_casadi.report import statistics
+    rng = np.random.default_rng(5)
+    old = rng.lognormal(size=(3, 100))
+    iv = statistics.reduction_interval(0.6 * old, old)
+    assert iv.estimate == pytest.approx(40.0) and iv.low == pytest.approx(40.0) and iv.high == pytest.approx(40.0)
+    assert not iv.within_noise
+    covered, n_exp = 0, 200
+    for k in range(n_exp):
+        r = np.random.default_rng(100 + k)
+        o = 1.0 + 0.2 * r.standard_normal(60)
+        n = 0.8 + 0.2 * r.standard_normal(60)        # medians 1 and 0.8: a true reduction of 20 %
+        iv = statistics.reduction_interval(n, o, seed=k, n_resamples=500)
+        covered += iv.low <= 20.0 <= iv.high
+    assert 0.88 * n_exp <= covered <= 0.995 * n_exp, covered
+    shared = rng.lognormal(sigma=1.0, size=80)       # a per-seed difficulty both controllers see
+    paired = statistics.reduction_interval(0.7 * shared * (1 + 0.01 * rng.standard_normal(80)), shared)
+    assert paired.high - paired.low < 3.0 and not paired.within_noise
+    a = statistics.reduction_interval(rng.normal(1, 0.1, 50), rng.normal(1, 0.1, 50))
+    assert a.within_noise
+    noisy = 0.7 * shared * (1 + 0.01 * rng.standard_normal(80))
+    once, twice = (statistics.reduction_interval(noisy, shared, seed=3) for _ in range(2))
+    assert once == twice and once != statistics.reduction_interval(noisy, shared, seed=4)
+    assert statistics.reduction_interval([1.0, np.inf], [1.0, 2.0]) is None  # a diverged run: no interval

@@ -82,11 +82,22 @@ def test_report_results_json_and_code_give_the_same_verdicts(quick_report):
     res = json.loads((quick_report / "results.json").read_text())
     text = (quick_report / "report.md").read_text()
     got = {(r["id"], r["scenario"]): r for r in res["conclusions"]["claims"]}
-    assert len(got) == 2 * len(claims.CLAIMS)
-    for scen in ("S1", "S2"):
-        for r in claims.judge(res, scen):
+    s5 = [f"S5 {v}" for v in res["S5"]]
+    assert len(got) == (2 + len(s5)) * len(claims.CLAIMS) and s5
+    from afotis_casadi.report import failures
+    failed = failures.campaign_failures(res, 12.0)
+    assert json.loads(json.dumps(failed)) == res["conclusions"]["failures"]
+    for scen in ("S1", "S2", *s5):
+        for r in claims.judge(res, scen, failed):
             assert got[(r["id"], scen)]["verdict"] == r["verdict"]
-            assert got[(r["id"], scen)]["margin_pp"] == pytest.approx(r["margin_pp"], rel=1e-12)
+            if r["margin_pp"] is None:
+                assert got[(r["id"], scen)]["margin_pp"] is None
+            else:
+                assert got[(r["id"], scen)]["margin_pp"] == pytest.approx(r["margin_pp"], rel=1e-12)
+            if scen != "S1":  # each interval's estimate is the measured change itself
+                for (k, v), (k2, iv) in zip(r["measured"], got[(r["id"], scen)]["intervals"]):
+                    assert k == k2 and (iv is None or (iv["estimate"] == pytest.approx(v, rel=1e-9)
+                                                       and iv["low"] <= iv["estimate"] <= iv["high"]))
     for cl in claims.CLAIMS:
         row = next(l for l in text.splitlines() if l.startswith(f"| {cl.id} |"))
         cells = [c.strip() for c in row.strip("|").split("|")]
@@ -160,3 +171,23 @@ def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
     s2["smc"]["diverged"] = [3, 7]
     report_figures.distribution_figure(s2, tmp_path / "b.png")
     assert "no run diverged" in titles[0] and "diverged runs left out: smc 2" in titles[1]
+
+
+def test_results_record_their_environment_quick_flag_and_one_wall(quick_report):
+    """results.json says what ran (package, commit or "not a git checkout", libraries, compiler, command) and
+    that the run was shortened; every verdict cell of the report says so too; one wall time in both."""
+    import casadi
+    import numpy as np
+    res = json.loads((quick_report / "results.json").read_text())
+    env = res["environment"]
+    assert env["casadi"] == casadi.__version__ and env["numpy"] == np.__version__
+    assert env["command"].startswith("afotis reproduce --quick") and env["compiler"] and env["python"]
+    assert env["commit"] == "not a git checkout" or re.fullmatch(r"[0-9a-f]{40}(\+dirty)?", env["commit"])
+    assert res["quick"] is True and res["conclusions"]["quick"] is True
+    text = (quick_report / "report.md").read_text()
+    for cl in claims.CLAIMS:
+        row = next(l for l in text.splitlines() if l.startswith(f"| {cl.id} |"))
+        assert row.count(markdown.SHORTENED) == 2
+    assert f"Wall time: {res['wall_s']:.1f} s" in text
+    assert "## Failed runs" in text and ("No run failed" in text) != bool(
+        [e for by in res["conclusions"]["failures"].values() for e in by.values() if e["failed"]])

@@ -293,10 +293,11 @@ def cmd_reproduce(args):
         extra += markdown.s5_section(results["S5"], plan)
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
+    from ..report import environment
     with atomic_folder(out) as tmp:
-        _, figs = markdown.write_report(results, ser, tmp, plan, args.gain_set, wall=time.perf_counter() - t0,
-                                         extra=extra)
-    print(f"wrote {out / 'report.md'} ({len(figs)} figures, results.json) in {time.perf_counter() - t0:.1f} s")
+        _, figs, wall = markdown.write_report(results, ser, tmp, plan, args.gain_set, t0=t0, extra=extra,
+                                               environment=environment.record(args.argv))
+    print(f"wrote {out / 'report.md'} ({len(figs)} figures, results.json) in {wall:.1f} s")
     return 0
 
 

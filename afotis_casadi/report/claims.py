@@ -7,6 +7,8 @@ The same three words, computed here, appear in ``report.md`` and in ``results.js
   −58 %" is not reproduced by −13 %.
 * ``smaller``: *same direction, smaller*. Every named channel improves, but some by less than that.
 * ``does not hold``: in at least one named channel, AFOTISMC is worse than the baseline, or equal to it.
+* ``not judged``: the baseline fails more than 5 % of the scenario's runs (:mod:`afotis_casadi.report.failures`):
+  a reduction against it measures its failure, so it is never counted as a claim met.
 
 The margin is the smallest measured reduction minus the threshold, in percentage points. It is negative when
 short of the claim.
@@ -20,10 +22,11 @@ The claims that are not percentages follow the same words:
   * ``reproduces``: AFOTISMC's z-IAE factor (ground effect on / off) is the smallest of all and within 10 %;
   * ``smaller``: it is the smallest, but above 1.1;
   * ``does not hold``: some controller degrades less.
-* :func:`trend_verdict`, "larger α lowers energy and altitude error":
-  * ``reproduces``: both fall monotonically;
-  * ``smaller``: both are lower at the largest α, but not monotonically;
-  * ``does not hold``: either is higher at the largest α.
+* :func:`trend_verdict`, "larger α lowers energy and altitude error", on z IAE, the energy ISI U1 and the
+  effort about hover:
+  * ``reproduces``: all fall monotonically, and no α chatters above the threshold;
+  * ``smaller``: all are lower at the largest α, but not monotonically (or an α chatters);
+  * ``does not hold``: one is higher at the largest α.
 * :func:`khat_verdict`, "the adaptive gains stay bounded": ``reproduces`` only when no k̂ ever sits at its
   projection cap. A gain held by the cap is bounded by the cap, not by the law.
 """
@@ -31,19 +34,23 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from ..model.names import CHANNELS, INPUT_NAMES, POSITION
 from ..sim.metrics import CHATTER_THRESHOLD, TORQUES
+from . import failures, statistics
 
 #: an "up to X %" claim is reproduced by a reduction of at least NEAR · X
 NEAR = 0.8
-WORDS = ("reproduces", "smaller", "does not hold")
+WORDS = ("reproduces", "smaller", "does not hold", "not judged")
 
 #: the rule, as the report states it
 RULE = ("*reproduces*: every channel the claim names improves by at least the claimed figure (the smaller "
         f"end of a range; for \"up to X %\", at least {NEAR:g}·X). *smaller* (same direction, smaller): every "
         "named channel improves, some by less. *does not hold*: AFOTISMC is worse than (or equal to) the "
         "baseline in at least one named channel. Margin: the smallest measured reduction minus that "
-        "threshold, in percentage points (negative = short of the claim).")
+        "threshold, in percentage points (negative = short of the claim). *not judged*: the baseline fails more "
+        "than 5 % of the scenario's runs (failure rule below), so the claim is not counted either way.")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,18 +127,81 @@ def verdict(claim: Claim, meas) -> Verdict:
                                  f"−{claim.threshold:g} %")
 
 
-def judge(results, scenario="S1") -> list:
-    """Every claim against ``scenario`` (``S1``: the single run; ``S2``: the medians), as dicts for
-    ``results.json`` and the report."""
-    def m(c):
-        return results["S1"][c] if scenario == "S1" else results["S2"][c]["median"]
+def channels(quantity):
+    """The channels a claim's ``quantity`` names, as :func:`measured` groups them: ``[(label, [(kind, name)])]``."""
+    if quantity == "position":
+        return [("x+y+z", [("IAE", c) for c in POSITION])]
+    if quantity == "yaw":
+        return [("ψ", [("IAE", "psi")])]
+    if quantity == "all-states":
+        return [(c, [("IAE", c)]) for c in CHANNELS]
+    return [(u, [("ISI", u)]) for u in INPUT_NAMES]
+
+
+def intervals(samples_new, samples_old, quantity, seed=0):
+    """The paired-bootstrap interval of each measured reduction of ``quantity`` over the seeds
+    (:func:`afotis_casadi.report.statistics.reduction_interval`); ``samples_*`` are an S2 entry's ``samples``
+    (``{"IAE": {ch: [per seed]}, "ISI": {...}}``). ``[(label, Interval or None)]``."""
+    out = []
+    for label, names in channels(quantity):
+        new = [samples_new[k][n] for k, n in names]
+        old = [samples_old[k][n] for k, n in names]
+        out.append((label, statistics.reduction_interval(new, old, seed=seed)))
+    return out
+
+
+def s5_samples(results, vehicle) -> dict:
+    """Per controller, S5's per-seed IAE and ISI on ``vehicle`` (a diverged seed counts as ∞, as on S2):
+    ``{controller: {"IAE": {ch: [per seed]}, "ISI": {u: [...]}}}``."""
+    out = {}
+    for c, m in results["S5"][vehicle].items():
+        runs = [m["runs"][k] for k in sorted(m["runs"], key=int)]
+        if not runs or any(r.get("ISI") is None for r in runs):
+            continue
+        out[c] = {kind: {n: [float("inf") if r["diverged"] else r[kind][n] for r in runs] for n in names}
+                  for kind, names in (("IAE", CHANNELS), ("ISI", INPUT_NAMES))}
+    return out
+
+
+def scenario_data(results, scenario):
+    """``(medians, samples)`` per controller of ``scenario``: ``S1`` (the run; no samples), ``S2`` (medians and
+    per-seed samples) or ``S5 <vehicle>`` (the same over the vehicle's seeds)."""
+    if scenario == "S1":
+        return results["S1"], None
+    if scenario == "S2":
+        return ({c: v["median"] for c, v in results["S2"].items()},
+                {c: v["samples"] for c, v in results["S2"].items() if "samples" in v})
+    if scenario.startswith("S5 "):
+        samples = s5_samples(results, scenario[3:])
+        medians = {c: {kind: {n: float(np.median(x)) for n, x in by.items()} for kind, by in smp.items()}
+                   for c, smp in samples.items()}
+        return medians, samples
+    raise ValueError(f"no claims are judged on {scenario!r} (S1, S2 or 'S5 <vehicle>')")
+
+
+def judge(results, scenario="S1", failed=None) -> list:
+    """Every claim against ``scenario`` (``S1``: the single run; ``S2`` or ``S5 <vehicle>``: the medians over
+    the seeds, with the paired-bootstrap interval of each reduction), as dicts for ``results.json`` and the
+    report. ``failed``: the campaign's :func:`~afotis_casadi.report.failures.campaign_failures`; a baseline
+    failing too many of the scenario's runs makes the claims against it *not judged*."""
+    medians, samples = scenario_data(results, scenario)
     rows = []
     for cl in CLAIMS:
-        meas = measured(m("afotismc"), m(cl.baseline), cl.quantity)
+        if "afotismc" not in medians or cl.baseline not in medians:
+            continue
+        meas = measured(medians["afotismc"], medians[cl.baseline], cl.quantity)
         v = verdict(cl, meas)
-        rows.append({"id": cl.id, "claim": cl.text, "claimed": list(cl.claimed), "threshold": cl.threshold,
-                     "measured": [[k, float(x)] for k, x in meas], "verdict": v.word, "margin_pp": v.margin_pp,
-                     "detail": v.detail, "scenario": scenario})
+        if failed is not None and failures.too_many(failed, scenario, cl.baseline):
+            e = failed[scenario][cl.baseline]
+            v = Verdict("not judged", None, f"{cl.baseline} fails {len(e['failed'])} of {e['runs']} {scenario} runs "
+                                            f"(more than {failures.MAX_FAILED:.0%}): {v.detail}")
+        row = {"id": cl.id, "claim": cl.text, "claimed": list(cl.claimed), "threshold": cl.threshold,
+               "measured": [[k, float(x)] for k, x in meas], "verdict": v.word, "margin_pp": v.margin_pp,
+               "detail": v.detail, "scenario": scenario}
+        if samples and "afotismc" in samples and cl.baseline in samples:
+            ivs = intervals(samples["afotismc"], samples[cl.baseline], cl.quantity)
+            row["intervals"] = [[k, None if iv is None else iv.to_dict()] for k, iv in ivs]
+        rows.append(row)
     return rows
 
 
@@ -181,18 +251,37 @@ def ground_verdict(s3) -> Verdict:
                                "reproduces = the smallest factor of all and within 10 %")
 
 
+#: S4's quantities: altitude error, the paper's energy (ISI of U1) and the effort about hover
+TREND = (("z IAE", lambda m: m["IAE"]["z"]), ("ISI U1", lambda m: m["ISI"]["U1"]), ("effort", lambda m: m["effort"]))
+
+
 def trend_verdict(s4) -> Verdict:
-    """S4's verdict: z IAE and effort fall monotonically as α grows (reproduces), or only end lower (smaller)."""
+    """S4's verdict, "larger α lowers energy and altitude error": z IAE, the energy ISI U1 and the effort about
+    hover all fall monotonically as α grows (reproduces), or all end lower (smaller); one higher at the largest
+    α: does not hold. An α whose largest torque chattering index is above :data:`CHATTER_THRESHOLD` does not
+    fly, so a trend that needs one is at most *smaller*, and the detail names it."""
     a = sorted(s4, key=float)
-    z = [s4[k]["IAE"]["z"] for k in a]
-    e = [s4[k]["effort"] for k in a]
-    mono = all(z[i + 1] <= z[i] for i in range(len(z) - 1)) and all(e[i + 1] <= e[i] for i in range(len(e) - 1))
-    lower = z[-1] < z[0] and e[-1] < e[0]
+    series = [(name, [get(s4[k]) for k in a]) for name, get in TREND if all(_has(s4[k], get) for k in a)]
+    mono = all(all(v[i + 1] <= v[i] for i in range(len(v) - 1)) for _, v in series)
+    lower = all(v[-1] < v[0] for _, v in series)
+    higher = [n for n, v in series if v[-1] >= v[0]]
+    loud = [(k, _worst_torque(s4[k])) for k in a if "chattering" in s4[k] and _worst_torque(s4[k]) > CHATTER_THRESHOLD]
     word = "reproduces" if mono else ("smaller" if lower else "does not hold")
-    detail = (f"α {a[0]} → {a[-1]}: z IAE ×{z[-1] / z[0]:.3g}, effort ×{e[-1] / e[0]:.3g}"
-              + ("" if mono else ", not monotonic" if lower else
-                 " (" + " and ".join(n for n, v in (("z IAE", z), ("effort", e)) if v[-1] >= v[0]) + " higher)"))
+    if word == "reproduces" and loud:
+        word = "smaller"
+    detail = (f"α {a[0]} → {a[-1]}: " + ", ".join(f"{n} ×{v[-1] / v[0]:.3g}" for n, v in series)
+              + ("" if mono else ", not monotonic" if lower else " (" + " and ".join(higher) + " higher)")
+              + ("; torque chattering above {:g} /s at α ".format(CHATTER_THRESHOLD)
+                 + ", ".join(f"{k} ({x:.3g} /s)" for k, x in loud) if loud else ""))
     return Verdict(word, None, detail)
+
+
+def _has(m, get):
+    try:
+        get(m)
+        return True
+    except (KeyError, TypeError):
+        return False
 
 
 def khat_verdict(places) -> Verdict:

@@ -19,7 +19,8 @@ from ..sim import metrics
 
 
 def _save(fig, path):
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:  # figures from analysis.plots bring their own (constrained) layout
+        fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path

@@ -139,10 +139,10 @@ def _metrics(r):
     return r.or_infinite().to_dict()
 
 
-def claims(results, scenario="S1") -> list:
+def claims(results, scenario="S1", failed=None) -> list:
     """Each claim against the campaign's ``scenario`` (``S1`` single run, ``S2`` medians):
-    :func:`afotis_casadi.report.claims.judge`."""
-    return _claims.judge(results, scenario)
+    :func:`afotis_casadi.report.claims.judge` (``failed``: the campaign's failed runs)."""
+    return _claims.judge(results, scenario, failed)
 
 
 def series(plan: Plan, gain_set="ga"):
@@ -208,6 +208,8 @@ def baseline_flags(s1, hand) -> list:
     return out
 
 
+#: what S5 keeps of each seed's run (the failure rule and the claims read IAE, ISI and the duration)
+S5_KEPT = ("IAE", "ISI", "chattering", "khat_max", "khat_at_cap", "duration", "diverged")
 #: the :meth:`~afotis_casadi.sim.metrics.RunMetrics.row` columns of S5's table (median and max over the seeds)
 S5_COLUMNS = ("IAE_position", "IAE_psi", "chattering_torques", "saturation_torques", "khat_max", "khat_at_cap")
 
@@ -233,7 +235,7 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
             ok = [r for r in rs if not r["diverged"]]
             summ = {"diverged": [[s, r["diverged"]] for s, r in zip(plan.s5_seeds, rs) if r["diverged"]],
                     "gains_source": sources[(v, c)],
-                    "runs": {str(s): {k: r.get(k) for k in ("IAE", "chattering", "khat_max", "khat_at_cap", "diverged")}
+                    "runs": {str(s): {k: r.get(k) for k in S5_KEPT}
                              for s, r in zip(plan.s5_seeds, rs)}}
             if ok:
                 rows = [r.row() for r in ok]
