@@ -213,3 +213,29 @@ def test_paired_bootstrap_on_known_answers():
     once, twice = (statistics.reduction_interval(noisy, shared, seed=3) for _ in range(2))
     assert once == twice and once != statistics.reduction_interval(noisy, shared, seed=4)
     assert statistics.reduction_interval([1.0, np.inf], [1.0, 2.0]) is None  # a diverged run: no interval
+
+
+def test_protocol_records_read_the_sets_and_parity_names_every_difference():
+    """Edge hits on a constructed box; the shipped paper-vehicle sets' records are their provenance and gains
+    (tuner, runs, tuned names = the box's), and parity lists exactly the differences those records hold."""
+    from afotis_casadi.control import controllers
+    from afotis_casadi.report import protocol
+    box = {"a": [1.0, 2.0], "b": [0.0, 10.0], "c": [0.0, 1.0]}
+    assert protocol.edge_hits({"a": 1.0005, "b": 9.995, "c": 0.5}, box) == [("a", "lower", 1.0), ("b", "upper", 10.0)]
+    recs = {}
+    for c in ("smc", "fogsmc", "fotismc", "afotismc"):
+        ctrl = controllers.get(c)
+        r = recs[c] = protocol.tuning_record(ctrl)
+        prov = ctrl.provenance
+        assert r["tuner"] == prov["method"] and r["runs"] == prov["evaluations"]
+        assert r["tuned"] == sorted(prov["problem"]["bounds"])
+        g = ctrl.gains()
+        assert r["addons_on"] == sorted(n for n in protocol.addons(ctrl) if g[n] > 0)
+    diffs = protocol.parity(recs)
+    kinds = {d.split(" differ")[0] for d in diffs}
+    same = lambda key: len({repr(r[key]) for r in recs.values()}) == 1
+    assert ("add-ons switched on" in kinds) == (not same("addons_on")) and ("tuner" in kinds) == (not same("tuner"))
+    assert protocol.parity({"a": recs["smc"], "b": dict(recs["smc"])}) == []
+    close = {"a": {**recs["smc"], "runs": 590.0}, "b": {**recs["smc"], "runs": 605.0}}
+    assert protocol.parity(close) == []  # one budget of 600, stopped a few runs either side
+    assert protocol.parity({"a": {**recs["smc"], "runs": 600.0}, "b": {**recs["smc"], "runs": 1250.0}})

@@ -52,7 +52,8 @@ def test_report_tables_show_the_campaign_numbers(quick_report, capsys):
     res = json.loads((quick_report / "results.json").read_text())
     # the S1 table row of AFOTISMC, as printed, against an independent `simulate` run
     sim = _simulate(capsys, "--scenario", "S1", "--controller", "afotismc", "--duration", "20")
-    row = next(l for l in text.splitlines() if l.startswith("| afotismc |"))
+    s1 = text[text.index("## S1 —"):]  # (the protocol table above has rows per controller too)
+    row = next(l for l in s1.splitlines() if l.startswith("| afotismc |"))
     cells = [c.strip() for c in row.strip("|").split("|")][1:]
     expected = [f"{sim['IAE'][c]:.4g}" for c in ("x", "y", "z", "phi", "theta", "psi")] + \
                [f"{sim['ISI'][u]:.4g}" for u in ("U1", "U2", "U3", "U4")]

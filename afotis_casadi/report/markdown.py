@@ -14,10 +14,10 @@ from ..model.params import NOMINAL
 from ..model.plant import INPUT_NAMES
 from ..operators.fractional import OperatorSettings
 from . import claims as _claims
-from . import failures, report_figures
+from . import failures, protocol, report_figures
 from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
 from .environment import LIBRARIES
-from .reproduce import TRACK_FACTOR, TRACK_FLOOR, Plan, baseline_flags, claims
+from .reproduce import COMPARED, TRACK_FACTOR, TRACK_FLOOR, Plan, baseline_flags, claims
 
 
 def _f(v):
@@ -126,6 +126,9 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
         rows = [[r["id"], v, _changes_with_intervals(r), _verdict_cell(r, quick)]
                 for v, rs in c5.items() for r in rs]
         L += [_table(["id", "vehicle", "S5 median measured [95 % interval]", "verdict"], rows), ""]
+    proto = protocol.campaign_protocol(("paper", *[v for v in plan.s5_vehicles if v != "paper"]), COMPARED, gain_set)
+    conclusions["protocol"] = proto
+    L += protocol_section(proto)
     L += failures_section(failed, plan)
     for f in conclusions.get("baseline_flags", []):
         L += [f"**Baseline check failed: {f['controller']} does not track {f['channel']}** (S1 IAE {f['IAE']:.4g} "
@@ -186,6 +189,26 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
     L += _settings_section(plan, gain_set, environment)
     (out / "report.md").write_text("\n".join(L) + "\n")
     return out / "report.md", figs, wall
+
+
+def protocol_section(proto) -> list:
+    """Report lines: each compared set's tuner, budget, runs, tuned names, box-edge hits and add-ons, per
+    vehicle, and where the sets are not like for like."""
+    L = ["## Protocol — how each compared set was tuned", "",
+         "Like for like means the same cascade (the same add-ons: command and measurement filters, observer, "
+         "disturbance feed-in) and the same tuning (tuner, budget, objective, runs). Edge: tuned gains within "
+         f"{protocol.EDGE_TOL:g} of the box's width from a bound (the box, not the law, set them).", ""]
+    for v, entry in proto.items():
+        rows = [[c, r["tuner"], "—" if r["runs"] is None else f"{r['runs']:.0f}",
+                 ", ".join(r["scenarios"] or []) or "—", r["n_tuned"],
+                 ", ".join(f"{n} ({side})" for n, side, _ in r["edge"]) or "none",
+                 ", ".join(r["addons_on"]) or "none"] for c, r in entry["records"].items()]
+        L += [f"Vehicle `{v}`:", "", _table(["controller", "tuner", "runs", "tuned on", "names tuned", "on the edge",
+                                              "add-ons on"], rows), ""]
+        L += ([f"**Not like for like on `{v}`**: " + "; ".join(entry["parity"]) + ". The claims above compare "
+               "these sets as shipped; read them with this in mind."] if entry["parity"] else
+              [f"Like for like on `{v}`: the same add-ons, tuner, budget, objective and scenarios."]) + [""]
+    return L
 
 
 #: S5's path length (s) when the plan flies the whole of it
