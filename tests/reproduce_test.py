@@ -192,3 +192,24 @@ def test_results_record_their_environment_quick_flag_and_one_wall(quick_report):
     assert f"Wall time: {res['wall_s']:.1f} s" in text
     assert "## Failed runs" in text and ("No run failed" in text) != bool(
         [e for by in res["conclusions"]["failures"].values() for e in by.values() if e["failed"]])
+
+
+def test_protocol_and_ablation_runs_equal_simulate_json(quick_report, capsys):
+    """Each protocol's S1 row is `simulate` with that protocol's gain set, and an ablation variant's S1 row is
+    `simulate` with the deployed set and the variant's overrides; a variant's change against the whole law
+    is the reduction of the numbers in results.json, with an interval around it."""
+    from afotis_casadi.report import reproduce
+    res = json.loads((quick_report / "results.json").read_text())
+    for name, gs in reproduce.PROTOCOLS.items():
+        sim = _simulate(capsys, "--scenario", "S1", "--controller", "fogsmc", "--gain-set", gs, "--duration", "20")
+        assert res["protocols"][name]["S1"]["fogsmc"]["IAE"] == pytest.approx(sim["IAE"], rel=1e-12)
+    label = "no disturbance feed-in"
+    sim = _simulate(capsys, "--scenario", "S1", "--controller", "afotismc", "--gain-set", "deployed", "--duration",
+                    "20", "--gain", "dc_pos=0", "--gain", "dc_att=0")
+    assert res["ablation"][label]["S1"]["IAE"] == pytest.approx(sim["IAE"], rel=1e-12)
+    full, var = res["ablation"]["AFOTISMC"]["S2"]["median"]["IAE"], res["ablation"][label]["S2"]["median"]["IAE"]
+    iv = res["conclusions"]["ablation"][label]["changes_vs_full"]["S2 position"]
+    want = claims.reduction(sum(var[c] for c in "xyz"), sum(full[c] for c in "xyz"))
+    assert iv["estimate"] == pytest.approx(want, rel=1e-9) and iv["low"] <= iv["estimate"] <= iv["high"]
+    text = (quick_report / "report.md").read_text()
+    assert "## The claims under two protocols" in text and "## Ablation" in text and "## Protocol" in text

@@ -257,6 +257,7 @@ def cmd_reproduce(args):
     """
     import time
 
+    from ..control import controllers
     from ..report import markdown, reproduce
     from ..sim import batch
 
@@ -269,7 +270,6 @@ def cmd_reproduce(args):
     if args.n_seeds is not None:
         plan = dataclasses.replace(plan, s2_seeds=tuple(range(args.n_seeds)))
     if args.controllers is not None:
-        from ..control import controllers
         extra = []
         for c in _csv_list(args.controllers, "--controllers"):
             controllers.get(c, tuned=False)  # an unknown name or a broken design is named before any run
@@ -291,8 +291,19 @@ def cmd_reproduce(args):
         results["S5"] = reproduce.s5_campaign(plan, ev, args.gain_set,
                                               progress=None if args.quiet else batch.progress_counter("S5 runs"))
         extra += markdown.s5_section(results["S5"], plan)
+        say("reproduce: the claims under the paper's and the deployed protocol")
+        results["protocols"] = reproduce.protocol_campaigns(
+            plan, ev, progress=None if args.quiet else batch.progress_counter("protocol runs"))
+        if all(controllers.tuned_gains(c, "deployed") is not None for c in ("afotismc", "fotismc")):
+            say("reproduce: ablation")
+            results["ablation"] = reproduce.ablation_campaign(
+                plan, ev, progress=None if args.quiet else batch.progress_counter("ablation runs"))
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
+    from ..report import failures
+    s2_failed = failures.campaign_failures({"runs": results["runs"]}).get("S2", {})
+    ser["failed"] = {c: dict((s, w) for s, w in e["failed"]) for c, e in s2_failed.items()}
+    ser["traces"] = reproduce.traces(plan, {c: list(f) for c, f in ser["failed"].items()}, args.gain_set)
     from ..report import environment
     with atomic_folder(out) as tmp:
         _, figs, wall = markdown.write_report(results, ser, tmp, plan, args.gain_set, t0=t0, extra=extra,
@@ -308,6 +319,10 @@ def _add_retune(sub):
     p.add_argument("--seed", type=_nonneg_int, default=0)
     vehicle_option(p, params=False)
     p.add_argument("--controllers", help="comma-separated subset of smc, fogsmc, fotismc, afotismc")
+    p.add_argument("--protocol", choices=["robust", "deployed"], default="robust",
+                   help="deployed: every law with every add-on tuned, one tuner and budget for all (the paper's "
+                        "vehicle; writes <name>.deployed.json; --methods does not apply)")
+    p.add_argument("--budget", type=float, help="deployed: gain sets per controller (default 1200)")
     batch_options(p, workers=2)
 
 
@@ -331,9 +346,17 @@ def cmd_retune(args):
         if c not in reproduce.COMPARED:
             raise ParameterError(f"--controllers: {c!r} is not a compared controller ({', '.join(reproduce.COMPARED)})")
     say = _say(args)
+    if args.protocol == "deployed" and (args.vehicle != "paper" or args.methods):
+        raise ParameterError("--protocol deployed tunes the paper's vehicle with CMA-ES: drop --vehicle and --methods")
+    if args.budget is not None and (args.protocol != "deployed" or args.budget < 1):
+        raise ParameterError(f"--budget {args.budget:g}: a positive number of gain sets, with --protocol deployed")
     with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
-        paths = retune.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
-                                 controllers_=ctrls)
+        if args.protocol == "deployed":
+            paths = retune.retune_deployed(args.out, ev, args.seed, progress=say, controllers_=ctrls,
+                                           budget=args.budget)
+        else:
+            paths = retune.retune(args.out, methods, ev, args.seed, progress=say, vehicle=args.vehicle,
+                                  controllers_=ctrls)
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
 

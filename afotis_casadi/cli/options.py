@@ -11,10 +11,12 @@ import sys
 
 #: ``--gain-set`` values: the shipped variants (:data:`afotis_casadi.control.controllers.TUNED_VARIANTS`) and the
 #: hand-set defaults
-GAIN_SETS = ("ga", "nlp", "iae", "hand")
+GAIN_SETS = ("ga", "nlp", "iae", "deployed", "hand")
 GAIN_SET_HELP = ("ga: the shipped default set (the GA's, or the NLP's where it won; its provenance says); nlp: "
                  "the paper vehicle's S1 NLP set; iae: the paper vehicle's sets for the paper's objective "
-                 "(S1 Σ IAE + 0.01 effort, no chattering term); hand: the hand-set defaults")
+                 "(S1 Σ IAE + 0.01 effort, no chattering term: the paper's protocol); deployed: the paper "
+                 "vehicle's sets with every add-on tuned alike for every law (the deployed protocol); hand: the "
+                 "hand-set defaults")
 
 
 class Deprecated(argparse.Action):

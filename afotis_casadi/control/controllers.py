@@ -18,11 +18,12 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
 #: compatibility: the GA's set, or the NLP's where it won the robust tuning — its provenance names the method
 #: and the command), ``<name>.nlp.json`` (the paper vehicle's IPOPT route on S1) and ``<name>.iae.json`` (the
 #: paper vehicle's sets for the paper's own objective, S1 Σ IAE + 0.01 effort without a chattering term, GA
-#: at the paper's budget), each with provenance.
+#: at the paper's budget: the paper's protocol) and ``<name>.deployed.json`` (the deployed protocol: every
+#: add-on tuned for every law by one tuner and budget on the robust ensemble), each with provenance.
 #: Regenerate: ``afotis retune`` / ``afotis tune``.
 #: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
 TUNED_DIR = Path(__file__).parent.parent / "data" / "tuned"
-TUNED_VARIANTS = ("ga", "nlp", "iae")
+TUNED_VARIANTS = ("ga", "nlp", "iae", "deployed")
 
 
 def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:

@@ -14,7 +14,7 @@ from ..model.params import NOMINAL
 from ..model.plant import INPUT_NAMES
 from ..operators.fractional import OperatorSettings
 from . import claims as _claims
-from . import failures, protocol, report_figures
+from . import failures, protocol, report_figures, statistics
 from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
 from .environment import LIBRARIES
 from .reproduce import COMPARED, TRACK_FACTOR, TRACK_FLOOR, Plan, baseline_flags, claims
@@ -94,6 +94,13 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
     if "hand" in sets:
         conclusions["baseline_flags"] = [{"controller": c, "channel": ch, "IAE": v, "hand_IAE": h}
                                          for c, ch, v, h in baseline_flags(results["S1"], sets["hand"])]
+    proto = protocol.campaign_protocol(("paper", *[v for v in plan.s5_vehicles if v != "paper"]), COMPARED, gain_set)
+    conclusions["protocol"] = proto
+    two_L, conclusions["protocols"] = protocols_section(results.get("protocols"), plan, quick)
+    abl_L, conclusions["ablation"] = ablation_section(results.get("ablation"), quick)
+    if conclusions["ablation"]:
+        figs.append(report_figures.ablation_figure(conclusions["ablation"], figdir / "ablation.png"))
+        abl_L += ["![ablation](figures/ablation.png)", ""]
     wall = time.perf_counter() - t0 if t0 is not None else None
     (out / "results.json").write_text(json.dumps({"plan": dataclasses.asdict(plan), "gain_set": gain_set,
                                                   "quick": quick, "wall_s": wall, "environment": environment,
@@ -126,10 +133,9 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
         rows = [[r["id"], v, _changes_with_intervals(r), _verdict_cell(r, quick)]
                 for v, rs in c5.items() for r in rs]
         L += [_table(["id", "vehicle", "S5 median measured [95 % interval]", "verdict"], rows), ""]
-    proto = protocol.campaign_protocol(("paper", *[v for v in plan.s5_vehicles if v != "paper"]), COMPARED, gain_set)
-    conclusions["protocol"] = proto
     L += protocol_section(proto)
     L += failures_section(failed, plan)
+    L += two_L + abl_L
     for f in conclusions.get("baseline_flags", []):
         L += [f"**Baseline check failed: {f['controller']} does not track {f['channel']}** (S1 IAE {f['IAE']:.4g} "
               f"against {f['hand_IAE']:.4g} with its hand-set gains); the claims against it hold on an untracked "
@@ -151,7 +157,7 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
           "- *The adaptive gains stay bounded* (by the law, not by the projection cap): " + _say(qual["khat"]), ""]
     L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
           _metric_table(results["S1"]), "", "![tracking errors: position and yaw](figures/s1_positions.png)", "",
-          "![attitude errors](figures/s1_angles.png)", "",
+          "![attitude errors](figures/s1_angles.png)", "", "![sliding variables](figures/s1_sliding.png)", "",
           "![path 2-D](figures/s1_path2d.png) ![path 3-D](figures/s1_path3d.png)",
           "", "![inputs](figures/s1_inputs.png)", "", "![adaptation](figures/s1_adaptation.png)", ""]
     div = {c: v["diverged"] for c, v in results["S2"].items() if v["diverged"]}
@@ -167,6 +173,8 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
           "Median:", "", _metric_table({c: v["median"] for c, v in results["S2"].items()}), "",
           "95th percentile:", "", _metric_table({c: v["p95"] for c, v in results["S2"].items()}), "",
           "![S2 distribution](figures/s2_distribution.png)", ""]
+    if (out / "figures" / "s2_altitude.png").exists():
+        L += ["![S2 altitude over seeds](figures/s2_altitude.png)", ""]
     rows = [[c, _f(v["off"]["IAE"]["z"]), _f(v["on"]["IAE"]["z"]), _f(v["off"]["ISI"]["U1"]), _f(v["on"]["ISI"]["U1"])]
             for c, v in results["S3"].items()]
     L += ["## S3 — landing, wind-like disturbances, ground effect off / on", "",
@@ -389,4 +397,103 @@ def s5_section(s5, plan: Plan):
     L += [_table(["vehicle", "controller", "Σ IAE x,y,z", "IAE ψ", "chattering /s", "worst seed", "at limit",
                   "max k̂", "k̂ at cap", "diverged", "gains"], rows), ""]
     L += (["Diverged runs:", ""] + [f"- {d}" for d in div] + [""]) if div else ["No S5 run diverged.", ""]
+    L += ["![S5 per vehicle](figures/s5_vehicles.png)", ""]
     return L
+
+
+def protocols_section(protos, plan: Plan, quick=False) -> tuple[list, dict]:
+    """Report lines and ``results.json`` conclusions for the claims under each protocol
+    (:func:`~afotis_casadi.report.reproduce.protocol_campaigns`)."""
+    if not protos:
+        return [], {}
+    concl, by = {}, {}
+    for name, res in protos.items():
+        failed = failures.campaign_failures(res, plan.s5_duration or S5_DURATION)
+        rows = claims(res, "S1", failed) + claims(res, "S2", failed)
+        qual = qualitative_verdicts(res)
+        rec = protocol.campaign_protocol(("paper",), COMPARED, res["gain_set"])["paper"]
+        concl[name] = {"gain_set": res["gain_set"], "claims": rows, "failures": failed, "protocol": rec,
+                       "scenario_claims": {k: dataclasses.asdict(v) for k, v in qual.items()}}
+        by[name] = {(r["id"], r["scenario"]): r for r in rows}
+    names = list(protos)
+    L = ["## The claims under two protocols", "",
+         "The same campaign (S1, S2, S3, S4, S5 on the paper's vehicle) flown with two sets of the four laws: "
+         "*paper*, the laws as published with every add-on off, each tuned by the GA at the paper's budget "
+         "(1,250 runs) on S1 for the paper's objective (`--gain-set iae`); *deployed*, every add-on on and tuned "
+         "for every law (filters, observer, feed-in, the law's own widths) by one tuner and budget (CMA-ES, 1,200 "
+         "sets) on the robust ensemble (`--gain-set deployed`, `afotis retune --protocol deployed`). Verdicts by "
+         "the rule above; S2 with its 95 % intervals.", ""]
+    header = ["id", "claim"] + [f"{n}: {sc}" for n in names for sc in ("S1", "S2")]
+    rows = []
+    for cl in CLAIMS:
+        row = [cl.id, _claimed(cl.claimed)]
+        for n in names:
+            for sc in ("S1", "S2"):
+                r = by[n].get((cl.id, sc))
+                cell = "—" if r is None else (_changes(r["measured"]) if sc == "S1" else _changes_with_intervals(r))
+                row.append("—" if r is None else f"{cell} {_verdict_cell(r, quick)}")
+        rows.append(row)
+    L += [_table(header, rows), ""]
+    for n in names:
+        c = concl[n]
+        L += [f"*{n}* protocol (`{c['gain_set']}`): " + "; ".join(
+            f"{k.replace('_', ' ')} **{v['word']}**" for k, v in c["scenario_claims"].items()) + "."]
+        fl = [f"{ctl} fails {len(e['failed'])} / {e['runs']} on {sc}" for sc, by_c in c["failures"].items()
+              for ctl, e in by_c.items() if e["failed"]]
+        L += ["Failed runs: " + ("; ".join(fl) if fl else "none") + "."]
+        L += [("Not like for like: " + "; ".join(c["protocol"]["parity"])) if c["protocol"]["parity"]
+              else "Like for like: the same add-ons, tuner, budget, objective and scenarios for every law.", ""]
+    return L, concl
+
+
+def ablation_section(abl, quick=False) -> tuple[list, dict]:
+    """Report lines and conclusions for :func:`~afotis_casadi.report.reproduce.ablation_campaign`: every variant's
+    S1, S2 and S5 figures, and its S2 and S5 changes against the whole AFOTISMC with 95 % intervals."""
+    if not abl:
+        return [], {}
+    full = next(iter(abl))
+    pos = [("IAE", c) for c in ("x", "y", "z")]
+    vehicles = list(abl[full]["S5"])
+
+    def change(entry, base, where, names):
+        new = [entry[k][n] for k, n in names]
+        old = [base[k][n] for k, n in names]
+        iv = statistics.reduction_interval(new, old)
+        return None if iv is None else iv.to_dict()
+
+    concl, rows = {}, []
+    for label, e in abl.items():
+        s1 = e["S1"]["IAE"]
+        d = {"S2 position": change(e["S2"]["samples"], abl[full]["S2"]["samples"], "S2", pos),
+             "S2 yaw": change(e["S2"]["samples"], abl[full]["S2"]["samples"], "S2", [("IAE", "psi")])}
+        for v in vehicles:
+            d[f"S5 {v} position"] = change(e["S5"][v]["samples"], abl[full]["S5"][v]["samples"], v, pos)
+        concl[label] = {"changes_vs_full": d, "S2_failed": len(e["S2"]["failed"]),
+                        "S5_failed": {v: len(e["S5"][v]["failed"]) for v in vehicles}}
+        cell = lambda iv: "—" if iv is None else (f"{-iv['estimate']:+.1f} % [{-iv['high']:+.1f}, {-iv['low']:+.1f}]"
+                                                  .replace("-", "−") + (" ~" if iv["within_noise"] else ""))
+        # (numbers only: the labels keep their hyphens)
+        med = e["S2"]["median"]["IAE"]
+        rows.append([label, _f(s1["x"] + s1["y"] + s1["z"]), _f(s1["psi"]), _f(med["x"] + med["y"] + med["z"]),
+                     _f(med["psi"]), "" if label == full else cell(d["S2 position"]),
+                     "" if label == full else cell(d["S2 yaw"])]
+                    + ["" if label == full else cell(d[f"S5 {v} position"]) for v in vehicles]
+                    + [f"{len(e['S2']['failed'])} / " + ", ".join(str(len(e['S5'][v]['failed'])) for v in vehicles)])
+    L = ["## Ablation — AFOTISMC against itself", "",
+         f"The deployed AFOTISMC set with one part removed, every other gain kept (FOTISMC: its own set, tuned by "
+         f"the same protocol). Changes against the whole AFOTISMC, paired over the seeds, with 95 % intervals "
+         f"(positive = worse without the part; ~ = within noise). S5 on {', '.join(vehicles)}: each vehicle's "
+         "own set (the paper's vehicle: the deployed one) with the same part removed.", ""]
+    L += [_table(["variant", "S1 Σ pos IAE", "S1 ψ IAE", "S2 median Σ pos", "S2 median ψ", "S2 pos change",
+                  "S2 ψ change"] + [f"S5 {v} pos change" for v in vehicles] + ["failed S2 / S5 runs"], rows), ""]
+    earns = []
+    for label, c in concl.items():
+        if label == full:
+            continue
+        iv = c["changes_vs_full"]["S2 position"]
+        if iv is not None and not iv["within_noise"]:
+            earns.append(f"{label}: S2 position " + f"{-iv['estimate']:+.1f} %".replace("-", "−"))
+    L += ["What each change does to S2's position error, where it is outside noise: " + ("; ".join(earns) if earns else
+                                                                  "no removed part changes it beyond noise") + ".",
+          ""]
+    return L, concl

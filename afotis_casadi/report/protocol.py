@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 
+from ..control import controllers
+
 #: a tuned gain within this relative distance of a bound of its box is "on the edge"
 EDGE_TOL = 1e-3
 
@@ -92,7 +94,6 @@ def _show(v):
 def campaign_protocol(vehicles, names, gain_set="ga") -> dict:
     """``{vehicle: {"records": {controller: tuning_record}, "parity": [...]}}`` for the compared controllers
     ``names`` flown on ``vehicles`` with ``gain_set``."""
-    from ..control import controllers
     out = {}
     for v in vehicles:
         recs = {c: tuning_record(controllers.get(c, tuned=gain_set, vehicle=v)) for c in names}

@@ -51,6 +51,7 @@ def adaptation_figure(run, path, caps=None):
                 ax.axhline(caps[ch], color=line.get_color(), ls=":", lw=1, label=f"cap {ch} {caps[ch]:.3g}")
         ax.set_ylabel(f"k̂ [{unit}]")
         ax.set_yscale("symlog", linthresh=0.1)  # the caps differ by 20× (ψ against φ, θ)
+        ax.set_ylim(bottom=0.0)  # k̂ ≥ 0: the axis starts at 0, so a small gain does not look large
         ax.grid(alpha=0.3)
         plots.legend_above(ax, ncol=6, fontsize=7)
     axes[-1].set_xlabel("t [s]")
@@ -193,6 +194,97 @@ def distribution_figure(s2, path):
     return _save(fig, path)
 
 
+def sliding_figure(s1, path):
+    """S1: |s| of every channel for each controller (log axis; each law's own surface, so the levels compare
+    how close each law keeps its own s to 0, not one quantity)."""
+    chans = CHANNELS
+    units = {"x": "m/s", "y": "m/s", "z": "m/s", "phi": "rad/s", "theta": "rad/s", "psi": "rad/s"}
+    fig, axes = plt.subplots(3, 2, figsize=(12, 8), sharex=True)
+    for ax, ch in zip(axes.T.ravel(), chans):
+        for name, r in s1.items():
+            if f"s_{ch}" in r.names:
+                _envelope(ax, r.t, np.maximum(np.abs(np.asarray(r[f"s_{ch}"])), 1e-9), label=name)
+        ax.set_yscale("log")
+        ax.set_ylabel(f"|s_{ch}| [{units[ch]}]")
+        ax.grid(alpha=0.3, which="both")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    plots.legend_above(axes[0, 0], ncol=4)
+    fig.suptitle("S1 sliding variables (bands: min–max per bin; each law's own surface)")
+    return _save(fig, path)
+
+
+def s2_altitude_figure(traces, failed, path):
+    """S2: z − z_d of a few seeds per controller (seeds a controller failed drawn in red), so a grounded or
+    fly-away baseline shows as it flew. ``failed``: ``{controller: {seed: reason}}``."""
+    names = list(traces)
+    fig, axes = plt.subplots(len(names), 1, figsize=(10, 2.2 * len(names)), sharex=True)
+    for ax, c in zip(np.atleast_1d(axes), names):
+        bad = failed.get(c, {})
+        calm = iter(["tab:blue", "tab:green", "tab:purple", "tab:olive", "tab:cyan", "tab:gray", "tab:brown"] * 4)
+        for seed, r in traces[c].items():
+            err = np.asarray(r["z"]) - np.asarray(r["z_d"])
+            kw = dict(color="tab:red", lw=1.0) if seed in bad else dict(color=next(calm), lw=0.8, alpha=0.8)
+            ax.plot(r.t, err, label=f"seed {seed}" + (" (failed)" if seed in bad else ""), rasterized=True, **kw)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_yscale("symlog", linthresh=0.05)
+        ax.set_ylabel(f"{c}\nz − z_d [m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=6, loc="upper right")
+    np.atleast_1d(axes)[-1].set_xlabel("t [s]")
+    fig.suptitle("S2 altitude error over a few seeds (±30 % mass and inertia; red: runs the failure rule counts)")
+    return _save(fig, path)
+
+
+def s5_figure(traces, path):
+    """S5, one row a vehicle: the position error |e| and the roll torque U2 (min/max envelopes) of each
+    controller, seed 0."""
+    vehicles = [v for v in traces if traces[v]]
+    fig, axes = plt.subplots(len(vehicles), 2, figsize=(12, 2.6 * len(vehicles)), squeeze=False)
+    for row, v in zip(axes, vehicles):
+        for name, r in traces[v].items():
+            e = np.sqrt(sum(np.asarray(r[f"e_{ch}"]) ** 2 for ch in POSITION))
+            _envelope(row[0], r.t, np.maximum(e, 1e-6), label=name)
+            _envelope(row[1], r.t, np.asarray(r["U2"]), label=name)
+        row[0].set_yscale("log")
+        row[0].set_ylabel(f"{v}\n|e_pos| [m]")
+        row[1].set_ylabel("U2 [N·m]")
+        for ax in row:
+            ax.grid(alpha=0.3, which="both")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    plots.legend_above(axes[0, 0], ncol=4)
+    fig.suptitle("S5 (motors, 500 Hz, delay, noise), seed 0: position error and roll torque per vehicle")
+    return _save(fig, path)
+
+
+def ablation_figure(ablation, path):
+    """The ablation's changes against the whole AFOTISMC (S2 position and yaw, S5 position per vehicle) with
+    their 95 % intervals; ``ablation``: the report's ``conclusions["ablation"]``."""
+    labels = list(ablation)[1:]
+    keys = [k for k in ablation[labels[0]]["changes_vs_full"]] if labels else []
+    fig, ax = plt.subplots(figsize=(10, 0.5 + 0.45 * len(labels) * max(1, len(keys)) / 2))
+    width = 0.8 / max(1, len(keys))
+    for j, k in enumerate(keys):
+        y = np.arange(len(labels)) + j * width
+        est, lo, hi = [], [], []
+        for lab in labels:
+            iv = ablation[lab]["changes_vs_full"][k]
+            e = np.nan if iv is None else -iv["estimate"]
+            est.append(e)
+            lo.append(0 if iv is None else e - (-iv["high"]))
+            hi.append(0 if iv is None else (-iv["low"]) - e)
+        ax.barh(y, est, height=width, xerr=[lo, hi], label=k, capsize=2)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_yticks(np.arange(len(labels)) + 0.4 - width / 2, labels)
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_xlabel("change against the whole AFOTISMC [%] (positive: worse without the part; 95 % intervals)")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=7, loc="lower right")
+    fig.suptitle("Ablation: what each part of AFOTISMC earns")
+    return _save(fig, path)
+
+
 def all_figures(results, ser, figdir, plan, khat_caps=None):
     """Every figure of the report into ``figdir``; ``khat_caps``: AFOTISMC's projection caps, drawn on its
     k̂ figure (the caller reads them from the controller, so this module needs no symbolic layer)."""
@@ -208,5 +300,11 @@ def all_figures(results, ser, figdir, plan, khat_caps=None):
     if "afotismc" in s1:
         figs.append(adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png", caps))
     figs += [landing_figure(ser["S3"], figdir / "s3_landing.png"), alpha_figure(results["S4"], figdir / "s4_alpha.png"),
-             distribution_figure(results["S2"], figdir / "s2_distribution.png")]
+             distribution_figure(results["S2"], figdir / "s2_distribution.png"),
+             sliding_figure(s1, figdir / "s1_sliding.png")]
+    if ser.get("traces"):
+        tr = ser["traces"]
+        figs.append(s2_altitude_figure(tr["S2"], ser.get("failed", {}), figdir / "s2_altitude.png"))
+        if any(tr["S5"].values()):
+            figs.append(s5_figure(tr["S5"], figdir / "s5_vehicles.png"))
     return figs

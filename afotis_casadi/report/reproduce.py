@@ -15,11 +15,12 @@ import numpy as np
 
 from ..control import controllers
 from ..errors import SimulationDiverged
-from ..model import scenarios
+from ..model import scenarios, vehicles
 from ..model.names import CHANNELS
 from ..sim import batch, simulate
 from ..sim.metrics import RunMetrics
 from . import claims as _claims
+from .failures import failure
 
 #: The compared controllers (FOTISMC too: AFOTISMC without adaptation).
 COMPARED = ("smc", "fogsmc", "fotismc", "afotismc")
@@ -172,6 +173,41 @@ def series(plan: Plan, gain_set="ga"):
     return out
 
 
+def traces(plan: Plan, failed_seeds=None, gain_set="ga", n_seeds=4, n_failed=2):
+    """The time series the reviewer's figures need, flown here (batch jobs return metrics only):
+    ``{"S2": {controller: {seed: result}}, "S5": {vehicle: {controller: result}}}``. S2: the first ``n_seeds``
+    seeds and up to ``n_failed`` of the seeds a controller failed (``failed_seeds``: ``{controller: [seed,
+    ...]}``, by the failure rule); S5: seed 0 of each vehicle. A flight that diverges is left out (the tables
+    report it)."""
+    failed = failed_seeds or {}
+    out = {"S2": {}, "S5": {}}
+    scen2 = scenarios.get("S2")
+    for c in COMPARED:
+        ctrl = controllers.get(c, tuned=gain_set)
+        sim = simulate.Simulator.for_scenario(ctrl, scen2, off=ctrl.switches_off(), jit=True)
+        first = list(plan.s2_seeds[:n_seeds])
+        seeds = first + [s for s in failed.get(c, [])[:n_failed] if s not in first]
+        out["S2"][c] = {}
+        for seed in seeds:
+            try:
+                out["S2"][c][seed] = sim.run(duration=plan.s2_duration, disturbances=scen2.with_seed(seed))
+            except SimulationDiverged:
+                pass
+    scen5 = scenarios.get("S5")
+    for v in plan.s5_vehicles:
+        out["S5"][v] = {}
+        for c in COMPARED:
+            ctrl = controllers.get(c, tuned=gain_set, vehicle=v)
+            try:
+                # as s5_campaign's jobs fly it (the model's Euler torques)
+                sim = simulate.Simulator.for_scenario(ctrl, scen5, params=vehicles.params(v), jit=True,
+                                                      off=ctrl.switches_off())
+                out["S5"][v][c] = sim.run(duration=plan.s5_duration, disturbances=scen5.with_seed(0))
+            except SimulationDiverged:
+                pass
+    return out
+
+
 def other_sets(plan: Plan, evaluator, gain_set="ga") -> dict:
     """S1 with every other gain set (``hand``, ``ga``, ``nlp``, ``iae``; those shipped for all four compared
     controllers): ``{set: {controller: metrics}}``. It separates tuning from structure, and the hand-set run
@@ -244,3 +280,84 @@ def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
                 summ["max"] = {k: float(np.max(x)) for k, x in q.items() if x}
             out[v][c] = summ
     return out
+
+
+#: the two protocols the claims are judged under (derivations/09, "Two protocols"): the gain set each flies
+#: on the paper's vehicle. ``paper``: the laws as published (every add-on off), each tuned by the GA at the
+#: paper's budget on S1 for the paper's objective. ``deployed``: every add-on on for every law, tuned by one
+#: tuner with one budget on the robust ensemble (``afotis retune --protocol deployed``).
+PROTOCOLS = {"paper": "iae", "deployed": "deployed"}
+
+
+def protocol_campaigns(plan: Plan, evaluator, progress=None) -> dict:
+    """S1–S4 and S5 on the paper's vehicle for the compared controllers under each protocol of
+    :data:`PROTOCOLS` whose sets are shipped for all four: ``{protocol: {"gain_set", "runs", "S1", "S2", "S3",
+    "S4", "S5"}}`` (the :func:`campaign` and :func:`s5_campaign` schema)."""
+    out = {}
+    own = dataclasses.replace(plan, extra=(), s5_vehicles=("paper",))
+    for name, gs in PROTOCOLS.items():
+        if not all(controllers.tuned_gains(c, gs) is not None for c in COMPARED):
+            continue
+        res = campaign(own, evaluator, gs, progress=progress)
+        res["S5"] = s5_campaign(own, evaluator, gs)
+        out[name] = {"gain_set": gs, **res}
+    return out
+
+
+#: AFOTISMC against itself (derivations/09, "Ablation"): each variant is a controller and gain overrides on
+#: its set; the structural variants keep every other gain of the set
+ABLATION = {"AFOTISMC": ("afotismc", {}),
+            "adaptation frozen (k̂ = k0)": ("afotismc", {"gamma_a_pos": 1e-12, "gamma_a_att": 1e-12}),
+            "FOTISMC (no adaptation, tuned alike)": ("fotismc", {}),
+            "no disturbance feed-in": ("afotismc", {"dc_pos": 0.0, "dc_att": 0.0}),
+            "no observer (nor feed-in)": ("afotismc", {"fo_pos": 0.0, "fo_att": 0.0, "dc_pos": 0.0, "dc_att": 0.0}),
+            "no rate low-pass": ("afotismc", {"fc_pos": 0.0, "fc_att": 0.0}),
+            "no complementary filter": ("afotismc", {"fe_pos": 0.0, "fe_att": 0.0})}
+
+
+def _variant_gains(controller, overrides, gain_set, vehicle):
+    ctrl = controllers.get(controller, tuned=gain_set, vehicle=vehicle)
+    g = ctrl.gains()
+    return {**g, **{k: v for k, v in overrides.items() if k in g}}, ctrl.provenance.get("source")
+
+
+def ablation_campaign(plan: Plan, evaluator, gain_set="deployed", progress=None) -> dict:
+    """Every :data:`ABLATION` variant on S1, the S2 seeds and S5 over every vehicle of the plan (the paper's
+    vehicle with ``gain_set``, the others with their shipped sets): ``{variant: {"controller", "overrides",
+    "S1": metrics, "S2": {"median", "samples", "failed"}, "S5": {vehicle: {"median", "samples"}}}}``.
+    A variant whose override is not a gain of its controller drops it (FOTISMC has no adaptation)."""
+    keys, jobs = [], []
+    for label, (c, over) in ABLATION.items():
+        g, _ = _variant_gains(c, over, gain_set, "paper")
+        keys.append((label, "S1", None, plan.seed))
+        jobs.append(batch.Job.make(c, "S1", plan.seed, g, duration=plan.s1_duration, jit=True))
+        for s in plan.s2_seeds:
+            keys.append((label, "S2", None, s))
+            jobs.append(batch.Job.make(c, "S2", s, g, duration=plan.s2_duration, jit=True))
+        for v in plan.s5_vehicles:
+            gv, _ = _variant_gains(c, over, gain_set if v == "paper" else "ga", v)
+            gs = gain_set if v == "paper" else "ga"
+            for s in plan.s5_seeds:
+                keys.append((label, "S5", v, s))
+                jobs.append(batch.Job.make(c, "S5", s, gv, duration=plan.s5_duration, jit=True, vehicle=v,
+                                           gain_set=gs))
+    res = dict(zip(keys, evaluator.map(jobs, progress=progress)))
+    out = {}
+    for label, (c, over) in ABLATION.items():
+        entry = {"controller": c, "overrides": over, "S1": _metrics(res[(label, "S1", None, plan.seed)])}
+        rs = [res[(label, "S2", None, s)] for s in plan.s2_seeds]
+        entry["S2"] = {"median": RunMetrics.percentile([r.or_infinite() for r in rs], 50).to_dict(),
+                       "samples": _samples([r.or_infinite() for r in rs]),
+                       "failed": [[s, w] for s, r in zip(plan.s2_seeds, rs) if (w := failure(r.to_dict()))]}
+        entry["S5"] = {}
+        for v in plan.s5_vehicles:
+            rv = [res[(label, "S5", v, s)] for s in plan.s5_seeds]
+            entry["S5"][v] = {"median": RunMetrics.percentile([r.or_infinite() for r in rv], 50).to_dict(),
+                              "samples": _samples([r.or_infinite() for r in rv]),
+                              "failed": [[s, w] for s, r in zip(plan.s5_seeds, rv) if (w := failure(r.to_dict()))]}
+        out[label] = entry
+    return out
+
+
+def _samples(rs):
+    return {kind: {n: [r[kind][n] for r in rs] for n in rs[0][kind]} for kind in ("IAE", "ISI")}

@@ -58,7 +58,15 @@ def robust_weights(vehicle, runs):
 #: never finds it; measured on the Crazyflie's AFOTISMC ensemble, from 2 m the NLP ended at 3.07, from 0.5 m
 #: at 2.99, derivations/08)
 REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dead_zone": 0.05, "leakage": 0.05,
-                        "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5, "fo": 2.0}
+                        "wn_cmd": 40.0, "ff_cmd": 0.0, "emax": 0.5, "fo": 2.0, "dc": 0.5}
+
+
+#: The deployed protocol (derivations/09, "Two protocols"): every compared law in the same cascade, every
+#: add-on on and tuned (the command and measurement filters, the observer and its disturbance feed-in, the
+#: law's own widths), by one tuner with one budget on the robust ensemble (:func:`robust_problem`), each law
+#: starting from its paper-protocol set (``iae``: the GA's S1 set for the paper's objective, add-ons off) with
+#: the add-ons at :data:`REGULARISATION_START`. The z and yaw ratios stay 1 for every law.
+DEPLOYED = {"method": "cmaes", "budget": 1200, "start": "iae", "bounds": {"dc_pos": (0.0, 1.0), "dc_att": (0.0, 1.0)}}
 
 
 #: vehicles whose robust tuning keeps the features their shipped sets have switched off (a switch gain at 0)
@@ -77,17 +85,19 @@ def held_off(name, vehicle):
     return tuple(n for n in REGULARISATION_BOUNDS if n in off)
 
 
-def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None):
+def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, saturation=None, more_bounds=None):
     """The robust :class:`~afotis_casadi.tuning.TuningProblem` of controller ``name`` on ``vehicle``: the
     controller's tunable gains and its regularisation settings (:data:`REGULARISATION_BOUNDS`) over the
     ensemble :func:`robust_runs`, warm-started from ``start`` (settings outside their bounds start at
     :data:`REGULARISATION_START`; those :func:`held_off` held at 0). ``saturation`` replaces
     :data:`ROBUST_TUNING`'s weight of the time at the limits (0 for the NLP, which cannot differentiate a
-    fraction of time)."""
+    fraction of time); ``more_bounds`` adds settings to tune with their bounds (the deployed protocol's
+    feed-in)."""
     rt = ROBUST_TUNING
     ctrl = controllers.get(name, tuned=False)
     held = held_off(name, vehicle)
-    extra = {n: b for n, b in REGULARISATION_BOUNDS.items() if n in ctrl.gain_names and n not in held}
+    extra = {n: b for n, b in {**REGULARISATION_BOUNDS, **(more_bounds or {})}.items()
+             if n in ctrl.gain_names and n not in held}
     names = tuple(n for n, gs in ctrl.gain_specs() if gs.tunable) + tuple(extra)
     start = {k: v for k, v in (start or {}).items() if k in ctrl.gain_names}
     start.update(dict.fromkeys(held, 0.0))
@@ -102,6 +112,40 @@ def robust_problem(name, vehicle="paper", seed=0, start=None, seeds=None, satura
                                 chatter_limit=rt["chatter_limit"],
                                 aggregate=rt["aggregate"], names=names, bounds=extra,
                                 weights=robust_weights(vehicle, runs))
+
+
+def deployed_problem(name, seed=0):
+    """The deployed protocol's problem for controller ``name`` on the paper's vehicle (:data:`DEPLOYED`)."""
+    start = controllers.get(name, tuned=DEPLOYED["start"]).gains()
+    for n in (*REGULARISATION_BOUNDS, *DEPLOYED["bounds"]):  # the add-ons start where every law's start
+        start.pop(n, None)
+    return robust_problem(name, "paper", seed, start=start, more_bounds=DEPLOYED["bounds"])
+
+
+def retune_deployed(out_dir=None, evaluator=None, seed=0, progress=None, controllers_=None, budget=None):
+    """Tune every compared controller by the deployed protocol (:func:`deployed_problem`, one tuner and one
+    budget for all) and write ``<name>.deployed.json`` into ``out_dir`` (default: the package's shipped sets)."""
+    out_dir = Path(out_dir or controllers.tuned_path("x").parent)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    budget = budget or DEPLOYED["budget"]
+    written = []
+    for c in controllers_ or COMPARED:
+        t0 = time.perf_counter()
+        problem = deployed_problem(c, seed)
+        r = tuning.tune_cmaes(problem, budget=budget, seed=seed, evaluator=evaluator, progress=progress)
+        prov = {"method": DEPLOYED["method"], "protocol": "deployed", "cost": r.cost, "cost_default": r.cost_default,
+                "evaluations": r.evaluations, "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
+                "date": time.strftime("%Y-%m-%d", time.gmtime()),
+                "command": f"afotis retune --protocol deployed --seed {seed} --controllers {c}"
+                           + (f" --budget {budget:g}" if budget != DEPLOYED["budget"] else "")}
+        path = out_dir / f"{c}.deployed.json"
+        path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
+                                   default=float) + "\n")
+        written.append(path)
+        if progress:
+            progress(f"{c} deployed: cost {r.cost_default:.4g} -> {r.cost:.4g} ({r.evaluations:.0f} evaluations, "
+                     f"{r.wall:.0f} s) -> {path}")
+    return written
 
 
 def _shipped(name, out_dir, vehicle):
