@@ -239,3 +239,32 @@ def test_protocol_records_read_the_sets_and_parity_names_every_difference():
     close = {"a": {**recs["smc"], "runs": 590.0}, "b": {**recs["smc"], "runs": 605.0}}
     assert protocol.parity(close) == []  # one budget of 600, stopped a few runs either side
     assert protocol.parity({"a": {**recs["smc"], "runs": 600.0}, "b": {**recs["smc"], "runs": 1250.0}})
+
+
+@pytest.mark.parametrize("gain_set", ["iae", "deployed"])
+def test_each_protocols_shipped_sets_are_like_for_like(gain_set):
+    """The paper's protocol (iae) and the deployed protocol's shipped sets have one tuner, budget, objective,
+    scenarios and add-on state for all four laws; the deployed sets have every add-on on, the paper's none."""
+    from afotis_casadi.control import controllers
+    from afotis_casadi.report import protocol
+    recs = {c: protocol.tuning_record(controllers.get(c, tuned=gain_set)) for c in ("smc", "fogsmc", "fotismc",
+                                                                                       "afotismc")}
+    assert protocol.parity(recs) == [], protocol.parity(recs)
+    addons = set(protocol.addons(controllers.get("smc")))
+    for c, r in recs.items():
+        assert set(r["addons_on"]) == (addons if gain_set == "deployed" else set()), (c, r["addons_on"])
+
+
+def test_deployed_problems_tune_every_addon_alike():
+    """The deployed protocol's problem of every law tunes every add-on with the same bounds and start, over the
+    same runs, weights and objective."""
+    from afotis_casadi.report import retune
+    probs = {c: retune.deployed_problem(c) for c in ("smc", "fogsmc", "fotismc", "afotismc")}
+    addons = ("fc_pos", "fc_att", "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att")
+    ref = probs["smc"]
+    for c, p in probs.items():
+        assert set(addons) <= set(p.names), c
+        assert [p.start[a] for a in addons] == [ref.start[a] for a in addons]
+        assert p.box.as_dict() and all(p.box.as_dict()[a] == ref.box.as_dict()[a] for a in addons)
+        assert (p.cases, p.weights, p.chatter, p.saturation, p.chatter_limit, p.aggregate, p.effort) == \
+               (ref.cases, ref.weights, ref.chatter, ref.saturation, ref.chatter_limit, ref.aggregate, ref.effort)

@@ -162,3 +162,15 @@ def test_run_weights_and_saturation_limit_reach_the_cost(capsys, tmp_path):
     costs = np.array([batch.run_job(j).cost for j in jobs])
     w = np.array(p["weights"])
     assert res["cost"] == pytest.approx(float(w @ costs / w.sum()), rel=1e-12)
+
+
+@pytest.mark.parametrize("args, msg", [
+    (["--protocol", "deployed", "--vehicle", "crazyflie"], "drop --vehicle and --methods"),
+    (["--protocol", "deployed", "--methods", "ga"], "drop --vehicle and --methods"),
+    (["--budget", "100"], "with --protocol deployed"),
+    (["--protocol", "deployed", "--budget", "0"], "a positive number of gain sets"),
+])
+def test_retune_protocol_errors_name_the_bad_value(args, msg, capsys, tmp_path):
+    from afotis_casadi.cli import main
+    assert main(["retune", "--out", str(tmp_path / "o"), *args]) == 2
+    assert msg in capsys.readouterr().err

@@ -18,6 +18,7 @@ from . import failures, protocol, report_figures, statistics
 from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
 from .environment import LIBRARIES
 from .reproduce import COMPARED, TRACK_FACTOR, TRACK_FLOOR, Plan, baseline_flags, claims
+from .retune import DEPLOYED
 
 
 def _f(v):
@@ -420,9 +421,9 @@ def protocols_section(protos, plan: Plan, quick=False) -> tuple[list, dict]:
          "The same campaign (S1, S2, S3, S4, S5 on the paper's vehicle) flown with two sets of the four laws: "
          "*paper*, the laws as published with every add-on off, each tuned by the GA at the paper's budget "
          "(1,250 runs) on S1 for the paper's objective (`--gain-set iae`); *deployed*, every add-on on and tuned "
-         "for every law (filters, observer, feed-in, the law's own widths) by one tuner and budget (CMA-ES, 1,200 "
-         "sets) on the robust ensemble (`--gain-set deployed`, `afotis retune --protocol deployed`). Verdicts by "
-         "the rule above; S2 with its 95 % intervals.", ""]
+         f"for every law (filters, observer, feed-in, the law's own widths) by one tuner and budget (CMA-ES, "
+         f"{DEPLOYED['budget']:,} sets) on the robust ensemble (`--gain-set deployed`, `afotis retune --protocol "
+         "deployed`). Verdicts by the rule above; S2 with its 95 % intervals.", ""]
     header = ["id", "claim"] + [f"{n}: {sc}" for n in names for sc in ("S1", "S2")]
     rows = []
     for cl in CLAIMS:

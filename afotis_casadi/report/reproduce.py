@@ -309,6 +309,8 @@ def protocol_campaigns(plan: Plan, evaluator, progress=None) -> dict:
 ABLATION = {"AFOTISMC": ("afotismc", {}),
             "adaptation frozen (k̂ = k0)": ("afotismc", {"gamma_a_pos": 1e-12, "gamma_a_att": 1e-12}),
             "FOTISMC (no adaptation, tuned alike)": ("fotismc", {}),
+            # the integer-order twin: D^(α−1) → I¹ as α → 0 (the terminal integral surface), to the operator's band
+            "integer order (α → 0: the integral)": ("afotismc", {"alpha_pos": 1e-6, "alpha_att": 1e-6}),
             "no disturbance feed-in": ("afotismc", {"dc_pos": 0.0, "dc_att": 0.0}),
             "no observer (nor feed-in)": ("afotismc", {"fo_pos": 0.0, "fo_att": 0.0, "dc_pos": 0.0, "dc_att": 0.0}),
             "no rate low-pass": ("afotismc", {"fc_pos": 0.0, "fc_att": 0.0}),

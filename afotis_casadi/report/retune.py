@@ -66,7 +66,7 @@ REGULARISATION_START = {"fc": 100.0, "fe": 1.0, "delta": 1e-3, "eps": 0.05, "dea
 #: law's own widths), by one tuner with one budget on the robust ensemble (:func:`robust_problem`), each law
 #: starting from its paper-protocol set (``iae``: the GA's S1 set for the paper's objective, add-ons off) with
 #: the add-ons at :data:`REGULARISATION_START`. The z and yaw ratios stay 1 for every law.
-DEPLOYED = {"method": "cmaes", "budget": 1200, "start": "iae", "bounds": {"dc_pos": (0.0, 1.0), "dc_att": (0.0, 1.0)}}
+DEPLOYED = {"method": "cmaes", "budget": 3000, "start": "iae", "bounds": {"dc_pos": (0.0, 1.0), "dc_att": (0.0, 1.0)}}
 
 
 #: vehicles whose robust tuning keeps the features their shipped sets have switched off (a switch gain at 0)
