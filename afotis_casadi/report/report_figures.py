@@ -207,10 +207,15 @@ def sliding_figure(s1, path):
         ax.set_yscale("log")
         ax.set_ylabel(f"|s_{ch}| [{units[ch]}]")
         ax.grid(alpha=0.3, which="both")
+    return _finish(fig, axes, "S1 sliding variables (bands: min–max per bin; each law's own surface)", path)
+
+
+def _finish(fig, axes, title, path):
+    """A grid figure's time axes, its legend above the top-left axes, its title, saved."""
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     plots.legend_above(axes[0, 0], ncol=4)
-    fig.suptitle("S1 sliding variables (bands: min–max per bin; each law's own surface)")
+    fig.suptitle(title)
     return _save(fig, path)
 
 
@@ -251,11 +256,8 @@ def s5_figure(traces, path):
         row[1].set_ylabel("U2 [N·m]")
         for ax in row:
             ax.grid(alpha=0.3, which="both")
-    for ax in axes[-1]:
-        ax.set_xlabel("t [s]")
-    plots.legend_above(axes[0, 0], ncol=4)
-    fig.suptitle("S5 (motors, 500 Hz, delay, noise), seed 0: position error and roll torque per vehicle")
-    return _save(fig, path)
+    return _finish(fig, axes, "S5 (motors, 500 Hz, delay, noise), seed 0: position error and roll torque per vehicle",
+                   path)
 
 
 def ablation_figure(ablation, path):

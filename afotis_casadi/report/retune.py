@@ -133,19 +133,24 @@ def retune_deployed(out_dir=None, evaluator=None, seed=0, progress=None, control
         t0 = time.perf_counter()
         problem = deployed_problem(c, seed)
         r = tuning.tune_cmaes(problem, budget=budget, seed=seed, evaluator=evaluator, progress=progress)
-        prov = {"method": DEPLOYED["method"], "protocol": "deployed", "cost": r.cost, "cost_default": r.cost_default,
-                "evaluations": r.evaluations, "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
-                "date": time.strftime("%Y-%m-%d", time.gmtime()),
-                "command": f"afotis retune --protocol deployed --seed {seed} --controllers {c}"
-                           + (f" --budget {budget:g}" if budget != DEPLOYED["budget"] else "")}
-        path = out_dir / f"{c}.deployed.json"
-        path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
-                                   default=float) + "\n")
-        written.append(path)
-        if progress:
-            progress(f"{c} deployed: cost {r.cost_default:.4g} -> {r.cost:.4g} ({r.evaluations:.0f} evaluations, "
-                     f"{r.wall:.0f} s) -> {path}")
+        command = (f"afotis retune --protocol deployed --seed {seed} --controllers {c}"
+                   + (f" --budget {budget:g}" if budget != DEPLOYED["budget"] else ""))
+        written.append(_write_set(out_dir / f"{c}.deployed.json", c, DEPLOYED["method"], r, t0, seed, command,
+                                  progress, protocol="deployed"))
     return written
+
+
+def _write_set(path, name, method, r, t0, seed, command, progress=None, **more):
+    """Write a tuned set ``{"controller", "gains", "provenance"}`` of tuning result ``r`` to ``path``."""
+    prov = {"method": method, **more, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
+            "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
+            "date": time.strftime("%Y-%m-%d", time.gmtime()), "command": command}
+    path.write_text(json.dumps({"controller": name, "gains": r.gains, "provenance": prov}, indent=2,
+                               default=float) + "\n")
+    if progress:
+        progress(f"{name} {more.get('protocol', method)}: cost {r.cost_default:.4g} -> {r.cost:.4g} "
+                 f"({r.evaluations:.0f} evaluations, {r.wall:.0f} s) -> {path}")
+    return path
 
 
 def _shipped(name, out_dir, vehicle):
@@ -219,16 +224,7 @@ def retune(out_dir=None, methods=("ga",), evaluator=None, seed=0, progress=None,
             else:
                 r = tuning.tune_nlp(problem, budget=nlp_budget or NLP_RETUNE["budget"], starts=NLP_RETUNE["starts"],
                                     screen=NLP_RETUNE["screen"], seed=seed, evaluator=evaluator, progress=progress)
-            prov = {"method": m, "cost": r.cost, "cost_default": r.cost_default, "evaluations": r.evaluations,
-                    "wall_s": time.perf_counter() - t0, "problem": r.problem, "seed": seed,
-                    "date": time.strftime("%Y-%m-%d", time.gmtime()),
-                    "command": f"afotis retune --methods {m} --seed {seed} --controllers {c}"
-                               + (f" --vehicle {vehicle}" if vehicle != "paper" else "")}
-            path = out_dir / f"{c}{SET_SUFFIX[m]}.json"
-            path.write_text(json.dumps({"controller": c, "gains": r.gains, "provenance": prov}, indent=2,
-                                       default=float) + "\n")
-            written.append(path)
-            if progress:
-                progress(f"{c} {m}: cost {r.cost_default:.4g} -> {r.cost:.4g} ({r.evaluations:.0f} evaluations, "
-                         f"{r.wall:.0f} s) -> {path}")
+            command = (f"afotis retune --methods {m} --seed {seed} --controllers {c}"
+                       + (f" --vehicle {vehicle}" if vehicle != "paper" else ""))
+            written.append(_write_set(out_dir / f"{c}{SET_SUFFIX[m]}.json", c, m, r, t0, seed, command, progress))
     return written
