@@ -34,6 +34,7 @@ class Interval:
         return self.low <= 0.0 <= self.high
 
     def to_dict(self) -> dict:
+        """The interval for ``results.json``: ``estimate``, ``low``, ``high`` and ``within_noise``."""
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "within_noise": self.within_noise}
 
 
