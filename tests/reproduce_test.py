@@ -138,7 +138,7 @@ def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, c
 
 def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
     """The inputs figure's legend carries SPEC §8's index (metrics.chattering), the min/max envelope bounds the
-    series it draws, and the S2 title says "no run diverged" when none did."""
+    series it draws, and the S2 title says "no run diverged" when none did, and names the failed runs."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -172,6 +172,9 @@ def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
     s2["smc"]["diverged"] = [3, 7]
     report_figures.distribution_figure(s2, tmp_path / "b.png")
     assert "no run diverged" in titles[0] and "diverged runs left out: smc 2" in titles[1]
+    s2["smc"]["diverged"] = []
+    report_figures.distribution_figure(s2, tmp_path / "c.png", {"smc": 65, "afotismc": 0})
+    assert "no run diverged; failed runs" in titles[2] and "smc 65" in titles[2] and "afotismc" not in titles[2]
 
 
 def test_results_record_their_environment_quick_flag_and_one_wall(quick_report):

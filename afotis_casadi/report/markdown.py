@@ -134,9 +134,6 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
         rows = [[r["id"], v, _changes_with_intervals(r), _verdict_cell(r, quick)]
                 for v, rs in c5.items() for r in rs]
         L += [_table(["id", "vehicle", "S5 median measured [95 % interval]", "verdict"], rows), ""]
-    L += protocol_section(proto)
-    L += failures_section(failed, plan)
-    L += two_L + abl_L
     for f in conclusions.get("baseline_flags", []):
         L += [f"**Baseline check failed: {f['controller']} does not track {f['channel']}** (S1 IAE {f['IAE']:.4g} "
               f"against {f['hand_IAE']:.4g} with its hand-set gains); the claims against it hold on an untracked "
@@ -156,6 +153,7 @@ def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=No
           "- *Eliminates chattering* (abstract), judged on S1, S2 and S5 for every vehicle flown (section "
           f"*Chattering*; threshold {CHATTER_THRESHOLD:g} /s): " + _say(qual["chattering"]),
           "- *The adaptive gains stay bounded* (by the law, not by the projection cap): " + _say(qual["khat"]), ""]
+    L += protocol_section(proto) + failures_section(failed, plan) + two_L + abl_L
     L += ["## S1 — R155 with wind-like gusts and drag variation (seed %d)" % plan.seed, "",
           _metric_table(results["S1"]), "", "![tracking errors: position and yaw](figures/s1_positions.png)", "",
           "![attitude errors](figures/s1_angles.png)", "", "![sliding variables](figures/s1_sliding.png)", "",

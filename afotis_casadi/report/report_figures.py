@@ -16,6 +16,7 @@ from ..analysis import plots  # noqa: E402
 from ..model.names import CHANNELS, INPUT_NAMES, POSITION  # noqa: E402
 from ..model.params import NOMINAL  # noqa: E402
 from ..sim import metrics
+from . import failures  # noqa: E402
 
 
 def _save(fig, path):
@@ -170,8 +171,10 @@ def _finite(xs):
     return xs[np.isfinite(xs)]
 
 
-def distribution_figure(s2, path):
-    """S2: box plots over the seeds of position IAE, ψ IAE and torque chattering, saved to ``path``."""
+def distribution_figure(s2, path, failed=None):
+    """S2: box plots over the seeds of position IAE, ψ IAE and torque chattering, saved to ``path``; the title
+    names the diverged runs left out and, with ``failed`` (``{controller: count}``), the runs the failure rule
+    counts (a grounded run is not a diverged one, and the title never hides it)."""
     names = list(s2)
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     pos = [_finite(np.sum([s2[c]["samples"]["IAE"][ch] for ch in POSITION], axis=0)) for c in names]
@@ -189,8 +192,10 @@ def distribution_figure(s2, path):
     n = len(s2[names[0]]["samples"]["IAE"]["x"])
     div = {c: len(s2[c].get("diverged") or []) for c in names}
     left = ", ".join(f"{c} {k}" for c, k in div.items() if k)
+    bad = ", ".join(f"{c} {k}" for c, k in (failed or {}).items() if k)
     fig.suptitle(f"S2 Monte Carlo ({n} seeds; whiskers 5–95 %; "
-                 + (f"diverged runs left out: {left})" if left else "no run diverged)"))
+                 + (f"diverged runs left out: {left}" if left else "no run diverged")
+                 + (f"; failed runs (mean |e| > 0.5 m, drawn): {bad})" if bad else ")"))
     return _save(fig, path)
 
 
@@ -302,7 +307,9 @@ def all_figures(results, ser, figdir, plan, khat_caps=None):
     if "afotismc" in s1:
         figs.append(adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png", caps))
     figs += [landing_figure(ser["S3"], figdir / "s3_landing.png"), alpha_figure(results["S4"], figdir / "s4_alpha.png"),
-             distribution_figure(results["S2"], figdir / "s2_distribution.png"),
+             distribution_figure(results["S2"], figdir / "s2_distribution.png", {
+                 c: len(e["failed"]) for c, e in failures.campaign_failures(
+                     {"runs": results.get("runs", [])}).get("S2", {}).items()}),
              sliding_figure(s1, figdir / "s1_sliding.png")]
     if ser.get("traces"):
         tr = ser["traces"]

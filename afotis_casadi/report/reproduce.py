@@ -190,7 +190,9 @@ def traces(plan: Plan, failed_seeds=None, gain_set="ga", n_seeds=4, n_failed=2):
         out["S2"][c] = {}
         for seed in seeds:
             try:
-                out["S2"][c][seed] = sim.run(duration=plan.s2_duration, disturbances=scen2.with_seed(seed))
+                # every 10th step: a 155 s flight's full record is 60 MB, its figure needs no more
+                out["S2"][c][seed] = sim.run(duration=plan.s2_duration, disturbances=scen2.with_seed(seed),
+                                             record=10)
             except SimulationDiverged:
                 pass
     scen5 = scenarios.get("S5")
@@ -202,7 +204,7 @@ def traces(plan: Plan, failed_seeds=None, gain_set="ga", n_seeds=4, n_failed=2):
                 # as s5_campaign's jobs fly it (the model's Euler torques)
                 sim = simulate.Simulator.for_scenario(ctrl, scen5, params=vehicles.params(v), jit=True,
                                                       off=ctrl.switches_off())
-                out["S5"][v][c] = sim.run(duration=plan.s5_duration, disturbances=scen5.with_seed(0))
+                out["S5"][v][c] = sim.run(duration=plan.s5_duration, disturbances=scen5.with_seed(0), record=5)
             except SimulationDiverged:
                 pass
     return out
