@@ -210,6 +210,8 @@ def test_ga_is_reproducible_elitist_and_parallel_equals_serial():
     assert a.gains == b.gains and a.cost == b.cost and a.history == [
         {**h, "wall": a.history[i]["wall"]} for i, h in enumerate(b.history)]
     assert a.evaluations == 18
+    # three generations of six, each counted once (pymoo's n_gen ends one past the last)
+    assert a.details["generations"] == len(a.history) == 3
     assert a.cost <= a.cost_default  # the defaults are in the first population, and the GA keeps its best
     costs = [h["cost"] for h in a.history]
     assert costs == sorted(costs, reverse=True)  # best-so-far never gets worse
@@ -314,6 +316,8 @@ def test_nlp_screening_starts_from_the_best_sobol_points():
     best = screening_points(3, 8, seed=5)[int(np.argmin(screened))]
     assert np.allclose(r.details["starts"][1]["z0"], best)
     assert r.cost <= min(screened.min(), r.cost_default) + 1e-12
+    # eight screened points of one run each, the start's run counted apart
+    assert r.details["screened"] == 8 * len(p.cases) and r.details["start_runs"] == len(p.cases)
 
 
 def test_nlp_wall_limit_stops_it_and_is_checked():

@@ -87,5 +87,6 @@ def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=
     gains = problem.full_gains(z)
     return TuningResult("ga", problem.as_dict(), gains, float(res.F[0]), float(counter["default"]), counter["runs"],
                         time.perf_counter() - t_start, history,
-                        {"generations": int(res.algorithm.n_gen), "pop_size": pop_size, "seed": seed,
+                        # generations flown (one callback each): pymoo's n_gen is already the next one's number
+                        {"generations": len(history), "pop_size": pop_size, "seed": seed,
                          "budget": budget, "backend": evaluator.backend, "workers": evaluator.workers})

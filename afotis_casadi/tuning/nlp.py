@@ -557,7 +557,9 @@ def _tune(problem, obj, budget, starts, seed, evaluator, progress, ipopt_options
     evaluations = obj.evaluations() + n_screen + n_cases
     details = {"starts": finals, "gradient_cost_in_forward_runs": obj.ratio,
                "forward_runs": obj.n_forward * n_cases, "gradients": obj.n_gradient * n_cases,
-               "screened": n_screen, "build_s": obj.build_time, "seed": seed, "budget": budget,
+               # the screening's runs, apart from the start's (both are in the evaluations)
+               "screened": n_screen - n_cases, "start_runs": n_cases, "build_s": obj.build_time, "seed": seed,
+               "budget": budget,
                "cost_nlp": win["cost"], "cost_flown": flown,
                "relative_difference": abs(flown - win["cost"]) / max(abs(flown), 1e-300)}
     win_z = np.asarray(win["z"])
