@@ -113,6 +113,7 @@ def check_output_folder(out, what="--out"):
             break
     if out.exists() and not out.is_dir():
         raise ParameterError(f"{what} {str(out)!r} exists and is not a folder")
+    check_writable(out, what)
     if out.is_dir():
         try:
             entries = list(out.iterdir())
@@ -122,6 +123,20 @@ def check_output_folder(out, what="--out"):
             raise ParameterError(f"{what} {str(out)!r} holds files afotis did not write; choose a new or empty "
                                  f"folder (a folder written by afotis is replaced as a whole)")
     return out
+
+
+def check_writable(out, what="--out"):
+    """Refuse an output folder whose nearest existing folder cannot take the private temporary sibling an
+    atomic write makes there (a read-only or foreign folder), before any work is done: a trial folder is made
+    and removed at once."""
+    import tempfile
+    parent = next((p for p in Path(out).absolute().parents if p.exists()), None)
+    if parent is None:
+        return
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".afotis-check-", dir=parent))
+    except OSError as exc:
+        raise ParameterError(f"cannot write {what} {str(out)!r}: {exc.strerror or exc} (in {str(parent)!r})") from None
 
 
 def check_output_file(path, what, extensions):

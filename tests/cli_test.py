@@ -259,3 +259,16 @@ def test_shared_options_mean_one_thing_and_old_spellings_warn(capsys, tmp_path):
     code, _, err = run_cli(capsys, "montecarlo", "--controller", "smc", "--out", str(tmp_path / "m"))
     assert code == 2 and err.strip() == "afotis: error: --n-seeds N is required: the number of seeds to fly"
     assert not (tmp_path / "m").exists()
+
+
+def test_version_prints_the_package_version():
+    """`afotis --version` prints the installed package's version and exits 0, without importing CasADi."""
+    import subprocess
+    import sys
+    from importlib import metadata
+    p = subprocess.run([sys.executable, "-c", "import sys; from afotis_casadi.cli import main\n"
+                        "try:\n    main(['--version'])\nexcept SystemExit as e:\n    code = e.code\n"
+                        "print('casadi' in sys.modules, code)"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.splitlines()[0] == f"afotis {metadata.version('afotis-casadi')} (afotis-casadi)"
+    assert p.stdout.splitlines()[-1] == "False 0"

@@ -261,3 +261,25 @@ def test_out_as_the_current_folder_is_refused_and_leaves_nothing(tmp_path, capsy
     # a folder inside the current one is written as before
     code, _, err = run_cli(capsys, *cmd, "--out", "run1")
     assert code == 0 and (tmp_path / "run1").is_dir(), err
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/sys"), reason="needs a read-only /sys")
+@pytest.mark.parametrize("cmd", [["codegen", "--controller", "smc"], ["simulate", "--duration", "0.1"],
+                                 ["montecarlo", "--controller", "smc", "--n-seeds", "1", "--duration", "0.1"]])
+def test_an_unwritable_out_is_refused_before_any_work(cmd, capsys):
+    """--out in a folder that cannot be written (/sys, read-only even for root) is refused at once, naming it,
+    before the preflight or any flight (a probe that can be written here is skipped)."""
+    import os
+    import tempfile
+    import time
+    try:
+        os.rmdir(tempfile.mkdtemp(dir="/sys"))
+        pytest.skip("/sys is writable here")
+    except OSError:
+        pass
+    from afotis_casadi.cli import main
+    t0 = time.perf_counter()
+    assert main([*cmd, "--out", "/sys/afotis-out"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write" in err and "'/sys/afotis-out'" in err and "Traceback" not in err
+    assert time.perf_counter() - t0 < 2.0  # no preflight (about 6 s) or flight ran first

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import sys
 
+from .. import __version__
 from ..errors import AfotisError
 from .campaigns import _add_montecarlo, _add_reproduce, _add_retune, _add_tune
 from .common import _Parser
@@ -16,6 +17,7 @@ from .flight import _add_derive, _add_fracop, _add_simulate, cmd_list
 
 def build_parser():
     parser = _Parser(prog="afotis", description="Fractional-order sliding-mode control of quadrotors on CasADi.")
+    parser.add_argument("--version", action="version", version=f"afotis {__version__} (afotis-casadi)")
     parser.add_argument("--traceback", action="store_true",
                         help="on an error, also print the traceback (of your design's code, for a design error)")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")

@@ -11,7 +11,7 @@ from .. import __version__
 from ..control.cascade import CascadeController
 from ..control.designs import record
 from ..errors import CodegenError, ParameterError
-from ..files import atomic_folder, refuse_current_folder
+from ..files import atomic_folder, check_writable, refuse_current_folder
 from ..model.params import NOMINAL, QuadParams
 from ..resources import templates
 from ..sim.csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
@@ -68,6 +68,7 @@ def check_output_folder(out_dir) -> Path:
     out = refuse_current_folder(out_dir, "output folder")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise ParameterError(f"output folder {str(out)!r} exists and is not empty")
+    check_writable(out, "output folder")
     return out
 
 
