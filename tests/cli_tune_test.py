@@ -174,3 +174,16 @@ def test_retune_protocol_errors_name_the_bad_value(args, msg, capsys, tmp_path):
     from afotis_casadi.cli import main
     assert main(["retune", "--out", str(tmp_path / "o"), *args]) == 2
     assert msg in capsys.readouterr().err
+
+
+def test_tune_reports_a_result_on_its_bound(tmp_path, capsys):
+    """`afotis tune` with a box that stops λ1 (the cost wants it larger) says so, and result.json has it."""
+    from afotis_casadi.cli import main
+    out = tmp_path / "t"
+    assert main(["tune", "--controller", "fotismc", "--method", "nlp", "--objective", "paper", "--horizon", "1",
+                 "--tune", "lam1_pos,ks_pos", "--bound", "lam1_pos=0.1:0.2", "--budget", "20", "--out", str(out),
+                 "--quiet"]) == 0
+    text = capsys.readouterr().out
+    assert "on its upper bound: lam1_pos = 0.2 (--bound); the cost falls beyond it" in text
+    act = json.loads((out / "result.json").read_text())["details"]["active_bounds"]
+    assert [(a["name"], a["side"], a["slope"]) for a in act] == [("lam1_pos", "upper", "outward")]

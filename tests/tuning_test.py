@@ -584,3 +584,22 @@ def test_simulators_of_one_scenario_share_its_samples_and_no_others():
     np.testing.assert_array_equal(ea, a.exogenous(sc.with_seed(2), t)[0])  # what it would realise itself
     ideal = sim("fotismc", scenario=scenarios.get("S1"))
     assert ideal.reference_samples(n) is not ra
+
+
+def test_active_bounds_are_found_with_the_slope_beyond_them():
+    """A box whose upper bound of λ1 stops a gain the cost wants larger: the result on that bound is reported
+    (side, bound, who set it) with the slope outward, and flying beyond the bound indeed costs less; a gain
+    inside the box is not reported; edges are judged in unit (log) coordinates."""
+    from afotis_casadi.tuning import GainBox
+    box = GainBox(("a", "b"), np.array([0.1, 0.0]), np.array([10.0, 1.0]), np.array([True, False]))
+    assert box.edges({"a": 0.1 * 100 ** 0.0005, "b": 0.9995}) == [("a", "lower", 0.1), ("b", "upper", 1.0)]
+    assert box.edges({"a": 1.0, "b": 0.5}) == []
+    p = tuning.TuningProblem("fotismc", horizon=1.0, jit=False, names=("lam1_pos",), bounds={"lam1_pos": (0.1, 0.2)})
+    g = p.full_gains(np.array([1.0]))
+    cost = tuning.true_cost(p, g)
+    act = tuning.active_bounds(p, g, cost, user_bounds={"lam1_pos": (0.1, 0.2)})
+    assert [(a["name"], a["side"], a["bound"], a["set_by"]) for a in act] == [("lam1_pos", "upper", 0.2, "--bound")]
+    beyond = tuning.true_cost(p, {**g, "lam1_pos": 0.3})
+    assert (act[0]["slope"] == "outward") == (beyond < cost) and act[0]["cost_inward"] != cost
+    inside = p.full_gains(np.array([0.5]))
+    assert tuning.active_bounds(p, inside, tuning.true_cost(p, inside)) == []

@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 from ..control import designs
@@ -216,6 +217,9 @@ def cmd_tune(args):
                                     evaluator=ev, progress=progress)
     result.details["provenance"] = {"command": "afotis " + " ".join(args.argv), "start": source,
                                     **({"design": designs.record(hand)} if designs.record(hand) else {})}
+    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
+        result.details["active_bounds"] = tuning.active_bounds(problem, result.gains, result.cost, ev,
+                                                               user_bounds=_parse_bounds(args.bound))
     result.write(out)
     if args.json:
         print(result.to_json())
@@ -229,6 +233,12 @@ def cmd_tune(args):
         for n in problem.box.names:
             lo, hi = problem.box.as_dict()[n]
             print(f"  {n:<14} {defaults[n]:10.5g} -> {result.gains[n]:10.5g}   [{lo:g}, {hi:g}]")
+        for a in result.details["active_bounds"]:
+            why = ("the cost falls beyond it: the box, not the law, set this gain" if a["slope"] == "outward"
+                   else "the cost rises beyond it")
+            print(f"  on its {a['side']} bound: {a['name']} = {a['bound']:g} ({a['set_by']}); {why}"
+                  + (f"; widen it with --bound {a['name']}=LO:HI" if a["slope"] == "outward" else ""),
+                  file=sys.stderr if a["slope"] == "outward" and a["set_by"] == "default box" else sys.stdout)
         print(f"wrote {out}/gains.json, result.json, history.csv, history.png "
               f"(use: afotis simulate --controller {key} --gains {out}/gains.json)")
     return 0

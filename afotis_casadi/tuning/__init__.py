@@ -24,8 +24,8 @@ from .cmaes import tune_cmaes
 from .cost import RolloutCost, nondifferentiable
 from .ga import tune_ga
 from .nlp import check_nlp, tune_nlp
-from .problem import TuningProblem, TuningResult, _check_budget, true_cost, true_costs
+from .problem import TuningProblem, TuningResult, _check_budget, active_bounds, true_cost, true_costs
 
 __all__ = ["DECADE", "UNIT_BOX", "GainBox", "gain_box", "RolloutCost", "nondifferentiable", "tune_ga",
            "tune_nlp", "check_nlp", "tune_cmaes",
-           "TuningProblem", "TuningResult", "true_cost", "true_costs", "_check_budget"]
+           "TuningProblem", "TuningResult", "true_cost", "true_costs", "_check_budget", "active_bounds"]

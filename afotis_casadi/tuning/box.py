@@ -50,6 +50,18 @@ class GainBox:
             zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
         return np.where(self.log, zl, (v - self.lower) / (self.upper - self.lower))
 
+    def edges(self, gains: dict, tol=1e-3) -> list:
+        """``[(name, "lower" | "upper", bound)]`` for every gain of ``gains`` within ``tol`` of a bound in unit
+        coordinates (of the log width for a log-spaced gain): the gains the box, not the cost, stopped."""
+        z = self.to_unit([gains[n] for n in self.names])
+        out = []
+        for n, zi, lo, hi in zip(self.names, z, self.lower, self.upper):
+            if zi <= tol:
+                out.append((n, "lower", float(lo)))
+            elif zi >= 1.0 - tol:
+                out.append((n, "upper", float(hi)))
+        return out
+
     def as_dict(self):
         """``{name: [lower, upper]}``."""
         return {n: [float(lo), float(hi)] for n, lo, hi in zip(self.names, self.lower, self.upper)}

@@ -237,3 +237,31 @@ def _check_budget(budget, minimum=1):
         raise ParameterError(f"budget must be a number of evaluations >= {minimum}, got {budget!r}")
 
 
+
+
+#: how far inward (unit coordinates) :func:`active_bounds` steps to read the cost's slope at a bound
+EDGE_STEP = 0.01
+
+
+def active_bounds(problem: TuningProblem, gains: dict, cost: float, evaluator=None, user_bounds=()) -> list:
+    """The gains of a result that sit on a bound of the problem's box, with the cost's slope there.
+
+    For each gain on a bound (:meth:`~afotis_casadi.tuning.box.GainBox.edges`), the true cost is flown once
+    with that gain moved :data:`EDGE_STEP` of the box inward. The cost rising inward means it would fall
+    beyond the bound: the box, not the law, set the result (``"outward"``). ``user_bounds``: the names whose
+    bounds the user set. Returns ``[{"name", "side", "bound", "set_by", "cost_inward", "slope"}]``.
+    """
+    edges = problem.box.edges(gains)
+    if not edges:
+        return []
+    box = problem.box
+    moved = []
+    for name, side, _ in edges:
+        z = box.to_unit([gains[n] for n in box.names])
+        i = box.names.index(name)
+        z[i] = EDGE_STEP if side == "lower" else 1.0 - EDGE_STEP
+        moved.append({**gains, **dict(zip(box.names, box.to_gains(z).tolist()))})
+    inward = true_costs(problem, moved, evaluator)
+    return [{"name": n, "side": side, "bound": b, "set_by": "--bound" if n in user_bounds else "default box",
+             "cost_inward": float(c), "slope": "outward" if c > cost else "inward"}
+            for (n, side, b), c in zip(edges, inward)]
