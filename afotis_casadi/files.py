@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 import stat
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -129,7 +130,6 @@ def check_writable(out, what="--out"):
     """Refuse an output folder whose nearest existing folder cannot take the private temporary sibling an
     atomic write makes there (a read-only or foreign folder), before any work is done: a trial folder is made
     and removed at once."""
-    import tempfile
     parent = next((p for p in Path(out).absolute().parents if p.exists()), None)
     if parent is None:
         return

@@ -216,12 +216,11 @@ def test_paired_bootstrap_on_known_answers():
 
 
 def test_protocol_records_read_the_sets_and_parity_names_every_difference():
-    """Edge hits on a constructed box; the shipped paper-vehicle sets' records are their provenance and gains
-    (tuner, runs, tuned names = the box's), and parity lists exactly the differences those records hold."""
+    """The shipped paper-vehicle sets' records are their provenance and gains (tuner, runs, tuned names = the
+    box's, edges by the tuners' own box), and parity lists exactly the differences those records hold."""
     from afotis_casadi.control import controllers
     from afotis_casadi.report import protocol
-    box = {"a": [1.0, 2.0], "b": [0.0, 10.0], "c": [0.0, 1.0]}
-    assert protocol.edge_hits({"a": 1.0005, "b": 9.995, "c": 0.5}, box) == [("a", "lower", 1.0), ("b", "upper", 10.0)]
+    from afotis_casadi.tuning import gain_box
     recs = {}
     for c in ("smc", "fogsmc", "fotismc", "afotismc"):
         ctrl = controllers.get(c)
@@ -229,6 +228,9 @@ def test_protocol_records_read_the_sets_and_parity_names_every_difference():
         prov = ctrl.provenance
         assert r["tuner"] == prov["method"] and r["runs"] == prov["evaluations"]
         assert r["tuned"] == sorted(prov["problem"]["bounds"])
+        box = gain_box(ctrl, names=list(prov["problem"]["bounds"]), bounds=prov["problem"]["bounds"])
+        z = dict(zip(box.names, box.to_unit([ctrl.gains()[n] for n in box.names])))
+        assert [n for n, _, _ in r["edge"]] == [n for n in box.names if min(z[n], 1 - z[n]) <= 1e-3]
         g = ctrl.gains()
         assert r["addons_on"] == sorted(n for n in protocol.addons(ctrl) if g[n] > 0)
     diffs = protocol.parity(recs)

@@ -215,11 +215,10 @@ def cmd_tune(args):
         else:
             result = tuning.tune_ga(problem, budget=int(budget), pop_size=pop, seed=args.seed,
                                     evaluator=ev, progress=progress)
-    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv), "start": source,
-                                    **({"design": designs.record(hand)} if designs.record(hand) else {})}
-    with batch.Evaluator(workers=args.workers, dask=args.dask) as ev:
         result.details["active_bounds"] = tuning.active_bounds(problem, result.gains, result.cost, ev,
                                                                user_bounds=_parse_bounds(args.bound))
+    result.details["provenance"] = {"command": "afotis " + " ".join(args.argv), "start": source,
+                                    **({"design": designs.record(hand)} if designs.record(hand) else {})}
     result.write(out)
     if args.json:
         print(result.to_json())
@@ -311,13 +310,13 @@ def cmd_reproduce(args):
     say("reproduce: time series for the figures")
     ser = reproduce.series(plan, args.gain_set)
     from ..report import failures
-    s2_failed = failures.campaign_failures({"runs": results["runs"]}).get("S2", {})
-    ser["failed"] = {c: dict((s, w) for s, w in e["failed"]) for c, e in s2_failed.items()}
+    failed = failures.campaign_failures(results, plan.s5_duration or markdown.S5_DURATION)
+    ser["failed"] = {c: dict((s, w) for s, w in e["failed"]) for c, e in failed.get("S2", {}).items()}
     ser["traces"] = reproduce.traces(plan, {c: list(f) for c, f in ser["failed"].items()}, args.gain_set)
     from ..report import environment
     with atomic_folder(out) as tmp:
         _, figs, wall = markdown.write_report(results, ser, tmp, plan, args.gain_set, t0=t0, extra=extra,
-                                               environment=environment.record(args.argv))
+                                               environment=environment.record(args.argv), failed=failed)
     print(f"wrote {out / 'report.md'} ({len(figs)} figures, results.json) in {wall:.1f} s")
     return 0
 
@@ -332,7 +331,7 @@ def _add_retune(sub):
     p.add_argument("--protocol", choices=["robust", "deployed"], default="robust",
                    help="deployed: every law with every add-on tuned, one tuner and budget for all (the paper's "
                         "vehicle; writes <name>.deployed.json; --methods does not apply)")
-    p.add_argument("--budget", type=float, help="deployed: gain sets per controller (default 1200)")
+    p.add_argument("--budget", type=float, help="deployed: gain sets per controller (default 3000)")
     batch_options(p, workers=2)
 
 

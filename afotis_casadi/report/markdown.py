@@ -13,6 +13,7 @@ from ..model.names import CHANNELS
 from ..model.params import NOMINAL
 from ..model.plant import INPUT_NAMES
 from ..operators.fractional import OperatorSettings
+from ..tuning.box import EDGE_TOL
 from . import claims as _claims
 from . import failures, protocol, report_figures, statistics
 from .claims import CHATTER_THRESHOLD, CLAIMS, TORQUES
@@ -66,18 +67,21 @@ def _changes_with_intervals(row):
     return ", ".join(parts)
 
 
-def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=None, environment=None):
+def write_report(results, ser, out, plan: Plan, gain_set="ga", t0=None, extra=None, environment=None, failed=None):
     """Write ``report.md``, ``results.json`` and ``figures/*.png`` into ``out``; returns ``(report path,
     figures, wall)``: the wall time (s) from ``t0`` (a ``time.perf_counter()`` reading at the command's start)
-    to the report's text, the one the report, ``results.json`` and the command state."""
+    to the report's text, the one the report, ``results.json`` and the command state. ``failed``: the campaign's
+    :func:`~afotis_casadi.report.failures.campaign_failures` (computed here if not given)."""
     import time
 
     out = Path(out)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
     caps = controllers.get("afotismc").khat_caps(NOMINAL) if "afotismc" in ser["S1"] else None
-    figs = report_figures.all_figures(results, ser, figdir, plan, khat_caps=caps)
-    failed = failures.campaign_failures(results, plan.s5_duration or S5_DURATION)
+    if failed is None:
+        failed = failures.campaign_failures(results, plan.s5_duration or S5_DURATION)
+    figs = report_figures.all_figures(results, ser, figdir, plan, khat_caps=caps,
+                                      s2_failed={c: len(e["failed"]) for c, e in failed.get("S2", {}).items()})
     c1, c2 = claims(results, "S1", failed), claims(results, "S2", failed)
     c5 = {v: claims(results, f"S5 {v}", failed) for v in (results.get("S5") or {})}
     qual = qualitative_verdicts(results)
@@ -204,7 +208,8 @@ def protocol_section(proto) -> list:
     L = ["## Protocol — how each compared set was tuned", "",
          "Like for like means the same cascade (the same add-ons: command and measurement filters, observer, "
          "disturbance feed-in) and the same tuning (tuner, budget, objective, runs). Edge: tuned gains within "
-         f"{protocol.EDGE_TOL:g} of the box's width from a bound (the box, not the law, set them).", ""]
+         f"{EDGE_TOL:g} of a bound in the tuners' unit coordinates (log-scaled for gains on (0, ∞)): the box, not "
+         "the law, may have set them.", ""]
     for v, entry in proto.items():
         rows = [[c, r["tuner"], "—" if r["runs"] is None else f"{r['runs']:.0f}",
                  ", ".join(r["scenarios"] or []) or "—", r["n_tuned"],
@@ -454,7 +459,7 @@ def ablation_section(abl, quick=False) -> tuple[list, dict]:
     pos = [("IAE", c) for c in ("x", "y", "z")]
     vehicles = list(abl[full]["S5"])
 
-    def change(entry, base, where, names):
+    def change(entry, base, names):
         new = [entry[k][n] for k, n in names]
         old = [base[k][n] for k, n in names]
         iv = statistics.reduction_interval(new, old)
@@ -463,10 +468,10 @@ def ablation_section(abl, quick=False) -> tuple[list, dict]:
     concl, rows = {}, []
     for label, e in abl.items():
         s1 = e["S1"]["IAE"]
-        d = {"S2 position": change(e["S2"]["samples"], abl[full]["S2"]["samples"], "S2", pos),
-             "S2 yaw": change(e["S2"]["samples"], abl[full]["S2"]["samples"], "S2", [("IAE", "psi")])}
+        d = {"S2 position": change(e["S2"]["samples"], abl[full]["S2"]["samples"], pos),
+             "S2 yaw": change(e["S2"]["samples"], abl[full]["S2"]["samples"], [("IAE", "psi")])}
         for v in vehicles:
-            d[f"S5 {v} position"] = change(e["S5"][v]["samples"], abl[full]["S5"][v]["samples"], v, pos)
+            d[f"S5 {v} position"] = change(e["S5"][v]["samples"], abl[full]["S5"][v]["samples"], pos)
         concl[label] = {"changes_vs_full": d, "S2_failed": len(e["S2"]["failed"]),
                         "S5_failed": {v: len(e["S5"][v]["failed"]) for v in vehicles}}
         cell = lambda iv: "—" if iv is None else (f"{-iv['estimate']:+.1f} % [{-iv['high']:+.1f}, {-iv['low']:+.1f}]"

@@ -7,12 +7,8 @@ provenance; :func:`parity` lists every way the compared sets differ.
 """
 from __future__ import annotations
 
-import math
-
 from ..control import controllers
-
-#: a tuned gain within this relative distance of a bound of its box is "on the edge"
-EDGE_TOL = 1e-3
+from ..tuning.box import gain_box
 
 
 def addons(ctrl) -> dict:
@@ -24,23 +20,6 @@ def addons(ctrl) -> dict:
     return {f"{s.name}_{sfx}": float(g[f"{s.name}_{sfx}"]) for s in ctrl.sensing.gains for sfx in ("pos", "att")}
 
 
-def edge_hits(gains, bounds, tol=EDGE_TOL) -> list:
-    """``[(name, "lower" | "upper", bound)]`` for every gain of ``gains`` within ``tol`` (relative to the box's
-    width) of a bound of ``bounds`` (``{name: [lower, upper]}``)."""
-    out = []
-    for name, (lo, hi) in bounds.items():
-        if name not in gains:
-            continue
-        v, width = gains[name], hi - lo
-        if not (math.isfinite(width) and width > 0):
-            continue
-        if abs(v - lo) <= tol * width:
-            out.append((name, "lower", lo))
-        elif abs(hi - v) <= tol * width:
-            out.append((name, "upper", hi))
-    return out
-
-
 def tuning_record(ctrl) -> dict:
     """One set's record: its tuner, runs, problem, the names it tuned, those on the box's edge and the add-ons
     switched on. A set with no tuning provenance (the hand-set laws) has tuner ``"hand"``."""
@@ -49,12 +28,14 @@ def tuning_record(ctrl) -> dict:
     bounds = problem.get("bounds") or {}
     g = ctrl.gains()
     on = sorted(n for n, v in addons(ctrl).items() if v > 0)
+    # the tuners' own box and edge rule (unit coordinates, log-scaled on (0, ∞)); the bounds are the provenance's
+    edges = gain_box(ctrl, names=list(bounds), bounds=bounds).edges(g) if bounds else []
     return {"source": prov.get("source"), "tuner": prov.get("method", "hand"),
             "runs": prov.get("evaluations"), "scenarios": problem.get("scenarios"), "seeds": problem.get("seeds"),
             "objective": {k: problem.get(k) for k in ("effort", "chatter", "saturation", "chatter_limit",
                                                         "aggregate") if k in problem},
             "tuned": sorted(bounds), "n_tuned": len(bounds),
-            "edge": [[n, side, b] for n, side, b in edge_hits(g, bounds)], "addons_on": on}
+            "edge": [[n, side, b] for n, side, b in edges], "addons_on": on}
 
 
 def parity(records) -> list:

@@ -16,7 +16,6 @@ from ..analysis import plots  # noqa: E402
 from ..model.names import CHANNELS, INPUT_NAMES, POSITION  # noqa: E402
 from ..model.params import NOMINAL  # noqa: E402
 from ..sim import metrics
-from . import failures  # noqa: E402
 
 
 def _save(fig, path):
@@ -292,9 +291,10 @@ def ablation_figure(ablation, path):
     return _save(fig, path)
 
 
-def all_figures(results, ser, figdir, plan, khat_caps=None):
+def all_figures(results, ser, figdir, plan, khat_caps=None, s2_failed=None):
     """Every figure of the report into ``figdir``; ``khat_caps``: AFOTISMC's projection caps, drawn on its
-    k̂ figure (the caller reads them from the controller, so this module needs no symbolic layer)."""
+    k̂ figure (the caller reads them from the controller, so this module needs no symbolic layer);
+    ``s2_failed``: ``{controller: failed S2 runs}``, named in the S2 distribution's title."""
     figdir = Path(figdir)
     s1 = ser["S1"]
     caps = khat_caps
@@ -307,9 +307,7 @@ def all_figures(results, ser, figdir, plan, khat_caps=None):
     if "afotismc" in s1:
         figs.append(adaptation_figure(s1["afotismc"], figdir / "s1_adaptation.png", caps))
     figs += [landing_figure(ser["S3"], figdir / "s3_landing.png"), alpha_figure(results["S4"], figdir / "s4_alpha.png"),
-             distribution_figure(results["S2"], figdir / "s2_distribution.png", {
-                 c: len(e["failed"]) for c, e in failures.campaign_failures(
-                     {"runs": results.get("runs", [])}).get("S2", {}).items()}),
+             distribution_figure(results["S2"], figdir / "s2_distribution.png", s2_failed),
              sliding_figure(s1, figdir / "s1_sliding.png")]
     if ser.get("traces"):
         tr = ser["traces"]

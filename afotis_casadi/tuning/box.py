@@ -13,6 +13,8 @@ from ..errors import ParameterError
 DECADE = 10.0
 #: Default box for gains with domain (0, 1) (fractional orders α, terminal exponents γ).
 UNIT_BOX = (0.05, 0.95)
+#: a tuned gain within this distance of a bound, in unit coordinates, is "on the edge" of its box
+EDGE_TOL = 1e-3
 
 
 # -- search box -------------------------------------------------------------------------------------------
@@ -50,9 +52,11 @@ class GainBox:
             zl = np.log(v / self.lower) / np.log(self.upper / self.lower)
         return np.where(self.log, zl, (v - self.lower) / (self.upper - self.lower))
 
-    def edges(self, gains: dict, tol=1e-3) -> list:
+    def edges(self, gains: dict, tol=None) -> list:
         """``[(name, "lower" | "upper", bound)]`` for every gain of ``gains`` within ``tol`` of a bound in unit
-        coordinates (of the log width for a log-spaced gain): the gains the box, not the cost, stopped."""
+        coordinates (of the log width for a log-spaced gain; ``tol`` default :data:`EDGE_TOL`): the gains the box,
+        not the cost, may have stopped."""
+        tol = EDGE_TOL if tol is None else tol
         z = self.to_unit([gains[n] for n in self.names])
         out = []
         for n, zi, lo, hi in zip(self.names, z, self.lower, self.upper):
