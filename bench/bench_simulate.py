@@ -1,4 +1,4 @@
-"""Closed-loop simulation speed: graph size, build time and simulated steps per second of S1 (SPEC §7).
+"""Closed-loop simulation speed: graph size, build time and simulated steps per second of S1 (derivations/09).
 
 Run: ``python bench/bench_simulate.py [--repeat N] [--controllers smc,afotismc] [--no-jit]``. Prints a
 table per controller: CasADi's VM, and the loop compiled with the C compiler (``afotis_casadi.sim.compiled``, the

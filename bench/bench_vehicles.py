@@ -1,4 +1,4 @@
-"""Per-step cost of the realistic loop (SPEC §11) against SPEC §1's ideal one, measured in the same run.
+"""Per-step cost of the realistic loop (derivations/01) against derivations/01's ideal one, measured in the same run.
 
 Rows (AFOTISMC, R155, 155,000 steps at 1 ms, CasADi VM and JIT): the paper's vehicle as before (the
 baseline), the Crazyflie with its motor model (rotor speeds as states, x mixing), and the full S5 loop

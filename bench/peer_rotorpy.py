@@ -1,4 +1,4 @@
-"""Cross-check on an independent simulator: the *generated C* controller flown on rotorpy (SPEC §11).
+"""Cross-check on an independent simulator: the *generated C* controller flown on rotorpy (derivations/01).
 
 For each vehicle (Crazyflie 2.x, AscTec Hummingbird at rotorpy's own parameters, rotor dynamics and
 aerodynamics on) and each case (hover-to-waypoint steps of 0.3, 1 and 2 m, circles of 1 m at 0.5, 1 and
@@ -18,7 +18,7 @@ State mapping (rotorpy → afotis): position and world velocity as they are; the
 ZYX Euler angles ``(φ, θ, ψ)`` (the plant's ``R = Rz(ψ) Ry(θ) Rx(φ)``); body rates ω → Euler-angle rates
 ``[φ̇, θ̇, ψ̇] = W(φ, θ) ω``, ``W = [[1, sφ tθ, cφ tθ], [0, cφ, −sφ], [0, sφ/cθ, cφ/cθ]]``. The controllers are
 generated with ``moments="body"`` (the real vehicles' default): their ``U2, U3, U4`` are the rigid-body moments
-of ``plant.body_moments``, sent as rotorpy's ``cmd_moment``. ``--moments euler`` sends SPEC §1's Euler-axis
+of ``plant.body_moments``, sent as rotorpy's ``cmd_moment``. ``--moments euler`` sends derivations/01's Euler-axis
 torques as body moments instead (what the Labbadi model assumes, and what the first cross-check did).
 
 Run: ``python bench/peer_rotorpy.py [--vehicles crazyflie,hummingbird] [--controllers afotismc,fotismc]

@@ -6,7 +6,7 @@ Problems (each controller's deployable variant, every method from the same start
   default; ``euler``: the model's Euler torques), the robust ensemble of the shipped sets (``retune.robust_problem``: S5 and
   S5-uncertain at seeds 0 and 1, the gains and the regularisation settings), without the time-at-saturation
   term for every method (the NLP cannot differentiate it; the time at the limits is reported instead);
-* ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (SPEC §9 with the
+* ``paper-S1``: the paper's vehicle on full S1, seed 0, ``Σ IAE + 0.01 effort + 0.1 Σ CI`` (derivations/08 with the
   chattering term), the controller's gains; the widths the NLP needs (``sig^γ``'s δ, a sign law's ε) held
   at ``retune.REGULARISATION_START`` where the start has them at 0.
 

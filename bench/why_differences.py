@@ -4,10 +4,10 @@ from the paper's claims, which reconstruction choice, tuning or operator approxi
     python bench/why_differences.py [--duration T]
 
 E1 operator approximation: AFOTISMC and FOGSMC on S1 with the paper preset (refined Oustaloup, N = 2,
-   [0.02, 50] rad/s) against Oustaloup N = 5 on [0.002, 500] rad/s (SPEC §3's accurate realisation).
+   [0.02, 50] rad/s) against Oustaloup N = 5 on [0.002, 500] rad/s (derivations/02's accurate realisation).
 E2 what ISI measures: ISI U1 against the effort about hover ∫(U1 − mg)² dt, per controller (S1).
 E3 tuning: the same comparison with hand-set, GA-tuned and NLP-tuned gains (S1).
-E4 yaw reference steps: R155's ψ_d jumps at t = 80 s (0.5 → 1) and t = 90 s (1 → 0) (SPEC §5); yaw IAE with
+E4 yaw reference steps: R155's ψ_d jumps at t = 80 s (0.5 → 1) and t = 90 s (1 → 0) (derivations/01); yaw IAE with
    and without the 3 s after each jump.
 All with the shipped gain sets, seed 0, JIT.
 """

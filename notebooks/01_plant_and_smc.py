@@ -11,8 +11,8 @@
 # %% [markdown]
 # # 01 — The plant and the conventional SMC cascade
 #
-# The quadrotor of SPEC §1 as a CasADi graph, the references of SPEC §5, and the conventional sliding-mode
-# cascade (SPEC §2, §4.1) flown through a scenario. Set `AFOTIS_QUICK=1` for a short run.
+# The quadrotor of derivations/01 as a CasADi graph, the references of derivations/01, and the conventional sliding-mode
+# cascade (derivations/01, 03) flown through a scenario. Set `AFOTIS_QUICK=1` for a short run.
 
 # %%
 import os

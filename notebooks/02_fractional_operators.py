@@ -11,7 +11,7 @@
 # %% [markdown]
 # # 02 — Fractional-order operators
 #
-# Grünwald–Letnikov, Oustaloup and refined Oustaloup realisations of `D^r` (SPEC §3): accuracy in the
+# Grünwald–Letnikov, Oustaloup and refined Oustaloup realisations of `D^r` (derivations/02): accuracy in the
 # frequency domain against `(jω)^r`, in the time domain against analytic Riemann–Liouville results, and
 # why they are realised as cascades of first-order sections.
 
@@ -30,7 +30,7 @@ QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 h = 1e-3
 
 # %% [markdown]
-# ## Frequency domain: the SPEC §3 targets
+# ## Frequency domain: the derivations/02 targets
 
 # %%
 for method, N, band, judge in [("oustaloup", 2, (0.02, 50), (0.02, 50)), ("refined", 2, (0.02, 50), (0.02, 50)),

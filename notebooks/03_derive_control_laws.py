@@ -12,7 +12,7 @@
 # # 03 — Deriving the control laws
 #
 # A controller is a *declaration* — surface + reaching law (+ adaptation) — that the derivation engine turns
-# into a law (SPEC §4). Here: the four paper controllers as declarations, their derived laws, a controller of
+# into a law (derivations/03–06). Here: the four paper controllers as declarations, their derived laws, a controller of
 # our own, and a flight of each.
 
 # %%
@@ -33,7 +33,7 @@ from afotis_casadi.design.surfaces import FractionalTerminalIntegralSurface
 QUICK = os.environ.get("AFOTIS_QUICK") == "1"
 
 # %% [markdown]
-# ## The derived laws, in the symbols of SPEC §4
+# ## The derived laws, in the symbols of derivations/03–06
 
 # %%
 for name in ("smc", "fogsmc", "fotismc", "afotismc"):

@@ -11,7 +11,7 @@
 # %% [markdown]
 # # 04 — Reproducing the paper: SMC, FOGSMC, FOTISMC, AFOTISMC through S1–S4
 #
-# SPEC §7, §8, §10. The same campaign as `afotis reproduce`: every controller with its shipped tuned gains
+# derivations/09. The same campaign as `afotis reproduce`: every controller with its shipped tuned gains
 # (GA at the paper's budget, tuned on S1), S2 as a Monte Carlo, S3 with and without ground effect, S4 sweeping
 # α. `AFOTIS_QUICK=1` runs the shortened plan (`afotis reproduce --quick`).
 

@@ -11,7 +11,7 @@
 # %% [markdown]
 # # 05 — Tuning gains: IPOPT through the rolled-out closed loop vs a genetic algorithm
 #
-# SPEC §9. The cost is `Σ IAE + w·∫(U1−mg)²+U2²+U3²+U4² dt` over a scenario. The NLP route rolls the
+# derivations/08. The cost is `Σ IAE + w·∫(U1−mg)²+U2²+U3²+U4² dt` over a scenario. The NLP route rolls the
 # controller's own CasADi step out with `mapaccum`, differentiates it in reverse mode and hands value and
 # gradient to IPOPT; the GA (pymoo) evaluates the true closed loop, a population at a time, in parallel.
 # The NLP differentiates the law that flies, so that law needs finite slopes: here AFOTISMC with its

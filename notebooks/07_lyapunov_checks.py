@@ -12,7 +12,7 @@
 # # 07 — Lyapunov conditions, checked numerically
 #
 # The reaching condition `s ṡ ≤ −η|s|` and `V = s²/2 (+ (k̂ − k*)²/(2γa))` built from the controller's own
-# graphs (SPEC §4), checked along a flight and as a worst case over a box of states and disturbances.
+# graphs (derivations/03–06), checked along a flight and as a worst case over a box of states and disturbances.
 
 # %%
 import os
@@ -33,7 +33,7 @@ cond = L.channel_conditions(ctrl, "x", eta)
 # %% [markdown]
 # ## Worst case vs the switching gain
 # Max of `R = s ṡ + η|s|` over the box outside the boundary layer, for a range of k. The zero crossing is the
-# smallest violation-free gain; the SPEC's sufficient condition is `k ≥ ρ + η`.
+# smallest violation-free gain; the reconstruction's sufficient condition is `k ≥ ρ + η`.
 
 # %%
 ks = np.linspace(0.8, 2.0, 7 if QUICK else 25)

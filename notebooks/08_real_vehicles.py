@@ -9,7 +9,7 @@
 # ---
 
 # %% [markdown]
-# # 08 — Real vehicles: motors, sampling, delay and sensor noise (SPEC §11)
+# # 08 — Real vehicles: motors, sampling, delay and sensor noise (derivations/01)
 #
 # The same closed-loop graph with each part of a flight controller's reality switched on: a vehicle preset
 # with per-rotor motors (rotor speeds become states), the controller at 500 Hz with one period of delay, and
@@ -43,7 +43,7 @@ for name in vehicles.names():
 # %% [markdown]
 # ## The Crazyflie on S5, its own gains, ideal vs realistic loop
 # The vehicle's shipped gains were tuned on S5 (motors, 500 Hz, delay, noise). Flown on the ideal loop of
-# SPEC §1 and on S5, then the rotor speeds against their limit.
+# derivations/01 and on S5, then the rotor speeds against their limit.
 
 # %%
 cf = vehicles.params("crazyflie")

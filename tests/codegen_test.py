@@ -226,7 +226,7 @@ def test_metadata_describes_the_controller(built):
     assert meta["memory_layout"] == [list(e) for e in controllers.get("afotismc").memory_layout()]
     assert len(meta["initial_memory"]) == sum(s for _, s in meta["memory_layout"]) and meta["prefix"] == "afotis_"
     assert meta["gains"] == controllers.get("afotismc").gains()
-    assert meta["moments"] == "euler"  # the paper's vehicle: SPEC §1 torques, as its plant takes them
+    assert meta["moments"] == "euler"  # the paper's vehicle: derivations/01 torques, as its plant takes them
 
 
 def test_unknown_moments_are_refused_before_anything_is_written(tmp_path):

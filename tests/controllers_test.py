@@ -1,4 +1,4 @@
-"""The four controllers (SPEC §4): derived laws against typed forms, closed-loop properties, bad input."""
+"""The four controllers (derivations/03–06): derived laws against typed forms, closed-loop properties, bad input."""
 import casadi as ca
 import numpy as np
 import pytest
@@ -35,7 +35,7 @@ def _sig_hand(e, gamma, delta):
 
 
 def hand_written(name, design, ctx, k, mem, h):
-    """SPEC §4 laws typed by hand (u_eq, u); operator outputs and their derivatives from the operator."""
+    """derivations/03–06 laws typed by hand (u_eq, u); operator outputs and their derivatives from the operator."""
     e, ed, t, f, g, qdd = ctx.e, ctx.edot, ctx.t, ctx.f, ctx.g, ctx.qdd_d
     settings = getattr(design.surface, "settings", None)
     if name.startswith("smc"):
@@ -90,7 +90,7 @@ def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
                 v = rng.uniform(0, 10, 3)
             args.append(v)
         for gname in k:
-            if gname == "emax":  # the saturated error is beyond SPEC §4 (its own hand form: regularisation_test)
+            if gname == "emax":  # the saturated error is beyond the reconstruction (derivations/03–06) (its own hand form: regularisation_test)
                 args.append(0.0)
             elif gname in ("delta", "dead_zone", "leakage") or (gname == "eps" and design.reaching.kind == "sign"):
                 # widths: half the draws 0 (the paper's law), the rest across the region e and s visit
@@ -183,7 +183,7 @@ def _reaching_residual(c, r, ch, terms=None):
 
 
 def _away_from_corners(r, ref, width=0.01):
-    """Steps away from the reference's breakpoints, where its derivatives jump (SPEC §5)."""
+    """Steps away from the reference's breakpoints, where its derivatives jump (derivations/01)."""
     ok = np.ones(r.t.size - 1, dtype=bool)
     for b in ref.breaks:
         ok &= np.abs(r.t[:-1] - b) > width
@@ -409,7 +409,7 @@ def test_paper_objective_sets_shipped_and_smc_tracks_every_channel():
 
 @pytest.mark.parametrize("name", ["smc", "fogsmc", "fotismc", "afotismc"])
 def test_yaw_gains_default_to_the_attitude_loop_and_act_on_psi_only(name):
-    """``<g>_yaw`` (a ratio) at 1 is SPEC §4's one gain per loop: a set that names no yaw ratio flies as one
+    """``<g>_yaw`` (a ratio) at 1 is derivations/03–06's one gain per loop: a set that names no yaw ratio flies as one
     whose attitude gains are given again as ψ's; a ratio ≠ 1 changes the yaw torque first and φ, θ's only
     later, through the dynamics."""
     # (the paper vehicle's shipped FOTISMC and AFOTISMC sets tune their yaw ratios; their S1 sets did not)

@@ -12,7 +12,7 @@ from afotis_casadi.design.surfaces import LinearSurface
 
 @pytest.mark.parametrize("kind", ["sign", "sat"])
 def test_smc_law_matches_hand_written_form(kind):
-    # SPEC §4.1: u = g⁻¹[ẍd − f − λ ė − k sign(s)], s = ė + λ e — derived vs typed, 1000 random points
+    # derivations/03: u = g⁻¹[ẍd − f − λ ė − k sign(s)], s = ė + λ e — derived vs typed, 1000 random points
     design = Design(LinearSurface(), ReachingLaw(kind))
     lam, k, eps = ca.SX.sym("lam"), ca.SX.sym("k"), ca.SX.sym("eps")
     law, ctx, _, _, _ = design.symbolic_law(("x", "y", "z"), gains={"lam": lam, "k": k, "eps": eps})

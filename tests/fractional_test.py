@@ -175,7 +175,7 @@ def test_cascade_bounded_for_200_s(method, N):
 
 
 def test_polynomial_form_would_fail_the_boundedness_test():
-    # SPEC §3 item 5: one expanded polynomial diverges at 1 ms — the test above would catch it
+    # derivations/02 item 5: one expanded polynomial diverges at 1 ms — the test above would catch it
     g, z, p = sections.oustaloup(0.5, 4, (0.02, 50.0))
     bd, ad, _ = scipy.signal.cont2discrete((g * np.poly(-z), np.poly(-p)), H, method="bilinear")
     with np.errstate(all="ignore"):

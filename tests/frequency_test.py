@@ -4,7 +4,7 @@ import pytest
 from afotis_casadi.operators import fractional as F
 from afotis_casadi.operators import frequency
 
-# SPEC §3 measured targets: (method, N, design band, judged band, max dB, max deg[, inner dB, inner deg])
+# derivations/02 measured targets: (method, N, design band, judged band, max dB, max deg[, inner dB, inner deg])
 TARGETS = [("oustaloup", 2, (0.02, 50.0), (0.02, 50.0), 1.31, 22.6),
            ("refined", 2, (0.02, 50.0), (0.02, 50.0), 0.49, 4.85),
            ("oustaloup", 5, (0.002, 500.0), (0.02, 50.0), 0.018, 2.77)]
@@ -43,7 +43,7 @@ def test_python_control_response_matches_direct_evaluation(order, method, disc):
 
 
 def test_gl_error_is_large_at_low_frequency_with_short_memory():
-    # 1 s of memory cannot represent ω ≪ 1 rad/s: the table must show it (SPEC §3 item 1 warning)
+    # 1 s of memory cannot represent ω ≪ 1 rad/s: the table must show it (derivations/02 item 1 warning)
     short = frequency.error_table(F.operator(0.5, "gl", 1e-3, memory=1000), (0.02, 50.0))
     long = frequency.error_table(F.operator(0.5, "gl", 1e-3, memory=20000), (0.02, 50.0))
     assert short["full"]["mag_db"]["max"] > 3 * long["full"]["mag_db"]["max"]

@@ -1,4 +1,4 @@
-"""Lyapunov checks (SPEC §4): worst case vs the analytic condition, replay of the maximiser, trajectories."""
+"""Lyapunov checks (derivations/03–06): worst case vs the analytic condition, replay of the maximiser, trajectories."""
 import json
 
 import numpy as np
@@ -12,7 +12,7 @@ from afotis_casadi.errors import ParameterError
 from afotis_casadi.model import names, references, scenarios
 from afotis_casadi.sim import simulate
 
-RHO, ETA = 1.34, 0.1  # wind-like bound in x (SPEC §6: 0.8 + 0.4 + 0.08 + 0.056 ≈ 1.34)
+RHO, ETA = 1.34, 0.1  # wind-like bound in x (derivations/01: 0.8 + 0.4 + 0.08 + 0.056 ≈ 1.34)
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_violation_when_k_below_rho_and_replay_shows_it(fot_x):
 def test_smallest_gain_matches_analytic(fot_x):
     c, cond = fot_x
     k_min = L.smallest_gain(cond, RHO)
-    assert abs(k_min / (RHO + ETA) - 1) < 0.05                          # SPEC's sufficient k ≥ ρ + η
+    assert abs(k_min / (RHO + ETA) - 1) < 0.05                          # The reconstruction's sufficient k ≥ ρ + η
     exact = RHO + ETA - c.gains()["ks_pos"] * c.gains()["eps_pos"]     # with the linear term's slack
     assert abs(k_min - exact) < 1e-3
 

@@ -113,7 +113,7 @@ def _W(eta):
 
 def test_body_moments_make_a_rigid_body_follow_the_euler_model():
     """Applying plant.body_moments to a Newton–Euler rigid body (I ω̇ + ω × Iω = τ, η̇ = Wω) gives the
-    angular accelerations SPEC §1's model assigns to U: η̈ = f(η̇) + U/I, at 1,000 random states; Ẇ by
+    angular accelerations derivations/01's model assigns to U: η̈ = f(η̇) + U/I, at 1,000 random states; Ẇ by
     central differences of W along η̇."""
     rng = np.random.default_rng(3)
     from afotis_casadi.model import vehicles

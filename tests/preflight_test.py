@@ -44,7 +44,7 @@ def test_euler_torques_invert_body_moments():
 
 def test_body_moments_through_the_rigid_body_fly_as_the_euler_model_without_rotor_lag():
     """Without rotor dynamics, a controller outputting body moments on the rigid-body model flies exactly
-    the Euler-torque controller on SPEC §1's model (the map and its inverse cancel)."""
+    the Euler-torque controller on derivations/01's model (the map and its inverse cancel)."""
     import dataclasses
     p = dataclasses.replace(CF, tau_m=None)
     c = controllers.get("fotismc", vehicle="crazyflie")

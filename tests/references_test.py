@@ -10,7 +10,7 @@ EPS = 1e-9
 
 
 @pytest.mark.parametrize("name, tol", [("R155", 1e-9), ("LAND", 1e-12),
-                                       # the SPEC writes L80's landing as e^{−0.2t + 8.944}: the rounded
+                                       # The reconstruction writes L80's landing as e^{−0.2t + 8.944}: the rounded
                                        # constant leaves a 6e-4 m step in z at t = 40
                                        ("L80", 1e-3)])
 def test_position_continuous_at_breakpoints(name, tol):

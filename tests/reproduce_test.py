@@ -137,7 +137,7 @@ def test_s5_section_numbers_equal_simulate_json(quick_report, capsys, vehicle, c
 
 
 def test_figure_helpers_tell_the_truth(monkeypatch, tmp_path):
-    """The inputs figure's legend carries SPEC §8's index (metrics.chattering), the min/max envelope bounds the
+    """The inputs figure's legend carries derivations/09's index (metrics.chattering), the min/max envelope bounds the
     series it draws, and the S2 title says "no run diverged" when none did, and names the failed runs."""
     import matplotlib
     matplotlib.use("Agg")

@@ -1,4 +1,4 @@
-"""Gain tuning (SPEC §9): rolled-out cost and gradient, search box, NLP and GA tuners."""
+"""Gain tuning (derivations/08): rolled-out cost and gradient, search box, NLP and GA tuners."""
 import json
 import re
 

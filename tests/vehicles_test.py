@@ -1,4 +1,4 @@
-"""Real vehicles (SPEC §11): presets, x mixing, rotor-derived limits, motor model, sampling, delay, noise."""
+"""Real vehicles (derivations/01): presets, x mixing, rotor-derived limits, motor model, sampling, delay, noise."""
 import dataclasses
 import math
 
@@ -121,7 +121,7 @@ def test_motor_model_in_the_loop_follows_its_discretisation(crazyflie_run):
 
 
 def test_vanishing_motor_lag_converges_to_the_ideal_plant():
-    """τ_m → 0: the loop tends to SPEC §1's as O(τ/h) wherever the commanded U is realisable (Ωi² ≥ 0); where
+    """τ_m → 0: the loop tends to derivations/01's as O(τ/h) wherever the commanded U is realisable (Ωi² ≥ 0); where
     the ideal plant applies an unrealisable command the motor model clips, which is its point. smc-sat is
     used because its S1 loop does not amplify rounding (a 1e-12 m start perturbation stays below 1e-10)."""
     ctrl = controllers.get("smc-sat")
@@ -256,7 +256,7 @@ def test_shipped_vehicle_gains_fly_s5_on_a_seed_not_tuned_on(vehicle):
 
 @pytest.mark.parametrize("name", ["crazyflie", "hummingbird"])
 def test_real_vehicle_tilt_cap_leaves_authority_for_a_fast_circle_and_for_altitude(name):
-    """The real vehicles' tilt cap (0.8 rad, above SPEC §1's 0.5 for the paper's vehicle): the 2 m/s circle of
+    """The real vehicles' tilt cap (0.8 rad, above derivations/01's 0.5 for the paper's vehicle): the 2 m/s circle of
     1 m that rotorpy flies needs ω²R plus the rotor drag K1/m·v of horizontal acceleration, which 0.5 rad's
     g·tan(0.5) does not leave room to correct on the Hummingbird, while at 0.8 rad the thrust still holds
     altitude: U1_max·cos(tilt_max) > m g."""

@@ -1,8 +1,8 @@
 """Inspect a derived control law: surface, ṡ, equivalent control and law of one channel (``afotis derive``).
 
-Laws are shown in the channel symbols of SPEC §4 (``e, ė, f, g, q̈_d``, the gains, operator outputs and —
+Laws are shown in the channel symbols of derivations/03–06 (``e, ė, f, g, q̈_d``, the gains, operator outputs and —
 as named symbols ``d_<name>`` — their time derivatives), followed by what those symbols stand for in the
-cascade: ``f`` and ``g`` from the plant of SPEC §1, each operator's realisation and derivation rule.
+cascade: ``f`` and ``g`` from the plant of derivations/01, each operator's realisation and derivation rule.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from ..model.params import PARAM_NAMES
 
 
 def channel_model(channel):
-    """``(f, g)`` of one channel as SX in named scalar state/parameter symbols (SPEC §1, §2)."""
+    """``(f, g)`` of one channel as SX in named scalar state/parameter symbols (derivations/01)."""
     x = ca.vertcat(*[ca.SX.sym(n) for n in plant.STATE_NAMES])
     p = ca.vertcat(*[ca.SX.sym(n) for n in PARAM_NAMES])
     q = plant.unpack(p)

@@ -1,4 +1,4 @@
-"""Lyapunov conditions checked numerically from the controller's own graphs (SPEC §4).
+"""Lyapunov conditions checked numerically from the controller's own graphs (derivations/03–06).
 
 For one channel of a controller, :func:`channel_conditions` builds from :meth:`Design.symbolic_law` — no
 second hand-written copy — the closed-loop sliding dynamics with the lumped disturbance Δ as an explicit
@@ -39,7 +39,7 @@ def check_channel(channel):
 
 
 def check_box(box, rho):
-    """Validate a box ``{name: (lo, hi)}`` and the disturbance bound ρ (clear errors, SPEC-style)."""
+    """Validate a box ``{name: (lo, hi)}`` and the disturbance bound ρ (clear errors)."""
     if isinstance(rho, bool) or not isinstance(rho, (int, float)) or not math.isfinite(rho) or rho < 0:
         raise ParameterError(f"disturbance bound rho must be a finite number >= 0, got {rho!r}")
     out = dict(DEFAULT_BOX)

@@ -40,7 +40,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     ``check`` is the sum of all outputs (the C wrapper's output test).
 
     ``moments="body"`` maps the law's Euler-axis torques to the body moments a rigid airframe needs
-    (:func:`afotis_casadi.model.plant.body_moments`, SPEC §11), clipped to the same torque limits.
+    (:func:`afotis_casadi.model.plant.body_moments`, derivations/01), clipped to the same torque limits.
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
     check_step(h)

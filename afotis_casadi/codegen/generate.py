@@ -92,7 +92,7 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     params : QuadParams
         The vehicle (nominal parameters and limits) the law is generated for.
     moments : {"euler", "body"}
-        What ``U2..U4`` are: SPEC §1's Euler-axis torques (the simulator's plant) or the rigid-body moments of
+        What ``U2..U4`` are: derivations/01's Euler-axis torques (the simulator's plant) or the rigid-body moments of
         :func:`afotis_casadi.model.plant.body_moments` (what a real airframe needs).
     prefix : str
         Starts every external C symbol, type and file name (``afotis_ctrl_step`` → ``quad1_ctrl_step``) and,

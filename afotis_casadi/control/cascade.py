@@ -1,20 +1,20 @@
-"""The cascade (SPEC §2): a position and an attitude design flown as one controller.
+"""The cascade (derivations/01): a position and an attitude design flown as one controller.
 
 A :class:`Design` is a declaration — surface + reaching law (+ adaptation) — applied to every channel of a
 loop with common gains. A :class:`CascadeController` pairs a position design and an attitude design; the
-derivation engine (:mod:`afotis_casadi.design.derive`) turns each into a law. The cascade itself (SPEC §2):
+derivation engine (:mod:`afotis_casadi.design.derive`) turns each into a law. The cascade itself (derivations/01):
 
 1. position loop: virtual controls ``u = (ux, uy, uz)`` for ``q̈ = f + u``, ``f = −(K/m) q̇``;
 2. ``U1 = m√(ux² + uy² + max(uz + g, g_floor)²)``, ``φd = asin(clip(m(ux sψd − uy cψd)/U1, ±sin φmax))``,
    ``θd = atan2(ux cψd + uy sψd, max(uz + g, g_floor))`` clipped to ``±θmax`` — two deviations from the
-   letter of SPEC §2, both documented in ``derivations/01``: the floor applies to U1 too (unfloored, a demand
+   letter of derivations/01, both documented in ``derivations/01``: the floor applies to U1 too (unfloored, a demand
    beyond free fall gives upward thrust), and ``(ux, uy)`` is first scaled so the thrust tilt stays within
    ``θmax`` (vertical priority; clipping the tilt after forming U1 turns a large horizontal demand into a
    climb);
 3. a second-order command filter (ω_n = 40 rad/s, ζ = 1) gives ``φd, φ̇d, φ̈d, θd, θ̇d, θ̈d``;
 4. attitude loop: ``η̈ = f_η + U/I`` with the gyroscopic term evaluated at the previous step's ``Ω̄r``
    (the current one depends on the torques being solved for — a one-step delay, documented choice);
-5. actuator limits of SPEC §1 applied to ``U1..U4``.
+5. actuator limits of derivations/01 applied to ``U1..U4``.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F40
 from ..model.params import QuadParams
 
 #: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
-#: (default 1: the law of SPEC §4 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
+#: (default 1: the law of derivations/03–06 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
 #: roll's and pitch's on every vehicle (0.2 on the paper's, 0.03 with the Crazyflie firmware's torque constant),
 #: so one set of attitude gains is either too hard on yaw under sensor noise or too soft on roll and pitch.
 #: Operator orders and exponents stay shared (the realised operators are built once per loop). Fixed settings
@@ -48,7 +48,7 @@ VERTICAL_GAINS = YAW_GAINS + ("emax",)
 #: the channel ratios: suffix → (loop, the channel's index in the loop, the gains that may have one, its name,
 #: its symbol)
 CHANNEL_RATIOS = {"yaw": ("attitude", 2, YAW_GAINS, "yaw", "ψ"), "z": ("position", 2, VERTICAL_GAINS, "vertical", "z")}
-G_FLOOR = 0.1  # m/s², floor of uz + g in θd (SPEC §2)
+G_FLOOR = 0.1  # m/s², floor of uz + g in θd (derivations/01)
 
 
 class ControllerStep(NamedTuple):
@@ -69,7 +69,7 @@ class CascadeController:
     name : registry name (``smc``, ``smc-sat``, …).
     position, attitude : :class:`Design` of each loop.
     defaults : default gains by full name (``lam_pos``, ``k_att``, …).
-    filter_wn, filter_zeta : command-filter natural frequency and damping (SPEC §2).
+    filter_wn, filter_zeta : command-filter natural frequency and damping (derivations/01).
     sensing : low-pass filter of the measured velocities and rates and complementary filter of the positions and
         angles (:mod:`afotis_casadi.design.sensing`), with the per-loop cutoffs ``fc_pos``, ``fc_att`` and
         crossovers ``fe_pos``, ``fe_att`` (0 = off); ``None`` = no filter in the graph.
@@ -93,11 +93,11 @@ class CascadeController:
         if self.sensing is not None:
             out += [(f"{g.name}_{sfx}", g) for g in self.sensing.gains for sfx in LOOP_SUFFIX.values()]
         out.append(("wn_cmd", GainSpec("wn_cmd", **POSITIVE, tunable=False, default=self.filter_wn,
-                                       doc="command filter's natural frequency ω_n (rad/s), SPEC §2")))
+                                       doc="command filter's natural frequency ω_n (rad/s), derivations/01")))
         out.append(("ff_cmd", GainSpec("ff_cmd", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
                                        tunable=False,
                                        default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
-                                                        "(1: SPEC §2; below 1 keeps its ω_n² off the noise)")))
+                                                        "(1: derivations/01; below 1 keeps its ω_n² off the noise)")))
         out.append(("ff_body", GainSpec("ff_body", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
                                         tunable=False, default=1.0,
                                         doc="share κ of the roll and pitch motion's coupling the body-moment map "
@@ -286,7 +286,7 @@ class CascadeController:
             x = ca.vertcat(pos, ang, vel, rates)
             sensing_next = [z_vel, z_rates, z_pos, z_ang, ca.SX(1.0)]  # (the started flag)
 
-        # position loop (SPEC §2 step 1)
+        # position loop (derivations/01 step 1)
         drag = ca.vertcat(q["K1"], q["K2"], q["K3"]) / q["m"]
         lim = params.lim
         khat_max_p, khat_max_a = self.channel_authority(q, lim)
@@ -295,7 +295,7 @@ class CascadeController:
         u_p, mem_p, sig_p = self.position.law(bind_p, kp, self._loop_memory(m, "position"), h)
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
 
-        # virtual controls → thrust and commanded tilt (SPEC §2 step 2)
+        # virtual controls → thrust and commanded tilt (derivations/01 step 2)
         psi_d = r[3]
         # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
         # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
@@ -311,7 +311,7 @@ class CascadeController:
         theta_d = ca.atan2(ux * ca.cos(psi_d) + uy * ca.sin(psi_d), uzg)
         theta_d = ca.fmin(ca.fmax(theta_d, -lim.tilt_max), lim.tilt_max)
 
-        # command filter (SPEC §2 step 3), explicit Euler like the plant
+        # command filter (derivations/01 step 3), explicit Euler like the plant
         cf = m["cmd_filter"]
         wn, zeta = k["wn_cmd"], self.filter_zeta
         cmd = ca.vertcat(phi_d, theta_d)
@@ -320,7 +320,7 @@ class CascadeController:
         pos_n, vel_n = pos_f + h * vel_f, vel_f + h * acc_f
         cf_next = ca.vertcat(pos_n[0], vel_n[0], pos_n[1], vel_n[1])
 
-        # attitude loop (SPEC §2 step 4)
+        # attitude loop (derivations/01 step 4)
         eta_d = ca.vertcat(pos_f, psi_d)
         deta_d = ca.vertcat(vel_f, rd[3])
         ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
@@ -330,7 +330,7 @@ class CascadeController:
                          names=ATTITUDE, khat_max=khat_max_a)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
-        # actuator limits (SPEC §1)
+        # actuator limits (derivations/01)
         U1 = ca.fmin(ca.fmax(U1_raw, 0), params.U1_max)
         tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
         tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
@@ -339,7 +339,7 @@ class CascadeController:
         omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
 
         if self.sensing is not None:
-            # the model's accelerations under the command sent now (SPEC §1, no ground effect, Ω_r of this
+            # the model's accelerations under the command sent now (derivations/01, no ground effect, Ω_r of this
             # command): what the observer predicts the rates from
             acc = plant.dynamics(x_obs, U, ca.SX.zeros(6), p_nom, omega_r=omega_r)[6:12]
             # the horizontal acceleration from the tilt and the vertical one the observer believes

@@ -21,7 +21,7 @@ REGISTRY = {"smc": lambda: smc("sign"), "smc-sat": lambda: smc("sat"), "fogsmc":
 #: at the paper's budget: the paper's protocol) and ``<name>.deployed.json`` (the deployed protocol: every
 #: add-on tuned for every law by one tuner and budget on the robust ensemble), each with provenance.
 #: Regenerate: ``afotis retune`` / ``afotis tune``.
-#: Other vehicles' sets live in ``<vehicle>/`` beside them (SPEC §11).
+#: Other vehicles' sets live in ``<vehicle>/`` beside them (derivations/01).
 TUNED_DIR = Path(__file__).parent.parent / "data" / "tuned"
 TUNED_VARIANTS = ("ga", "nlp", "iae", "deployed")
 

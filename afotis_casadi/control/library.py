@@ -1,4 +1,4 @@
-"""The paper's controllers as declarations (SPEC §4): conventional SMC, FOGSMC, FOTISMC and AFOTISMC, each a
+"""The paper's controllers as declarations (derivations/03–06): conventional SMC, FOGSMC, FOTISMC and AFOTISMC, each a
 :class:`~afotis_casadi.control.cascade.CascadeController` of two :class:`~afotis_casadi.design.declaration.Design`."""
 from __future__ import annotations
 
@@ -13,9 +13,9 @@ from .cascade import CascadeController
 
 
 def smc(kind="sign") -> CascadeController:
-    """Conventional SMC (SPEC §4.1): ``s = ė + λe``, ``ṡ_des = −k sign(s)`` (or ``sat(s/ε)``).
+    """Conventional SMC (derivations/03): ``s = ė + λe``, ``ṡ_des = −k sign(s)`` (or ``sat(s/ε)``).
 
-    Default gains: ``k_pos = 5`` satisfies SPEC §4's ``k ≥ ρ + η`` for S2, whose ±30 % mass gives a
+    Default gains: ``k_pos = 5`` satisfies derivations/03–06's ``k ≥ ρ + η`` for S2, whose ±30 % mass gives a
     z-offset g(m_nom/m_true − 1) ∈ [−2.3, 4.2] m/s² plus 0.5 m/s² of wind (with k_pos = 1.5 a light seed
     climbs away: the law has no linear or integral term). The rest is the best of small scans on S1
     (seed 1) with the worst S2 error over 10 seeds as a check: sign — λ_pos ∈ {1, 2}, k_att ∈ {4, 8, 15},
@@ -35,9 +35,9 @@ def smc(kind="sign") -> CascadeController:
 
 
 def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
-    """FOGSMC (SPEC §4.2, Labbadi et al. 2021 reconstructed): global fractional surface, sign switching.
+    """FOGSMC (derivations/04, Labbadi et al. 2021 reconstructed): global fractional surface, sign switching.
 
-    ``S = ė + λ D^α e − σ(0) e^{−βt}``, ``ṡ_des = −ks S − k sign(S)`` (SPEC's ``k1 = ks``, ``k2 = k``), so
+    ``S = ė + λ D^α e − σ(0) e^{−βt}``, ``ṡ_des = −ks S − k sign(S)`` (the reconstruction's ``k1 = ks``, ``k2 = k``), so
     ``u = g⁻¹[ẍd − f − λ d/dt(D^α e) − β σ(0) e^{−βt} − ks S − k sign(S)]``.
 
     Defaults: the best of a 16-point scan on S1, seed 1 (α_pos {0.1, 0.3} × β_pos {1, 5} × λ_pos {2, 4} ×
@@ -54,14 +54,14 @@ def fogsmc(settings: OperatorSettings = OperatorSettings()) -> CascadeController
                              sensing=MeasurementFilter())
 
 
-# Surface and reaching-law defaults shared by FOTISMC and AFOTISMC (same surface, SPEC §4.3–4.4).
+# Surface and reaching-law defaults shared by FOTISMC and AFOTISMC (same surface, derivations/05 and 06).
 _FTIS_DEFAULTS = {"lam1_pos": 2.0, "lam2_pos": 1.0, "alpha_pos": 0.5, "gamma_pos": 0.5, "eps_pos": 0.05,
                   "ks_pos": 1.0, "lam1_att": 15.0, "lam2_att": 10.0, "alpha_att": 0.5, "gamma_att": 0.5,
                   "eps_att": 0.05, "ks_att": 5.0}
 
 
 def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeController:
-    """FOTISMC (SPEC §4.3): fractional terminal integral surface with a known switching gain.
+    """FOTISMC (derivations/05): fractional terminal integral surface with a known switching gain.
 
     ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``, ``ṡ_des = −ks s − k sat(s/ε)``, ``k ≥ ρ + η``.
     """
@@ -74,7 +74,7 @@ def fotismc(settings: OperatorSettings = OperatorSettings()) -> CascadeControlle
 
 def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, leakage=0.0,
              k0=0.0, k_max="limits") -> CascadeController:
-    """AFOTISMC (SPEC §4.4): the FOTISMC surface with an adaptive switching gain ``k̂``.
+    """AFOTISMC (derivations/06): the FOTISMC surface with an adaptive switching gain ``k̂``.
 
     ``k̂̇ = γa |s|`` (dead zone, leakage optional), ``k̂(0) = k0``; 12 tunable gains
     ``{λ1, λ2, α, γ, ks, γa} × {position, attitude}`` (ε is a fixed setting).
@@ -85,10 +85,10 @@ def afotismc(settings: OperatorSettings = OperatorSettings(), dead_zone=0.05, le
     with γa_att = 5, k̂ winds up while the torques saturate (to k̂ > 100, where k̂h/ε > 2 makes the
     discrete boundary layer unstable).
 
-    Bounded adaptation (beyond SPEC §4.4): ``k̂`` is projected onto ``[0, k̂_max]`` with ``k_max="limits"``
-    (default): per channel the largest acceleration the actuators can give it (``g tan θmax``, ``U1_max/m −
-    g``, ``U_j,max/I_j``) — a larger switching gain only saturates the actuator. Unprojected, with a GA set of
-    the paper's vehicle, k̂_ψ reached 12.1 on S1 (S2: 13.8) against the yaw bound 0.05/0.0084 = 5.95 rad/s².
+    Bounded adaptation (beyond the reconstruction, derivations/06): ``k̂`` is projected onto ``[0, k̂_max]`` with
+    ``k_max="limits"`` (default): per channel the largest acceleration the actuators can give it (``g tan θmax``,
+    ``U1_max/m − g``, ``U_j,max/I_j``) — a larger switching gain only saturates the actuator. Unprojected, with a GA
+    set of the paper's vehicle, k̂_ψ reached 12.1 on S1 (S2: 13.8) against the yaw bound 0.05/0.0084 = 5.95 rad/s².
     """
     design = lambda: Design(FractionalTerminalIntegralSurface(settings), ReachingLaw("sat", linear=True, adaptive=True),
                             AdaptiveGain(dead_zone, leakage, k0, k_max=k_max))

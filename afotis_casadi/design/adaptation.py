@@ -1,4 +1,4 @@
-"""Adaptation laws for the switching gain (SPEC §4.4).
+"""Adaptation laws for the switching gain (derivations/06).
 
 ``k̂̇ = γa (|s| − ε_dz)₊`` — no growth inside the dead zone ``|s| ≤ ε_dz``, growth with the distance from it
 outside (the continuous dead zone: the law stays Lipschitz in ``s``, so the tuner's gradients exist
@@ -8,7 +8,7 @@ period, like the rest of the controller, then projected onto ``[0, k̂_max]``:
 ``k̂⁺ = min(max(k̂ + T_c k̂̇, 0), k̂_max)``. ``k_max="limits"`` takes ``k̂_max`` per channel from the
 actuator limits (the cascade supplies it: the largest acceleration the actuators can give that channel —
 ``g tan θmax`` for x and y, ``U1_max/m − g`` for z, ``U_j,max/I_j`` for the angles), a number fixes it, and
-``None`` leaves ``k̂`` unbounded (SPEC §4.4 as written).
+``None`` leaves ``k̂`` unbounded (derivations/06 as written).
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Channel context: the symbols a sliding-mode design is written in (SPEC §4 preamble).
+"""Channel context: the symbols a sliding-mode design is written in (derivations/03–06 preamble).
 
 A channel obeys ``q̈ = f + g u + Δ``; with ``e = q − q_d`` the design sees ``e``, ``ė``, ``t``, the
 reference acceleration ``q̈_d`` and, for each internal signal ``y`` (operator outputs, adaptive gains), the
@@ -70,7 +70,7 @@ class ChannelContext:
         """Register an internal signal: a symbol, its time derivative and the value it stands for.
 
         During derivation the signal is the independent symbol ``y`` with ``ẏ = derivative`` (an operator's
-        derivation rule, SPEC §3; zero for a constant such as FOGSMC's σ(0)); when the law is assembled
+        derivation rule, derivations/02; zero for a constant such as FOGSMC's σ(0)); when the law is assembled
         ``y`` is replaced by ``value`` (the realised operator output, the captured σ(0), …). Values may refer
         to signals registered earlier. In an ``opaque`` context (for display) the derivative is a fresh
         symbol ``d_<name>`` and the rule is kept in :attr:`rules`.
@@ -82,7 +82,7 @@ class ChannelContext:
         self.signals.append((name, symbol, derivative, value))
 
     def fractional(self, order, signal, name=None, integer_part=None):
-        """``y = D^order[signal]`` realised with the context's operator settings (SPEC §3), ready to use in a
+        """``y = D^order[signal]`` realised with the context's operator settings (derivations/02), ready to use in a
         surface: the operator's state becomes controller memory and its derivation rule is registered, so the
         engine differentiates ``y`` without the surface knowing how the operator is realised.
 

@@ -1,8 +1,8 @@
-"""Derivation engine: from a sliding surface to a control law (SPEC §4, last paragraphs).
+"""Derivation engine: from a sliding surface to a control law (derivations/03–06, last paragraphs).
 
 ``ṡ`` is the total time derivative of the surface along the channel and operator dynamics — the chain rule
 over every symbol the context knows a derivative for (``e → ė``, ``ė → f + g u − q̈_d``, ``t → 1``, each
-operator output → its derivation rule, SPEC §3). The engine then checks that ``ṡ`` is affine in ``u``
+operator output → its derivation rule, derivations/02). The engine then checks that ``ṡ`` is affine in ``u``
 (structurally: ``∂ṡ/∂u`` must not depend on ``u`` and must not vanish), solves
 ``∂ṡ/∂u · u_eq = −ṡ|_{u=0}``, and adds the reaching law: ``∂ṡ/∂u · u = −ṡ|_{u=0} + ṡ_des``.
 """

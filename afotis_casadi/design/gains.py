@@ -1,4 +1,4 @@
-"""Gain declarations with domains (SPEC §4 "Domains"), shared by surfaces, reaching and adaptation laws."""
+"""Gain declarations with domains (derivations/03–06 "Domains"), shared by surfaces, reaching and adaptation laws."""
 from __future__ import annotations
 
 import dataclasses

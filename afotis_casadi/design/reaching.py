@@ -1,7 +1,7 @@
-"""Reaching laws: the desired ``ṡ`` outside the uncertainty (SPEC §4).
+"""Reaching laws: the desired ``ṡ`` outside the uncertainty (derivations/03–06).
 
 ``ṡ_des = −ks s − k·σ(s)`` with ``σ`` one of ``sign``, ``sat(s/ε)`` or ``tanh(s/ε)``; ``ks = 0`` unless the
-law has a linear term. The switching gain ``k`` may be replaced by an adaptive estimate (SPEC §4.4).
+law has a linear term. The switching gain ``k`` may be replaced by an adaptive estimate (derivations/06).
 """
 from __future__ import annotations
 

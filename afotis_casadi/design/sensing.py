@@ -30,10 +30,11 @@ starts at 0), so the estimate starts where the vehicle is. A flight controller's
 same with the gyro and the accelerometer or a motion-capture fix; without it the angle noise reaches the
 torques through the surfaces' proportional terms.
 
-The velocities and rates may instead come from a **model-based observer** (beyond SPEC §11), with the crossover
-``f_o`` (Hz) a gain per loop (``fo_pos``, ``fo_att``; 0 = off). A low-pass filter lags the motion it smooths;
-the observer predicts the motion from the command the controller itself sends (the model's acceleration
-``a(x̂, U)``, SPEC §1) and takes only the slow part from the measurement ``v_m``, with a disturbance estimate
+The velocities and rates may instead come from a **model-based observer** (beyond the reconstruction,
+derivations/01), with the crossover ``f_o`` (Hz) a gain per loop (``fo_pos``, ``fo_att``; 0 = off). A low-pass
+filter lags the motion it smooths; the observer predicts the motion from the command the controller itself sends
+(the model's acceleration ``a(x̂, U)``, derivations/01) and takes only the slow part from the measurement ``v_m``,
+with a disturbance estimate
 ``d̂`` so a steady unknown acceleration (wind, drag, a wrong mass) leaves no bias:
 
     ν_k = v_m,k − z_k,   v̂_k = z_k + k1 ν_k,   d̂_{k+1} = d̂_k + k2 ν_k,

@@ -1,8 +1,8 @@
-"""Sliding surfaces (SPEC §4), written in the symbols of a :class:`~afotis_casadi.design.channel.ChannelContext`.
+"""Sliding surfaces (derivations/03–06), in the symbols of a :class:`~afotis_casadi.design.channel.ChannelContext`.
 
 A surface declares its gains (with domains) and its memory, and returns ``s`` as an expression plus its
 memory updates; the derivation engine derives ``ṡ``. Fractional operators enter as context signals: a
-fresh symbol ``y`` whose derivative is the operator's derivation rule (SPEC §3), bound to the realised
+fresh symbol ``y`` whose derivative is the operator's derivation rule (derivations/02), bound to the realised
 operator output when the law is assembled.
 """
 from __future__ import annotations
@@ -139,7 +139,7 @@ class Surface:
 
 
 class LinearSurface(Surface):
-    """Conventional surface ``s = ė + λ e`` (SPEC §4.1)."""
+    """Conventional surface ``s = ė + λ e`` (derivations/03)."""
     name = "linear"
     gains = (GainSpec("lam", **POSITIVE, doc="λ, slope of the surface"),)
 
@@ -154,7 +154,7 @@ class LinearSurface(Surface):
 
 
 class FractionalGlobalSurface(Surface):
-    """FOGSMC global surface (SPEC §4.2): ``σ = ė + λ D^α e``, ``S = σ − σ(0) e^{−βt}``.
+    """FOGSMC global surface (derivations/04): ``σ = ė + λ D^α e``, ``S = σ − σ(0) e^{−βt}``.
 
     ``σ(0)`` is captured at the controller's first step (so ``S(0) = 0``: no reaching phase) and is a
     constant for the derivation; ``D^α e`` is the realised operator, whose derivative rule gives the
@@ -193,9 +193,9 @@ class FractionalGlobalSurface(Surface):
 
 
 class FractionalTerminalIntegralSurface(Surface):
-    """FOTISMC / AFOTISMC surface (SPEC §4.3): ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``.
+    """FOTISMC / AFOTISMC surface (derivations/05): ``s = ė + λ1 e + λ2 D^{α−1}[sig^γ(e)]``.
 
-    ``D^{α−1} = I^{1−α}`` is realised integrator-first (SPEC §3 item 4; with the refined approximation the
+    ``D^{α−1} = I^{1−α}`` is realised integrator-first (derivations/02 item 4; with the refined approximation the
     ``1/s`` and its zero at ``s = 0`` make one low-pass ``1/(s + p)``), so the first block is strictly proper
     and the derivative rule ``ẏ = C(Aξ + B sig^γ(e))`` needs no derivative of ``sig^γ(e)`` — the surface is
     nonsingular.

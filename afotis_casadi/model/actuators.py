@@ -1,4 +1,4 @@
-"""Rotor actuators of SPEC §11: per-rotor first-order motors, rotor-speed limits, mixing per configuration.
+"""Rotor actuators of derivations/01: per-rotor first-order motors, rotor-speed limits, mixing per configuration.
 
 The mixer (the vehicle's firmware) turns a commanded ``U`` into rotor-speed commands with the *nominal*
 coefficients, ``Ωᵢ,cmd = clip(√max(0, (M⁻¹U)ᵢ), Ω_min, Ω_max)``; each motor follows
@@ -9,7 +9,7 @@ Discretisation: with ``Ω_cmd`` held over a step ``h`` the motor ODE is solved e
 ``Ω(s) = c + a e^{−s/τ}`` (``c = Ω_cmd``, ``a = Ωₖ − c``), and the plant step uses the step-averaged
 ``mean Ω² = c² + 2ca φ₁ + a² φ₂`` and ``mean Ω = c + a φ₁`` with ``φ₁ = (1 − e^{−r})/r``,
 ``φ₂ = (1 − e^{−2r})/(2r)``, ``r = h/τ``. So the impulse the rotors deliver over a step is exact, the
-update is stable for every ``τ ≥ 0``, and as ``τ → 0`` (φ₁, φ₂ → 0) the plant tends to SPEC §1's ideal
+update is stable for every ``τ ≥ 0``, and as ``τ → 0`` (φ₁, φ₂ → 0) the plant tends to derivations/01's ideal
 actuator with the rotor-speed clip as the only difference.
 """
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Disturbances of SPEC §6, realised as seeded NumPy time series.
+"""Disturbances of derivations/01, realised as seeded NumPy time series.
 
 The closed-loop simulator takes them as exogenous, per-step inputs of its CasADi step function:
 additive accelerations ``d`` (6 per step), a wind velocity (3 per step, Dryden) and per-step drag scale
@@ -18,7 +18,7 @@ from .params import QuadParams
 
 FT = 0.3048  # m per ft
 
-#: R155 gust windows (SPEC §6 choice): dx on [10, 30] ∪ [90, 110], dy on [10, 50] ∪ [110, 140].
+#: R155 gust windows (derivations/01 choice): dx on [10, 30] ∪ [90, 110], dy on [10, 50] ∪ [110, 140].
 R155_WINDOWS = {"x": ((10.0, 30.0), (90.0, 110.0)), "y": ((10.0, 50.0), (110.0, 140.0))}
 
 
@@ -35,7 +35,7 @@ _WIND_CACHE: dict = {}
 
 
 def wind_like(t, windows=None) -> np.ndarray:
-    """Labbadi's Eq. 73 wind-like accelerations (SPEC §6), shape (len(t), 6).
+    """Labbadi's Eq. 73 wind-like accelerations (derivations/01), shape (len(t), 6).
 
     ``windows`` maps ``"x"``/``"y"`` to gust windows; ``None`` (or a missing key) means always on. A function
     of time only (no seed): the last few time grids are cached (a Monte Carlo campaign redraws only the rest).
@@ -67,7 +67,7 @@ def _wind_like(t, windows):
 
 
 def drag_variation(t, rng, amplitude=0.5, period=5.0) -> np.ndarray:
-    """Scale factors ``1 + a r_i(t)`` of ``K1..K6`` (SPEC §6), shape (len(t), 6).
+    """Scale factors ``1 + a r_i(t)`` of ``K1..K6`` (derivations/01), shape (len(t), 6).
 
     ``r_i`` is piecewise-constant uniform on [−1, 1], redrawn every ``period`` s, for i ∈ {x, y, z, ψ}
     (K1, K2, K3, K6); K4 and K5 are not varied.
@@ -82,7 +82,7 @@ def drag_variation(t, rng, amplitude=0.5, period=5.0) -> np.ndarray:
 
 
 def parametric(params: QuadParams, rng, fraction=0.3) -> QuadParams:
-    """True ``m, Ix, Iy, Iz`` = nominal × (1 + fraction·u), u ~ U[−1, 1] (SPEC §6)."""
+    """True ``m, Ix, Iy, Iz`` = nominal × (1 + fraction·u), u ~ U[−1, 1] (derivations/01)."""
     u = rng.uniform(-1.0, 1.0, size=4)
     return params.replace(m=params.m * (1 + fraction * u[0]), Ix=params.Ix * (1 + fraction * u[1]),
                           Iy=params.Iy * (1 + fraction * u[2]), Iz=params.Iz * (1 + fraction * u[3]))
@@ -123,7 +123,7 @@ def dryden(t, rng, w20, altitude=2.0, airspeed=2.0) -> np.ndarray:
     """Dryden gust velocities (m/s), shape (len(t), 3), for a uniform step ``h = t[1] − t[0]``.
 
     Seeded white noise scaled by 1/√h drives each filter discretised by exact ZOH, so the realised RMS is
-    σ whatever h (SPEC §6). The filters are designed at a fixed ``altitude`` and ``airspeed`` (a hovering
+    σ whatever h (derivations/01). The filters are designed at a fixed ``altitude`` and ``airspeed`` (a hovering
     quadrotor has no meaningful airspeed; defaults 2 m and 2 m/s).
     """
     import control
@@ -148,7 +148,7 @@ def dryden(t, rng, w20, altitude=2.0, airspeed=2.0) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class Disturbances:
-    """Which disturbances act in a run (SPEC §6), and their seed.
+    """Which disturbances act in a run (derivations/01), and their seed.
 
     Attributes
     ----------

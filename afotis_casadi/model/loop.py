@@ -1,4 +1,4 @@
-"""What a flight controller's loop adds to the plant (SPEC §11): sampling, delay and sensor noise.
+"""What a flight controller's loop adds to the plant (derivations/01): sampling, delay and sensor noise.
 
 - **Sampling**: the controller runs every ``T_c = n h`` (``n`` whole) and its command is held (zero-order
   hold) between runs; its discretisation (operators, command filter, adaptive law) uses ``T_c``.

@@ -1,14 +1,14 @@
-"""Quadrotor parameters and actuator limits (SPEC §1, §11).
+"""Quadrotor parameters and actuator limits (derivations/01).
 
-:class:`QuadParams` holds the nominal table of SPEC §1 by default, validates every field, loads from TOML
+:class:`QuadParams` holds the nominal table of derivations/01 by default, validates every field, loads from TOML
 and packs into the vector ``p`` that the symbolic plant takes as an input (so uncertainty and tuning can
-vary it without rebuilding graphs). The rotor model of SPEC §11 — configuration ``+``/``x``, motor time
+vary it without rebuilding graphs). The rotor model of derivations/01 — configuration ``+``/``x``, motor time
 constant ``tau_m`` and rotor-speed range ``[omega_min, omega_max]`` — is fixed at build time (not in ``p``);
-``tau_m = None`` (the default) is SPEC §1's ideal actuator.
+``tau_m = None`` (the default) is derivations/01's ideal actuator.
 
 Limits left unset follow from the vehicle: with a rotor-speed bound, ``U1_max = 4 b Ω_max²`` and each torque
 limit is the largest torque the rotors can produce about that axis while holding hover thrust with the
-other torques zero (a small linear programme over ``Ωi² ∈ [Ω_min², Ω_max²]``); without one, SPEC §1's
+other torques zero (a small linear programme over ``Ωi² ∈ [Ω_min², Ω_max²]``); without one, derivations/01's
 ``2 m g``, 0.5, 0.5, 0.05.
 """
 from __future__ import annotations
@@ -25,11 +25,11 @@ from ..errors import ParameterError
 PARAM_NAMES = ("m", "g", "l", "Ix", "Iy", "Iz", "Jr", "b", "d",
                "K1", "K2", "K3", "K4", "K5", "K6", "R")
 LIMIT_NAMES = ("U1_max", "U2_max", "U3_max", "U4_max", "tilt_max")
-#: Build-time rotor fields (SPEC §11), not part of ``p``.
+#: Build-time rotor fields (derivations/01), not part of ``p``.
 ROTOR_NAMES = ("config", "tau_m", "omega_min", "omega_max")
 CONFIGS = ("+", "x")
-#: SPEC §1 torque limits used when no rotor-speed bound defines them.
-SPEC_TORQUE_LIMITS = (0.5, 0.5, 0.05)
+#: derivations/01 torque limits used when no rotor-speed bound defines them.
+NOMINAL_TORQUE_LIMITS = (0.5, 0.5, 0.05)
 
 # Fields that must be strictly positive; the others (Jr, drag) may be zero.
 _POSITIVE = {"m", "g", "l", "Ix", "Iy", "Iz", "b", "d", "R"}
@@ -70,9 +70,9 @@ def _check_number(name, value, positive=False, nonnegative=False):
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
-    """Actuator and tilt limits, identical for every controller (SPEC §1).
+    """Actuator and tilt limits, identical for every controller (derivations/01).
 
-    ``None`` means "follow from the vehicle" (see the module docstring): ``2 m g`` / SPEC §1's torques for an
+    ``None`` means "follow from the vehicle" (see the module docstring): ``2 m g`` / derivations/01's torques for an
     ideal-actuator vehicle, the rotor-derived values when ``omega_max`` is set. :attr:`QuadParams.lim` holds
     the resolved numbers.
     """
@@ -94,9 +94,9 @@ class Limits:
 
 @dataclasses.dataclass(frozen=True)
 class QuadParams:
-    """Physical parameters of the quadrotor (SPEC §1 nominal table by default).
+    """Physical parameters of the quadrotor (derivations/01 nominal table by default).
 
-    Attributes are the SPEC symbols; ``R`` is the rotor radius used by the ground-effect model.
+    Attributes are the plant symbols; ``R`` is the rotor radius used by the ground-effect model.
     """
     m: float = 0.74
     g: float = 9.81
@@ -173,7 +173,7 @@ class QuadParams:
 
     @property
     def motors(self) -> bool:
-        """Whether the first-order motor model of SPEC §11 is on (``tau_m`` set)."""
+        """Whether the first-order motor model of derivations/01 is on (``tau_m`` set)."""
         return self.tau_m is not None
 
     @functools.cached_property
@@ -182,7 +182,7 @@ class QuadParams:
         typed = self.limits
         if self.omega_max is None:
             u1 = 2.0 * self.m * self.g
-            torques = SPEC_TORQUE_LIMITS
+            torques = NOMINAL_TORQUE_LIMITS
         else:
             u1 = 4 * self.b * self.omega_max ** 2
             torques = rotor_torque_limits(self)
@@ -214,10 +214,10 @@ class QuadParams:
 
     @classmethod
     def from_dict(cls, data: dict, base: "QuadParams | None" = None) -> "QuadParams":
-        """Build from a mapping of SPEC symbols, rotor fields (:data:`ROTOR_NAMES`) and an optional ``limits``
+        """Build from a mapping of plant symbols, rotor fields (:data:`ROTOR_NAMES`) and an optional ``limits``
         table.
 
-        Missing keys keep their value in ``base`` (default: the SPEC §1 nominal vehicle); unknown keys are an
+        Missing keys keep their value in ``base`` (default: the derivations/01 nominal vehicle); unknown keys are an
         error. ``limits`` entries override ``base``'s typed limits one by one.
         """
         data = dict(data)
@@ -242,7 +242,7 @@ class QuadParams:
 
     @classmethod
     def from_toml(cls, path, base: "QuadParams | None" = None) -> "QuadParams":
-        """Load from a TOML file whose keys are the SPEC symbols (see :meth:`from_dict`)."""
+        """Load from a TOML file whose keys are the plant symbols (see :meth:`from_dict`)."""
         from ..files import read_toml
         return cls.from_dict(read_toml(path, "parameter"), base)
 
@@ -256,9 +256,9 @@ class QuadParams:
 
 
 def rotor_geometry(config: str, arm: float):
-    """Rotor positions ``(4, 2)`` in the body x-y plane and spin signs (SPEC §1, §11).
+    """Rotor positions ``(4, 2)`` in the body x-y plane and spin signs (derivations/01).
 
-    ``+`` (SPEC §1): rotor 1 front ``(l, 0)``, 2 right ``(0, −l)``, 3 back ``(−l, 0)``, 4 left ``(0, l)``.
+    ``+`` (derivations/01): rotor 1 front ``(l, 0)``, 2 right ``(0, −l)``, 3 back ``(−l, 0)``, 4 left ``(0, l)``.
     ``x`` (Crazyflie, numbered as rotorpy's vehicle files): 1 ``(a, a)``, 2 ``(a, −a)``, 3 ``(−a, −a)``,
     4 ``(−a, a)`` with ``a = l/√2``. Both spin as ``(+, −, +, −)``: yaw moment ``d Σ sᵢ Ωᵢ²`` and
     ``Ω̄r = Σ sᵢ Ωᵢ``. Torques are ``(Σ yᵢ Fᵢ, −Σ xᵢ Fᵢ)`` with ``Fᵢ = b Ωᵢ²`` (thrust along body z).

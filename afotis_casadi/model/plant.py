@@ -1,4 +1,4 @@
-"""Symbolic 6-DOF quadrotor plant (SPEC §1).
+"""Symbolic 6-DOF quadrotor plant (derivations/01).
 
 State ``x = [x, y, z, φ, θ, ψ, ẋ, ẏ, ż, φ̇, θ̇, ψ̇]``, inputs ``U = [U1, U2, U3, U4]``, disturbances
 ``d ∈ R^6`` entering as accelerations, parameters ``p`` in :data:`afotis_casadi.model.params.PARAM_NAMES` order.
@@ -26,7 +26,7 @@ def unpack(p):
 
 
 def ground_effect(z, R, smooth: float | None = None):
-    """Cheeseman–Bennett thrust factor ``ρ(z) = 1 / (1 − (R/(4z))²)`` (SPEC §1).
+    """Cheeseman–Bennett thrust factor ``ρ(z) = 1 / (1 − (R/(4z))²)`` (derivations/01).
 
     Below ``z_c = R/2`` the factor is held at ``ρ(z_c) = 4/3`` (continuous). With ``smooth=k`` the floor
     ``max(z, z_c)`` is replaced by ``z_c + softplus_k(z − z_c)`` for gradient-based tuning.
@@ -40,7 +40,7 @@ def ground_effect(z, R, smooth: float | None = None):
 
 
 def mixing(omega_sq, p, config="+"):
-    """Rotor mixing: squared rotor speeds ``Ωi²`` → ``U`` (SPEC §1 ``+``; SPEC §11 ``x``, arm ``a = l/√2``).
+    """Rotor mixing: squared rotor speeds ``Ωi²`` → ``U`` (derivations/01: ``+``, and ``x`` with arm ``a = l/√2``).
 
     Rotor numbering and spins: :func:`afotis_casadi.model.params.rotor_geometry`.
     """
@@ -91,15 +91,15 @@ def inverse_mixing(U, p, config="+"):
 
 
 def translational_direction(phi, theta, psi):
-    """The thrust direction terms of SPEC §1: ``(cφsθcψ + sφsψ, cφsθsψ − sφcψ, cφcθ)``."""
+    """The thrust direction terms of derivations/01: ``(cφsθcψ + sφsψ, cφsθsψ − sφcψ, cφcθ)``."""
     cphi, sphi, cth, sth, cpsi, spsi = ca.cos(phi), ca.sin(phi), ca.cos(theta), ca.sin(theta), ca.cos(psi), ca.sin(psi)
     return ca.vertcat(cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth)
 
 
 def rotational_drift(x, p, omega_r):
-    """Input-free part of the angular accelerations (SPEC §1): ``[f_φ, f_θ, f_ψ]``.
+    """Input-free part of the angular accelerations (derivations/01): ``[f_φ, f_θ, f_ψ]``.
 
-    ``φ̈ = f_φ + U2/Ix`` etc.; drag is ``K φ̇|φ̇|`` so it always opposes motion (SPEC §1 choice).
+    ``φ̈ = f_φ + U2/Ix`` etc.; drag is ``K φ̇|φ̇|`` so it always opposes motion (derivations/01 choice).
     """
     q = unpack(p)
     dphi, dth, dpsi = x[9], x[10], x[11]
@@ -110,10 +110,10 @@ def rotational_drift(x, p, omega_r):
 
 
 def body_moments(x, U, p, coupling=1.0):
-    """Body moments that make a rigid body follow the SPEC §1 attitude model (deployment map, SPEC §11).
+    """Body moments that make a rigid body follow the derivations/01 attitude model (deployment map, derivations/01).
 
-    SPEC §1 treats ``U2..U4`` as torques about the Euler axes: ``η̈ = f(η̇) + U/I`` with the inertial
-    coupling ``f = [θ̇ψ̇(Iy−Iz)/Ix, φ̇ψ̇(Iz−Ix)/Iy, φ̇θ̇(Ix−Iy)/Iz]``. A real airframe obeys
+    The reconstruction (derivations/01) treats ``U2..U4`` as torques about the Euler axes: ``η̈ = f(η̇) + U/I``
+    with the inertial coupling ``f = [θ̇ψ̇(Iy−Iz)/Ix, φ̇ψ̇(Iz−Ix)/Iy, φ̇θ̇(Ix−Iy)/Iz]``. A real airframe obeys
     ``I ω̇ + ω × I ω = τ`` with ``η̇ = W ω``, so the moments that realise the commanded ``η̈`` are
 
         ``ω = W⁻¹ η̇``,   ``τ = I W⁻¹ (f(η̇) + U/I − Ẇ ω) + ω × I ω``,
@@ -135,7 +135,7 @@ def body_moments(x, U, p, coupling=1.0):
     return ca.vertcat(U[0], tau)
 
 
-#: what a command's U2..U4 are: the model's Euler-axis torques (SPEC §1), or the body moments a rigid airframe
+#: what a command's U2..U4 are: the model's Euler-axis torques (derivations/01), or the body moments a rigid airframe
 #: needs (:func:`body_command`, what a generated controller for a real vehicle sends)
 MOMENTS = ("euler", "body")
 
@@ -158,7 +158,7 @@ def body_command(x, U, p, lim, coupling=1.0):
 
 
 def euler_torques(x, tau, p):
-    """The inverse of :func:`body_moments`: the SPEC §1 Euler-axis torques ``U2..U4`` under which the model
+    """The inverse of :func:`body_moments`: the derivations/01 Euler-axis torques ``U2..U4`` under which the model
     moves as a rigid body does under the body moments ``τ`` (``[U1, τx, τy, τz]`` in, ``[U1, U2, U3, U4]``
     out): ``ω̇ = I⁻¹(τ − ω × Iω)``, ``U = I (W ω̇ + Ẇ ω − f(η̇))``, ``W = (W⁻¹)⁻¹`` by a linear solve."""
     inertia, W_inv, omega, f, W_dot_omega = _rigid_terms(x, p)
@@ -189,15 +189,15 @@ def _rigid_terms(x, p):
 
 
 def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None, omega_r=None, config="+"):
-    """``ẋ = f(x, U, d, p)`` of SPEC §1 as an SX/MX expression.
+    """``ẋ = f(x, U, d, p)`` of derivations/01 as an SX/MX expression.
 
     Parameters
     ----------
     x, U, d, p : casadi expressions of sizes 12, 4, 6 and :data:`N_PARAM`.
     ground : include the Cheeseman–Bennett ground effect ``ρ(z)``; otherwise ``ρ ≡ 1``.
     smooth : softplus sharpness for a differentiable ground-effect floor (tuning); ``None`` = exact.
-    omega_r : ``Ω̄r`` of the actual rotor speeds (motor model, SPEC §11); ``None`` = from the inverse mixing
-        of ``U`` in configuration ``config`` (SPEC §1).
+    omega_r : ``Ω̄r`` of the actual rotor speeds (motor model, derivations/01); ``None`` = from the inverse mixing
+        of ``U`` in configuration ``config`` (derivations/01).
     """
     q = unpack(p)
     rho = ground_effect(x[2], q["R"], smooth) if ground else 1
@@ -214,7 +214,7 @@ def dynamics(x, U, d, p, ground: bool = False, smooth: float | None = None, omeg
 
 
 def plant_function(ground: bool = False, smooth: float | None = None) -> ca.Function:
-    """The plant as a CasADi Function ``f(x, U, d, p) → ẋ`` (SPEC §1)."""
+    """The plant as a CasADi Function ``f(x, U, d, p) → ẋ`` (derivations/01)."""
     x, U, d, p = (ca.SX.sym(n, k) for n, k in (("x", N_STATE), ("U", N_INPUT), ("d", 6), ("p", N_PARAM)))
     return ca.Function("quad_plant", [x, U, d, p], [dynamics(x, U, d, p, ground, smooth)],
                        ["x", "U", "d", "p"], ["xdot"])

@@ -1,8 +1,8 @@
-"""Reference trajectories as symbolic functions of time (SPEC §5).
+"""Reference trajectories as symbolic functions of time (derivations/01).
 
 A :class:`Reference` holds ``r(t) = [x_d, y_d, z_d, ψ_d]`` as a CasADi expression in ``t``; its exact first
 and second derivatives come from CasADi's AD of that expression (piecewise: the derivative of the active
-piece; corners are the zero-measure jumps SPEC §5 expects).
+piece; corners are the zero-measure jumps the reconstruction expects).
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def _at_rest(x, y, z=0.0, psi=0.0):
 
 
 def r155() -> Reference:
-    """The paper-like 155 s path (SPEC §5, R155)."""
+    """The paper-like 155 s path (derivations/01, R155)."""
     zc = 1 + math.pi / 2
     w = 2 * math.pi / 30
     pi = math.pi
@@ -99,7 +99,8 @@ def r155() -> Reference:
 
 
 def l80() -> Reference:
-    """Labbadi's 80 s path (SPEC §5, L80). The SPEC's constant 8.944 leaves a 6e-4 m step in z at t = 40."""
+    """Labbadi's 80 s path (derivations/01, L80). The reconstruction's constant 8.944 leaves a 6e-4 m step in z
+    at t = 40."""
     pi = math.pi
 
     def expr(t):
@@ -113,7 +114,7 @@ def l80() -> Reference:
 
 
 def land() -> Reference:
-    """Vertical landing (SPEC §5, LAND): hover at (0, 0, 2) for 5 s, then exponential descent to 0.02 m."""
+    """Vertical landing (derivations/01, LAND): hover at (0, 0, 2) for 5 s, then exponential descent to 0.02 m."""
     def expr(t):
         z = piecewise(t, (5,), [2.0, 0.02 + 1.98 * ca.exp(-0.25 * (t - 5))])
         return ca.vertcat(ca.SX(0), ca.SX(0), z if isinstance(z, ca.SX) else ca.SX(z), ca.SX(0))
@@ -122,7 +123,7 @@ def land() -> Reference:
 
 
 def agile(step=1.0, speed=1.0, name="AGILE") -> Reference:
-    """AGILE, the path of scenario S5 (SPEC §11 choice: "a shorter agile path"), 28 s, starting in hover.
+    """AGILE, the path of scenario S5 (derivations/01 choice: "a shorter agile path"), 28 s, starting in hover.
 
     Hover at (0, 0, 1) until 2 s; a waypoint step to (1, 0.5, 1.5) until 8 s; a step back to (1, 0, 1) until
     10 s; two laps of the circle ``(cos(t − 10), sin(t − 10), 1)`` (1 m at 1 rad/s: 1 m/s, 1 m/s²) until

@@ -1,4 +1,4 @@
-"""Scenarios of SPEC §7 (and S5, SPEC §11): a reference, the disturbances acting, the plant configuration
+"""Scenarios of derivations/09 (and S5, derivations/01): a reference, the disturbances acting, the plant configuration
 and the flight controller's loop (sampling, delay, sensor noise)."""
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ class Scenario:
     reference : builtin reference name (R155, L80, LAND).
     disturbances : :class:`Disturbances` with seed 0 (the run's seed replaces it).
     ground_effect : plant includes ground effect.
-    loop : control period, delay and sensor noise (SPEC §11); the vehicle (``--vehicle``) brings its motors.
+    loop : control period, delay and sensor noise (derivations/01); the vehicle (``--vehicle``) brings its motors.
     """
     name: str
     description: str
@@ -45,7 +45,7 @@ SCENARIOS = {
     "S3": Scenario("S3", "LAND, wind-like disturbances, ground effect off (--ground-effect turns it on)", "LAND",
                    Disturbances(wind_like=True)),
     "L80": Scenario("L80", "Labbadi's 80 s path, no disturbance", "L80", Disturbances()),
-    # SPEC §11: what a flight controller sees. The agile path (steps, a 1 m/s circle, a yaw step) with gusts
+    # derivations/01: what a flight controller sees. The agile path (steps, a 1 m/s circle, a yaw step) with gusts
     # and drag variation, flown with the vehicle's motors, 500 Hz control, one period of delay and typical
     # mocap + IMU noise
     "S5": Scenario("S5", "realistic: AGILE (steps, circle, yaw step) + gusts + drag variation, vehicle motors, "
@@ -62,7 +62,7 @@ SCENARIOS = {
     "S5-fast": Scenario("S5-fast", "S5 on AGILE_FAST (a 1.6 m step, a 1.6 m/s circle; robust tuning)", "AGILE_FAST",
                         Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True),
                         loop=LoopSettings(0.002, 1, TYPICAL)),
-    # S5 with the model wrong: ±20 % mass and inertia (seeded, SPEC §6 parametric), for robust tuning; the
+    # S5 with the model wrong: ±20 % mass and inertia (seeded, derivations/01 parametric), for robust tuning; the
     # held-out validation (bench/validate_heldout.py) flies ±30 %
     "S5-uncertain": Scenario("S5-uncertain", "S5 with ±20 % mass and inertia uncertainty (seeded)", "AGILE",
                              Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True,

@@ -1,6 +1,6 @@
-"""Vehicle presets (SPEC §11): the paper's vehicle, the Crazyflie 2.x and the AscTec Hummingbird.
+"""Vehicle presets (derivations/01): the paper's vehicle, the Crazyflie 2.x and the AscTec Hummingbird.
 
-Each preset is a TOML file in ``afotis_casadi/data/vehicles/`` with the SPEC symbols, the rotor fields
+Each preset is a TOML file in ``afotis_casadi/data/vehicles/`` with the plant symbols, the rotor fields
 (``config``, ``tau_m``, ``omega_min``, ``omega_max``) and an ``[about]`` table citing its sources. Actuator
 limits are not typed in a preset: they follow from the rotor-speed range and the mixing
 (:attr:`afotis_casadi.model.params.QuadParams.lim`). The exception is the tilt cap of the real vehicles, a
@@ -32,7 +32,7 @@ def _path(name):
 
 def default_moments(name: str) -> str:
     """What generated C outputs by default for the preset: ``"euler"`` torques for the paper's vehicle (its
-    plant is SPEC §1's Euler model), rigid-body ``"body"`` moments for the real airframes (SPEC §11)."""
+    plant is derivations/01's Euler model), rigid-body ``"body"`` moments for the real airframes (derivations/01)."""
     _path(name)
     return "euler" if name == DEFAULT else "body"
 

@@ -121,7 +121,7 @@ class Operator:
         raise NotImplementedError
 
     def derivative(self, x, u, udot=None):
-        """Time derivative of the output at ``(x, u)`` (SPEC §3 derivation rule)."""
+        """Time derivative of the output at ``(x, u)`` (derivations/02 derivation rule)."""
         raise NotImplementedError
 
     @property

@@ -1,4 +1,4 @@
-"""Fractional-order operators as stateful CasADi step functions (SPEC §3).
+"""Fractional-order operators as stateful CasADi step functions (derivations/02).
 
 Definitions (0 < α < 1): RL integral ``I^β f = 1/Γ(β) ∫₀ᵗ (t−τ)^{β−1} f(τ) dτ``, RL derivative
 ``D^α f = d/dt I^{1−α} f``. Realisations, each with explicit state, its initial state, a step
@@ -11,7 +11,7 @@ Definitions (0 < α < 1): RL integral ``I^β f = 1/Γ(β) ∫₀ᵗ (t−τ)^{β
 * :class:`SectionOperator` — Oustaloup (FOMCON convention, 2N+1 pairs on [ωb, ωh]) or refined Oustaloup
   (Xue et al., b = 10, d = 9), realised as a cascade of first-order sections ``(s+z)/(s+p)``
   (``ẋ = −p x + u``, ``y = (z − p) x + u``), each discretised by Tustin or exact ZOH — never one polynomial
-  (SPEC §3 item 5). Orders outside (0, 1) split ``r = n + f``: ``n < 0`` exact integrators *first*, the
+  (derivations/02 item 5). Orders outside (0, 1) split ``r = n + f``: ``n < 0`` exact integrators *first*, the
   approximation of ``s^f`` next, ``n > 0`` exact (backward-difference) differentiators last. An integral
   ``I^β`` is thus ``s^{1−β}·(1/s)`` and its output derivative ``ẏ = C(Aξ + Bu)`` needs no ``u̇``.
   Integer orders are exact operators (no approximation).
@@ -117,7 +117,7 @@ def apply(order, signal, h, method="gl", memory=None, N=2, band=(0.02, 50.0), di
 
 @dataclasses.dataclass(frozen=True)
 class OperatorSettings:
-    """How a controller realises its fractional operators (default: the paper preset, SPEC §3).
+    """How a controller realises its fractional operators (default: the paper preset, derivations/02).
 
     Attributes: ``method`` (refined | oustaloup | gl), ``N``, ``band``, ``memory`` (GL samples),
     ``discretisation`` (tustin | zoh), ``correction`` (refined gain correction).

@@ -1,4 +1,4 @@
-"""Frequency-response analysis of fractional operators through python-control (SPEC §3 targets).
+"""Frequency-response analysis of fractional operators through python-control (derivations/02 targets).
 
 :func:`to_control` turns a realisation into a python-control system (continuous or discrete state space,
 sections in series); :func:`error_response` compares its response with the ideal ``(jω)^r``;

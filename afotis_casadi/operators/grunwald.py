@@ -11,7 +11,7 @@ from .base import Operator, _check_h, _check_memory, _check_order, _is_symbolic
 
 
 def grunwald_letnikov_weights(r, L):
-    """``w_0 = 1``, ``w_j = w_{j−1}(1 − (r+1)/j)``, j = 1..L (SPEC §3 item 1)."""
+    """``w_0 = 1``, ``w_j = w_{j−1}(1 − (r+1)/j)``, j = 1..L (derivations/02 item 1)."""
     r = _check_order(r)
     if _is_symbolic(r):
         w = [ca.SX(1.0)]
@@ -24,7 +24,7 @@ def grunwald_letnikov_weights(r, L):
 
 @dataclasses.dataclass
 class GrunwaldLetnikov(Operator):
-    """Grünwald–Letnikov with finite memory ``L`` (SPEC §3 item 1); state = the last L inputs."""
+    """Grünwald–Letnikov with finite memory ``L`` (derivations/02 item 1); state = the last L inputs."""
     order: float
     h: float
     memory: int = 1000

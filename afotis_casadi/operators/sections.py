@@ -23,7 +23,7 @@ from .base import (
 
 
 def oustaloup(r, N=2, band=(0.02, 50.0)):
-    """Oustaloup approximation of ``s^r`` (FOMCON convention, SPEC §3 item 2).
+    """Oustaloup approximation of ``s^r`` (FOMCON convention, derivations/02 item 2).
 
     ``s^r ≈ ωh^r Π_{k=−N..N} (s + ω'_k)/(s + ω_k)``, ``ω'_k = ωb μ^{(k+N+(1−r)/2)/(2N+1)}``,
     ``ω_k = ωb μ^{(k+N+(1+r)/2)/(2N+1)}``, ``μ = ωh/ωb``. DC gain ``ωb^r``.
@@ -58,7 +58,7 @@ def oustaloup(r, N=2, band=(0.02, 50.0)):
 
 
 def refined_oustaloup(r, N=2, band=(0.02, 50.0), b=10.0, d=9.0, correction=False):
-    """Refined (modified) Oustaloup approximation of ``s^r`` (Xue et al.; FOMCON ``new_fod``; SPEC §3 item 3).
+    """Refined (modified) Oustaloup approximation of ``s^r`` (Xue et al.; FOMCON ``new_fod``; derivations/02 item 3).
 
     ``(d ωh/b)^r (d s² + b ωh s)/(d(1−r) s² + b ωh s + d r) · Π (s + ω'_k)/(s + ω_k)``. Mid-band it equals
     ``(d/b)^r s^r`` (−0.46 dB at r = 0.5). Only valid for 0 < r < 1 (for r < 0 a pole moves to the right

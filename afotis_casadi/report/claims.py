@@ -1,4 +1,4 @@
-"""The paper's claims (SPEC §10) and the one rule that judges them.
+"""The paper's claims (derivations/09) and the one rule that judges them.
 
 The same three words, computed here, appear in ``report.md`` and in ``results.json`` (``conclusions``):
 
@@ -55,7 +55,7 @@ RULE = ("*reproduces*: every channel the claim names improves by at least the cl
 
 @dataclasses.dataclass(frozen=True)
 class Claim:
-    """A claim of the paper (SPEC §10): AFOTISMC's % change against ``baseline`` on a ``quantity``."""
+    """A claim of the paper (derivations/09): AFOTISMC's % change against ``baseline`` on a ``quantity``."""
     id: str
     text: str
     baseline: str

@@ -129,7 +129,7 @@ def inputs_figure(s1, path, window=1.0):
     t0 = min(40.0, round(0.5 * T) / 2)  # 40 s into R155, a quarter into a shortened run
     fig, axes = plt.subplots(len(INPUT_NAMES), 2, figsize=(12, 9), gridspec_kw={"width_ratios": (3, 1)})
     units = {"U1": "N", "U2": "N·m", "U3": "N·m", "U4": "N·m"}
-    ci = {name: metrics.chattering(r)["index"] for name, r in s1.items()}  # SPEC §8's index, once per run
+    ci = {name: metrics.chattering(r)["index"] for name, r in s1.items()}  # derivations/09's index, once per run
     for i, u in enumerate(INPUT_NAMES):
         for name, r in s1.items():
             line = _envelope(axes[i, 0], r.t, np.asarray(r[u]), label=f"{name} (CI {ci[name][u]:.3g} /s)")

@@ -1,4 +1,4 @@
-"""The paper's evaluation campaign (SPEC §7, §8, §10).
+"""The paper's evaluation campaign (derivations/09).
 
 :func:`campaign` flies every controller through S1–S4 with its shipped tuned gains (batch evaluation:
 parallel on one machine or on Dask), :func:`s5_campaign` the real vehicles, :func:`other_sets` the other gain
@@ -253,7 +253,7 @@ S5_COLUMNS = ("IAE_position", "IAE_psi", "chattering_torques", "saturation_torqu
 
 
 def s5_campaign(plan: Plan, evaluator, gain_set="ga", progress=None) -> dict:
-    """S5 (SPEC §11) for every vehicle × controller over ``plan.s5_seeds``, each vehicle with its own shipped
+    """S5 (derivations/01) for every vehicle × controller over ``plan.s5_seeds``, each vehicle with its own shipped
     gains: ``{vehicle: {controller: {"median": …, "max": …, "diverged": [(seed, message)]}}}``."""
     keys, jobs, sources = [], [], {}
     for v in plan.s5_vehicles:

@@ -53,7 +53,7 @@ def robust_weights(vehicle, runs):
 
 
 #: where a regularisation setting starts when the start set has none inside its bounds (a filter nearly off,
-#: widths near their lower bounds, SPEC §2's command filter without its acceleration feed-forward, the error
+#: widths near their lower bounds, derivations/01's command filter without its acceleration feed-forward, the error
 #: saturation at 0.5 m, active on S5's 1 m steps: nearly off, its gradient is 0 where it starts and the NLP
 #: never finds it; measured on the Crazyflie's AFOTISMC ensemble, from 2 m the NLP ended at 3.07, from 0.5 m
 #: at 2.99, derivations/08)

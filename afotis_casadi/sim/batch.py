@@ -1,7 +1,7 @@
 """Batch evaluation of many closed-loop runs: serially, on local processes, or on a Dask cluster.
 
 A :class:`Job` is a plain, picklable description of one run (controller, scenario, seed, gains, …);
-:func:`run_job` flies it and returns its metrics (SPEC §8) and the tuning cost (SPEC §9). An
+:func:`run_job` flies it and returns its metrics (derivations/09) and the tuning cost (derivations/08). An
 :class:`Evaluator` maps jobs over a backend and returns results in job order, so serial, process and Dask
 evaluation give the same numbers for the same jobs (each job is deterministic given its seed).
 
@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import ParameterError, SimulationDiverged
 from .metrics import RunMetrics
 
-#: Cost assigned to a run that diverged, plus a term that ranks later failures as better (SPEC §9 GA cost).
+#: Cost assigned to a run that diverged, plus a term that ranks later failures as better (derivations/08 GA cost).
 DIVERGED_COST = 1e6
 
 
@@ -32,16 +32,16 @@ class Job:
     Attributes
     ----------
     controller : registered controller name.
-    scenario : scenario name (SPEC §7).
+    scenario : scenario name (derivations/09).
     seed : seed of every random draw.
     gains : ``((name, value), …)`` overrides of the controller's defaults.
     duration : seconds (``None``: the scenario's path length).
     ground_effect : ``None`` = the scenario's setting.
     effort : weight ``w_U`` of the effort term of the cost (see :func:`cost`).
     h, jit : step size and whether the step is compiled with the C compiler.
-    plant : ``((symbol, value), …)`` overrides of the *true* plant parameters (SPEC §1 symbols) for parameter
+    plant : ``((symbol, value), …)`` overrides of the *true* plant parameters (derivations/01 symbols) for parameter
         sweeps; the controller keeps the nominal ones. Replaces the scenario's parametric draw.
-    vehicle : vehicle preset (SPEC §11); its shipped gain set is the base of ``gains``.
+    vehicle : vehicle preset (derivations/01); its shipped gain set is the base of ``gains``.
     chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
     chatter_limit : with a chattering term, also ``HINGE_WEIGHT · Σ_j max(0, CI_j − limit)`` (a soft bound).
     saturation_limit : the saturation term counts only the time at a limit beyond this fraction, per input.
@@ -87,8 +87,8 @@ HINGE_WEIGHT = 10.0
 
 def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0,
          khat_at_cap=0.0, chatter_limit=None, saturation_limit=None) -> float:
-    """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (SPEC §9 plus the
-    chattering terms of SPEC §8; the unsmoothed, true cost). ``chatter`` is
+    """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (derivations/08 plus the
+    chattering terms of derivations/09; the unsmoothed, true cost). ``chatter`` is
     :func:`afotis_casadi.sim.metrics.chattering`; ``cap`` the fraction of time an adaptive gain sits at its
     projection bound (a gain held by its cap is an actuator held at its limit, derivations/06). With
     ``chatter_limit``, ``HINGE_WEIGHT · Σ_j max(0, CI_j − chatter_limit)`` is added: a soft bound on every

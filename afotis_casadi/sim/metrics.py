@@ -1,11 +1,11 @@
-"""Performance metrics (SPEC §8).
+"""Performance metrics (derivations/09).
 
 ``IAE_i = ∫|e_i| dt`` (attitude errors against the attitude loop's commanded reference: the command-filter
 output for φ, θ and the path's ψd), ``ISI_j = ∫U_j² dt``, total variation ``TV_j = Σ|U_{k+1} − U_k|`` and
 the reaching time of each sliding variable. Integrals use the rectangle rule of the fixed-step simulation
 (the input is held over each step).
 
-Chattering (SPEC §8), per input ``j`` with limit ``U_j,max`` (the vehicle's resolved limits):
+Chattering (derivations/09), per input ``j`` with limit ``U_j,max`` (the vehicle's resolved limits):
 
 * chattering index ``CI_j = TV_j / (T · U_j,max)``: full-range swings per second (a smooth law stays near or
   below 1 /s; a sign law at 1 kHz reaches ~10³ /s);
@@ -51,7 +51,7 @@ def input_limits(result) -> np.ndarray:
     return np.array([lim[n] for n in ("U1_max", "U2_max", "U3_max", "U4_max")], dtype=float)
 
 
-#: SPEC §8: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second
+#: derivations/09: a smooth, flyable controller's chattering index stays near or below 1 full-range swing per second
 CHATTER_THRESHOLD = 1.0
 
 

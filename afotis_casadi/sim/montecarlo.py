@@ -1,4 +1,4 @@
-"""Monte Carlo campaigns: one controller, one scenario, many seeds (SPEC §7's S2 generalised).
+"""Monte Carlo campaigns: one controller, one scenario, many seeds (derivations/09's S2 generalised).
 
 :func:`montecarlo_response` flies ``seeds`` runs through a :class:`~afotis_casadi.sim.batch.Evaluator` (serial,
 local processes or Dask: the same numbers, each run is deterministic given its seed) and returns one row of

@@ -83,7 +83,7 @@ class Simulator:
     loop : LoopSettings
         Control period, delay and sensor noise.
     moments : {"euler", "body"}
-        What the controller commands: the model's Euler-axis torques (SPEC §1), or the body moments a
+        What the controller commands: the model's Euler-axis torques (derivations/01), or the body moments a
         generated controller for a real airframe commands (:func:`~afotis_casadi.sim.step.build_step`).
     off : names of switch gains built as a constant 0 (``controller.switches_off(gains)``): the features they
         switch off leave the step (S1's AFOTISMC step: the measurement filters and ``sig``'s finite-slope

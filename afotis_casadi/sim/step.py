@@ -3,17 +3,17 @@
 
 ``X`` stacks the plant state and the controller memory; ``ref`` is the reference sample
 ``[r, ṙ, r̈]`` of ``[x_d, y_d, z_d, ψ_d]`` (evaluated from the symbolic reference once per time grid);
-``exo`` carries the per-step disturbance samples (SPEC §6); ``Y`` is the per-step record (references,
+``exo`` carries the per-step disturbance samples (derivations/01); ``Y`` is the per-step record (references,
 inputs, errors, internal signals).
 
 Integration is fixed-step explicit Euler (``h = 1 ms``, as the paper's ode1) or RK4 with the input held
-over the step (SPEC §7). Ground contact (SPEC §1): ``z`` is kept ≥ 0 and downward velocity is zeroed on
+over the step (derivations/09). Ground contact (derivations/01): ``z`` is kept ≥ 0 and downward velocity is zeroed on
 contact.
 
-Real vehicles (SPEC §11), each part optional and in the same graph: rotor speeds become states when the
+Real vehicles (derivations/01), each part optional and in the same graph: rotor speeds become states when the
 vehicle has a motor model (:mod:`afotis_casadi.model.actuators`); :class:`~afotis_casadi.model.loop.LoopSettings` adds
 the control period with zero-order hold, a delay and sensor noise (:mod:`afotis_casadi.model.loop`). With all of
-it off the graph is exactly SPEC §1's loop. ``X = [plant state (12), controller memory, rotor speeds (4,
+it off the graph is exactly derivations/01's loop. ``X = [plant state (12), controller memory, rotor speeds (4,
 motor model), held command (4) and delay line (4 n_d) (sampled loop)]``; ``exo`` gets a tick column
 (sampled loop) and 12 noise columns (noise on).
 """
@@ -34,7 +34,7 @@ from ..model.names import CHANNELS
 from ..model.params import NOMINAL, PARAM_NAMES, QuadParams
 from ..model.references import REF_NAMES, Reference
 
-N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (SPEC §11)
+N_EXO = 16  # d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1); + tick, noise (derivations/01)
 INTEGRATORS = ("euler", "rk4")
 _K_INDEX = [PARAM_NAMES.index(f"K{i}") for i in range(1, 7)]
 TILT_LIMIT = math.pi / 2
@@ -49,10 +49,10 @@ def record_names(controller: CascadeController, signal_names):
 def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=None, omega_r=None, config="+"):
     """One plant step with the input held: drag scaling, Dryden wind force, Euler/RK4, ground contact.
 
-    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (SPEC §6). ``omega_r`` and
+    ``exo`` = [d (6), wind velocity (3), drag scale on K1..K6 (6), c_w (1)] (derivations/01). ``omega_r`` and
     ``config``: see :func:`afotis_casadi.model.plant.dynamics`.
     """
-    # plant parameters of this step: drag coefficients scaled (SPEC §6 drag variation)
+    # plant parameters of this step: drag coefficients scaled (derivations/01 drag variation)
     scale = ca.SX.ones(plant.N_PARAM)
     for j, idx in enumerate(_K_INDEX):
         scale[idx] = exo[9 + j]
@@ -72,7 +72,7 @@ def plant_step(x, U, exo, p_true, h, ground=False, integrator="euler", smooth=No
         k3 = xdot(x + h / 2 * k2)
         k4 = xdot(x + h * k3)
         x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # ground contact (SPEC §1 choice)
+    # ground contact (derivations/01 choice)
     z_next = ca.fmax(x_next[2], 0)
     vz_next = ca.if_else(ca.logic_and(x_next[2] <= 0, x_next[8] < 0), 0, x_next[8])
     return ca.vertcat(x_next[0:2], z_next, x_next[3:8], vz_next, x_next[9:12])
@@ -98,7 +98,7 @@ def exogenous(disturbances: Disturbances, t, params: QuadParams):
 
 @dataclasses.dataclass(frozen=True)
 class LoopLayout:
-    """Where the parts of the closed-loop state ``X`` and of ``exo`` sit (SPEC §11 parts optional)."""
+    """Where the parts of the closed-loop state ``X`` and of ``exo`` sit (derivations/01 parts optional)."""
     n_memory: int
     motors: bool
     sampled: bool

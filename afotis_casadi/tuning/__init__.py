@@ -1,4 +1,4 @@
-"""Gain tuning (SPEC §9): IPOPT through the rolled-out closed loop, the paper's genetic baseline and CMA-ES.
+"""Gain tuning (derivations/08): IPOPT through the rolled-out closed loop, the paper's genetic baseline and CMA-ES.
 
 Both tuners search the same box of a controller's tunable gains (:class:`GainBox`) for the same cost,
 ``Σ_i IAE_i + w_U ∫(U1 − mg)² + U2² + U3² + U4² dt`` over a set of scenario runs

@@ -1,4 +1,4 @@
-"""CMA-ES, the second derivative-free baseline (the ``cma`` package) on the true cost (SPEC §9)."""
+"""CMA-ES, the second derivative-free baseline (the ``cma`` package) on the true cost (derivations/08)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""The rolled-out cost of a deployed closed loop with its exact gradient (SPEC §9), and the check that
+"""The rolled-out cost of a deployed closed loop with its exact gradient (derivations/08), and the check that
 the law is differentiable."""
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ class RolloutCost:
     """Cost of a closed loop over ``horizon`` seconds with its exact gradient.
 
     ``J(θ) = h Σ_k [Σ_i |e_i,k|_ε + w_U ((U1,k − mg)² + U2,k² + U3,k² + U4,k²)] + w_c Σ_j CI_j
-    + w_h Σ_j max(0, CI_j − CI_lim)`` with ``CI_j = Σ_{k≥1} |U_j,k − U_j,k−1|_ε / (T U_j,max)`` (SPEC §8, §9;
+    + w_h Σ_j max(0, CI_j − CI_lim)`` with ``CI_j = Σ_{k≥1} |U_j,k − U_j,k−1|_ε / (T U_j,max)`` (derivations/09, 08;
     ``w_h`` = :data:`afotis_casadi.sim.batch.HINGE_WEIGHT`). ``|x|_ε = √(x² + ε²)``, and ``ε = 0`` is ``|x|``
     itself: then ``J`` is, term for term, :func:`afotis_casadi.sim.batch.cost` of the run ``simulate`` flies (the
     NLP's objective is the deployed cost, derivations/08). The simulator's step is augmented with the running

@@ -1,4 +1,4 @@
-"""The genetic baseline: pymoo GA on the true cost at the paper's budget (SPEC §9)."""
+"""The genetic baseline: pymoo GA on the true cost at the paper's budget (derivations/08)."""
 from __future__ import annotations
 
 import time
@@ -12,7 +12,7 @@ from .problem import TuningProblem, TuningResult, _check_budget, true_costs
 # -- genetic baseline --------------------------------------------------------------------------------------
 
 def tune_ga(problem: TuningProblem, budget=1250, pop_size=50, seed=0, evaluator=None, progress=None) -> TuningResult:
-    """Tune with pymoo's genetic algorithm on the true cost (the paper's baseline, SPEC §9).
+    """Tune with pymoo's genetic algorithm on the true cost (the paper's baseline, derivations/08).
 
     The initial population is seeded uniform in the unit cube with the start gains as one member, so the GA
     starts from at least what the NLP starts from. Operators are pymoo's GA defaults (tournament selection,

@@ -1,4 +1,4 @@
-"""The NLP route: IPOPT on the deployed closed loop's cost with exact gradients (SPEC §9, derivations/08)."""
+"""The NLP route: IPOPT on the deployed closed loop's cost with exact gradients (derivations/08, derivations/08)."""
 from __future__ import annotations
 
 import concurrent.futures
@@ -368,7 +368,7 @@ def check_multistart(starts, screen, budget, prefix=""):
 
 def tune_nlp(problem: TuningProblem, budget=100, starts=1, seed=0, evaluator=None, progress=None,
              ipopt_options=None, screen=0, wall=None, prefix=None, watch=False) -> TuningResult:
-    """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (SPEC §9).
+    """Tune by IPOPT on the problem's cost of the deployed closed loop, with exact gradients (derivations/08).
 
     The objective is :class:`RolloutCost` of the law that flies (its regularisation widths > 0, checked by
     :func:`check_nlp`) with ``|e|`` and ``|ΔU|`` exact (``eps_abs = 0``), so every value IPOPT sees is the

@@ -39,7 +39,7 @@ class TuningProblem:
     names, bounds : tuned gains (default: all tunable) and box overrides, see :func:`gain_box`.
     eps_abs : NLP smoothing of ``|e|`` and ``|ΔU|`` in the cost (default 0: the NLP minimises the true cost).
     jit : compile step functions with the C compiler (both tuners).
-    vehicle : vehicle preset flown (SPEC §11: its motors; the scenario brings sampling and noise).
+    vehicle : vehicle preset flown (derivations/01: its motors; the scenario brings sampling and noise).
     chatter, saturation : weights of ``Σ_j CI_j`` and ``Σ_j sat_j`` in the true cost (the NLP route refuses
         ``saturation``: a fraction of time is piecewise constant in the gains).
     runs : explicit (scenario, seed) pairs instead of every scenario × seed.
