@@ -196,6 +196,9 @@ def _unsaturated(c, r, ch):
     else:
         j = names.ATTITUDE.index(ch)
         ok = np.abs(r.U[:, 1 + j]) < NOMINAL.u_max()[1 + j]
+    held = f"held_{'pos' if ch in names.POSITION else 'att'}"
+    if held in r.names:  # a step whose integrators anti-windup held does not follow the derivation rule
+        ok &= r[held] == 0
     return ok[:-1] & ok[1:]
 
 

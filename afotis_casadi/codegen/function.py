@@ -40,7 +40,8 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     ``check`` is the sum of all outputs (the C wrapper's output test).
 
     ``moments="body"`` maps the law's Euler-axis torques to the body moments a rigid airframe needs
-    (:func:`afotis_casadi.model.plant.body_moments`, derivations/01), clipped to the same torque limits.
+    (:func:`afotis_casadi.model.plant.body_moments`, derivations/01); either way the demand is allocated to the
+    vehicle's rotors with priority (:mod:`afotis_casadi.model.allocation`).
     Returns ``(function, initial_memory, layout)``; ``layout`` lists ``(name, size)`` of ``mem``.
     """
     check_step(h)
@@ -50,9 +51,7 @@ def controller_function(controller: CascadeController, gains=None, params: QuadP
     nm = controller.n_memory
     state, ref, mem, t = ca.SX.sym("state", 12), ca.SX.sym("ref", 12), ca.SX.sym("mem", nm), ca.SX.sym("t")
     U, mem_next, *_ = controller.step(t, state, (ref[0:4], ref[4:8], ref[8:12]), mem,
-                                        ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params)
-    if moments == "body":
-        U = controller.body_command(state, U, ca.SX(params.vector()), gvec, params.lim)
+                                        ca.SX(params.vector()), ca.SX(ca.DM(gvec)), h, params, moments)
     # the sum of U here; the generated C adds each new memory entry as it stores it (accumulate_check), so
     # the wrapper's test covers every output at one add an entry, where the value is still in a register.
     # Non-finite iff an output is (or the sum overflows, which only a diverged law reaches).

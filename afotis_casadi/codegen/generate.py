@@ -72,6 +72,23 @@ def check_output_folder(out_dir) -> Path:
     return out
 
 
+#: the units of :func:`vehicle_limits`' entries (the header's comments and ``controller.json``)
+LIMIT_UNITS = {"u1_max": "N, collective thrust", "u2_max": "N m, roll moment", "u3_max": "N m, pitch moment",
+               "u4_max": "N m, yaw moment", "tilt_max": "rad, commanded tilt",
+               "rotor_thrust_min": "N, one rotor", "rotor_thrust_max": "N, one rotor",
+               "thrust_to_torque": "m, yaw moment per N of rotor thrust", "arm": "m, centre to rotor"}
+
+
+def vehicle_limits(params: QuadParams) -> dict:
+    """The limits a generated law holds its commands to, by the names of :data:`LIMIT_UNITS` (``None`` where the
+    vehicle has no rotor range): what the header's ``#define``s and ``controller.json`` state."""
+    lim, rng = params.lim, params.rotor_thrust_range
+    return {"u1_max": lim.U1_max, "u2_max": lim.U2_max, "u3_max": lim.U3_max, "u4_max": lim.U4_max,
+            "tilt_max": lim.tilt_max, "rotor_thrust_min": rng[0] if rng else None,
+            "rotor_thrust_max": rng[1] if rng else None,
+            "thrust_to_torque": params.thrust_to_torque if rng else None, "arm": params.l if rng else None}
+
+
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
              params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
@@ -136,6 +153,9 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
     meta["target"] = {"name": "crazyflie", "divider": divider, "loop_hz": CRAZYFLIE_LOOP_HZ}
     (out / "controller.json").write_text(json.dumps(meta, indent=2))
     n_alloc = max(1, len(mem0))
+    limits = vehicle_limits(params)
+    defines = "\n".join(f"#define {P}{n.upper()} {lit(v)}  /* {LIMIT_UNITS[n]} */" for n, v in limits.items()
+                         if v is not None)
     fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
                   divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
                   struct_bytes=4 * (2 * n_alloc + 4), preflight=preflight_text(preflight, markdown=True))
@@ -197,6 +217,9 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
     work = (f"    {prefix}real w[{sz_w}];           /* work vector of the generated step */\n" if sz_w else "") + \
            (f"    int iw[{sz_iw}];                  /* its integer work vector */\n" if sz_iw else "")
     u = "u" if real == "float" else "ull"
+    limits = vehicle_limits(params)
+    defines = "\n".join(f"#define {P}{n.upper()} {lit(v)}  /* {LIMIT_UNITS[n]} */" for n, v in limits.items()
+                         if v is not None)
     fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
                   p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
                   w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
@@ -207,7 +230,13 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
                   mem0=", ".join(lit(v) for v in mem0) or lit(0),
                   safe_command=", ".join(lit(v) for v in (params.m * params.g, 0, 0, 0)),
                   U1_max=repr(params.U1_max), U2_max=repr(lim.U2_max), U3_max=repr(lim.U3_max),
-                  U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments],
+                  U4_max=repr(lim.U4_max), moments=_MOMENTS_DOC[moments], limit_defines=defines,
+                  allocation_text=(f"per axis, then allocated to the rotors with priority\n *   roll/pitch, "
+                                   f"collective thrust, yaw (each rotor's thrust in [{P}ROTOR_THRUST_MIN, "
+                                   f"{P}ROTOR_THRUST_MAX])"
+                                   if params.rotor_thrust_range else "per axis (an ideal actuator)"),
+                  limits_text="thrust N, moments N m, tilt rad" + (
+                      "" if params.rotor_thrust_range else "; an ideal actuator (no rotor range): per axis only"),
                   uint_type="uint32_t" if real == "float" else "uint64_t",
                   exponent_mask="0x7f800000u" if real == "float" else "0x7ff0000000000000ull",
                   subnormal="1e-39" if real == "float" else "1e-309",
@@ -226,6 +255,7 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
     meta = {"controller": controller.name, "description": controller.description, "real": real, "h": h,
             "moments": moments, "prefix": prefix, "time": "t = k h, k = k_hi 2^32 + k_lo (uint32 words)",
             "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
+            "limits": {n: {"value": v, "unit": LIMIT_UNITS[n]} for n, v in limits.items() if v is not None},
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}
     if preflight is not None:

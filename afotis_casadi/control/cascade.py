@@ -14,7 +14,9 @@ derivation engine (:mod:`afotis_casadi.design.derive`) turns each into a law. Th
 3. a second-order command filter (ω_n = 40 rad/s, ζ = 1) gives ``φd, φ̇d, φ̈d, θd, θ̇d, θ̈d``;
 4. attitude loop: ``η̈ = f_η + U/I`` with the gyroscopic term evaluated at the previous step's ``Ω̄r``
    (the current one depends on the torques being solved for — a one-step delay, documented choice);
-5. actuator limits of derivations/01 applied to ``U1..U4``.
+5. the allocation (:mod:`~afotis_casadi.model.allocation`): the rotors' thrust range with priority roll/pitch,
+   thrust, yaw (box limits for an ideal actuator), and anti-windup (:mod:`~afotis_casadi.control.windup`): the
+   integrating states hold while their channel's demand is cut.
 """
 from __future__ import annotations
 
@@ -29,9 +31,10 @@ from ..design.declaration import Binding, Design
 from ..design.gains import POSITIVE, GainSpec
 from ..design.sensing import ESTIMATE_STATES, OBSERVER_STATES, MeasurementFilter, check_cutoff
 from ..errors import ParameterError
-from ..model import plant
+from ..model import allocation, plant
 from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
 from ..model.params import QuadParams
+from .windup import hold_integrators
 
 #: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
 #: (default 1: the law of derivations/03–06 with one gain per loop). Yaw's authority ``U4_max/Iz`` is a fraction of
@@ -49,6 +52,11 @@ VERTICAL_GAINS = YAW_GAINS + ("emax",)
 #: its symbol)
 CHANNEL_RATIOS = {"yaw": ("attitude", 2, YAW_GAINS, "yaw", "ψ"), "z": ("position", 2, VERTICAL_GAINS, "vertical", "z")}
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (derivations/01)
+
+
+def _is_off(v):
+    """Whether a switch gain is a constant 0 (built off, ``Simulator(off=…)``): its feature leaves the graph."""
+    return isinstance(v, (int, float)) and v == 0 or isinstance(v, (ca.SX, ca.DM)) and ca.SX(v).is_zero()
 
 
 class ControllerStep(NamedTuple):
@@ -98,6 +106,14 @@ class CascadeController:
                                        tunable=False,
                                        default=1.0, doc="share κ of the command filter's φ̈d, θ̈d fed forward "
                                                         "(1: derivations/01; below 1 keeps its ω_n² off the noise)")))
+        out.append(("antiwindup", GainSpec("antiwindup", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
+                                           tunable=False, switch=True, default=1.0,
+                                           doc="1: the integrators (fractional and terminal integrals, k̂) hold "
+                                               "while their channel's demand is cut (control.windup); 0: off")))
+        out.append(("vertical_priority", GainSpec("vertical_priority", lower=0.0, upper=1.0, closed_lower=True,
+                                                  closed_upper=True, tunable=False, switch=True, default=1.0,
+                                                  doc="1: the horizontal demand is cut to the thrust left once "
+                                                      "the vertical one is met (U1_max); 0: the tilt cap only")))
         out.append(("ff_body", GainSpec("ff_body", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
                                         tunable=False, default=1.0,
                                         doc="share κ of the roll and pitch motion's coupling the body-moment map "
@@ -132,11 +148,11 @@ class CascadeController:
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
         return self.ratio_names("yaw")
 
-    def body_command(self, x, U, p_nom, gains, lim):
-        """The body moments this controller commands a rigid airframe for its Euler-axis torques ``U``
-        (:func:`~afotis_casadi.model.plant.body_command` with the yaw coupling ``ff_body`` of ``gains``, a
-        gain vector: numbers, or SX as in a closed-loop step)."""
-        return plant.body_command(x, U, p_nom, lim, coupling=gains[self.gain_names.index("ff_body")])
+    def body_moments(self, x, U, p_nom, coupling):
+        """The body moments this controller commands a rigid airframe for its Euler-axis torques ``U``, before
+        the allocation (:func:`~afotis_casadi.model.plant.body_moments` with the yaw ``coupling``, the gain
+        ``ff_body``)."""
+        return plant.body_moments(x, U, p_nom, coupling)
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -235,7 +251,7 @@ class CascadeController:
                     out.update({c: float(km) for c in chans})
         return out
 
-    def step(self, t, x, ref, mem, p_nom, gains, h, params: QuadParams):
+    def step(self, t, x, ref, mem, p_nom, gains, h, params: QuadParams, moments="euler"):
         """One controller step as SX expressions.
 
         Parameters
@@ -246,7 +262,11 @@ class CascadeController:
         p_nom : nominal parameter vector (symbolic) the controller believes in.
         gains : gain vector (symbolic), :attr:`gain_names` order.
         h : step period (s).
-        params : supplies the actuator limits (numbers fixed at build time).
+        params : supplies the actuator limits and the rotors (numbers fixed at build time).
+        moments : ``"euler"``: ``U2..U4`` are the model's Euler-axis torques; ``"body"``: the body moments a rigid
+            airframe needs (:meth:`body_moments`' map), what a generated controller for a real vehicle sends.
+            Either way the demand goes through the allocation (:func:`~afotis_casadi.model.allocation.allocate`)
+            and the integrators see what it delivers (:mod:`~afotis_casadi.control.windup`).
 
         Returns
         -------
@@ -302,7 +322,14 @@ class CascadeController:
         # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
         uzg = ca.fmax(uz + q["g"], G_FLOOR)
         uh = ca.sqrt(ux ** 2 + uy ** 2 + 1e-12)
-        scale_h = ca.fmin(1, uzg * math.tan(lim.tilt_max) / uh)
+        # the tilt cap, and the thrust the rotors have left once the vertical demand is met (vertical priority:
+        # a horizontal demand beyond it would saturate the thrust and cost height)
+        tilt_room = uzg * math.tan(lim.tilt_max)
+        if not _is_off(k["vertical_priority"]):
+            a_max = lim.U1_max / q["m"]
+            room = ca.sqrt(ca.fmax(a_max ** 2 - uzg ** 2, 0)) + (1 - k["vertical_priority"]) * 1e300
+            tilt_room = ca.fmin(tilt_room, room)
+        scale_h = ca.fmin(1, tilt_room / uh)
         ux, uy = ux * scale_h, uy * scale_h
         U1_raw = q["m"] * ca.sqrt(ux ** 2 + uy ** 2 + uzg ** 2)
         sin_max = math.sin(lim.tilt_max)
@@ -330,18 +357,38 @@ class CascadeController:
                          names=ATTITUDE, khat_max=khat_max_a)
         u_a, mem_a, sig_a = self.attitude.law(bind_a, ka, self._loop_memory(m, "attitude"), h)
 
-        # actuator limits (derivations/01)
-        U1 = ca.fmin(ca.fmax(U1_raw, 0), params.U1_max)
-        tau_max = ca.vertcat(lim.U2_max, lim.U3_max, lim.U4_max)
-        tau = ca.fmin(ca.fmax(u_a, -tau_max), tau_max)
-        U = ca.vertcat(U1, tau)
+        # the actuators (derivations/01, "Allocation"): the demand in the moments sent, within the vehicle's
+        # limits per axis, then allocated to the rotors with priority
+        demand = ca.vertcat(U1_raw, u_a)
+        within = allocation.box(demand, params).wrench
+        sent = within if moments == "euler" else self.body_moments(x, within, p_nom, k["ff_body"])
+        alloc = allocation.allocate(allocation.box(sent, params).wrench, params)
+        U = alloc.wrench
+        # the demand not delivered (0 where the rotors give what was asked); in body moments the cut after the
+        # map is taken about the body axes, the Euler axes' to first order near level flight
+        cut = demand - within + (sent - U)
+        if not _is_off(k["antiwindup"]):
+            # the position loop's delivered acceleration (the thrust's share of its demand along the commanded
+            # direction) and the attitude loop's delivered moments: the integrators see them
+            # (the vertical one compared as uz + g: exactly 0 when nothing is cut, where uz − (uz + g − g) is not)
+            rho = U[0] / U1_raw
+            cut_p = ca.vertcat(u_p[0] - rho * ux, u_p[1] - rho * uy, (u_p[2] + q["g"]) - rho * uzg)
+            on = k["antiwindup"]
+            mem_p, held_p = hold_integrators(u_p, self._loop_memory(m, "position"), mem_p,
+                                             self.position.integrating(3), on * cut_p, sig_p["s"])
+            mem_a, held_a = hold_integrators(u_a, self._loop_memory(m, "attitude"), mem_a,
+                                             self.attitude.integrating(3), on * cut[1:4], sig_a["s"])
+            held = {"held_pos": held_p, "held_att": held_a}
+        else:  # the same record either way (a switch built off flies the same numbers and columns)
+            held = {"held_pos": ca.SX(0), "held_att": ca.SX(0)}
+        U_euler = ca.vertcat(U[0], within[1:4] - (sent - U)[1:4])  # what the observer predicts from
         # Ω_r only feeds the gyroscopic term Jr Ω_r: a vehicle modelled without rotor inertia does not need it
-        omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U, p_nom, params.config)[1]
+        omega_r = ca.SX(0.0) if params.Jr == 0 else plant.inverse_mixing(U_euler, p_nom, params.config)[1]
 
         if self.sensing is not None:
             # the model's accelerations under the command sent now (derivations/01, no ground effect, Ω_r of this
             # command): what the observer predicts the rates from
-            acc = plant.dynamics(x_obs, U, ca.SX.zeros(6), p_nom, omega_r=omega_r)[6:12]
+            acc = plant.dynamics(x_obs, U_euler, ca.SX.zeros(6), p_nom, omega_r=omega_r)[6:12]
             # the horizontal acceleration from the tilt and the vertical one the observer believes
             # (a_h = (dir_h/dir_z)(a_z + g + d̂_z)): a wrong mass or thrust constant, which d̂_z takes up in
             # hover, then does not scale the horizontal prediction (with U1/m it did: −29 % mass drove a roll
@@ -364,4 +411,8 @@ class CascadeController:
                     signals[f"{key}_{c}"] = val[i]
         signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
                         "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
+        if alloc.thrusts is not None:
+            signals.update({f"f{i + 1}": alloc.thrusts[i] for i in range(4)})
+        signals["at_limit"] = ca.sum1(ca.densify(ca.SX(alloc.at_limit)))  # rotors (or axes) at a bound
+        signals.update(held)  # integrator entries anti-windup held this step, per loop
         return ControllerStep(U, mem_next, errors, signals, ca.vertcat(r[0:3], eta_d))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ParameterError
+from ..model import vehicles
 from ..operators.fractional import OperatorSettings
 from . import designs
 from .cascade import CascadeController
@@ -30,6 +31,7 @@ def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:
     """Where the shipped ``variant`` gain set of ``name`` for ``vehicle`` lives."""
     if variant not in TUNED_VARIANTS:
         raise ParameterError(f"unknown tuned-gains variant {variant!r} (known: {', '.join(TUNED_VARIANTS)})")
+    vehicle = vehicles.gain_source(vehicle)
     folder = TUNED_DIR if vehicle == "paper" else TUNED_DIR / vehicle
     return folder / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
 

@@ -55,6 +55,8 @@ class ChannelContext:
     settings: OperatorSettings = OperatorSettings()
     memory: list = dataclasses.field(default_factory=list)
     realisations: dict = dataclasses.field(default_factory=dict)
+    #: ``(name, indices within a channel)`` of the integrating states of operators of negative order
+    integrating: list = dataclasses.field(default_factory=list)
 
     @property
     def n(self):
@@ -135,6 +137,8 @@ class ChannelContext:
         y = ca.SX.sym(name, self.n)
         self.add_signal(name, y, op.derivative(x, signal, udot), y_value)
         self.memory.append((name, x, op.n_state, x_next))
+        if integer_part == -1 and op.integrating_states:
+            self.integrating.append((name, op.n_state, tuple(op.integrating_states)))
         exact = not symbolic and float(order).is_integer()
         self.realisations[name] = (f"D^({order:g}) of {signal}: exact" if exact else
                                    f"D^({order}) of {signal}: {self.settings.describe()}")

@@ -91,6 +91,19 @@ class Design:
         # refuse non-derivable declarations before any simulation, and learn the memory ctx.fractional needs
         _, ctx, _, _, _ = self.symbolic_law(("c",))
         self._ctx_memory = [(name, n_state) for name, _, n_state, _ in ctx.memory]
+        self._ctx_integrating = tuple(ctx.integrating)
+
+    def integrating(self, n) -> dict:
+        """``{memory name: element indices}`` of the memory that integrates the error for ``n`` channels: the
+        surface's own (:meth:`Surface.integrating`), the integrating states of the context's operators of
+        negative order, and k̂ — what anti-windup holds while the channel is saturated
+        (:mod:`afotis_casadi.control.windup`)."""
+        out = dict(self.surface.integrating(n))
+        for name, per, rows in getattr(self, "_ctx_integrating", ()):
+            out[name] = tuple(c * per + i for c in range(n) for i in rows)
+        if self.adaptation:
+            out["khat"] = tuple(range(n))
+        return out
 
     def gain_specs(self):
         """The design's :class:`~afotis_casadi.design.gains.GainSpec` s: the surface's, the reaching law's, then the

@@ -103,6 +103,11 @@ class Surface:
         """``[(name, size, initial value)]`` of the memory this surface keeps for ``n`` channels."""
         return []
 
+    def integrating(self, n):
+        """``{memory name: element indices}`` of the memory that integrates the error for ``n`` channels (held
+        while the channel is saturated: :mod:`afotis_casadi.control.windup`); none by default."""
+        return {}
+
     def expression(self, ctx, k, mem):
         """The sliding variable and the memory this surface updates.
 
@@ -214,6 +219,11 @@ class FractionalTerminalIntegralSurface(Surface):
 
     def memory(self, n):
         return [("op", self.settings.n_state(-1) * n, 0.0)]
+
+    def integrating(self, n):
+        # I^{1−α} = (1/s)·s^α: its integrating block, per channel (the state is channel-major)
+        per, rows = self.settings.n_state(-1), self.settings.integrating_states(-1)
+        return {"op": tuple(c * per + i for c in range(n) for i in rows)}
 
     def operators(self):
         merged = (", the 1/s merged with the refined approximation's zero at s = 0 into 1/(s + p)"

@@ -6,10 +6,11 @@ vary it without rebuilding graphs). The rotor model of derivations/01 — config
 constant ``tau_m`` and rotor-speed range ``[omega_min, omega_max]`` — is fixed at build time (not in ``p``);
 ``tau_m = None`` (the default) is derivations/01's ideal actuator.
 
-Limits left unset follow from the vehicle: with a rotor-speed bound, ``U1_max = 4 b Ω_max²`` and each torque
-limit is the largest torque the rotors can produce about that axis while holding hover thrust with the
-other torques zero (a small linear programme over ``Ωi² ∈ [Ω_min², Ω_max²]``); without one, derivations/01's
-``2 m g``, 0.5, 0.5, 0.05.
+Limits left unset follow from the vehicle: with a rotor-speed bound, each rotor's thrust range
+``[f(Ω_min), f(Ω_max)]`` on its curve ``f(Ω) = b Ω² + b1 Ω``, ``U1_max = 4 f_max``, and each torque limit is the
+largest torque the rotors can produce about that axis while holding hover thrust with the other torques zero
+(a small linear programme over ``fᵢ ∈ [f_min, f_max]``); without one, derivations/01's ``2 m g``, 0.5, 0.5,
+0.05. A preset may give the thrust range (``thrust_min``, ``thrust_max``, N per rotor) instead of the speeds.
 """
 from __future__ import annotations
 
@@ -25,8 +26,10 @@ from ..errors import ParameterError
 PARAM_NAMES = ("m", "g", "l", "Ix", "Iy", "Iz", "Jr", "b", "d",
                "K1", "K2", "K3", "K4", "K5", "K6", "R")
 LIMIT_NAMES = ("U1_max", "U2_max", "U3_max", "U4_max", "tilt_max")
-#: Build-time rotor fields (derivations/01), not part of ``p``.
-ROTOR_NAMES = ("config", "tau_m", "omega_min", "omega_max")
+#: Build-time rotor fields (derivations/01), not part of ``p``: the configuration, the spin-up and spin-down time
+#: constants, the rotor-speed range (or the per-rotor thrust range it follows from) and the linear terms of the
+#: thrust and torque curves ``f(Ω) = b Ω² + b1 Ω``, ``Q(Ω) = d Ω² + d1 Ω``.
+ROTOR_NAMES = ("config", "tau_m", "tau_down", "omega_min", "omega_max", "thrust_min", "thrust_max", "b1", "d1")
 CONFIGS = ("+", "x")
 #: derivations/01 torque limits used when no rotor-speed bound defines them.
 NOMINAL_TORQUE_LIMITS = (0.5, 0.5, 0.05)
@@ -40,7 +43,8 @@ _POSITIVE = {"m", "g", "l", "Ix", "Iy", "Iz", "b", "d", "R"}
 PLAUSIBLE = {"m": (1e-3, 1e4), "g": (0.1, 100.0), "l": (1e-3, 20.0), "Ix": (1e-9, 1e5), "Iy": (1e-9, 1e5),
              "Iz": (1e-9, 1e5), "Jr": (0.0, 10.0), "b": (1e-12, 10.0), "d": (1e-15, 10.0), "R": (1e-3, 20.0),
              **{f"K{i}": (0.0, 1e3) for i in range(1, 7)},
-             "tau_m": (0.0, 2.0), "omega_max": (1.0, 1e5), "omega_min": (0.0, 1e5)}
+             "tau_m": (0.0, 2.0), "tau_down": (0.0, 2.0), "omega_max": (1.0, 1e5), "omega_min": (0.0, 1e5),
+             "b1": (0.0, 10.0), "d1": (0.0, 10.0), "thrust_min": (0.0, 1e5), "thrust_max": (1e-4, 1e5)}
 #: radius of gyration sqrt(I/m) of each axis, m: a rigid body's mass sits within this distance of its axis
 GYRATION = (1e-3, 20.0)
 #: largest thrust-to-weight ratio U1_max / (m g) accepted (racing quadrotors reach about 10)
@@ -119,6 +123,11 @@ class QuadParams:
     tau_m: float | None = None
     omega_min: float = 0.0
     omega_max: float | None = None
+    tau_down: float | None = None
+    b1: float = 0.0
+    d1: float = 0.0
+    thrust_min: float | None = None
+    thrust_max: float | None = None
 
     def __post_init__(self):
         for name in PARAM_NAMES:
@@ -137,6 +146,7 @@ class QuadParams:
         if self.tau_m is not None:
             object.__setattr__(self, "tau_m", _check_plausible(
                 "tau_m", _check_number("tau_m", self.tau_m, nonnegative=True)))
+        self._check_rotor_curves()
         object.__setattr__(self, "omega_min", _check_plausible(
             "omega_min", _check_number("omega_min", self.omega_min, nonnegative=True)))
         if self.omega_max is not None:
@@ -146,13 +156,13 @@ class QuadParams:
                 raise ParameterError(f"parameter omega_min = {self.omega_min!r} must be < omega_max = "
                                      f"{self.omega_max!r}")
         hover = self.m * self.g
-        if self.omega_max is not None and 4 * self.b * self.omega_max ** 2 <= hover:
+        if self.omega_max is not None and 4 * self.rotor_thrust(self.omega_max) <= hover:
             raise ParameterError(f"parameters cannot hover: m g = {hover:.6g} N but four rotors at omega_max = "
-                                 f"{self.omega_max:g} rad/s give 4 b omega_max^2 = "
-                                 f"{4 * self.b * self.omega_max ** 2:.6g} N")
-        if 4 * self.b * self.omega_min ** 2 >= hover:
+                                 f"{self.omega_max:g} rad/s give 4 f(omega_max) = "
+                                 f"{4 * self.rotor_thrust(self.omega_max):.6g} N")
+        if 4 * self.rotor_thrust(self.omega_min) >= hover:
             raise ParameterError(f"parameters cannot hover: four rotors at omega_min = {self.omega_min:g} rad/s "
-                                 f"already give {4 * self.b * self.omega_min ** 2:.6g} N >= m g = {hover:.6g} N")
+                                 f"already give {4 * self.rotor_thrust(self.omega_min):.6g} N >= m g = {hover:.6g} N")
         if self.lim.U1_max <= hover:
             raise ParameterError(f"parameters cannot hover: limits.U1_max = {self.lim.U1_max:.6g} N is not above "
                                  f"m g = {hover:.6g} N")
@@ -176,6 +186,60 @@ class QuadParams:
         """Whether the first-order motor model of derivations/01 is on (``tau_m`` set)."""
         return self.tau_m is not None
 
+    def _check_rotor_curves(self):
+        """Validate the rotor fields added to derivations/01's model and resolve a thrust range to speeds."""
+        for name in ("b1", "d1"):
+            object.__setattr__(self, name, _check_plausible(name, _check_number(name, getattr(self, name),
+                                                                                nonnegative=True)))
+        if self.tau_down is not None:
+            if self.tau_m is None:
+                raise ParameterError(f"tau_down = {self.tau_down!r} s needs the motor model: set tau_m (the spin-up "
+                                     f"time constant) too")
+            object.__setattr__(self, "tau_down", _check_plausible(
+                "tau_down", _check_number("tau_down", self.tau_down, nonnegative=True)))
+        for name, speed in (("thrust_min", "omega_min"), ("thrust_max", "omega_max")):
+            f = getattr(self, name)
+            if f is None:
+                continue
+            f = _check_plausible(name, _check_number(name, f, nonnegative=True))
+            given = getattr(self, speed)
+            omega = self.rotor_speed_for(f)
+            if given not in (None, 0.0) and not math.isclose(given, omega, rel_tol=1e-9):
+                raise ParameterError(f"{name} = {f!r} N gives {speed} = {omega:.6g} rad/s through the thrust curve, "
+                                     f"but {speed} = {given!r} is set too: give one of them")
+            object.__setattr__(self, name, f)
+            object.__setattr__(self, speed, omega)
+
+    def rotor_thrust(self, omega) -> float:
+        """One rotor's thrust ``f(Ω) = b Ω² + b1 Ω`` (N) at speed ``Ω`` (rad/s)."""
+        return self.b * omega ** 2 + self.b1 * omega
+
+    def rotor_speed_for(self, thrust) -> float:
+        """The speed (rad/s) at which one rotor gives ``thrust`` (N): the root ``Ω ≥ 0`` of ``b Ω² + b1 Ω = f``."""
+        return 2 * thrust / (self.b1 + math.sqrt(self.b1 ** 2 + 4 * self.b * thrust)) if thrust > 0 else 0.0
+
+    @property
+    def rotor_thrust_range(self) -> tuple | None:
+        """``(f_min, f_max)``, one rotor's thrust range (N, as given, or on the curve at the speed range), or
+        ``None`` for an unbounded (ideal) actuator."""
+        if self.omega_max is None:
+            return None
+        lo = self.thrust_min if self.thrust_min is not None else self.rotor_thrust(self.omega_min)
+        hi = self.thrust_max if self.thrust_max is not None else self.rotor_thrust(self.omega_max)
+        return lo, hi
+
+    @property
+    def thrust_to_torque(self) -> float:
+        """``κ = d/b`` (m): the yaw moment per newton of rotor thrust the allocation assumes (the firmware's
+        THRUST2TORQUE); the curves' linear terms make the true ratio speed-dependent."""
+        return self.d / self.b
+
+    def force_mixer(self) -> np.ndarray:
+        """``F`` with ``[U1, τx, τy, τz] = F f`` for the rotor thrusts ``f`` (:func:`rotor_geometry`'s layout,
+        yaw through :attr:`thrust_to_torque`)."""
+        pos, spin = rotor_geometry(self.config, self.l)
+        return np.vstack([np.ones(4), pos[:, 1], -pos[:, 0], self.thrust_to_torque * spin])
+
     @functools.cached_property
     def lim(self) -> Limits:
         """The limits with every unset value resolved from the vehicle (module docstring)."""
@@ -184,7 +248,7 @@ class QuadParams:
             u1 = 2.0 * self.m * self.g
             torques = NOMINAL_TORQUE_LIMITS
         else:
-            u1 = 4 * self.b * self.omega_max ** 2
+            u1 = 4 * self.rotor_thrust_range[1]
             torques = rotor_torque_limits(self)
         values = [u1 if typed.U1_max is None else typed.U1_max]
         values += [t if v is None else v for t, v in zip(torques, (typed.U2_max, typed.U3_max, typed.U4_max))]
@@ -237,6 +301,11 @@ class QuadParams:
         base = base or cls()
         typed = {**dataclasses.asdict(base.limits), **limits}
         merged = {n: getattr(base, n) for n in PARAM_NAMES + ROTOR_NAMES}
+        for thrust, speed in (("thrust_min", "omega_min"), ("thrust_max", "omega_max")):
+            if speed in data and thrust not in data:
+                merged[thrust] = None  # a speed given now replaces the base's thrust range
+            elif merged[thrust] is not None or thrust in data:
+                merged[speed] = 0.0 if speed == "omega_min" else None  # recomputed from the thrust (new curve)
         merged.update(data)
         return cls(**merged, limits=Limits(**typed))
 
@@ -274,10 +343,11 @@ def rotor_geometry(config: str, arm: float):
 
 
 def rotor_torque_limits(params: "QuadParams"):
-    """Largest ``|U2|, |U3|, |U4|`` the rotors give at hover thrust with the other torques zero (an LP)."""
+    """Largest ``|U2|, |U3|, |U4|`` the rotors give at hover thrust with the other torques zero: a linear
+    programme over the rotor thrusts ``fᵢ ∈ [f_min, f_max]`` and :meth:`QuadParams.force_mixer`."""
     from scipy.optimize import linprog
-    M = params.mixing_matrix()
-    lo, hi = params.omega_min ** 2, params.omega_max ** 2
+    M = params.force_mixer()
+    lo, hi = params.rotor_thrust_range
     out = []
     for j in (1, 2, 3):
         rows = [0] + [i for i in (1, 2, 3) if i != j]

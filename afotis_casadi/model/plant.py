@@ -39,23 +39,26 @@ def ground_effect(z, R, smooth: float | None = None):
     return 1 / (1 - (R / (4 * zz)) ** 2)
 
 
-def mixing(omega_sq, p, config="+"):
+def mixing(omega_sq, p, config="+", b=None, d=None):
     """Rotor mixing: squared rotor speeds ``Ωi²`` → ``U`` (derivations/01: ``+``, and ``x`` with arm ``a = l/√2``).
 
-    Rotor numbering and spins: :func:`afotis_casadi.model.params.rotor_geometry`.
+    Rotor numbering and spins: :func:`afotis_casadi.model.params.rotor_geometry`. ``b``, ``d`` replace ``p``'s
+    thrust and torque coefficients (the curves' linear terms, applied to ``Ωi``).
     """
     q = unpack(p)
+    b = q["b"] if b is None else b
+    d = q["d"] if d is None else d
     w1, w2, w3, w4 = (omega_sq[i] for i in range(4))
     if config == "+":
-        return ca.vertcat(q["b"] * (w1 + w2 + w3 + w4),
-                          q["l"] * q["b"] * (w4 - w2),
-                          q["l"] * q["b"] * (w3 - w1),
-                          q["d"] * (w1 - w2 + w3 - w4))
-    ab = q["l"] / _SQRT2 * q["b"]
-    return ca.vertcat(q["b"] * (w1 + w2 + w3 + w4),
+        return ca.vertcat(b * (w1 + w2 + w3 + w4),
+                          q["l"] * b * (w4 - w2),
+                          q["l"] * b * (w3 - w1),
+                          d * (w1 - w2 + w3 - w4))
+    ab = q["l"] / _SQRT2 * b
+    return ca.vertcat(b * (w1 + w2 + w3 + w4),
                       ab * (w1 - w2 - w3 + w4),
                       ab * (-w1 - w2 + w3 + w4),
-                      q["d"] * (w1 - w2 + w3 - w4))
+                      d * (w1 - w2 + w3 - w4))
 
 
 def inverse_mixing_squared(U, p, config="+"):
@@ -136,7 +139,7 @@ def body_moments(x, U, p, coupling=1.0):
 
 
 #: what a command's U2..U4 are: the model's Euler-axis torques (derivations/01), or the body moments a rigid airframe
-#: needs (:func:`body_command`, what a generated controller for a real vehicle sends)
+#: needs (:func:`body_moments`, what a generated controller for a real vehicle sends)
 MOMENTS = ("euler", "body")
 
 
@@ -146,15 +149,6 @@ def check_moments(moments):
         raise ParameterError(f"moments must be 'euler' (the plant's Euler-axis torques) or 'body' (rigid-body "
                              f"moments), got {moments!r}")
     return moments
-
-
-def body_command(x, U, p, lim, coupling=1.0):
-    """What a deployed controller commands a rigid airframe: ``[U1, τ]`` of :func:`body_moments` at the state
-    it measures (with its yaw ``coupling``), the moments clipped to the torque limits ``lim`` (``U2_max``,
-    ``U3_max``, ``U4_max``)."""
-    tau_max = ca.DM([lim.U2_max, lim.U3_max, lim.U4_max])
-    B = body_moments(x, U, p, coupling)
-    return ca.vertcat(B[0], ca.fmin(ca.fmax(B[1:4], -tau_max), tau_max))
 
 
 def euler_torques(x, tau, p):

@@ -149,12 +149,40 @@ def agile(step=1.0, speed=1.0, name="AGILE") -> Reference:
     return Reference(name, 28.0, expr, x0, (2.0, 8.0, 10.0, tc, 24.0))
 
 
+def smoothstep(t, t0, T):
+    """The quintic ``0 → 1`` over ``[t0, t0 + T]`` (``10τ³ − 15τ⁴ + 6τ⁵``, zero slope and curvature at both ends)."""
+    tau = ca.fmin(ca.fmax((t - t0) / T, 0), 1)
+    return tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
+
+
+def step(dx=0.5, dz=0.5, rise=1.0, name="STEP") -> Reference:
+    """STEP, the actuators' edge (derivations/01): hover at (0, 0, 1), then at 1 s a move of ``dx`` forward and
+    ``dz`` up smoothed over ``rise`` seconds (:func:`smoothstep`: a climb that asks for thrust and tilt at
+    once), 6 s in all."""
+    def expr(t):
+        a = smoothstep(t, 1.0, rise)
+        return ca.vertcat(dx * a, ca.SX(0), 1.0 + dz * a, ca.SX(0))
+    x0 = np.zeros(12)
+    x0[2] = 1.0
+    return Reference(name, 6.0, expr, x0, (1.0, 1.0 + rise))
+
+
+def yaw_step(angle=math.pi / 2, name="YAW90") -> Reference:
+    """YAW90: hover at (0, 0, 1) and at 1 s a jump of ψ_d by ``angle`` (90°), 5 s in all: what the yaw
+    torque allows (the time-optimal response is bang-bang at ``U4_max/I_z``)."""
+    def expr(t):
+        return ca.vertcat(ca.SX(0), ca.SX(0), ca.SX(1.0), piecewise(t, (1.0,), [0.0, angle]))
+    x0 = np.zeros(12)
+    x0[2] = 1.0
+    return Reference(name, 5.0, expr, x0, (1.0,))
+
+
 BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile,
-           "AGILE_FAST": lambda: agile(1.6, 1.6, "AGILE_FAST")}
+           "AGILE_FAST": lambda: agile(1.6, 1.6, "AGILE_FAST"), "STEP": step, "YAW90": yaw_step}
 
 
 def builtin(name: str) -> Reference:
-    """The builtin reference ``name`` (:data:`BUILTIN`: R155, L80, LAND, AGILE, AGILE_FAST), or an error naming
+    """The builtin reference ``name`` (:data:`BUILTIN`: R155, L80, LAND, AGILE, AGILE_FAST, STEP, YAW90), or an error naming
     the known ones."""
     try:
         return BUILTIN[name]()

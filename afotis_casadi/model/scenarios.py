@@ -68,6 +68,12 @@ SCENARIOS = {
                              Disturbances(wind_like=True, windows=AGILE_WINDOWS, drag_variation=True,
                                           parametric=0.2),
                              loop=LoopSettings(0.002, 1, TYPICAL)),
+    # the actuators' edge (derivations/01, "Allocation"): a climbing step and a yaw step in S5's loop, no wind
+    "STEP": Scenario("STEP", "a 1 s smoothed 0.5 m forward + 0.5 m up step from hover, vehicle motors, 500 Hz "
+                             "control, one period of delay, mocap + IMU noise", "STEP", Disturbances(),
+                     loop=LoopSettings(0.002, 1, TYPICAL)),
+    "YAW90": Scenario("YAW90", "a 90° yaw step in hover, vehicle motors, 500 Hz control, one period of delay, "
+                               "mocap + IMU noise", "YAW90", Disturbances(), loop=LoopSettings(0.002, 1, TYPICAL)),
 }
 
 

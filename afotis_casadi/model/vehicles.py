@@ -37,6 +37,15 @@ def default_moments(name: str) -> str:
     return "euler" if name == DEFAULT else "body"
 
 
+def gain_source(name: str) -> str:
+    """The preset whose tuned gains ``name`` flies: its ``[about] gains`` (a variant of another airframe, such as
+    ``crazyflie-loaded``), else itself. A name that is not a preset is returned as it is."""
+    if not isinstance(name, str) or name not in names():
+        return name
+    source = about(name).get("gains", name)
+    return source if source in names() else name
+
+
 def about(name: str) -> dict:
     """The preset's ``[about]`` table (description, sources, notes)."""
     from ..files import read_toml

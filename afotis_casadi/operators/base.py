@@ -107,6 +107,10 @@ class Operator:
     h: float
     method: str
     n_state: int
+    #: the indices (within one channel's ``n_state``) of the states that integrate the input — what anti-windup
+    #: holds while the law is saturated; fast filter states are not among them (a held filter state would jump
+    #: back to its input when released)
+    integrating_states: tuple = ()
 
     def initial_state(self, n=1):
         """The operator's state at rest for ``n`` channels: zeros, ``n_state`` per channel."""

@@ -146,7 +146,13 @@ class OperatorSettings:
 
     def n_state(self, integer_part):
         """States per channel of the operator with this integer part (independent of the order's value)."""
-        return _n_state(self, integer_part)
+        return _n_state(self, integer_part)[0]
+
+    def integrating_states(self, integer_part):
+        """The indices, within a channel's states, of those that integrate (the operator's
+        ``integrating_states``: the integrators of a section realisation; none for Grünwald–Letnikov, whose
+        state is a window of past inputs)."""
+        return _n_state(self, integer_part)[1]
 
     def describe(self):
         """One line naming the realisation these settings choose and its parameters."""
@@ -159,4 +165,5 @@ class OperatorSettings:
 @functools.lru_cache(maxsize=64)
 def _n_state(settings: OperatorSettings, integer_part: int) -> int:
     # building the symbolic operator costs ~15 ms; a controller asks for this a dozen times
-    return settings.build(ca.SX.sym("r") + integer_part, 1e-3, integer_part).n_state
+    op = settings.build(ca.SX.sym("r") + integer_part, 1e-3, integer_part)
+    return op.n_state, tuple(op.integrating_states)

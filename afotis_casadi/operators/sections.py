@@ -203,6 +203,8 @@ class SectionOperator(Operator):
                         for z, p in pairs]
         self.n_integrators = n_integrators
         self.n_state = len(self.blocks) + self.n_differences
+        # the exact integrators and the merged 1/(s + p) (its pole is the band's slowest): the blocks that wind up
+        self.integrating_states = tuple(range(n_integrators + (1 if self.cancelled else 0)))
 
     @property
     def exact(self):

@@ -150,8 +150,9 @@ def vehicle_step(x, U, omega, exo, p_true, p_nom, h, params: QuadParams, ground=
         U_act, omega_next, omega_r = U, None, None
     else:
         omega_cmd = actuators.motor_command(U, p_nom, params)
-        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m)
-        U_act = plant.mixing(omega_sq, p_true, params.config)  # the true rotors make the wrench
+        omega_next, omega_mean, omega_sq = actuators.motor_step(omega, omega_cmd, h, params.tau_m,
+                                                                params.tau_down)
+        U_act = actuators.rotor_wrench(omega_sq, omega_mean, p_true, params)  # the true rotors make the wrench
         omega_r = plant.gyroscopic_speed(omega_mean)
     U_model = plant.euler_torques(x, U_act, p_true) if moments == "body" else U_act
     x_next = plant_step(x, U_model, exo, p_true, h, ground, integrator, smooth, omega_r, params.config)
@@ -181,8 +182,8 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     of the gain at 0, and the step's ``gains`` input ignores their entries.
 
     ``moments="body"`` flies what a generated controller for a real airframe commands: the law's Euler-axis
-    torques mapped to body moments at the measured state with the nominal parameters and clipped to the
-    torque limits (:func:`~afotis_casadi.model.plant.body_command`, as ``afotis codegen --moments body``),
+    torques mapped to body moments at the measured state with the nominal parameters and allocated to the
+    rotors (:meth:`~afotis_casadi.control.cascade.CascadeController.step`, as ``afotis codegen --moments body``),
     acting on the model through :func:`~afotis_casadi.model.plant.euler_torques` at the true state. The
     record's ``U1..U4`` are then the commanded thrust and body moments.
 
@@ -218,10 +219,8 @@ def build_step(controller: CascadeController, reference: Reference, h: float, pa
     x_seen = x + noise if lay.noise else x
 
     ref = (ref_in[0:4], ref_in[4:8], ref_in[8:12])
-    cs = controller.step(t, x_seen, ref, mem, p_nom, g_law, Tc, params)
+    cs = controller.step(t, x_seen, ref, mem, p_nom, g_law, Tc, params, moments)
     U, mem_next, signals = cs.U, cs.mem_next, cs.signals
-    if moments == "body":
-        U = controller.body_command(x_seen, U, p_nom, g_law, params.lim)
     # the record's errors are the true ones, x − desired (the law's own e is taken from what it measured or
     # estimated); without noise and estimate the law's e is this very expression
     errors = x[0:6] - cs.desired
