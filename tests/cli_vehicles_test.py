@@ -119,14 +119,17 @@ def test_codegen_for_an_x_vehicle_matches_the_graph(tmp_path, capsys):
     sim = simulate.Simulator(ctrl, references.builtin("R155"), params=params, loop=scenarios.get("S5").loop)
     r = sim.run(duration=3, disturbances=scenarios.get("S1").with_seed(0))
     refs = np.column_stack([r[n] for n in r.names[:12]])
-    moved = 0.0
+    moved, same = 0.0, 0
     for k in range(0, r.t.size, 2):
         uc, st = compiled.step(r.x[k], refs[k])
         up, sp = ref_model.step(r.x[k], refs[k])
         ue, _ = euler_model.step(r.x[k], refs[k])
         assert st == sp == 0
         assert np.max(np.abs(uc - up)) <= 1e-12 * max(1.0, np.max(np.abs(up)))
-        assert uc[0] == ue[0]
+        if max(uc[0], ue[0]) < 0.95 * params.U1_max:  # near the top the allocation trades thrust for moments
+            assert uc[0] == ue[0]
+            same += 1
         moved = max(moved, np.max(np.abs(uc[1:] - ue[1:]) / params.u_max()[1:]))
     assert moved > 1e-3  # the map is not the identity along a flight
+    assert same > 100
     assert np.all(np.abs(uc[1:]) <= params.u_max()[1:] * (1 + 1e-12))

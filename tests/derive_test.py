@@ -89,7 +89,8 @@ def test_vector_channel_with_coupled_inputs():
 def test_smc_registry_gains_and_domains():
     c = smc("sat")
     assert c.gain_names == ("lam_pos", "k_pos", "eps_pos", "lam_att", "k_att", "eps_att", "fc_pos", "fc_att",
-                            "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd", "ff_cmd", "ff_body", "lam_yaw",
+                            "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd", "ff_cmd", "antiwindup",
+                            "vertical_priority", "ff_body", "lam_yaw",
                             "k_yaw",
                             "eps_yaw",
                             "lam_z", "k_z", "eps_z")

@@ -44,13 +44,16 @@ def test_euler_torques_invert_body_moments():
 
 def test_body_moments_through_the_rigid_body_fly_as_the_euler_model_without_rotor_lag():
     """Without rotor dynamics, a controller outputting body moments on the rigid-body model flies exactly
-    the Euler-torque controller on derivations/01's model (the map and its inverse cancel)."""
+    the Euler-torque controller on derivations/01's model (the map and its inverse cancel). The rotor range is
+    left out too: the allocation acts on the moments it is sent, so where it cuts, Euler torques and body
+    moments are cut differently."""
     import dataclasses
-    p = dataclasses.replace(CF, tau_m=None)
+    p = dataclasses.replace(CF, tau_m=None, omega_max=None)
     c = controllers.get("fotismc", vehicle="crazyflie")
     ref = references.builtin("AGILE")
-    a = sil.closed_loop(codegen.CasadiController(c, params=p), ref, duration=3.0, params=p)
-    b = sil.closed_loop(codegen.CasadiController(c, params=p, moments="body"), ref, duration=3.0, params=p,
+    g = {"antiwindup": 0.0}  # (a hold is a jump: the map's round trip, a rounding, would move where it starts)
+    a = sil.closed_loop(codegen.CasadiController(c, gains=g, params=p), ref, duration=3.0, params=p)
+    b = sil.closed_loop(codegen.CasadiController(c, gains=g, params=p, moments="body"), ref, duration=3.0, params=p,
                         moments="body")
     assert np.abs(a.states - b.states).max() < 1e-9 and np.abs(a.states[:, 0] - a.states[0, 0]).max() > 0.1
 
@@ -77,7 +80,7 @@ def test_codegen_refuses_the_hand_set_on_the_crazyflie_and_passes_the_shipped_on
     assert main(["codegen", "--controller", "afotismc", "--target", "crazyflie", "--gain-set", "hand",
                  "--out", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "preflight failed on S5: S5 seed 0: diverged" in err[0] and "--no-preflight" in err[0]
+    assert len(err) == 1 and "preflight failed on S5: S5 seed 0: " in err[0] and "--no-preflight" in err[0]
     assert not bad.exists() and list(tmp_path.iterdir()) == []
     # the generated C commands body moments: the refusal names the tuning of that loop
     assert "`afotis tune --controller afotismc --vehicle crazyflie --moments body` tunes the loop" in err[0]

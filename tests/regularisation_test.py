@@ -106,19 +106,21 @@ def test_saturated_error_in_the_derived_law_matches_its_hand_form():
 
 
 def test_saturated_error_breaks_the_tilt_cap_limit_cycle():
-    """The paper vehicle's S1 set on S5 without noise rides the 0.5 rad tilt cap in a bang-bang cycle after
-    AGILE's steps; bounding the approach speed (emax_pos) ends it, and S1 barely notices."""
+    """The paper vehicle's S1 set on S5 without noise, its integrators winding up, rides the 0.5 rad tilt cap in
+    a bang-bang cycle after AGILE's steps; bounding the approach speed (emax_pos) ends it, and so does
+    anti-windup alone (the cycle is the integrators' wind-up at the cap)."""
     from afotis_casadi.model import vehicles
     from afotis_casadi.sim.metrics import RunMetrics
     c = s1_controller("afotismc")
     sc = scenarios.get("S5-quiet")
     sim = simulate.Simulator.for_scenario(c, sc, params=vehicles.params("paper"))
-    off, on = (RunMetrics.of(sim.run(disturbances=sc.with_seed(0), gains={"emax_pos": E}), spectrum=False)
-               for E in (0.0, 0.1))
+    off, on, held = (RunMetrics.of(sim.run(disturbances=sc.with_seed(0), gains=g), spectrum=False)
+                     for g in ({"emax_pos": 0.0, "antiwindup": 0.0}, {"emax_pos": 0.1, "antiwindup": 0.0},
+                               {"emax_pos": 0.0, "antiwindup": 1.0}))
     ci = lambda m: max(m["chattering"]["index"][u] for u in ("U2", "U3"))
-    assert ci(off) > 10 and ci(on) < 0.3 * ci(off)
+    assert ci(off) > 10 and ci(on) < 0.3 * ci(off) and ci(held) < 0.3 * ci(off)
     iae = lambda m: sum(m["IAE"][q] for q in "xyz")
-    assert iae(on) < iae(off)
+    assert iae(on) < iae(off) and iae(held) < iae(off)
 
 
 def test_sign_boundary_layer():

@@ -403,7 +403,9 @@ def test_continuation_watches_the_prefix_stage_on_the_whole_runs():
     1.04, 1.3 λ1 0.96 and 2 λ1 0.91 — the test checks which are better.)"""
     from afotis_casadi.tuning import continuation
     from afotis_casadi.tuning.problem import TuningResult
-    p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False, start={"delta_pos": 1e-3, "delta_att": 1e-3},
+    # (anti-windup off: the landscape below is the one measured with the integrators winding up)
+    p = tuning.TuningProblem("afotismc", horizon=3.0, jit=False,
+                             start={"delta_pos": 1e-3, "delta_att": 1e-3, "antiwindup": 0.0},
                              names=("lam1_pos", "lam1_att", "ks_att"))
     g0 = p.full_gains(p.z_start)
     c_start = tuning.true_cost(p, g0)

@@ -153,9 +153,6 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
     meta["target"] = {"name": "crazyflie", "divider": divider, "loop_hz": CRAZYFLIE_LOOP_HZ}
     (out / "controller.json").write_text(json.dumps(meta, indent=2))
     n_alloc = max(1, len(mem0))
-    limits = vehicle_limits(params)
-    defines = "\n".join(f"#define {P}{n.upper()} {lit(v)}  /* {LIMIT_UNITS[n]} */" for n, v in limits.items()
-                         if v is not None)
     fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
                   divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
                   struct_bytes=4 * (2 * n_alloc + 4), preflight=preflight_text(preflight, markdown=True))

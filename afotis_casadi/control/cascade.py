@@ -273,7 +273,14 @@ class CascadeController:
         ControllerStep
             ``(U, mem_next, errors (6), signals (dict name → SX))``
         """
+        mem = ca.SX(mem)
+        if not mem.is_valid_input():  # numbers or expressions: anti-windup's Jacobians need the memory as symbols
+            sym = ca.SX.sym("mem", mem.numel())
+            out = self.step(t, x, ref, sym, p_nom, gains, h, params, moments)
+            exprs = ca.substitute([out.U, out.mem_next, out.errors, out.desired, *out.signals.values()], [sym], [mem])
+            return ControllerStep(exprs[0], exprs[1], exprs[2], dict(zip(out.signals, exprs[4:])), exprs[3])
         q = plant.unpack(p_nom)
+        x_measured = x  # the body-moment map takes the state as measured (below, x becomes the estimate)
         k = {n: gains[i] for i, n in enumerate(self.gain_names)}
         # the measurement settings carry the loop suffixes too, but belong to the cascade, not to a loop's law
         cascade = {f"{g.name}_{sfx}" for g in MeasurementFilter.gains for sfx in LOOP_SUFFIX.values()}
@@ -327,7 +334,8 @@ class CascadeController:
         tilt_room = uzg * math.tan(lim.tilt_max)
         if not _is_off(k["vertical_priority"]):
             a_max = lim.U1_max / q["m"]
-            room = ca.sqrt(ca.fmax(a_max ** 2 - uzg ** 2, 0)) + (1 - k["vertical_priority"]) * 1e300
+            # (floored at 1e-12 m²/s⁴ inside the root: at 0 its slope is infinite and the NLP's gradient NaN)
+            room = ca.sqrt(ca.fmax(a_max ** 2 - uzg ** 2, 1e-12)) + (1 - k["vertical_priority"]) * 1e300
             tilt_room = ca.fmin(tilt_room, room)
         scale_h = ca.fmin(1, tilt_room / uh)
         ux, uy = ux * scale_h, uy * scale_h
@@ -361,7 +369,7 @@ class CascadeController:
         # limits per axis, then allocated to the rotors with priority
         demand = ca.vertcat(U1_raw, u_a)
         within = allocation.box(demand, params).wrench
-        sent = within if moments == "euler" else self.body_moments(x, within, p_nom, k["ff_body"])
+        sent = within if moments == "euler" else self.body_moments(x_measured, within, p_nom, k["ff_body"])
         alloc = allocation.allocate(allocation.box(sent, params).wrench, params)
         U = alloc.wrench
         # the demand not delivered (0 where the rotors give what was asked); in body moments the cut after the

@@ -8,15 +8,21 @@ delivered:
 
     ``m_j⁺ = m_j``  if  ``(u − v)ᵀ S_j (m_j⁺ − m_j) > 0``,  else its own update,
 
-with ``S_j`` the direction in which ``m_j`` moves the demand. A state the sliding variable depends on (an integral
-inside ``s``) acts through the reaching law, which pushes ``u`` against ``s`` (``∂u/∂s < 0`` for every reaching law,
-``g > 0``; its local slope is 0 where a switching term is saturated, so ``∂u/∂m_j`` would miss it): ``S_j = −∂s/∂m_j``.
-Any other (k̂, the switching gain) acts on ``u`` directly: ``S_j = ∂u/∂m_j``. Both are the derived law's own
-Jacobians (CasADi's, of the graph, so a user's design gets them without writing them down). A channel that is not cut has ``u − v = 0`` exactly, so unsaturated flight is bit for
-bit the law without anti-windup; an update that moves the demand back inside the limits goes on (the state
-unwinds at once). Conditional integration rather than back-calculation: it needs no tracking gain per state,
-and a fractional integral's realisation has several states with different time constants, each of which
-back-calculation would have to be tuned for.
+with ``S_j`` the direction in which ``m_j`` moves the demand. A state the sliding variable depends on (an
+integral inside ``s``) acts through the reaching law, which pushes ``u`` against ``s`` (``∂u/∂s < 0`` for every
+reaching law, ``g > 0``; its local slope is 0 where a switching term is saturated, so ``∂u/∂m_j`` would miss it):
+``S_j = −∂s/∂m_j``. Any other (k̂, the switching gain) acts on ``u`` directly: ``S_j = ∂u/∂m_j``. Both are the
+derived law's own Jacobians (CasADi's, of the graph, so a user's design gets them without writing them down).
+
+Only the states that integrate are held: the exact integrators of a section realisation and the refined
+approximation's merged ``1/(s + p)`` (:attr:`~afotis_casadi.operators.base.Operator.integrating_states`), and
+k̂. The realisation's faster sections are filters, not integrators: held, they jump back towards their input
+when released, and the demand with them (measured: S1's yaw moment chattered at 1.9 /s instead of 0.13).
+
+A channel that is not cut has ``u − v = 0`` exactly, so unsaturated flight is bit for bit the law without
+anti-windup; an update that moves the demand back inside the limits goes on (the state unwinds at once).
+Conditional integration rather than back-calculation: it needs no tracking gain per state, where a realisation
+has several with different time constants.
 """
 from __future__ import annotations
 

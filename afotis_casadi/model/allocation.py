@@ -89,7 +89,7 @@ def allocate(w, params: QuadParams) -> Allocation:
     # 1. roll and pitch: scale their differential thrusts into the rotors' span
     r = ca.mtimes(A_rp, w[1:3])
     span = _max(r) - _min(r)
-    sigma = ca.fmin(1, (f_hi - f_lo) / ca.fmax(span, 1e-300))
+    sigma = (f_hi - f_lo) / ca.fmax(span, f_hi - f_lo)  # exactly 1 within the span, no 1/0 slope for AD
     tau_rp = sigma * w[1:3]
     r = sigma * r
     # 2. collective thrust: the nearest thrust at which every rotor stays in range with *some* yaw moment (the
@@ -98,14 +98,15 @@ def allocate(w, params: QuadParams) -> Allocation:
     # (A) and one spun the other (B) bound it: 2 f_min ≤ 2 c T + r_A + r_B ≤ 2 f_max.
     A, B = [i for i in range(4) if inv[i, 3] > 0], [i for i in range(4) if inv[i, 3] < 0]
     pairs = [r[i] + r[j] for i in A for j in B]
-    t_lo = _max(ca.vertcat(*[(2 * f_lo - q) / (2 * inv[0, 0]) for q in pairs]))
-    t_hi = _min(ca.vertcat(*[(2 * f_hi - q) / (2 * inv[0, 0]) for q in pairs]))
+    per_c = 1 / (2 * inv[0, 0])  # multiplications by reciprocals: no division by a constant on the MCU
+    t_lo = _max(ca.vertcat(*[(2 * f_lo - q) * per_c for q in pairs]))
+    t_hi = _min(ca.vertcat(*[(2 * f_hi - q) * per_c for q in pairs]))
     T = ca.fmin(ca.fmax(w[0], t_lo), t_hi)
     base = c * T + r
     # 3. yaw: the moments every rotor still has room for
     caps, floors = [], []
     for i, ci in enumerate(inv[:, 3]):  # per rotor: room up and down, in yaw moment (its sign decides which)
-        up, down = (f_hi - base[i]) / ci, (f_lo - base[i]) / ci
+        up, down = (f_hi - base[i]) * (1 / ci), (f_lo - base[i]) * (1 / ci)
         caps.append(up if ci > 0 else down)
         floors.append(down if ci > 0 else up)
     tau_z = ca.fmin(ca.fmax(w[3], _max(ca.vertcat(*floors))), _min(ca.vertcat(*caps)))

@@ -182,8 +182,8 @@ BUILTIN = {"R155": r155, "L80": l80, "LAND": land, "AGILE": agile,
 
 
 def builtin(name: str) -> Reference:
-    """The builtin reference ``name`` (:data:`BUILTIN`: R155, L80, LAND, AGILE, AGILE_FAST, STEP, YAW90), or an error naming
-    the known ones."""
+    """The builtin reference ``name`` (:data:`BUILTIN`: R155, L80, LAND, AGILE, AGILE_FAST, STEP, YAW90), or an
+    error naming the known ones."""
     try:
         return BUILTIN[name]()
     except KeyError:
