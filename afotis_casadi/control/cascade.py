@@ -34,6 +34,7 @@ from ..errors import ParameterError
 from ..model import allocation, plant
 from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
 from ..model.params import QuadParams
+from .shaping import yaw_reference
 from .windup import hold_integrators
 
 #: attitude gains that may differ on the yaw channel: the ψ channel uses ``<name>_att · <name>_yaw``, a ratio
@@ -114,6 +115,10 @@ class CascadeController:
                                                   closed_upper=True, tunable=False, switch=True, default=1.0,
                                                   doc="1: the horizontal demand is cut to the thrust left once "
                                                       "the vertical one is met (U1_max); 0: the tilt cap only")))
+        out.append(("yaw_shaper", GainSpec("yaw_shaper", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
+                                           tunable=False, switch=True, default=0.7,
+                                           doc="share κ of the yaw authority U4_max/I_z the yaw command shaper "
+                                               "plans a jump of ψ_d with (control/shaping.py); 0: off")))
         out.append(("ff_body", GainSpec("ff_body", lower=0.0, upper=1.0, closed_lower=True, closed_upper=True,
                                         tunable=False, default=1.0,
                                         doc="share κ of the roll and pitch motion's coupling the body-moment map "
@@ -192,7 +197,7 @@ class CascadeController:
     # -- memory -----------------------------------------------------------------------------------
     def memory_layout(self):
         """``[(name, size)]`` of the controller memory, in state-vector order."""
-        layout = [("cmd_filter", 4), ("omega_r", 1)]
+        layout = [("cmd_filter", 4), ("omega_r", 1), ("yaw_shaper", 4)]
         if self.sensing is not None:
             layout += [("sensing", 2 * self.sensing.n_state(3)), ("estimate", ESTIMATE_STATES),
                        ("observer", 2 * OBSERVER_STATES)]
@@ -208,7 +213,7 @@ class CascadeController:
     def initial_memory(self) -> np.ndarray:
         """The controller memory at the start of a flight, in :meth:`memory_layout` order (zeros but for
         the designs' own initial values, e.g. k̂ = k0)."""
-        parts = [np.zeros(4), np.zeros(1)]
+        parts = [np.zeros(4), np.zeros(1), np.zeros(4)]
         if self.sensing is not None:
             parts += [np.zeros(2 * self.sensing.n_state(3)), np.zeros(ESTIMATE_STATES), np.zeros(2 * OBSERVER_STATES)]
         for design in (self.position, self.attitude):
@@ -323,7 +328,17 @@ class CascadeController:
         ux, uy, uz = u_p[0], u_p[1], u_p[2]
 
         # virtual controls → thrust and commanded tilt (derivations/01 step 2)
-        psi_d = r[3]
+        psi_raw = r[3]
+        # the yaw reference the law tracks: the planner's, or shaped to the yaw authority (control/shaping.py)
+        if _is_off(k["yaw_shaper"]):
+            psi_d, dpsi_d, ddpsi_d, shaper_next = psi_raw, rd[3], rdd[3], m["yaw_shaper"]
+        else:
+            # (a share of 0 given at run time passes the planner's reference through: fhan needs r > 0)
+            on = k["yaw_shaper"] > 0
+            authority = ca.fmax(k["yaw_shaper"], 1e-6) * lim.U4_max / q["Iz"]
+            shaped = yaw_reference(m["yaw_shaper"], psi_raw, rd[3], rdd[3], authority, h, params.tau_m or 0.0)
+            psi_d, dpsi_d, ddpsi_d = (ca.if_else(on, v, raw) for v, raw in zip(shaped[:3], (psi_raw, rd[3], rdd[3])))
+            shaper_next = shaped[3]
         # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and
         # the horizontal demand is scaled to what the tilt limit allows before U1 is formed (vertical
         # priority): clipping the tilt after U1 turns a large horizontal demand into a climb
@@ -357,8 +372,8 @@ class CascadeController:
 
         # attitude loop (derivations/01 step 4)
         eta_d = ca.vertcat(pos_f, psi_d)
-        deta_d = ca.vertcat(vel_f, rd[3])
-        ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, rdd[3])
+        deta_d = ca.vertcat(vel_f, dpsi_d)
+        ddeta_d = ca.vertcat(k["ff_cmd"] * acc_f, ddpsi_d)
         inertia = ca.vertcat(q["Ix"], q["Iy"], q["Iz"])
         bind_a = Binding(e=x[3:6] - eta_d, edot=x[9:12] - deta_d, t=t,
                          f=plant.rotational_drift(x, p_nom, m["omega_r"][0]) + known_a, g=1 / inertia, qdd_d=ddeta_d,
@@ -407,7 +422,7 @@ class CascadeController:
             acc = ca.vertcat(acc_h, acc[2:6])
             sensing_next += [self.sensing.predict(vel_o, d_vel, acc[0:3], k["fo_pos"], h),
                              self.sensing.predict(rates_o, d_rates, acc[3:6], k["fo_att"], h)]
-        mem_next = [cf_next, omega_r] + sensing_next
+        mem_next = [cf_next, omega_r, shaper_next] + sensing_next
         for design, upd in ((self.position, mem_p), (self.attitude, mem_a)):
             mem_next += [upd[name] for name, _, _ in design.memory(3)]
         mem_next = ca.vertcat(*mem_next)
@@ -418,9 +433,10 @@ class CascadeController:
                 for i, c in enumerate(ch):
                     signals[f"{key}_{c}"] = val[i]
         signals.update({"u_x": ux, "u_y": uy, "u_z": uz, "phi_cmd": phi_d, "theta_cmd": theta_d,
-                        "phi_ref": pos_f[0], "theta_ref": pos_f[1], "U1_raw": U1_raw})
+                        "phi_ref": pos_f[0], "theta_ref": pos_f[1], "psi_ref": psi_d, "U1_raw": U1_raw})
         if alloc.thrusts is not None:
             signals.update({f"f{i + 1}": alloc.thrusts[i] for i in range(4)})
         signals["at_limit"] = ca.sum1(ca.densify(ca.SX(alloc.at_limit)))  # rotors (or axes) at a bound
         signals.update(held)  # integrator entries anti-windup held this step, per loop
-        return ControllerStep(U, mem_next, errors, signals, ca.vertcat(r[0:3], eta_d))
+        # the record's yaw error is to the planner's ψ_d: a shaper's lag is counted
+        return ControllerStep(U, mem_next, errors, signals, ca.vertcat(r[0:3], pos_f, psi_raw))
