@@ -126,7 +126,7 @@ def _psi_integrators(ctrl, layout):
 @pytest.mark.parametrize("on", [1.0, 0.0])
 def test_anti_windup_holds_while_saturated_and_releases_after(on):
     ctrl = controllers.get("fotismc", tuned=False)
-    f, mem0, layout = controller_function(ctrl, {"antiwindup": on}, h=1e-3)
+    f, mem0, layout = controller_function(ctrl, {"antiwindup": on, "yaw_shaper": 0.0}, h=1e-3)
     idx = _psi_integrators(ctrl, layout)
     assert idx
     x = np.zeros(12)

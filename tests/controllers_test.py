@@ -267,7 +267,8 @@ def test_khat_bounded_below_its_cap_and_nondecreasing_without_leakage(afotis_run
             assert kh[0] == 0.0 and kh.min() >= 0.0
             assert kh.max() < 2 * g["eps_pos"] / H
             assert kh.max() < (1 - 1e-9) * caps[ch], ch
-        assert max(r[f"khat_{ch}"].max() for ch in names.CHANNELS) > 0.1  # it does adapt
+        # it does adapt (by 0.05 at most on S1 since the yaw shaper keeps ψ's error small; 0.3 before it)
+        assert max(r[f"khat_{ch}"].max() for ch in names.CHANNELS) > 0.02
         assert min(np.diff(r[f"khat_{ch}"]).min() for ch in names.CHANNELS) < 0
     r = simulate.Simulator(c, references.r155()).run(duration=20.0, disturbances=scenarios.get("S1").with_seed(1),
                                                      gains={"leakage_pos": 0.0, "leakage_att": 0.0})
@@ -369,7 +370,8 @@ def test_memory_is_exposed_by_name():
     # the measurement filter: a Butterworth biquad (2 states) per filtered signal, 3 velocities + 3 rates
     # and the complementary filter: a prediction per position and angle, and the started flag; the observer:
     # a prediction and a disturbance estimate per velocity and rate
-    assert layout == {"cmd_filter": 4, "omega_r": 1, "sensing": 2 * 6, "estimate": 3 + 3 + 1, "observer": 2 * 6,
+    # the yaw shaper: (ψ_f, ψ̇_f, started, ψ_L)
+    assert layout == {"cmd_filter": 4, "omega_r": 1, "yaw_shaper": 4, "sensing": 2 * 6, "estimate": 3 + 3 + 1, "observer": 2 * 6,
                       "op_pos": 3 * n_op, "khat_pos": 3,
                       "op_att": 3 * n_op, "khat_att": 3}
     fog = dict(controllers.get("fogsmc", GL).memory_layout())

@@ -90,7 +90,7 @@ def test_smc_registry_gains_and_domains():
     c = smc("sat")
     assert c.gain_names == ("lam_pos", "k_pos", "eps_pos", "lam_att", "k_att", "eps_att", "fc_pos", "fc_att",
                             "fe_pos", "fe_att", "fo_pos", "fo_att", "dc_pos", "dc_att", "wn_cmd", "ff_cmd", "antiwindup",
-                            "vertical_priority", "ff_body", "lam_yaw",
+                            "vertical_priority", "yaw_shaper", "ff_body", "lam_yaw",
                             "k_yaw",
                             "eps_yaw",
                             "lam_z", "k_z", "eps_z")

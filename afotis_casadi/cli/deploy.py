@@ -80,7 +80,8 @@ def cmd_codegen(args):
                                            else scenarios.get("S5").loop.control_period)
     moments = args.moments or vehicles.default_moments(args.vehicle)
     pre = codegen.check_prefix(args.prefix)
-    codegen.check_output_folder(args.out)  # before the preflight's seconds of work
+    codegen.check_target(args.target, args.real, h)  # the target's own needs, and the output folder, before
+    codegen.check_output_folder(args.out)  # the preflight's seconds of work
     if args.no_preflight:
         record = {"flown": False, "why": "--no-preflight"}
     else:

@@ -18,6 +18,8 @@ the shaper's lag is counted in the ψ IAE.
 """
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 
@@ -78,7 +80,7 @@ def yaw_reference(mem, psi_d, dpsi_d, ddpsi_d, r, h, lag=0.0):
     if not lag:
         return psi, dpsi, ddpsi, ca.vertcat(*nxt, mem[3])
     psi_l = ca.if_else(started, mem[3], psi_d)
-    dpsi_l = (psi - psi_l) / lag
+    dpsi_l = (psi - psi_l) * (1 / lag)
     # the acceleration fed forward stays the unlagged plan's: a moment demand of I_z ψ̈_f, lagged by the rotors,
     # is I_z ψ̈_L, the moment that flies the lagged path
-    return psi_l, dpsi_l, ddpsi, ca.vertcat(*nxt, psi_l + h * dpsi_l)
+    return psi_l, dpsi_l, ddpsi, ca.vertcat(*nxt, psi_l + -math.expm1(-h / lag) * (psi - psi_l))  # exact step

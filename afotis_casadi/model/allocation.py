@@ -5,12 +5,12 @@ A wrench ``w = [T, τx, τy, τz]`` asks for rotor thrusts ``f = F⁻¹ w`` (:me
 rotor gives only ``fᵢ ∈ [f_min, f_max]``. When ``F⁻¹ w`` leaves that box, something must be given up, and a
 flight stack decides what in a fixed order (PX4's desaturation, the Crazyflie's power-distribution cap). Here:
 
-1. **roll and pitch** first: their differential thrusts ``r = F⁻¹[:, 1:3] [τx, τy]`` are scaled by
-   ``σ = min(1, (f_max − f_min) / (max r − min r))`` — the torque's direction kept, its size cut only when no
-   collective thrust could hold it;
+1. **roll and pitch** first: their differential thrusts ``r = F⁻¹[:, 1:3] [τx, τy]`` (``±r1`` on rotors 1 and 3,
+   ``±r2`` on 2 and 4: opposite rotors) are scaled by ``σ = min(1, (f_max − f_min) / (2 max(|r1|, |r2|)))`` —
+   the torque's direction kept, its size cut only when no collective thrust could hold it;
 2. **collective thrust** next: the thrust nearest the demand at which every rotor can stay in range with some
-   yaw moment — with ``c = F⁻¹[:, 0]`` (equal shares) and rotors ``A``, ``B`` spinning either way,
-   ``T' = clip(T, max_{A,B} (2 f_min − r_A − r_B)/(2c), min_{A,B} (2 f_max − r_A − r_B)/(2c))``;
+   yaw moment — with ``c = F⁻¹[:, 0]`` (equal shares) and a rotor of each spin bounding it,
+   ``T' = clip(T, (2 f_min + |r1| + |r2|)/(2c), (2 f_max − |r1| − |r2|)/(2c))``;
 3. **yaw** last: ``τz' = clip(τz, lo, hi)``, the interval of yaw moments that keep every rotor in range on top of
    steps 1–2 (it holds 0, so the clip never fails).
 
@@ -35,20 +35,6 @@ class Allocation(NamedTuple):
     wrench: Any     #: the delivered ``[T, τx, τy, τz]``
     thrusts: Any    #: the rotor thrusts ``f`` (N); ``None`` for an ideal actuator
     at_limit: Any   #: per rotor (or per axis of an ideal actuator): 1 where a bound is reached, else 0
-
-
-def _max(v):
-    out = v[0]
-    for i in range(1, v.numel()):
-        out = ca.fmax(out, v[i])
-    return out
-
-
-def _min(v):
-    out = v[0]
-    for i in range(1, v.numel()):
-        out = ca.fmin(out, v[i])
-    return out
 
 
 def box(w, params: QuadParams) -> Allocation:
@@ -82,35 +68,37 @@ def allocate(w, params: QuadParams) -> Allocation:
     w = ca.SX(w)
     f_lo, f_hi = rng
     inv = np.linalg.inv(params.force_mixer())
-    if not (np.allclose(inv[:, 0], inv[0, 0]) and np.allclose(np.abs(inv[:, 3]), abs(inv[0, 3]))):
-        raise ParameterError(f"the allocation needs rotors with equal thrust and yaw shares (the + and x "
+    # opposite rotors (1, 3) and (2, 4) share a spin: equal thrust and yaw shares, opposite roll/pitch shares
+    ok = np.allclose(inv[:, 0], inv[0, 0]) and np.allclose(np.abs(inv[:, 3]), abs(inv[0, 3])) and \
+        np.allclose(inv[2, 1:3], -inv[0, 1:3]) and np.allclose(inv[3, 1:3], -inv[1, 1:3]) and \
+        np.allclose(inv[2, 3], inv[0, 3]) and np.allclose(inv[1, 3], -inv[0, 3])
+    if not ok:
+        raise ParameterError(f"the allocation needs opposite rotors with equal thrust and yaw shares (the + and x "
                              f"layouts); configuration {params.config!r} does not have them")
-    c, A_rp, c_y = ca.DM(inv[:, 0]), ca.DM(inv[:, 1:3]), ca.DM(inv[:, 3])
-    # 1. roll and pitch: scale their differential thrusts into the rotors' span
-    r = ca.mtimes(A_rp, w[1:3])
-    span = _max(r) - _min(r)
-    sigma = (f_hi - f_lo) / ca.fmax(span, f_hi - f_lo)  # exactly 1 within the span, no 1/0 slope for AD
+    c, s = inv[0, 0], abs(inv[0, 3])
+    # the differential thrusts of roll and pitch: ±r1 on rotors 1 and 3, ±r2 on 2 and 4
+    r1 = inv[0, 1] * w[1] + inv[0, 2] * w[2]
+    r2 = inv[1, 1] * w[1] + inv[1, 2] * w[2]
+    a, b = ca.fabs(r1), ca.fabs(r2)  # a: the pair whose yaw share is inv[0, 3]'s sign, b: the other
+    if inv[0, 3] < 0:
+        a, b = b, a
+    # 1. roll and pitch: scale them into the rotors' span (exactly 1 within it, no 1/0 slope for AD)
+    sigma = (f_hi - f_lo) / ca.fmax(2 * ca.fmax(a, b), f_hi - f_lo)
     tau_rp = sigma * w[1:3]
-    r = sigma * r
-    # 2. collective thrust: the nearest thrust at which every rotor stays in range with *some* yaw moment (the
-    # range of a yaw moment of 0 is narrower: a feasible demand would lose thrust to keep a yaw it never asked
-    # to give up). With equal thrust shares c and yaw shares ±s (the + and x layouts), a rotor spun one way
-    # (A) and one spun the other (B) bound it: 2 f_min ≤ 2 c T + r_A + r_B ≤ 2 f_max.
-    A, B = [i for i in range(4) if inv[i, 3] > 0], [i for i in range(4) if inv[i, 3] < 0]
-    pairs = [r[i] + r[j] for i in A for j in B]
-    per_c = 1 / (2 * inv[0, 0])  # multiplications by reciprocals: no division by a constant on the MCU
-    t_lo = _max(ca.vertcat(*[(2 * f_lo - q) * per_c for q in pairs]))
-    t_hi = _min(ca.vertcat(*[(2 * f_hi - q) * per_c for q in pairs]))
-    T = ca.fmin(ca.fmax(w[0], t_lo), t_hi)
-    base = c * T + r
-    # 3. yaw: the moments every rotor still has room for
-    caps, floors = [], []
-    for i, ci in enumerate(inv[:, 3]):  # per rotor: room up and down, in yaw moment (its sign decides which)
-        up, down = (f_hi - base[i]) * (1 / ci), (f_lo - base[i]) * (1 / ci)
-        caps.append(up if ci > 0 else down)
-        floors.append(down if ci > 0 else up)
-    tau_z = ca.fmin(ca.fmax(w[3], _max(ca.vertcat(*floors))), _min(ca.vertcat(*caps)))
-    f = base + c_y * tau_z
+    a, b, r1, r2 = sigma * a, sigma * b, sigma * r1, sigma * r2
+    # 2. collective thrust: the nearest at which every rotor stays in range with *some* yaw moment (the range
+    # of a yaw moment of 0 is narrower: a feasible demand would lose thrust to keep a yaw it never asked to
+    # give up); a rotor of each spin bound it, 2 f_min ≤ 2 c T + r_A + r_B ≤ 2 f_max, worst at ±(a + b)
+    per_c = 1 / (2 * c)  # multiplications by reciprocals: no division by a constant on the MCU
+    T = ca.fmin(ca.fmax(w[0], (2 * f_lo + a + b) * per_c), (2 * f_hi - a - b) * per_c)
+    cT = c * T
+    # 3. yaw: the moments every rotor still has room for (a rotor of the first pair gains s τz, of the other
+    # loses it)
+    hi = ca.fmin(f_hi - cT - a, cT - b - f_lo) * (1 / s)
+    lo = ca.fmax(f_lo - cT + a, cT + b - f_hi) * (1 / s)
+    tau_z = ca.fmin(ca.fmax(w[3], lo), hi)
+    yaw = [float(np.sign(inv[i, 3]) * s) * tau_z for i in range(4)]
+    f = ca.vertcat(cT + r1 + yaw[0], cT + r2 + yaw[1], cT - r1 + yaw[2], cT - r2 + yaw[3])
     tol = 1e-9 * f_hi
     at_limit = ca.logic_or(f <= f_lo + tol, f >= f_hi - tol)
     return Allocation(ca.vertcat(T, tau_rp, tau_z), f, at_limit)
