@@ -12,8 +12,8 @@ counted while the bench's ``bench_in_step`` flag is set), the image's ``.text`` 
 libc it pulls in), ``.data``/``.bss``, ``sizeof(afotis_ctrl_t)`` and the deepest stack the run reached
 (the RAM below the stack top is painted and checked), and the largest difference between the emulated
 commands and the host's float build of the same code, relative to each command's limit.
-Targets: AFOTISMC ≤ 2,000 instructions/step (2,152 with ``--vehicle crazyflie`` at ``-Os`` since the yaw shaper
-and the rotor allocation joined the step: over it; docs/codegen.md has the table), SMC ≤ 1,000, ``.text`` ≤ 16 KiB, struct + stack ≤ 2 KiB. Instructions are not cycles: at 168 MHz an M4F runs roughly 1–1.5 cycles per instruction here.
+Targets: AFOTISMC ≤ 2,000 instructions/step (2,349 with ``--vehicle crazyflie`` at ``-Os`` since the yaw shaper,
+anti-windup and the rotor allocation joined the step: over it; docs/codegen.md has the table), SMC ≤ 1,000, ``.text`` ≤ 16 KiB, struct + stack ≤ 2 KiB. Instructions are not cycles: at 168 MHz an M4F runs roughly 1–1.5 cycles per instruction here.
 """
 from __future__ import annotations
 

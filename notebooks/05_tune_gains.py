@@ -40,11 +40,12 @@ print(problem.box.as_dict())
 # %% [markdown]
 # ## The gradient is exact
 # Central differences against the reverse-mode gradient of the rolled-out cost — the very cost `simulate`
-# reports — on a short horizon.
+# reports — on a short horizon. Anti-windup is off for this check: its hold is a switch (derivations/01,
+# "Anti-windup"), so across the take-off's saturation the cost is smooth only piecewise.
 
 # %%
 sim = simulate.Simulator(controllers.get("afotismc"), references.r155())
-rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01, gains=WIDTHS)
+rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01, gains={**WIDTHS, "antiwindup": 0.0})
 x = rc.x0_gains
 J, g = rc.value_and_gradient(x)
 fd = []
