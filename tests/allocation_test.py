@@ -171,3 +171,10 @@ def test_generated_header_states_the_vehicles_limits(tmp_path):
     assert {k: v["value"] for k, v in meta["limits"].items()} == \
         {k: v for k, v in vehicle_limits(LOADED).items() if v is not None}
     assert meta["limits"]["rotor_thrust_max"]["unit"].startswith("N")
+
+
+def test_the_loaded_preset_flies_the_crazyflie_set_and_says_so():
+    loaded, cf = (controllers.get("afotismc", vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
+    assert loaded.gains() == cf.gains()
+    assert loaded.provenance["source"].endswith("for crazyflie, flown on crazyflie-loaded")
+    assert cf.provenance["source"].endswith("for crazyflie")

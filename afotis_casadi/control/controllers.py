@@ -84,8 +84,11 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     if rec is not None:
         c.defaults.update(rec["gains"])
         method = rec.get("provenance", {}).get("method", variant)
-        c.provenance = {"source": f"tuned ({method})" + ("" if vehicle == "paper" else f" for {vehicle}"),
-                        **rec.get("provenance", {})}
+        source = vehicles.gain_source(vehicle)
+        where = "" if source == "paper" else f" for {source}"
+        if source != vehicle:  # a variant flying another preset's set says so
+            where += f", flown on {vehicle}"
+        c.provenance = {"source": f"tuned ({method}){where}", **rec.get("provenance", {})}
     elif tuned and tuned != "hand" and vehicle != "paper":
         c.provenance = {"source": f"hand-set defaults (no {variant} set shipped for {vehicle})"}
     return c
