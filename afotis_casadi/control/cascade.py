@@ -30,6 +30,7 @@ import numpy as np
 from ..design.declaration import Binding, Design
 from ..design.gains import POSITIVE, GainSpec
 from ..design.sensing import ESTIMATE_STATES, OBSERVER_STATES, MeasurementFilter, check_cutoff
+from ..design.surfaces import is_off
 from ..errors import ParameterError
 from ..model import allocation, plant
 from ..model.names import ATTITUDE, CHANNELS, LOOP_SUFFIX, POSITION  # noqa: F401 (re-exported)
@@ -53,11 +54,6 @@ VERTICAL_GAINS = YAW_GAINS + ("emax",)
 #: its symbol)
 CHANNEL_RATIOS = {"yaw": ("attitude", 2, YAW_GAINS, "yaw", "ψ"), "z": ("position", 2, VERTICAL_GAINS, "vertical", "z")}
 G_FLOOR = 0.1  # m/s², floor of uz + g in θd (derivations/01)
-
-
-def _is_off(v):
-    """Whether a switch gain is a constant 0 (built off, ``Simulator(off=…)``): its feature leaves the graph."""
-    return isinstance(v, (int, float)) and v == 0 or isinstance(v, (ca.SX, ca.DM)) and ca.SX(v).is_zero()
 
 
 class ControllerStep(NamedTuple):
@@ -152,12 +148,6 @@ class CascadeController:
     def yaw_gain_names(self):
         """The yaw channel's gain ratios (``<name>_yaw``, :data:`YAW_GAINS`)."""
         return self.ratio_names("yaw")
-
-    def body_moments(self, x, U, p_nom, coupling):
-        """The body moments this controller commands a rigid airframe for its Euler-axis torques ``U``, before
-        the allocation (:func:`~afotis_casadi.model.plant.body_moments` with the yaw ``coupling``, the gain
-        ``ff_body``)."""
-        return plant.body_moments(x, U, p_nom, coupling)
 
     def switches_off(self, overrides=None) -> tuple:
         """The switch gains (:class:`~afotis_casadi.design.gains.GainSpec` ``switch``) that are 0 in the set
@@ -269,7 +259,8 @@ class CascadeController:
         h : step period (s).
         params : supplies the actuator limits and the rotors (numbers fixed at build time).
         moments : ``"euler"``: ``U2..U4`` are the model's Euler-axis torques; ``"body"``: the body moments a rigid
-            airframe needs (:meth:`body_moments`' map), what a generated controller for a real vehicle sends.
+            airframe needs (:func:`~afotis_casadi.model.plant.body_moments`), what a generated controller for a real
+            vehicle sends.
             Either way the demand goes through the allocation (:func:`~afotis_casadi.model.allocation.allocate`)
             and the integrators see what it delivers (:mod:`~afotis_casadi.control.windup`).
 
@@ -330,7 +321,7 @@ class CascadeController:
         # virtual controls → thrust and commanded tilt (derivations/01 step 2)
         psi_raw = r[3]
         # the yaw reference the law tracks: the planner's, or shaped to the yaw authority (control/shaping.py)
-        if _is_off(k["yaw_shaper"]):
+        if is_off(k["yaw_shaper"]):
             psi_d, dpsi_d, ddpsi_d, shaper_next = psi_raw, rd[3], rdd[3], m["yaw_shaper"]
         else:
             # (a share of 0 given at run time passes the planner's reference through: fhan needs r > 0)
@@ -349,7 +340,7 @@ class CascadeController:
         # the tilt cap, and the thrust the rotors have left once the vertical demand is met (vertical priority:
         # a horizontal demand beyond it would saturate the thrust and cost height)
         tilt_room = uzg * math.tan(lim.tilt_max)
-        if not _is_off(k["vertical_priority"]):
+        if not is_off(k["vertical_priority"]):
             a_max = lim.U1_max / q["m"]
             # (floored at 1e-12 m²/s⁴ inside the root: at 0 its slope is infinite and the NLP's gradient NaN)
             room = ca.sqrt(ca.fmax(a_max ** 2 - uzg ** 2, 1e-12)) + (1 - k["vertical_priority"]) * 1e300
@@ -386,13 +377,13 @@ class CascadeController:
         # limits per axis, then allocated to the rotors with priority
         demand = ca.vertcat(U1_raw, u_a)
         within = allocation.box(demand, params).wrench
-        sent = within if moments == "euler" else self.body_moments(x_measured, within, p_nom, k["ff_body"])
+        sent = within if moments == "euler" else plant.body_moments(x_measured, within, p_nom, k["ff_body"])
         alloc = allocation.allocate(allocation.box(sent, params).wrench, params)
         U = alloc.wrench
         # the demand not delivered (0 where the rotors give what was asked); in body moments the cut after the
         # map is taken about the body axes, the Euler axes' to first order near level flight
         cut = demand - within + (sent - U)
-        if not _is_off(k["antiwindup"]):
+        if not is_off(k["antiwindup"]):
             # the position loop's delivered acceleration (the thrust's share of its demand along the commanded
             # direction) and the attitude loop's delivered moments: the integrators see them
             # (the vertical one compared as uz + g: exactly 0 when nothing is cut, where uz − (uz + g − g) is not)

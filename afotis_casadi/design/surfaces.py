@@ -22,7 +22,7 @@ def _symbolic(x):
     return isinstance(x, (ca.SX, ca.MX)) and not x.is_constant()
 
 
-def _off(x):
+def is_off(x):
     """Whether a width or level ``x`` switches its feature off: ``None``, or a numeric or constant 0 (a switch
     gain built as a constant, ``Simulator(off=…)``); a vector (a gain per channel) only when every entry is."""
     return x is None or (not _symbolic(x) and not np.any(ca.DM(x).full()))
@@ -51,7 +51,7 @@ def sig(e, gamma, width=None):
     casadi.SX
     """
     pure = ca.sign(e) * (ca.fabs(e) + 1e-300) ** gamma
-    if _off(width):
+    if is_off(width):
         return pure
     if _symbolic(width):
         d = ca.fmax(width, _WIDTH_FLOOR)
@@ -81,7 +81,7 @@ def sat(e, level=None):
     -------
     casadi.SX
     """
-    if _off(level):
+    if is_off(level):
         return e
     # a symbolic level, or one per channel with a 0 entry (``emax_z = 0``), takes the guarded form
     symbolic = _symbolic(level) or not np.all(ca.DM(level).full())
