@@ -170,6 +170,10 @@ def main():
                          "last column then shows what that changes against the host's float build")
     ap.add_argument("--gain", action="append", default=[], metavar="NAME=VALUE",
                     help="a gain override of the generated set (repeatable)")
+    ap.add_argument("--tunable", default="none",
+                    help="runtime gains, as afotis codegen --tunable (default none: every gain a literal; the "
+                         "Crazyflie app's default is 'default')")
+    ap.add_argument("--log", action="store_true", help="also output the law's internals (the Crazyflie app's log)")
     a = ap.parse_args()
     try:
         gains = parse_gains(a.gain)
@@ -180,14 +184,14 @@ def main():
         raise SystemExit("needs arm-none-eabi-gcc (Debian: apt install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     gcc = subprocess.run(["arm-none-eabi-gcc", "--version"], capture_output=True, text=True).stdout.splitlines()[0]
     print(f"compiler: {gcc}; flags: {' '.join(M4F)}; emulator: unicorn Cortex-M4; {a.steps} S1 steps each; {a.real}; "
-          f"vehicle {a.vehicle}")
+          f"vehicle {a.vehicle}; runtime gains {a.tunable}, log {'on' if a.log else 'off'}")
     print(f"{'controller':<10} {'instr/step':>10} {'max':>6} {'image .text':>11} {'ctrl .text':>10} {'.data':>6} "
           f"{'.bss':>6} {'struct B':>8} {'stack B':>7} {'struct+stack':>12} {'vfma':>5} {'max |ΔU|/U_max':>14}")
     with tempfile.TemporaryDirectory() as tmp:
         for name in a.controllers.split(","):
             ctrl, params, h, moments = setup(name, a.vehicle)
             folder = codegen.generate(ctrl, Path(tmp) / name, gains=gains or None, real=a.real, h=h, params=params,
-                                      moments=moments)
+                                      moments=moments, tunable=a.tunable, log=a.log)
             states, refs = recorded_flight(name, a.steps, a.vehicle)
             write_data(folder, states, refs)
             elf, sizes, syms = cross_compile(folder)

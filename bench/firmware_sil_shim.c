@@ -24,7 +24,7 @@
 #include "stabilizer_types.h"
 #define ARM_LENGTH 0.046f
 #define THRUST_MAX 0.12f
-#define THRUST2TORQUE 0.0069928948992470565f
+#define THRUST2TORQUE SIL_THRUST2TORQUE  /* the vehicle's (bench/firmware_sil.py VEHICLES) */
 typedef union { int32_t list[4]; } motors_thrust_uncapped_t;
 typedef union { uint16_t list[4]; } motors_thrust_pwm_t;
 static void powerDistribution(const control_t *control, motors_thrust_uncapped_t *out)
@@ -57,7 +57,74 @@ void controllerOutOfTreeInit(void);
 void controllerOutOfTree(control_t *control, const setpoint_t *setpoint, const sensorData_t *sensors,
                          const state_t *state, const stabilizerStep_t stabilizerStep);
 
+#include "param.h"
+#include "afotis_ctrl.h"
+const struct param_s *afotis_cf_param_table(void);
+const afotis_ctrl_t *afotis_cf_controller(void);
+
 enum { SIL_PID, SIL_MELLINGER, SIL_BRESCIANINI, SIL_LEE, SIL_OOT };
+
+/* The app's float parameter `name` of its group set to `value` as the firmware's param task does it
+ * (param_logic.c: paramSet writes the value at the entry's address, then paramNotifyChanged calls the entry's
+ * callback). Returns 0, or -1 when the group has no such float parameter. */
+int sil_param_set(const char *name, float value)
+{
+    const struct param_s *q = afotis_cf_param_table();
+    for (++q; !(q->type & PARAM_GROUP); ++q) {
+        if (strcmp(q->name, name) == 0 && q->type == (PARAM_FLOAT & 0xFF)) {
+            *(float *)q->address = value;
+            if (q->callback) q->callback();
+            return 0;
+        }
+    }
+    return -1;
+}
+
+/* the parameter's value as a read through the param interface sees it (NaN when there is none) */
+float sil_param_get(const char *name)
+{
+    const struct param_s *q = afotis_cf_param_table();
+    for (++q; !(q->type & PARAM_GROUP); ++q)
+        if (strcmp(q->name, name) == 0) return *(const float *)q->address;
+    return NAN;
+}
+
+#if defined(AFOTIS_CF_TABLES) && !defined(UNIT_TEST_MODE)
+#include "log.h"
+const struct log_s *afotis_cf_log_table(void);
+/* a log variable of the app's group by name, as cflib reads it: at the address its LOG_ADD entry gives */
+float sil_log_get(const char *name)
+{
+    const struct log_s *q = afotis_cf_log_table();
+    for (++q; !(q->type & LOG_GROUP); ++q) {
+        if (strcmp(q->name, name) == 0)
+            return q->type == LOG_FLOAT ? *(const float *)q->address : (float)*(const uint32_t *)q->address;
+    }
+    return NAN;
+}
+#else
+/* a log variable by name (the firmware's UNIT_TEST_MODE builds no log table: read where the LOG_ADD entries
+ * point, the controller's log and counters) */
+extern uint32_t afotis_cf_gain_rejects;
+float sil_log_get(const char *name)
+{
+    int i;
+    if (strcmp(name, "gain_rej") == 0) return (float)afotis_cf_gain_rejects;
+    if (strcmp(name, "rejected") == 0) return (float)afotis_cf_controller()->rejected;
+    for (i = 0; i < AFOTIS_N_LOG; ++i)
+        if (strcmp(afotis_ctrl_log_names[i], name) == 0) return afotis_ctrl_log(afotis_cf_controller())[i];
+    return NAN;
+}
+#endif
+
+/* the app's controller: the gains in force, its log (the log group's variables) and its memory, copied out */
+void sil_ctrl_state(float *gains, float *log, float *mem)
+{
+    const afotis_ctrl_t *ct = afotis_cf_controller();
+    memcpy(gains, afotis_ctrl_gains(ct), sizeof(float) * AFOTIS_N_GAINS);
+    memcpy(log, afotis_ctrl_log(ct), sizeof(float) * AFOTIS_N_LOG);
+    memcpy(mem, afotis_ctrl_memory(ct), sizeof(float) * AFOTIS_N_MEM);
+}
 
 static const float RAD2DEG = 57.29577951308232f;
 /* the stabilizer's control_t lives across ticks: a controller that runs at a divided rate leaves it as it was */

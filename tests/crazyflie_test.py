@@ -340,3 +340,26 @@ def test_firmware_sil_cases_fly_through_the_stand_in(app, tmp_path):
     assert runs["levelout"]["sink"] < 0.3 and runs["velocity"]["sink"] < 0.3
     assert runs["step"]["chattering"] <= 2 and runs["circle"]["chattering"] <= 2
     assert runs["circle"]["IAE_pos"] < 0.5  # the firmware's Mellinger takes 0.52 m·s on rotorpy (README)
+
+
+def test_gains_as_firmware_parameters_and_internals_as_log_variables(app, tmp_path):
+    """The app's parameter group through the parameter interface (the SIL shim writes as the firmware's param task
+    does: the value, then the entry's callback): a gain written mid-flight is flown from the controller's next
+    step (within one control period), an out-of-domain value is refused and reads back as the gain in force, and
+    the logged k̂ (read through the log group's table, as cflib does) equals the controller's memory."""
+    fs = _firmware_sil()
+    out, _ = app
+    meta = json.loads((out / "controller.json").read_text())
+    assert [g["name"] for g in meta["runtime_gains"]] == list(codegen.default_tunable(controllers.get("afotismc")))
+    lib = fs.build(None, out / "src", tmp_path / "build", standin=STANDIN)
+    q = vehicles.params("crazyflie")
+    params = fs.vehicle_params({"mass": q.m, "Ixx": q.Ix, "Iyy": q.Iy, "Izz": q.Iz, "k_eta": q.b, "k_m": q.d,
+                                "tau_m": q.tau_m, "rotor_speed_min": q.omega_min, "rotor_speed_max": q.omega_max,
+                                "rotor_directions": np.array([1, -1, 1, -1])})
+    seen = fs.param_check(lib, meta, params, plant=fs.RigidBody)
+    divider = meta["target"]["divider"]
+    assert seen["applied_tick"] is not None and 0 <= seen["applied_tick"] - seen["set_tick"] < divider
+    assert seen["read_after_refusal"] == pytest.approx(seen["value"], rel=1e-6)  # the value in force, not NaN
+    assert seen["gain_rejects"] == 1
+    assert seen["khat_log_vs_memory"] == 0.0
+    assert seen["flight"]["diverged"] is None

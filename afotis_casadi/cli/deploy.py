@@ -44,6 +44,10 @@ def _add_codegen(sub):
     p.add_argument("--target", default="host", metavar="{host,crazyflie}",
                    help="host: the C folder with demo, fuzz driver and Makefile (default); crazyflie: a Crazyflie "
                         "out-of-tree controller app (float, --vehicle crazyflie unless given)")
+    p.add_argument("--tunable", metavar="NAMES",
+                   help="gains kept as runtime data (PREFIXctrl_set_gains; the Crazyflie app's firmware parameters): "
+                        "comma-separated names, 'default' (the gains tuning adjusts), 'all' (every gain but the "
+                        "switches) or 'none' (default: 'default' for --target crazyflie, 'none' for host)")
     p.set_defaults(vehicle=None)
     p.add_argument("--out", required=True, help="output folder (created; must not hold other files)")
     p.add_argument("--build", action="store_true", help="also run make (demo, static library; host target)")
@@ -80,6 +84,8 @@ def cmd_codegen(args):
                                            else scenarios.get("S5").loop.control_period)
     moments = args.moments or vehicles.default_moments(args.vehicle)
     pre = codegen.check_prefix(args.prefix)
+    tunable = codegen.check_tunable(ctrl, args.tunable or ("default" if args.target == "crazyflie" else "none"))
+    log = args.target == "crazyflie"
     codegen.check_target(args.target, args.real, h)  # the target's own needs, and the output folder, before
     codegen.check_output_folder(args.out)  # the preflight's seconds of work
     if args.no_preflight:
@@ -90,7 +96,7 @@ def cmd_codegen(args):
         say = (lambda msg: print(f"preflight: {msg}", file=sys.stderr, flush=True)) \
             if not args.quiet and sys.stderr.isatty() else None
         res = preflight.preflight(ctrl, gains, real=args.real, h=h, params=params, moments=moments, prefix=pre,
-                                  progress=say)
+                                  progress=say, tunable=tunable, log=log)
         if not res.passed:
             # the shipped sets are tuned in the model's Euler torques: body moments fly another loop
             retune = (f"afotis tune --controller {args.controller} --vehicle {args.vehicle} --moments body"
@@ -98,13 +104,16 @@ def cmd_codegen(args):
             raise preflight.PreflightError(preflight.refusal(res, retune))
         record = res.to_dict()
     out = codegen.generate(ctrl, args.out, gains=gains, real=args.real, h=h, params=params, moments=moments,
-                           prefix=pre, target=args.target, preflight=record)
+                           prefix=pre, target=args.target, preflight=record, tunable=tunable, log=log)
     if args.build:
         codegen.build(out, "all")
     meta = json.loads((out / "controller.json").read_text())
     print(f"wrote {out}/: {ctrl.name} ({args.real}, {args.vehicle}, h = {h:g} s, {moments} moments), "
           f"{len(meta['initial_memory'])} memory reals, "
           f"{meta['instructions']} operations per step" + (f"; built {pre}demo, lib{pre}ctrl.a" if args.build else ""))
+    if tunable:
+        group = f"; parameter group {codegen.crazyflie_group(pre)}" if args.target == "crazyflie" else ""
+        print(f"runtime gains ({pre}ctrl_set_gains{group}): {', '.join(tunable)}")
     print(f"preflight: {codegen.preflight_text(record)}")
     if args.target == "crazyflie":
         print(f"Crazyflie app: make -C {out} CRAZYFLIE_BASE=/path/to/crazyflie-firmware && make -C {out} cload "

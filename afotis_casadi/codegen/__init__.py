@@ -3,6 +3,9 @@
 :func:`controller_function` builds the controller alone as a CasADi Function
 ``(state[12], ref[12], mem, t) → (U[4], mem⁺)`` with the gains, nominal parameters and step period baked in
 as constants (CasADi folds every gain-dependent coefficient, e.g. the Oustaloup sections of a tunable α).
+:func:`controller_functions` can keep chosen gains as runtime data instead: the step then takes ``theta``, every
+sub-graph that depends on those gains alone (CasADi's ``extract_parametric``), computed by a second Function when
+the gains change; and it can also output the law's internals (``log``: s, k̂, rotor thrusts, saturation).
 The memory is the controller memory of :meth:`CascadeController.memory_layout`; the time ``t = k h`` comes
 from an integer step counter ``k`` kept in two 32-bit words by the C wrapper (it never freezes: 2⁶⁴ steps
 is 5.8e8 years at 1 kHz, and a float clock summing ``h`` would drift).
@@ -25,7 +28,16 @@ from ..errors import CodegenError
 from ..model.plant import MOMENTS, check_moments
 from .bindings import CompiledController, step_time
 from .build import build
-from .function import PREFIX, check_prefix, controller_function
+from .function import (
+           LOG_SIGNALS,
+           PREFIX,
+           ControllerFunctions,
+           check_prefix,
+           check_tunable,
+           controller_function,
+           controller_functions,
+           default_tunable,
+)
 from .generate import (
            CRAZYFLIE_LOOP_HZ,
            HOST_TOOLS,
@@ -35,6 +47,7 @@ from .generate import (
            TEMPLATES,
            check_output_folder,
            check_target,
+           crazyflie_group,
            generate,
            preflight_text,
 )
@@ -52,8 +65,10 @@ from .passes import (
 )
 from .verify import CasadiController
 
-__all__ = ["CRAZYFLIE_LOOP_HZ", "FAST_ATAN", "FAST_POWF", "FAST_TRIG", "HOST_TOOLS", "INPUT_MAX", "MOMENTS", "PREFIX",
-           "REALS", "TARGETS", "TEMPLATES", "CasadiController", "CodegenError", "CompiledController",
-           "accumulate_check", "build", "check_moments", "check_output_folder", "check_prefix", "check_target",
-           "controller_function", "fast_powf", "fast_trig", "generate", "pair_sincos", "preflight_text",
+__all__ = ["CRAZYFLIE_LOOP_HZ", "FAST_ATAN", "FAST_POWF", "FAST_TRIG", "HOST_TOOLS", "INPUT_MAX", "LOG_SIGNALS",
+           "MOMENTS", "PREFIX", "REALS", "TARGETS", "TEMPLATES", "CasadiController", "CodegenError",
+           "CompiledController", "ControllerFunctions", "accumulate_check", "build", "check_moments",
+           "check_output_folder", "check_prefix",
+           "check_target", "check_tunable", "controller_function", "controller_functions", "crazyflie_group",
+           "default_tunable", "fast_powf", "fast_trig", "generate", "pair_sincos", "preflight_text",
            "shortest_literals", "silence_unused_parameters", "step_time", "to_float"]

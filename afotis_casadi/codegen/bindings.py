@@ -43,6 +43,16 @@ class CompiledController:
         self._set_steps.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_uint32]
         self._init = fn("init")
         self._ptr = ptr
+        self.tunable = tuple(g["name"] for g in meta.get("runtime_gains", ()))
+        self.log_names = tuple(meta.get("log", ()))
+        if self.tunable:
+            self._set_gains = fn("set_gains")
+            self._set_gains.argtypes = [ctypes.c_void_p, ptr, ctypes.POINTER(ctypes.c_uint32)]
+            self._gains = fn("gains")
+            self._gains.argtypes, self._gains.restype = [ctypes.c_void_p], ptr
+        if self.log_names:
+            self._log = fn("log")
+            self._log.argtypes, self._log.restype = [ctypes.c_void_p], ptr
         self.init()
 
     def init(self):
@@ -63,6 +73,35 @@ class CompiledController:
     def set_steps(self, k):
         """Set the step counter to ``k`` (0 ≤ k < 2⁶⁴)."""
         self._set_steps(self._buf, k >> 32, k & 0xFFFFFFFF)
+
+    @property
+    def gains(self):
+        """The runtime gains in force (``{prefix}ctrl_gains``), by name."""
+        if not self.tunable:
+            return {}
+        v = np.ctypeslib.as_array(self._gains(self._buf), shape=(len(self.tunable),)).astype(float)
+        return dict(zip(self.tunable, v))
+
+    def set_gains(self, values):
+        """``{prefix}ctrl_set_gains`` with ``values`` (a dict of runtime gains; the others keep theirs); returns
+        ``(status, index of the first bad gain or None)``."""
+        import ctypes
+        unknown = sorted(set(values) - set(self.tunable))
+        if unknown:
+            raise ValueError(f"{unknown[0]!r} is not a runtime gain of this controller (runtime gains: "
+                             f"{', '.join(self.tunable) or 'none'})")
+        g = np.array([values.get(n, v) for n, v in self.gains.items()], dtype=self.dtype)
+        which = ctypes.c_uint32(0)
+        st = self._set_gains(self._buf, g.ctypes.data_as(self._ptr), ctypes.byref(which))
+        return st, (int(which.value) if st else None)
+
+    @property
+    def log(self):
+        """The law's internals of the last step (``{prefix}ctrl_log``), by name."""
+        if not self.log_names:
+            return {}
+        v = np.ctypeslib.as_array(self._log(self._buf), shape=(len(self.log_names),)).astype(float)
+        return dict(zip(self.log_names, v))
 
     def step(self, state, ref):
         """One step; returns ``(U, status)``."""

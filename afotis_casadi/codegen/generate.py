@@ -15,7 +15,7 @@ from ..files import atomic_folder, check_writable, refuse_current_folder
 from ..model.params import NOMINAL, QuadParams
 from ..resources import templates
 from ..sim.csource import drop_null_checks, fused_selects, inline_min_max, scheduled, static_helpers
-from .function import _MOMENTS_DOC, PREFIX, controller_function
+from .function import _MOMENTS_DOC, PREFIX, ControllerFunctions, controller_functions
 from .passes import (
     _bits,
     _literal,
@@ -29,12 +29,6 @@ from .passes import (
 )
 
 TEMPLATES = templates()
-
-
-TEMPLATES = templates()
-REALS = ("double", "float")
-
-
 REALS = ("double", "float")
 INPUT_MAX = 1e6
 
@@ -90,7 +84,8 @@ def vehicle_limits(params: QuadParams) -> dict:
 
 
 def generate(controller: CascadeController, out_dir, gains=None, real="double", h=1e-3,
-             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None) -> Path:
+             params: QuadParams = NOMINAL, moments="euler", prefix=PREFIX, target="host", preflight=None,
+             tunable=None, log=None) -> Path:
     """Write the C controller folder to ``out_dir`` (created; refused if it holds other files).
 
     Parameters
@@ -120,6 +115,13 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
     preflight : dict, optional
         The record of :mod:`afotis_casadi.codegen.preflight` (``PreflightResult.to_dict()``, or
         ``{"flown": False}``), stated in ``controller.json``, the header and the Crazyflie README.
+    tunable : str or sequence of str, optional
+        The gains that stay data at run time (``PREFIXctrl_set_gains``; the Crazyflie app's parameter group):
+        names, ``"default"`` (those tuning adjusts), ``"all"`` (every gain but the switches) or ``"none"``.
+        Default: ``"default"`` for the Crazyflie target, ``"none"`` (every gain a literal) for the host.
+    log : bool, optional
+        Keep the law's internals of each step (``PREFIXctrl_log``: s per channel, k̂, rotor thrusts, saturation
+        counts; the Crazyflie app's log group). Default: on for the Crazyflie target, off for the host.
 
     Returns
     -------
@@ -132,21 +134,26 @@ def generate(controller: CascadeController, out_dir, gains=None, real="double", 
         raise CodegenError(f"C templates not found at {TEMPLATES} (a broken installation: reinstall afotis-casadi)")
     out = check_output_folder(out_dir)
     check_target(target, real, h)
-    f, mem0, layout = controller_function(controller, gains, params, h, moments, prefix)
+    if tunable is None:
+        tunable = "default" if target == "crazyflie" else "none"
+    if log is None:
+        log = target == "crazyflie"
+    fns = controller_functions(controller, gains, params, h, moments, prefix, tunable, log)
     with atomic_folder(out, "output folder") as tmp:
         if target == "host":
-            _write(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=preflight)
+            _write(tmp, controller, fns, gains, real, h, params, moments, prefix, preflight=preflight)
         else:
-            _write_crazyflie(tmp, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight)
+            _write_crazyflie(tmp, controller, fns, gains, real, h, params, moments, prefix, preflight)
     return out
 
 
-def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix, preflight=None):
+def _write_crazyflie(out, controller, fns: ControllerFunctions, gains, real, h, params, moments, prefix,
+                     preflight=None):
     """The Crazyflie app folder: the controller's C in ``src/`` with the adapter, the OOT build files."""
     src = out / "src"
     src.mkdir()
-    _write(src, controller, f, mem0, layout, gains, real, h, params, moments, prefix, host_tools=False,
-           preflight=preflight)
+    _write(src, controller, fns, gains, real, h, params, moments, prefix, host_tools=False, preflight=preflight)
+    mem0 = fns.initial_memory
     (src / "controller.json").replace(out / "controller.json")
     meta = json.loads((out / "controller.json").read_text())
     divider = int(round(h * CRAZYFLIE_LOOP_HZ))
@@ -155,13 +162,99 @@ def _write_crazyflie(out, controller, f, mem0, layout, gains, real, h, params, m
     n_alloc = max(1, len(mem0))
     fields = dict(version=__version__, controller=controller.name, p=prefix, P=prefix.upper(), h=repr(h),
                   divider=divider, rate_hz=f"{CRAZYFLIE_LOOP_HZ / divider:g}", moments=_MOMENTS_DOC[moments],
-                  struct_bytes=4 * (2 * n_alloc + 4), preflight=preflight_text(preflight, markdown=True))
+                  struct_bytes=_struct_bytes(fns, n_alloc), preflight=preflight_text(preflight, markdown=True),
+                  **_crazyflie_groups(fns, prefix))
     tpl = TEMPLATES / "crazyflie"
     for name, target in (("Makefile.in", out / "Makefile"), ("Kbuild.in", out / "Kbuild"),
                          ("app-config.in", out / "app-config"), ("README.md.in", out / "README.md"),
                          ("src_Kbuild.in", src / "Kbuild"), ("cf_app.c.in", src / f"{prefix}cf_app.c"),
                          ("cf_controller.c.in", src / f"{prefix}cf_controller.c")):
         target.write_text((tpl / name).read_text().format(**fields))
+
+
+def _parts(fns: ControllerFunctions, real, prefix, source) -> dict:
+    """The template fields of the runtime gains and the log (``parts/``): empty where the law has neither."""
+    P, lit, tpl = prefix.upper(), (lambda v: _literal(v, real)), TEMPLATES / "parts"
+    fields = dict(gains_defines="", gains_api="", gains_impl="", log_defines="", log_api="", log_impl="",
+                  extra_fields="", init_gains="", theta_arg="", log_res="", n_arg=4, n_res=3,
+                  gains_note="every gain a literal", baked="gains")
+    c_name = lambda n: n.upper().replace("-", "_")
+    if fns.tunable:
+        sz_w, sz_iw = _work_sizes(source, f"{prefix}ctrl_gains_casadi")
+        if sz_w or sz_iw:
+            raise CodegenError(f"the runtime gains' function needs a work vector ({sz_w}, {sz_iw}): not supported")
+        big = 3.4028234663852886e38 if real == "float" else 1.7976931348623157e308
+        hi = [(d.upper, d.closed_upper) if d.upper != float("inf") else (big, True) for d in fns.domains]
+        g = dict(p=prefix, P=P, n_gains=len(fns.tunable), n_theta=fns.theta.nnz_out(0),
+                 gain_list=", ".join(fns.tunable),
+                 gain_index_defines="\n".join(f"#define {P}GAIN_{c_name(n)} {i}" for i, n in enumerate(fns.tunable)),
+                 gain_names=", ".join(f'"{n}"' for n in fns.tunable), gains0=", ".join(lit(v) for v in fns.gains0),
+                 gain_lo=", ".join(lit(d.lower) for d in fns.domains), gain_hi=", ".join(lit(v) for v, _ in hi),
+                 gain_closed=", ".join(str(int(d.closed_lower) + 2 * int(c)) for d, (_, c) in zip(fns.domains, hi)),
+                 domain_text="; ".join(f"{d.name} {'[' if d.closed_lower else '('}{d.lower:g}, {d.upper:g}"
+                                       f"{']' if d.closed_upper else ')'}" for d in fns.domains),
+                 gains_iw_arg="0", gains_w_arg="0")
+        for key, name in (("gains_defines", "gains_defines.h.in"), ("gains_api", "gains_api.h.in"),
+                          ("gains_impl", "gains.c.in")):
+            fields[key] = (tpl / name).read_text().format(**g)
+        fields.update(extra_fields=f"    {prefix}real gains[{P}N_GAINS];       /* the runtime gains in force */\n"
+                                   f"    {prefix}real theta[2][{P}N_THETA];   /* their derived values: theta[tcur] in "
+                                   f"force, the other a candidate */\n    uint32_t tcur;\n",
+                      init_gains=f"\n    (void){prefix}gains_apply(c, {prefix}ctrl_gains0, 0);  /* theta of the "
+                                 f"generated gains */",
+                      theta_arg="\n    arg[4] = c->theta[c->tcur & 1u];", n_arg=5,
+                      gains_note=f"the runtime ones: {prefix}ctrl_gains0", baked="the other gains")
+    if fns.log_names:
+        g = dict(p=prefix, P=P, n_log=len(fns.log_names), log_list=", ".join(fns.log_names),
+                 log_index_defines="\n".join(f"#define {P}LOG_{c_name(n)} {i}" for i, n in enumerate(fns.log_names)),
+                 log_names=", ".join(f'"{n}"' for n in fns.log_names))
+        for key, name in (("log_defines", "log_defines.h.in"), ("log_api", "log_api.h.in"), ("log_impl", "log.c.in")):
+            fields[key] = (tpl / name).read_text().format(**g)
+        fields["extra_fields"] += f"    {prefix}real log[{P}N_LOG];          /* the law's internals, last step */\n"
+        fields.update(log_res="\n    res[3] = c->log;", n_res=4)
+    return fields
+
+
+def _struct_bytes(fns: ControllerFunctions, n_alloc) -> int:
+    """sizeof the float controller struct (no work vector): memory ×2, counters, and the gains' and log's arrays."""
+    n_theta = fns.theta.nnz_out(0) if fns.theta is not None else 0
+    return 4 * (2 * n_alloc + 4 + (len(fns.tunable) + 2 * n_theta + 1 if fns.tunable else 0) + len(fns.log_names))
+
+
+def crazyflie_group(prefix) -> str:
+    """The firmware parameter group of a generated app (its log group adds ``log``): the prefix without its
+    trailing underscores (``afotis_`` → ``afotis``)."""
+    return prefix.rstrip("_") or "afotis"
+
+
+def _crazyflie_groups(fns: ControllerFunctions, prefix) -> dict:
+    """The adapter's template fields for its parameter and log groups (``parts/cf_*.c.in``)."""
+    P, group, tpl = prefix.upper(), crazyflie_group(prefix), TEMPLATES / "parts"
+    c_name = lambda n: n.upper().replace("-", "_")
+    fields = dict(params_block="", log_block="", init_params="", step_params="", group=group,
+                  param_text="none (every gain a literal)", log_text="none")
+    if fns.tunable:
+        entries = "\n".join(f"PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, {n}, &{prefix}cf_param[{P}GAIN_{c_name(n)}], "
+                            f"&{prefix}cf_gains_changed)" for n in fns.tunable)
+        fields["params_block"] = (tpl / "cf_params.c.in").read_text().format(
+            p=prefix, P=P, group=group, first=fns.tunable[0], param_entries=entries,
+            gains0=", ".join(_literal(v, "float") for v in fns.gains0))
+        fields.update(init_params=f"\n    {prefix}cf_apply_params();  /* the parameters' gains: they persist across "
+                                  f"take-offs */",
+                      step_params=f"\n        if ({prefix}cf_param_dirty) {prefix}cf_apply_params();  /* written "
+                                  f"since the last step */",
+                      param_text=", ".join(f"`{group}.{n}`" for n in fns.tunable))
+    if fns.log_names:
+        rows = [f"LOG_ADD(LOG_FLOAT, {n}, &{prefix}cf_ctrl.log[{P}LOG_{c_name(n)}])" for n in fns.log_names]
+        rows += [f"LOG_ADD(LOG_FLOAT, U{i + 1}, &{prefix}cf_U[{i}])" for i in range(4)]
+        rows.append(f"LOG_ADD(LOG_UINT32, rejected, &{prefix}cf_ctrl.rejected)")
+        if fns.tunable:
+            rows.append(f"LOG_ADD(LOG_UINT32, gain_rej, &{prefix}cf_gain_rejects)")
+        fields["log_block"] = (tpl / "cf_log.c.in").read_text().format(p=prefix, P=P, group=group,
+                                                                         log_entries="\n".join(rows))
+        names = [*fns.log_names, "U1", "U2", "U3", "U4", "rejected"] + (["gain_rej"] if fns.tunable else [])
+        fields["log_text"] = ", ".join(f"`{group}log.{n}`" for n in names)
+    return fields
 
 
 #: the host tools among the templates (left out of a firmware app's sources)
@@ -184,11 +277,14 @@ def preflight_text(record, markdown=False) -> str:
     return ("**" + text.replace(" — ", "** — ", 1)) if markdown else text
 
 
-def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, prefix=PREFIX, host_tools=True,
-           preflight=None):
+def _write(out, controller, fns: ControllerFunctions, gains, real, h, params, moments, prefix=PREFIX,
+           host_tools=True, preflight=None):
+    f, mem0, layout = fns.step, fns.initial_memory, fns.layout
     name = f"{prefix}ctrl_casadi"
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": True, "casadi_real": "double", "casadi_int": "int"})
-    cg.add(f)
+    cg.add(f)  # first: casadi_f0, the step the passes rewrite
+    if fns.theta is not None:
+        cg.add(fns.theta)
     cg.generate(str(out) + "/")
     for fname in (f"{name}.c", f"{name}.h"):
         p = out / fname
@@ -217,8 +313,10 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
     limits = vehicle_limits(params)
     defines = "\n".join(f"#define {P}{n.upper()} {lit(v)}  /* {LIMIT_UNITS[n]} */" for n, v in limits.items()
                          if v is not None)
+    source = (out / f"{name}.c").read_text()
+    parts = _parts(fns, real, prefix, source)
     fields = dict(version=__version__, controller=controller.name, real=real, h=repr(h), h_lit=lit(h),
-                  p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work,
+                  p=prefix, P=P, n_mem=len(mem0), n_mem_alloc=max(1, len(mem0)), work_fields=work, **parts,
                   w_arg="c->w" if sz_w else "0", iw_arg="c->iw" if sz_iw else "0",
                   input_max_lit=lit(INPUT_MAX),
                   abs_mask=("0x7fffffff" if real == "float" else "0x7fffffffffffffff") + u,
@@ -251,7 +349,12 @@ def _write(out, controller, f, mem0, layout, gains, real, h, params, moments, pr
         (out / target).write_text(tpl.read_text().format(**fields))
     meta = {"controller": controller.name, "description": controller.description, "real": real, "h": h,
             "moments": moments, "prefix": prefix, "time": "t = k h, k = k_hi 2^32 + k_lo (uint32 words)",
-            "gains": controller.gains(gains), "memory_layout": layout, "initial_memory": mem0.tolist(),
+            "gains": controller.gains(gains), "memory_layout": layout,
+            "runtime_gains": [{"name": d.name, "value": float(v), "lower": d.lower, "upper": d.upper,
+                               "closed_lower": d.closed_lower, "closed_upper": d.closed_upper}
+                              for d, v in zip(fns.domains, fns.gains0)],
+            "theta_size": fns.theta.nnz_out(0) if fns.theta is not None else 0, "log": list(fns.log_names),
+            "initial_memory": mem0.tolist(),
             "limits": {n: {"value": v, "unit": LIMIT_UNITS[n]} for n, v in limits.items() if v is not None},
             "safe_command": [params.m * params.g, 0, 0, 0], "input_max": INPUT_MAX, "instructions": f.n_instructions(),
             "generator": f"afotis-casadi {__version__}, CasADi {ca.__version__}"}

@@ -199,15 +199,16 @@ def fly(compiled, controller, params, period, moments="euler") -> PreflightResul
 
 
 def preflight(controller, gains=None, real="double", h=1e-3, params=None, moments="euler", prefix="afotis_",
-              progress=None) -> PreflightResult:
+              progress=None, tunable=None, log=None) -> PreflightResult:
     """Generate the host C of the request in a private temporary folder, compile it and :func:`fly` it.
 
     Parameters
     ----------
     controller : CascadeController
         The controller ``afotis codegen`` is asked to generate.
-    gains, real, h, params, moments, prefix
-        As for :func:`afotis_casadi.codegen.generate.generate` (``params``: default the paper's vehicle).
+    gains, real, h, params, moments, prefix, tunable, log
+        As for :func:`afotis_casadi.codegen.generate.generate` (``params``: default the paper's vehicle): the
+        code flown is the code written, runtime gains and log included.
     progress : callable, optional
         ``progress(text)`` at each stage (compiling, flying).
 
@@ -221,7 +222,7 @@ def preflight(controller, gains=None, real="double", h=1e-3, params=None, moment
         if progress:
             progress("compiling the generated C")
         folder = codegen.generate(controller, f"{tmp}/c", gains=gains, real=real, h=h, params=params,
-                                  moments=moments, prefix=prefix)
+                                  moments=moments, prefix=prefix, tunable=tunable, log=log)
         compiled = codegen.CompiledController(folder)
         if progress:
             progress("flying it")

@@ -5,7 +5,7 @@ import numpy as np
 
 from ..model.params import NOMINAL, QuadParams
 from .bindings import step_time
-from .function import controller_function
+from .function import check_runtime_gains, controller_functions
 from .generate import INPUT_MAX
 
 
@@ -14,8 +14,11 @@ class CasadiController:
     against (same graph, same constants); mirrors :class:`CompiledController`'s validation, memory commit
     and step counter (advanced by every call, rejected or not)."""
 
-    def __init__(self, controller, gains=None, params: QuadParams = NOMINAL, h=1e-3, moments="euler"):
-        self.f, self.mem0, _ = controller_function(controller, gains, params, h, moments)
+    def __init__(self, controller, gains=None, params: QuadParams = NOMINAL, h=1e-3, moments="euler", tunable=(),
+                 log=False):
+        self.fns = controller_functions(controller, gains, params, h, moments, tunable=tunable, log=log)
+        self.f, self.mem0 = self.fns.step, self.fns.initial_memory
+        self.tunable, self.log_names = self.fns.tunable, self.fns.log_names
         self.h = h
         self.safe = np.array([params.m * params.g, 0, 0, 0])
         self.dtype = np.float64
@@ -28,6 +31,14 @@ class CasadiController:
         self._buf.set_res(1, memoryview(self._mem_next))
         self._check = np.zeros(1)
         self._buf.set_res(2, memoryview(self._check))
+        self._log = np.zeros(len(self.log_names))
+        if self.log_names:
+            self._buf.set_res(3, memoryview(self._log))
+        self._gains = self.fns.gains0.copy()
+        self._theta = np.zeros(self.fns.theta.nnz_out(0) if self.tunable else 0)
+        if self.tunable:
+            self._buf.set_arg(4, memoryview(self._theta))
+            self.set_gains({})
         self.k = 0
 
     def init(self):
@@ -39,6 +50,30 @@ class CasadiController:
     def memory(self):
         """Copy of the controller memory."""
         return self._mem.copy()
+
+    @property
+    def gains(self):
+        """The runtime gains in force, by name."""
+        return dict(zip(self.tunable, self._gains))
+
+    @property
+    def log(self):
+        """The law's internals of the last step, by name."""
+        return dict(zip(self.log_names, self._log))
+
+    def set_gains(self, values):
+        """Set runtime gains (a dict; the others keep theirs) as ``{prefix}ctrl_set_gains`` does: each checked
+        against its domain (a :class:`~afotis_casadi.errors.ParameterError` names a bad one), the derived values
+        ``theta`` computed, the memory kept."""
+        unknown = sorted(set(values) - set(self.tunable))
+        if unknown:
+            raise ValueError(f"{unknown[0]!r} is not a runtime gain of this controller (runtime gains: "
+                             f"{', '.join(self.tunable) or 'none'})")
+        g = check_runtime_gains(self.fns, [values.get(n, v) for n, v in zip(self.tunable, self._gains)], self.h)
+        theta = np.asarray(self.fns.theta(g)).ravel()
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(f"the runtime gains {dict(zip(self.tunable, g))} give non-finite derived values")
+        self._gains[:], self._theta[:] = g, theta
 
     def step(self, state, ref):
         """One step ``(U, status)`` as the C wrapper computes it: the safe command and status 1/2 for a
