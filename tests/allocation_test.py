@@ -173,8 +173,15 @@ def test_generated_header_states_the_vehicles_limits(tmp_path):
     assert meta["limits"]["rotor_thrust_max"]["unit"].startswith("N")
 
 
-def test_the_loaded_preset_flies_the_crazyflie_set_and_says_so():
-    loaded, cf = (controllers.get("afotismc", vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
-    assert loaded.gains() == cf.gains()
-    assert loaded.provenance["source"].endswith("for crazyflie, flown on crazyflie-loaded")
-    assert cf.provenance["source"].endswith("for crazyflie")
+def test_the_loaded_preset_flies_its_own_sets_else_the_crazyflies_and_says_so():
+    """crazyflie-loaded ships FOTISMC and AFOTISMC sets of its own (the crazyflie sets diverge on its S5); the other
+    laws fly the crazyflie preset's ([about] gains), and the provenance says which."""
+    for name in ("smc", "fogsmc"):
+        loaded, cf = (controllers.get(name, vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
+        assert loaded.gains() == cf.gains()
+        assert loaded.provenance["source"].endswith("for crazyflie, flown on crazyflie-loaded")
+        assert cf.provenance["source"].endswith("for crazyflie")
+    for name in ("fotismc", "afotismc"):
+        loaded, cf = (controllers.get(name, vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
+        assert loaded.gains() != cf.gains() and loaded.provenance["source"].endswith("for crazyflie-loaded")
+        assert loaded.provenance["problem"]["vehicle"] == "crazyflie-loaded"

@@ -141,3 +141,31 @@ def test_a_body_moment_job_flies_what_simulate_flies_with_body_moments():
     assert {j.moments for j in problem.jobs({})} == {"body"} and problem.as_dict()["moments"] == "body"
     with pytest.raises(ParameterError, match="moments"):
         tuning.TuningProblem("fotismc", moments="yaw")
+
+
+def test_rotor_time_at_limit_is_the_records_and_reaches_the_cost():
+    """The batch metric ``rotor_at_limit`` is the full record's share of steps with a rotor at a bound (two
+    computations), the cost adds ``w_rotor · max(0, share − saturation_limit)`` (analytic), and the NLP refuses
+    the term (a fraction of time is piecewise constant in the gains)."""
+    from afotis_casadi import tuning
+    from afotis_casadi.model import vehicles
+    from afotis_casadi.tuning import nlp
+    ctrl = controllers.get("afotismc", vehicle="crazyflie-loaded")
+    sim = simulate.Simulator.for_scenario(ctrl, scenarios.get("STEP"), params=vehicles.params("crazyflie-loaded"),
+                                          moments="body")
+    full = sim.run(duration=3.0, disturbances=scenarios.get("STEP").with_seed(0))
+    share = float(np.mean(full.series("at_limit") > 0))
+    assert share > 0.01  # the thrust-limited airframe's step does reach its rotors' edge with this set
+    base = batch.Job.make("afotismc", "STEP", 0, duration=3.0, vehicle="crazyflie-loaded", moments="body")
+    weighted = batch.Job.make("afotismc", "STEP", 0, duration=3.0, vehicle="crazyflie-loaded", moments="body",
+                              rotor_saturation=2.0, saturation_limit=0.01)
+    a, b = batch.run_job(base), batch.run_job(weighted)
+    assert a.rotor_at_limit == b.rotor_at_limit == share
+    assert b.cost - a.cost == pytest.approx(2.0 * (share - 0.01), rel=1e-12)
+    assert batch.cost({"x": 1.0}, 0.0, 0.0, w_rotor=3.0, rotor_fraction=0.005, saturation_limit=0.01) == 1.0
+    problem = tuning.TuningProblem("afotismc", scenarios=("STEP",), vehicle="crazyflie-loaded", rotor_saturation=2.0)
+    assert {j.rotor_saturation for j in problem.jobs({})} == {2.0} and problem.as_dict()["rotor_saturation"] == 2.0
+    with pytest.raises(ParameterError, match="rotors' time-at-limit"):
+        nlp.check_nlp(problem)
+    with pytest.raises(ParameterError, match="rotor saturation weight must be"):
+        tuning.TuningProblem("afotismc", rotor_saturation=-1.0)

@@ -67,6 +67,9 @@ def _add_tune(sub):
     p.add_argument("--saturation-limit", type=float, metavar="FRACTION",
                    help="ga / cmaes: count only each input's time at its limit beyond FRACTION (e.g. 0.01: a soft "
                         "bound of 1 %%)")
+    p.add_argument("--rotor-saturation", type=float, default=0.0, metavar="W",
+                   help="ga / cmaes: weight of the fraction of time with a rotor at a bound of its thrust range "
+                        "(beyond --saturation-limit when given; vehicles with rotors; default 0)")
     vehicle_option(p, params=False)
     p.add_argument("--gains", help="JSON file of starting gains ({name: value} or {\"gains\": {...}})")
     p.add_argument("--tune", help="comma-separated gains to tune (default: the objective's)")
@@ -118,6 +121,8 @@ def _tune_problem(args, key, ctrl, start, seeds):
             raise ParameterError("--saturation-limit bounds the time at a limit, which the NLP cannot differentiate: "
                                  "use --method cmaes or ga")
         problem = dataclasses.replace(problem, saturation_limit=args.saturation_limit)
+    if args.rotor_saturation:
+        problem = dataclasses.replace(problem, rotor_saturation=args.rotor_saturation)
     return problem
 
 

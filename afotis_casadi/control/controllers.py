@@ -28,12 +28,16 @@ TUNED_VARIANTS = ("ga", "nlp", "iae", "deployed")
 
 
 def tuned_path(name: str, variant: str = "ga", vehicle: str = "paper") -> Path:
-    """Where the shipped ``variant`` gain set of ``name`` for ``vehicle`` lives."""
+    """Where the shipped ``variant`` gain set of ``name`` for ``vehicle`` lives: the vehicle's own, else that of the
+    preset its ``[about] gains`` names."""
     if variant not in TUNED_VARIANTS:
         raise ParameterError(f"unknown tuned-gains variant {variant!r} (known: {', '.join(TUNED_VARIANTS)})")
-    vehicle = vehicles.gain_source(vehicle)
+    file = f"{name}.json" if variant == "ga" else f"{name}.{variant}.json"
+    if vehicle != "paper" and (TUNED_DIR / vehicle / file).exists():  # the airframe's own set
+        return TUNED_DIR / vehicle / file
+    vehicle = vehicles.gain_source(vehicle)  # else its [about] gains' (crazyflie-loaded: crazyflie's)
     folder = TUNED_DIR if vehicle == "paper" else TUNED_DIR / vehicle
-    return folder / (f"{name}.json" if variant == "ga" else f"{name}.{variant}.json")
+    return folder / file
 
 
 def tuned_gains(name: str, variant: str = "ga", vehicle: str = "paper") -> dict | None:
@@ -84,7 +88,8 @@ def get(name: str, settings: OperatorSettings | None = None, tuned: bool | str =
     if rec is not None:
         c.defaults.update(rec["gains"])
         method = rec.get("provenance", {}).get("method", variant)
-        source = vehicles.gain_source(vehicle)
+        own = tuned_path(name, variant, vehicle).parent.name == vehicle
+        source = vehicle if own else vehicles.gain_source(vehicle)
         where = "" if source == "paper" else f" for {source}"
         if source != vehicle:  # a variant flying another preset's set says so
             where += f", flown on {vehicle}"

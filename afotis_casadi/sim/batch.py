@@ -45,6 +45,8 @@ class Job:
     chatter, saturation : weights of the chattering-index and time-at-saturation terms of the cost.
     chatter_limit : with a chattering term, also ``HINGE_WEIGHT · Σ_j max(0, CI_j − limit)`` (a soft bound).
     saturation_limit : the saturation term counts only the time at a limit beyond this fraction, per input.
+    rotor_saturation : weight of the time with a rotor at a bound of its thrust range (beyond ``saturation_limit``
+        when given), for vehicles with rotors (derivations/01, "Allocation").
     gain_set : ``ga``, ``nlp`` or ``hand``: the base gains ``gains`` override.
     moments : ``euler`` (the model's torques) or ``body`` (the body moments a generated controller commands).
     """
@@ -65,6 +67,7 @@ class Job:
     chatter_limit: float | None = None
     moments: str = "euler"
     saturation_limit: float | None = None
+    rotor_saturation: float = 0.0
 
     @staticmethod
     def make(controller, scenario="S1", seed=0, gains=None, plant=None, **kw) -> "Job":
@@ -86,15 +89,19 @@ HINGE_WEIGHT = 10.0
 
 
 def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=0.0, w_saturation=0.0,
-         khat_at_cap=0.0, chatter_limit=None, saturation_limit=None) -> float:
+         khat_at_cap=0.0, chatter_limit=None, saturation_limit=None, w_rotor=0.0, rotor_fraction=0.0) -> float:
     """Tuning cost ``Σ_i IAE_i + w_U · effort + w_c Σ_j CI_j + w_s (Σ_j sat_j + cap)`` (derivations/08 plus the
     chattering terms of derivations/09; the unsmoothed, true cost). ``chatter`` is
     :func:`afotis_casadi.sim.metrics.chattering`; ``cap`` the fraction of time an adaptive gain sits at its
     projection bound (a gain held by its cap is an actuator held at its limit, derivations/06). With
     ``chatter_limit``, ``HINGE_WEIGHT · Σ_j max(0, CI_j − chatter_limit)`` is added: a soft bound on every
     input's index. With ``saturation_limit``, ``Σ_j sat_j`` becomes ``Σ_j max(0, sat_j − saturation_limit)``:
-    a soft bound on every input's time at its limit (a near-time-optimal manoeuvre keeps its time there)."""
+    a soft bound on every input's time at its limit (a near-time-optimal manoeuvre keeps its time there).
+    ``w_rotor · rotor_fraction`` (beyond ``saturation_limit`` when given) weighs the time with a rotor at a bound of
+    its thrust range."""
     c = sum(iae.values()) + weight * effort_value
+    if w_rotor:
+        c += w_rotor * max(0.0, rotor_fraction - (saturation_limit or 0.0))
     if chatter is not None:
         sat = chatter["saturation"].values()
         if saturation_limit is not None:
@@ -103,6 +110,14 @@ def cost(iae: dict, effort_value: float, weight: float, chatter=None, w_chatter=
         if chatter_limit is not None:
             c += HINGE_WEIGHT * sum(max(0.0, v - chatter_limit) for v in chatter["index"].values())
     return float(c)
+
+
+def rotor_at_limit(result):
+    """Fraction of steps with a rotor (or, on an ideal actuator, an axis) at a bound: the record's ``at_limit``
+    count > 0 (``None`` for a law that does not record it)."""
+    if "at_limit" not in result.names:
+        return None
+    return float(np.mean(result.series("at_limit") > 0))
 
 
 def khat_at_cap(result, caps: dict, rel=1e-9) -> float:
@@ -174,8 +189,10 @@ def run_job(job: Job) -> RunMetrics:
     m = RunMetrics.of(r, spectrum=False, effort=effort_integral(r.U, r.h, sim.params.m * sim.params.g),
                       khat_max=float(max(r.series(n).max() for n in khat)) if khat else None,
                       khat_at_cap=at_cap if khat else None)  # no FFT per run: the index and the time at a limit
+    rotors = rotor_at_limit(r)
+    m.rotor_at_limit = rotors
     m.cost = cost(m.IAE, m.effort, job.effort, m.chattering, job.chatter, job.saturation, at_cap, job.chatter_limit,
-                  job.saturation_limit)
+                  job.saturation_limit, job.rotor_saturation, rotors or 0.0)
     m.wall = time.perf_counter() - t0
     return m
 

@@ -131,9 +131,9 @@ class RunMetrics(Mapping):
         :func:`reaching_times` and its tolerance.
     duration : float
         Seconds flown.
-    effort, khat_max, khat_at_cap, cost : float
-        The batch evaluator's: effort from hover, the largest adaptive gain and its time at the cap, and
-        the tuning cost (``None`` where not computed).
+    effort, khat_max, khat_at_cap, rotor_at_limit, cost : float
+        The batch evaluator's: effort from hover, the largest adaptive gain and its time at the cap, the time
+        with a rotor at a bound, and the tuning cost (``None`` where not computed).
     diverged : str
         The divergence message (every metric ``None`` then), or ``None``.
     wall : float
@@ -149,6 +149,7 @@ class RunMetrics(Mapping):
     effort: float | None = None
     khat_max: float | None = None
     khat_at_cap: float | None = None
+    rotor_at_limit: float | None = None
     cost: float | None = None
     diverged: str | None = None
     wall: float | None = None

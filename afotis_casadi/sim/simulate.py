@@ -374,8 +374,9 @@ class Simulator:
                                 full=full, n_steps=n_steps, stride=every or 1)
 
     def _metric_columns(self):
-        """Indices of the record columns the metrics read at every step (inputs, errors, s, k̂)."""
-        return [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)]
+        """Indices of the record columns the metrics read at every step (inputs, errors, s, k̂, rotors at a bound)."""
+        return [i for i, n in enumerate(self.names) if n in plant.INPUT_NAMES or n.startswith(_METRIC_PREFIXES)
+                or n == "at_limit"]
 
     def _memory_needed(self, n_steps, every):
         """Bytes a run of ``n_steps`` keeps: the inputs (time, references, exogenous rows), then every state

@@ -55,6 +55,10 @@ def check_nlp(problem: TuningProblem):
         raise ParameterError(f"the NLP route does not take the time-at-saturation term (saturation weight "
                              f"{problem.saturation:g}: a fraction of time is piecewise constant in the gains): "
                              f"use --method ga or --method cmaes, or --saturation 0")
+    if problem.rotor_saturation:
+        raise ParameterError(f"the NLP route does not take the rotors' time-at-limit term (weight "
+                             f"{problem.rotor_saturation:g}: a fraction of time is piecewise constant in the gains): "
+                             f"use --method ga or --method cmaes, or --rotor-saturation 0")
     values = problem.cascade.gains()
     bad = nondifferentiable(problem.cascade, values, problem.box)
     if bad:

@@ -73,6 +73,7 @@ class TuningProblem:
     saturation_limit: float | None = None
     moments: str = "euler"
     weights: tuple | None = None
+    rotor_saturation: float = 0.0
 
     @property
     def cascade(self):
@@ -84,7 +85,8 @@ class TuningProblem:
         plant.check_moments(self.moments)
         if self.aggregate not in AGGREGATES:
             raise ParameterError(f"unknown aggregate {self.aggregate!r} (known: {', '.join(AGGREGATES)})")
-        for label, w in (("chatter", self.chatter), ("saturation", self.saturation)):
+        for label, w in (("chatter", self.chatter), ("saturation", self.saturation),
+                         ("rotor saturation", self.rotor_saturation)):
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not (math.isfinite(w) and w >= 0):
                 raise ParameterError(f"{label} weight must be a finite number >= 0, got {w!r}")
         lim = self.saturation_limit
@@ -141,7 +143,7 @@ class TuningProblem:
         return [batch.Job.make(self.controller, s, seed, gains, duration=T, effort=self.effort, h=self.h,
                                jit=self.jit, vehicle=self.vehicle, chatter=self.chatter,
                                saturation=self.saturation, chatter_limit=self.chatter_limit, moments=self.moments,
-                               saturation_limit=self.saturation_limit)
+                               saturation_limit=self.saturation_limit, rotor_saturation=self.rotor_saturation)
                 for s, seed in self.cases]
 
     def as_dict(self):
@@ -154,6 +156,7 @@ class TuningProblem:
                 "aggregate": self.aggregate, "runs": [list(r) for r in self.cases],
                 "chatter_limit": self.chatter_limit, "moments": self.moments,
                 **({"saturation_limit": self.saturation_limit} if self.saturation_limit is not None else {}),
+                **({"rotor_saturation": self.rotor_saturation} if self.rotor_saturation else {}),
                 **({"weights": list(self.weights)} if self.weights is not None else {})}
 
     def run_weights(self) -> np.ndarray:
