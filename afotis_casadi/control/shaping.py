@@ -23,6 +23,12 @@ import math
 import casadi as ca
 
 
+#: Han's filter factor h₀ = FILTER_STEPS · h: fhan's linear zone |y| ≤ r h₀² around the target, which keeps it
+#: from switching ±r every step while it tracks a moving ψ_d (with h₀ = h the Hummingbird's yaw ramp through
+#: 180° chattered at 2.1–3.4 /s); the jump it plans is r h₀² (a few mrad) slower to settle
+FILTER_STEPS = 5
+
+
 def fhan(x1, x2, r, h):
     """Han's time-optimal synthesis of ``ẍ = u``, ``|u| ≤ r``, sampled at ``h``: the acceleration that drives
     ``(x1, x2)`` to ``(0, 0)`` fastest (module docstring).
@@ -75,7 +81,7 @@ def yaw_reference(mem, psi_d, dpsi_d, ddpsi_d, r, h, lag=0.0):
     started = mem[2] > 0.5
     psi = ca.if_else(started, mem[0], psi_d)
     dpsi = ca.if_else(started, mem[1], dpsi_d)
-    ddpsi = ddpsi_d + fhan(psi - psi_d, dpsi - dpsi_d, r, h)
+    ddpsi = ddpsi_d + fhan(psi - psi_d, dpsi - dpsi_d, r, FILTER_STEPS * h)
     nxt = [psi + h * dpsi, dpsi + h * ddpsi, ca.SX(1.0)]
     if not lag:
         return psi, dpsi, ddpsi, ca.vertcat(*nxt, mem[3])
