@@ -22,7 +22,6 @@ import math
 
 import casadi as ca
 
-
 #: Han's filter factor h₀ = FILTER_STEPS · h: fhan's linear zone |y| ≤ r h₀² around the target, which keeps it
 #: from switching ±r every step while it tracks a moving ψ_d (with h₀ = h the Hummingbird's yaw ramp through
 #: 180° chattered at 2.1–3.4 /s); the jump it plans is r h₀² (a few mrad) slower to settle
