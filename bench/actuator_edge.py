@@ -54,11 +54,10 @@ def fly(case, extra):
     from afotis_casadi.sim import metrics, simulate
     veh, scen, name = case.split(":")
     params = vehicles.params(veh)
-    source = vehicles.gain_source(veh) if hasattr(vehicles, "gain_source") else veh
-    ctrl = controllers.get(name, vehicle=source)
+    ctrl = controllers.get(name, vehicle=veh)  # its own set, else its [about] gains' preset's
     ctrl.defaults = {**ctrl.defaults, **extra}
     sc = scenarios.get(scen)
-    moments = vehicles.default_moments(source)
+    moments = vehicles.default_moments(veh)
     sim = simulate.Simulator.for_scenario(ctrl, sc, params=params, moments=moments, jit=True)
     try:
         res = sim.run(disturbances=sc.with_seed(0))

@@ -329,7 +329,8 @@ class CascadeController:
             authority = ca.fmax(k["yaw_shaper"], 1e-6) * lim.U4_max / q["Iz"]
             # rotors much slower than the loop (τ ≥ 10 h) are planned for; faster ones are the ideal actuator
             lag = params.tau_m if params.tau_m is not None and params.tau_m >= 10 * h else 0.0
-            shaped = yaw_reference(m["yaw_shaper"], psi_raw, rd[3], rdd[3], authority, h, lag)
+            # started at the vehicle's heading: a setpoint away from it at the first step is shaped too
+            shaped = yaw_reference(m["yaw_shaper"], psi_raw, rd[3], rdd[3], authority, h, lag, (x[5], x[11]))
             psi_d, dpsi_d, ddpsi_d = (ca.if_else(on, v, raw) for v, raw in zip(shaped[:3], (psi_raw, rd[3], rdd[3])))
             shaper_next = shaped[3]
         # uz + g is floored in U1 as in θd (a demand beyond free fall must not become upward thrust), and

@@ -26,6 +26,10 @@ import casadi as ca
 #: from switching ±r every step while it tracks a moving ψ_d (with h₀ = h the Hummingbird's yaw ramp through
 #: 180° chattered at 2.1–3.4 /s); the jump it plans is r h₀² (a few mrad) slower to settle
 FILTER_STEPS = 5
+#: rad: at the first step a heading farther than this from ψ_d starts the shaper at the heading (a take-off
+#: towards another heading is shaped); a nearer one, the attitude noise, starts it at ψ_d (a few mrad there
+#: started a bang-bang pulse pair that raised YAW90's torque chattering by a fifth)
+START_BAND = 0.05
 
 
 def fhan(x1, x2, r, h):
@@ -54,19 +58,23 @@ def fhan(x1, x2, r, h):
     return ca.if_else(ca.fabs(a) <= d, -r * a / d, -r * ca.sign(a))
 
 
-def yaw_reference(mem, psi_d, dpsi_d, ddpsi_d, r, h, lag=0.0):
+def yaw_reference(mem, psi_d, dpsi_d, ddpsi_d, r, h, lag=0.0, start=None):
     """The shaped yaw reference and the shaper's next memory.
 
     Parameters
     ----------
     mem : casadi.SX
-        ``(ψ_f, ψ̇_f, started, ψ_L)``; ``started = 0`` takes ``(ψ_d, ψ̇_d)`` as they are (the first step).
+        ``(ψ_f, ψ̇_f, started, ψ_L)``; ``started = 0`` (the first step) starts the shaper at ``start``.
     psi_d, dpsi_d, ddpsi_d : casadi.SX
         The reference and its derivatives.
     r : casadi.SX
         The acceleration bound (rad/s²).
     h : float
         The control period (s).
+    start : (casadi.SX, casadi.SX), optional
+        ``(ψ, ψ̇)`` of the vehicle: where the shaper starts when the heading is more than :data:`START_BAND` from
+        ``ψ_d`` at the first step (a take-off towards another heading is shaped too). Default, and nearer: at
+        ``(ψ_d, ψ̇_d)``.
     lag : float
         The rotors' time constant τ (s): the law tracks the shaped path through a first-order lag,
         ``ψ̇_L = (ψ_f − ψ_L)/τ`` (monotone, so still without overshoot), with the unlagged plan's ``ψ̈_f`` fed
@@ -78,13 +86,17 @@ def yaw_reference(mem, psi_d, dpsi_d, ddpsi_d, r, h, lag=0.0):
     (psi, dpsi, ddpsi, mem_next) : the reference the law tracks and the next memory.
     """
     started = mem[2] > 0.5
-    psi = ca.if_else(started, mem[0], psi_d)
-    dpsi = ca.if_else(started, mem[1], dpsi_d)
+    psi0, dpsi0 = psi_d, dpsi_d
+    if start is not None:  # a heading within START_BAND of ψ_d is sensor noise: start at the reference
+        far = ca.fabs(start[0] - psi_d) > START_BAND
+        psi0, dpsi0 = ca.if_else(far, start[0], psi_d), ca.if_else(far, start[1], dpsi_d)
+    psi = ca.if_else(started, mem[0], psi0)
+    dpsi = ca.if_else(started, mem[1], dpsi0)
     ddpsi = ddpsi_d + fhan(psi - psi_d, dpsi - dpsi_d, r, FILTER_STEPS * h)
     nxt = [psi + h * dpsi, dpsi + h * ddpsi, ca.SX(1.0)]
     if not lag:
         return psi, dpsi, ddpsi, ca.vertcat(*nxt, mem[3])
-    psi_l = ca.if_else(started, mem[3], psi_d)
+    psi_l = ca.if_else(started, mem[3], psi0)
     dpsi_l = (psi - psi_l) * (1 / lag)
     # the acceleration fed forward stays the unlagged plan's: a moment demand of I_z ψ̈_f, lagged by the rotors,
     # is I_z ψ̈_L, the moment that flies the lagged path
