@@ -104,8 +104,11 @@ def test_derived_law_equals_spec_form_at_1000_points(name, loop, settings):
 
 
 def _run(name, ref, duration, ground=False):
-    # hand-set gains: the unsaturated-step counts below assume them (the tuned sets saturate U4 more)
+    # hand-set gains: the unsaturated-step counts below assume them (the tuned sets saturate U4 more); the yaw
+    # shaper off: the residual's bound is the analytic reference's (L80 and R155 start 0.5 rad off in ψ, which
+    # the shaper would plan bang-bang, saturating the sign law's U4 all along)
     c = controllers.get(name, tuned=False)
+    c.defaults["yaw_shaper"] = 0.0
     return c, simulate.Simulator(c, ref, ground=ground).run(duration=duration)
 
 
