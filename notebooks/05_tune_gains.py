@@ -40,12 +40,14 @@ print(problem.box.as_dict())
 # %% [markdown]
 # ## The gradient is exact
 # Central differences against the reverse-mode gradient of the rolled-out cost — the very cost `simulate`
-# reports — on a short horizon. Anti-windup is off for this check: its hold is a switch (derivations/01,
-# "Anti-windup"), so across the take-off's saturation the cost is smooth only piecewise.
+# reports — on a short horizon. Anti-windup and the yaw shaper are off for this check: the hold and the
+# shaper's bang-bang plan of S1's initial 0.5 rad heading change are switches (derivations/01, "Anti-windup",
+# "Yaw command shaper"), so across them the cost is smooth only piecewise.
 
 # %%
 sim = simulate.Simulator(controllers.get("afotismc"), references.r155())
-rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01, gains={**WIDTHS, "antiwindup": 0.0})
+rc = tuning.RolloutCost(sim, 0.5, scenarios.get("S1").with_seed(0), effort=0.01, gains={**WIDTHS, "antiwindup": 0.0,
+                                                                                      "yaw_shaper": 0.0})
 x = rc.x0_gains
 J, g = rc.value_and_gradient(x)
 fd = []
