@@ -379,6 +379,8 @@ def param_check(lib, meta, params, plant=None, case="step", gain="lam1_pos", fac
             seen["gain_rejects"] = lib.sil_log_get(b"gain_rej")
 
     seen["flight"] = fly(lib, OOT, case, params, plant=plant, hook=hook)
+    # parameters persist across take-offs, as in the firmware: put the generated value back for the next flights
+    assert lib.sil_param_set(gain.encode(), old[0]) == 0
     return seen
 
 
@@ -442,14 +444,6 @@ def main(argv=None):
             libs[name] = build(fw, generate_app(name, Path(tmp) / name, a.vehicle, extra), Path(tmp) / f"{name}-build",
                                vehicle=a.vehicle)
             print(f"  built {name} app + firmware controllers in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-        for name in libs:  # the parameter and log groups, through the firmware's parameter interface
-            meta = json.loads((Path(tmp) / name / "controller.json").read_text())
-            seen = param_check(libs[name], meta, params)
-            print(f"  {name}: params — {seen['value']:.4g} written to lam1_pos at tick {seen['set_tick']}, flown from "
-                  f"tick {seen['applied_tick']}; NaN refused (reads back {seen['read_after_refusal']:.4g}, "
-                  f"gain_rej {seen['gain_rejects']:g}); |logged k̂ − memory k̂| ≤ {seen['khat_log_vs_memory']:g}",
-                  file=sys.stderr)
-            rows.append({"case": "params", "controller": name, **{k: v for k, v in seen.items() if k != "flight"}})
         first = next(iter(libs.values()))
         runs = [(c, OOT, libs[c]) for c in libs] + [(c, FIRMWARE[c], first) for c in fws]
         for case in cases:
@@ -462,6 +456,15 @@ def main(argv=None):
                       f"{'' if yaw is None else f'{yaw:7.1f}':>7} {rec['chattering']:7.2f} "
                       f"{100 * rec['at_limit']:7.2f} {opt('overshoot', '7.3f'):>7} {opt('IAE_yaw', '7.3f'):>7}  "
                       f"{rec['diverged'] or ''}")
+        for name in libs:  # the parameter and log groups, through the firmware's parameter interface (last:
+            # a parameter written persists, as in the firmware, though param_check puts it back)
+            meta = json.loads((Path(tmp) / name / "controller.json").read_text())
+            seen = param_check(libs[name], meta, params)
+            print(f"  {name}: params — {seen['value']:.4g} written to lam1_pos at tick {seen['set_tick']}, flown from "
+                  f"tick {seen['applied_tick']}; NaN refused (reads back {seen['read_after_refusal']:.4g}, "
+                  f"gain_rej {seen['gain_rejects']:g}); |logged k̂ − memory k̂| ≤ {seen['khat_log_vs_memory']:g}",
+                  file=sys.stderr)
+            rows.append({"case": "params", "controller": name, **{k: v for k, v in seen.items() if k != "flight"}})
     if a.json:
         a.json.write_text(json.dumps({"firmware_commit": commit, "rows": rows}, indent=1))
 

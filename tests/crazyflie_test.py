@@ -363,3 +363,15 @@ def test_gains_as_firmware_parameters_and_internals_as_log_variables(app, tmp_pa
     assert seen["gain_rejects"] == 1
     assert seen["khat_log_vs_memory"] == 0.0
     assert seen["flight"]["diverged"] is None
+    # param_check put the generated value back; a value written persists across a re-initialisation (a take-off)
+    import ctypes
+    first = meta["runtime_gains"][0]
+    assert lib.sil_param_get(first["name"].encode()) == pytest.approx(first["value"], rel=1e-6)
+    assert lib.sil_param_set(first["name"].encode(), 2.0 * first["value"]) == 0
+    lib.sil_init(fs.OOT)
+    gains = (ctypes.c_float * len(meta["runtime_gains"]))()
+    log = (ctypes.c_float * len(meta["log"]))()
+    mem = (ctypes.c_float * len(meta["initial_memory"]))()
+    lib.sil_ctrl_state(gains, log, mem)
+    assert gains[0] == pytest.approx(2.0 * first["value"], rel=1e-6)
+    assert lib.sil_param_set(first["name"].encode(), first["value"]) == 0
