@@ -48,3 +48,18 @@ def test_derive_page_applies_the_operators_to_a_signal():
     signal = np.sin(np.arange(2000) * 1e-3)
     ns = _run("derive.md", 0, signal=signal)
     assert ns["y"].shape == signal.shape and ns["op"].function().n_out() == 2
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs gcc")
+def test_python_page_sets_runtime_gains_and_reads_the_log(tmp_path, monkeypatch):
+    """The runtime-gains example: the compiled controller and its twin take the same gain, then the same step
+    gives the same command bit for bit, and the log's k̂ is the memory's."""
+    monkeypatch.chdir(tmp_path)
+    x = np.array([0.1, 0.2, 0.9, 0.05, -0.03, 0.2, 0.1, 0.0, 0.2, 0.1, 0.1, 0.1])
+    ref = np.array([0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0])
+    ns = _run("python.md", 2, x=x, ref=ref)
+    c, twin = ns["c"], ns["twin"]
+    assert (ns["status"], ns["bad"]) == (0, None) and c.gains["lam1_pos"] == twin.gains["lam1_pos"] == 2.5
+    U_twin, st_twin = twin.step(x, ref)
+    assert ns["st"] == st_twin == 0 and np.array_equal(ns["U"], U_twin)
+    assert c.log == twin.log and c.log["khat_x"] in c.memory

@@ -232,7 +232,7 @@ def _crazyflie_groups(fns: ControllerFunctions, prefix) -> dict:
     P, group, tpl = prefix.upper(), crazyflie_group(prefix), TEMPLATES / "parts"
     c_name = lambda n: n.upper().replace("-", "_")
     fields = dict(params_block="", log_block="", init_params="", step_params="", group=group,
-                  param_text="none (every gain a literal)", log_text="none")
+                  param_text="none (every gain a literal)", log_text="none", gains_text="every gain baked in")
     if fns.tunable:
         entries = "\n".join(f"PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, {n}, &{prefix}cf_param[{P}GAIN_{c_name(n)}], "
                             f"&{prefix}cf_gains_changed)" for n in fns.tunable)
@@ -243,7 +243,8 @@ def _crazyflie_groups(fns: ControllerFunctions, prefix) -> dict:
                                   f"take-offs */",
                       step_params=f"\n        if ({prefix}cf_param_dirty) {prefix}cf_apply_params();  /* written "
                                   f"since the last step */",
-                      param_text=", ".join(f"`{group}.{n}`" for n in fns.tunable))
+                      param_text=", ".join(f"`{group}.{n}`" for n in fns.tunable),
+                      gains_text=f"{len(fns.tunable)} gains as firmware parameters, the others baked in")
     if fns.log_names:
         rows = [f"LOG_ADD(LOG_FLOAT, {n}, &{prefix}cf_ctrl.log[{P}LOG_{c_name(n)}])" for n in fns.log_names]
         rows += [f"LOG_ADD(LOG_FLOAT, U{i + 1}, &{prefix}cf_U[{i}])" for i in range(4)]
