@@ -174,14 +174,14 @@ def test_generated_header_states_the_vehicles_limits(tmp_path):
 
 
 def test_the_loaded_preset_flies_its_own_sets_else_the_crazyflies_and_says_so():
-    """crazyflie-loaded ships FOTISMC and AFOTISMC sets of its own (the crazyflie sets diverge on its S5); the other
-    laws fly the crazyflie preset's ([about] gains), and the provenance says which."""
-    for name in ("smc", "fogsmc"):
-        loaded, cf = (controllers.get(name, vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
-        assert loaded.gains() == cf.gains()
-        assert loaded.provenance["source"].endswith("for crazyflie, flown on crazyflie-loaded")
-        assert cf.provenance["source"].endswith("for crazyflie")
-    for name in ("fotismc", "afotismc"):
+    """crazyflie-loaded ships sets of its own for the four laws (the crazyflie sets diverge on its S5), tuned
+    alike (one protocol), and the provenance says so."""
+    commands = set()
+    for name in ("smc", "fogsmc", "fotismc", "afotismc"):
         loaded, cf = (controllers.get(name, vehicle=v) for v in ("crazyflie-loaded", "crazyflie"))
         assert loaded.gains() != cf.gains() and loaded.provenance["source"].endswith("for crazyflie-loaded")
         assert loaded.provenance["problem"]["vehicle"] == "crazyflie-loaded"
+        commands.add(loaded.provenance["command"].replace(name, "NAME"))
+    assert len(commands) == 1  # one protocol for every law
+    # a law without a set of its own there looks in the preset's [about] gains (crazyflie)
+    assert controllers.tuned_path("smc-sat", "ga", "crazyflie-loaded").parent.name == "crazyflie"
