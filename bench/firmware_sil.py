@@ -66,37 +66,47 @@ ARM = 0.046  # platform_defaults_cf2.h ARM_LENGTH
 class Vehicle(typing.NamedTuple):
     """A Crazyflie airframe as the firmware is configured for it and rotorpy flies it.
 
-    ``kconfig``: the firmware's Kconfig choices (propellers: THRUST_MIN/MAX, THRUST2TORQUE; CONFIG_MODIFIED_CF_MASS:
-    the vehicle's true mass, in mg, for Mellinger, Lee and Brescianini); ``rotorpy``: rotorpy Crazyflie
-    parameters replaced (None: rotorpy's own); ``thrust2torque``: the firmware's THRUST2TORQUE for it."""
+    ``preset``: the project's vehicle preset; ``kconfig``: the firmware's propeller choice (THRUST_MIN/MAX,
+    THRUST2TORQUE; the true mass, CONFIG_MODIFIED_CF_MASS, follows from the preset); ``thrust2torque``: the
+    firmware's THRUST2TORQUE for it; ``own_plant``: rotorpy's Crazyflie takes the preset's mass, inertia, thrust
+    curve, rotor range and lag (:func:`preset_plant`), else keeps its own."""
     preset: str
     kconfig: tuple
     thrust2torque: float
-    rotorpy: dict | None = None
-
-
-def _loaded_rotorpy():
-    k_eta = 2.3e-8
-    return {"mass": 0.0328, "Ixx": 1.657171e-5, "Iyy": 1.6655602e-5, "Izz": 2.9261652e-5, "k_eta": k_eta,
-            "rotor_speed_min": math.sqrt(0.0128 / k_eta), "rotor_speed_max": math.sqrt(0.12 / k_eta), "tau_m": 0.14}
+    own_plant: bool = False
 
 
 VEHICLES = {
-    # rotorpy's Crazyflie (30 g) with the firmware's defaults (2.1+ propellers) and its true mass
-    "crazyflie": Vehicle("crazyflie", ("CONFIG_CRAZYFLIE_21_PLUS", "CONFIG_MODIFIED_CF_MASS 30000"),
-                         0.0069928948992470565),
+    # rotorpy's Crazyflie (30 g) with the firmware's defaults (2.1+ propellers)
+    "crazyflie": Vehicle("crazyflie", ("CONFIG_CRAZYFLIE_21_PLUS",), 0.0069928948992470565),
     # the thrust-limited airframe (the crazyflie-loaded preset): 32.8 g, rotors 0.0128-0.12 N, 0.14 s spin-up;
     # the firmware's legacy-propeller constants (THRUST_MIN 0.0128 N, THRUST_MAX 0.12 N, THRUST2TORQUE 0.00735 m)
-    "crazyflie-loaded": Vehicle("crazyflie-loaded", ("CONFIG_CRAZYFLIE_LEGACY_PROPELLERS",
-                                                     "CONFIG_MODIFIED_CF_MASS 32800"), 0.007350862856566459, None),
+    "crazyflie-loaded": Vehicle("crazyflie-loaded", ("CONFIG_CRAZYFLIE_LEGACY_PROPELLERS",), 0.007350862856566459,
+                                own_plant=True),
 }
 
 
 def autoconf(vehicle: Vehicle) -> str:
-    """The kconfig output the sources read: a CF2.1, battery-compensated thrust, the vehicle's choices."""
-    lines = ["CONFIG_PLATFORM_CF2 1", "CONFIG_ENABLE_THRUST_BAT_COMPENSATED 1"]
-    lines += [k if " " in k else f"{k} 1" for k in vehicle.kconfig]
+    """The kconfig output the sources read: a CF2.1, battery-compensated thrust, the vehicle's propellers and its
+    true mass (in mg) for the firmware's controllers."""
+    from afotis_casadi.model import vehicles
+    mass_mg = round(vehicles.params(vehicle.preset).m * 1e6)
+    lines = ["CONFIG_PLATFORM_CF2 1", "CONFIG_ENABLE_THRUST_BAT_COMPENSATED 1",
+             *(f"{k} 1" for k in vehicle.kconfig), f"CONFIG_MODIFIED_CF_MASS {mass_mg}"]
     return "".join(f"#define {ln}\n" for ln in lines)
+
+
+def preset_plant(preset: str) -> dict:
+    """rotorpy's parameter keys for the project's preset: mass, inertia, thrust and torque constants, the rotor
+    range (speeds on the thrust curve ``b Ω²``), the motor lag and spins."""
+    from afotis_casadi.model import vehicles
+    q = vehicles.params(preset)
+    lo, hi = q.rotor_thrust_range
+    return {"mass": q.m, "Ixx": q.Ix, "Iyy": q.Iy, "Izz": q.Iz, "k_eta": q.b, "k_m": q.d, "tau_m": q.tau_m,
+            "rotor_speed_min": math.sqrt(lo / q.b), "rotor_speed_max": math.sqrt(hi / q.b),
+            "rotor_directions": np.array([1, -1, 1, -1])}
+
+
 TICK = 1e-3
 DIVERGED = 5.0  # m of position error, or a tilt beyond 80°, ends a run
 
@@ -210,7 +220,8 @@ def vehicle_params(base=None, vehicle="crazyflie"):
     v = VEHICLES[vehicle]
     if base is None:
         from rotorpy.vehicles.crazyflie_params import quad_params as base
-        base = {**base, **(_loaded_rotorpy() if vehicle == "crazyflie-loaded" else {})}
+        if v.own_plant:
+            base = {**base, **preset_plant(v.preset)}
     p = dict(base)
     c = ARM / math.sqrt(2)
     p["rotor_pos"] = {"r1": np.array([c, c, 0.0]), "r2": np.array([c, -c, 0.0]),

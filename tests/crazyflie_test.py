@@ -328,10 +328,7 @@ def test_firmware_sil_cases_fly_through_the_stand_in(app, tmp_path):
     fs = _firmware_sil()
     out, _ = app
     lib = fs.build(None, out / "src", tmp_path / "build", standin=STANDIN)
-    q = vehicles.params("crazyflie")
-    params = fs.vehicle_params({"mass": q.m, "Ixx": q.Ix, "Iyy": q.Iy, "Izz": q.Iz, "k_eta": q.b, "k_m": q.d,
-                                "tau_m": q.tau_m, "rotor_speed_min": q.omega_min, "rotor_speed_max": q.omega_max,
-                                "rotor_directions": np.array([1, -1, 1, -1])})
+    params = fs.vehicle_params(fs.preset_plant("crazyflie"))
     runs = {case: fs.fly(lib, fs.OOT, case, params, plant=fs.RigidBody) for case in fs.CASES}
     assert all(r["diverged"] is None for r in runs.values()), runs
     assert runs["hover"]["final_error"] < 0.02 and runs["hover"]["max_error"] < 0.2  # from 0.17 m off
@@ -352,10 +349,7 @@ def test_gains_as_firmware_parameters_and_internals_as_log_variables(app, tmp_pa
     meta = json.loads((out / "controller.json").read_text())
     assert [g["name"] for g in meta["runtime_gains"]] == list(codegen.default_tunable(controllers.get("afotismc")))
     lib = fs.build(None, out / "src", tmp_path / "build", standin=STANDIN)
-    q = vehicles.params("crazyflie")
-    params = fs.vehicle_params({"mass": q.m, "Ixx": q.Ix, "Iyy": q.Iy, "Izz": q.Iz, "k_eta": q.b, "k_m": q.d,
-                                "tau_m": q.tau_m, "rotor_speed_min": q.omega_min, "rotor_speed_max": q.omega_max,
-                                "rotor_directions": np.array([1, -1, 1, -1])})
+    params = fs.vehicle_params(fs.preset_plant("crazyflie"))
     seen = fs.param_check(lib, meta, params, plant=fs.RigidBody)
     divider = meta["target"]["divider"]
     assert seen["applied_tick"] is not None and 0 <= seen["applied_tick"] - seen["set_tick"] < divider

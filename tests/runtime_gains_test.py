@@ -78,6 +78,9 @@ def test_domains_are_checked_in_c_as_in_python(folder):
     cc = codegen.CompiledController(folder)
     tw = codegen.CasadiController(c, params=CF, h=0.002, moments="body", tunable=TUNABLE)
     before = cc.gains
+    for ctl in (cc, tw):  # a name that is not a runtime gain is refused by name, by both
+        with pytest.raises(ParameterError, match="'alpha_pos' is not a runtime gain"):
+            ctl.set_gains({"alpha_pos": 0.5})
     for i, d in enumerate(tw.fns.domains):
         upper = d.upper if np.isfinite(d.upper) else 1e300
         for v in (d.lower, d.lower - 1.0, np.nextafter(d.lower, np.inf), upper, np.nextafter(upper, -np.inf),

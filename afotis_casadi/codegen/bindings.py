@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .build import build
-from .function import PREFIX
+from .function import PREFIX, runtime_values
 
 
 class CompiledController:
@@ -86,11 +86,7 @@ class CompiledController:
         """``{prefix}ctrl_set_gains`` with ``values`` (a dict of runtime gains; the others keep theirs); returns
         ``(status, index of the first bad gain or None)``."""
         import ctypes
-        unknown = sorted(set(values) - set(self.tunable))
-        if unknown:
-            raise ValueError(f"{unknown[0]!r} is not a runtime gain of this controller (runtime gains: "
-                             f"{', '.join(self.tunable) or 'none'})")
-        g = np.array([values.get(n, v) for n, v in self.gains.items()], dtype=self.dtype)
+        g = np.array(runtime_values(self.tunable, self.gains.values(), values), dtype=self.dtype)
         which = ctypes.c_uint32(0)
         st = self._set_gains(self._buf, g.ctypes.data_as(self._ptr), ctypes.byref(which))
         return st, (int(which.value) if st else None)

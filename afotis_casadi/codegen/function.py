@@ -72,7 +72,21 @@ def check_tunable(controller: CascadeController, tunable) -> tuple:
                                  f"so it cannot change at run time; leave it out")
     if len(set(names)) != len(names):
         raise ParameterError(f"--tunable names a gain twice: {','.join(names)}")
+    bad = [n for n in names if not _IDENT.match(n)]
+    if bad:  # it names a C macro and a firmware parameter
+        raise ParameterError(f"--tunable: gain {bad[0]!r} is not a C identifier, so it cannot be a runtime gain")
     return names
+
+
+def runtime_values(tunable, current, values) -> list:
+    """The runtime gains' values after setting ``values`` (a dict; the others keep ``current``, in ``tunable``'s
+    order): what ``set_gains`` of the compiled controller and of its twin pass on; a name that is not a runtime
+    gain is an error naming it."""
+    unknown = sorted(set(values) - set(tunable))
+    if unknown:
+        raise ParameterError(f"{unknown[0]!r} is not a runtime gain of this controller (runtime gains: "
+                             f"{', '.join(tunable) or 'none'})")
+    return [values.get(n, v) for n, v in zip(tunable, current)]
 
 
 @dataclasses.dataclass

@@ -178,7 +178,6 @@ def _parts(fns: ControllerFunctions, real, prefix, source) -> dict:
     fields = dict(gains_defines="", gains_api="", gains_impl="", log_defines="", log_api="", log_impl="",
                   extra_fields="", init_gains="", theta_arg="", log_res="", n_arg=4, n_res=3,
                   gains_note="every gain a literal", baked="gains")
-    c_name = lambda n: n.upper().replace("-", "_")
     if fns.tunable:
         sz_w, sz_iw = _work_sizes(source, f"{prefix}ctrl_gains_casadi")
         if sz_w or sz_iw:
@@ -186,14 +185,12 @@ def _parts(fns: ControllerFunctions, real, prefix, source) -> dict:
         big = 3.4028234663852886e38 if real == "float" else 1.7976931348623157e308
         hi = [(d.upper, d.closed_upper) if d.upper != float("inf") else (big, True) for d in fns.domains]
         g = dict(p=prefix, P=P, n_gains=len(fns.tunable), n_theta=fns.theta.nnz_out(0),
-                 gain_list=", ".join(fns.tunable),
-                 gain_index_defines="\n".join(f"#define {P}GAIN_{c_name(n)} {i}" for i, n in enumerate(fns.tunable)),
+                 gain_index_defines="\n".join(f"#define {P}GAIN_{n.upper()} {i}" for i, n in enumerate(fns.tunable)),
                  gain_names=", ".join(f'"{n}"' for n in fns.tunable), gains0=", ".join(lit(v) for v in fns.gains0),
                  gain_lo=", ".join(lit(d.lower) for d in fns.domains), gain_hi=", ".join(lit(v) for v, _ in hi),
                  gain_closed=", ".join(str(int(d.closed_lower) + 2 * int(c)) for d, (_, c) in zip(fns.domains, hi)),
                  domain_text="; ".join(f"{d.name} {'[' if d.closed_lower else '('}{d.lower:g}, {d.upper:g}"
-                                       f"{']' if d.closed_upper else ')'}" for d in fns.domains),
-                 gains_iw_arg="0", gains_w_arg="0")
+                                       f"{']' if d.closed_upper else ')'}" for d in fns.domains))
         for key, name in (("gains_defines", "gains_defines.h.in"), ("gains_api", "gains_api.h.in"),
                           ("gains_impl", "gains.c.in")):
             fields[key] = (tpl / name).read_text().format(**g)
@@ -206,7 +203,7 @@ def _parts(fns: ControllerFunctions, real, prefix, source) -> dict:
                       gains_note=f"the runtime ones: {prefix}ctrl_gains0", baked="the other gains")
     if fns.log_names:
         g = dict(p=prefix, P=P, n_log=len(fns.log_names), log_list=", ".join(fns.log_names),
-                 log_index_defines="\n".join(f"#define {P}LOG_{c_name(n)} {i}" for i, n in enumerate(fns.log_names)),
+                 log_index_defines="\n".join(f"#define {P}LOG_{n.upper()} {i}" for i, n in enumerate(fns.log_names)),
                  log_names=", ".join(f'"{n}"' for n in fns.log_names))
         for key, name in (("log_defines", "log_defines.h.in"), ("log_api", "log_api.h.in"), ("log_impl", "log.c.in")):
             fields[key] = (tpl / name).read_text().format(**g)
@@ -230,11 +227,10 @@ def crazyflie_group(prefix) -> str:
 def _crazyflie_groups(fns: ControllerFunctions, prefix) -> dict:
     """The adapter's template fields for its parameter and log groups (``parts/cf_*.c.in``)."""
     P, group, tpl = prefix.upper(), crazyflie_group(prefix), TEMPLATES / "parts"
-    c_name = lambda n: n.upper().replace("-", "_")
     fields = dict(params_block="", log_block="", init_params="", step_params="", group=group,
                   param_text="none (every gain a literal)", log_text="none", gains_text="every gain baked in")
     if fns.tunable:
-        entries = "\n".join(f"PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, {n}, &{prefix}cf_param[{P}GAIN_{c_name(n)}], "
+        entries = "\n".join(f"PARAM_ADD_WITH_CALLBACK(PARAM_FLOAT, {n}, &{prefix}cf_param[{P}GAIN_{n.upper()}], "
                             f"&{prefix}cf_gains_changed)" for n in fns.tunable)
         fields["params_block"] = (tpl / "cf_params.c.in").read_text().format(
             p=prefix, P=P, group=group, first=fns.tunable[0], param_entries=entries,
@@ -246,7 +242,7 @@ def _crazyflie_groups(fns: ControllerFunctions, prefix) -> dict:
                       param_text=", ".join(f"`{group}.{n}`" for n in fns.tunable),
                       gains_text=f"{len(fns.tunable)} gains as firmware parameters, the others baked in")
     if fns.log_names:
-        rows = [f"LOG_ADD(LOG_FLOAT, {n}, &{prefix}cf_ctrl.log[{P}LOG_{c_name(n)}])" for n in fns.log_names]
+        rows = [f"LOG_ADD(LOG_FLOAT, {n}, &{prefix}cf_ctrl.log[{P}LOG_{n.upper()}])" for n in fns.log_names]
         rows += [f"LOG_ADD(LOG_FLOAT, U{i + 1}, &{prefix}cf_U[{i}])" for i in range(4)]
         rows.append(f"LOG_ADD(LOG_UINT32, rejected, &{prefix}cf_ctrl.rejected)")
         if fns.tunable:

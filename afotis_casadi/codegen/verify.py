@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..model.params import NOMINAL, QuadParams
 from .bindings import step_time
-from .function import check_runtime_gains, controller_functions
+from .function import check_runtime_gains, controller_functions, runtime_values
 from .generate import INPUT_MAX
 
 
@@ -65,14 +66,10 @@ class CasadiController:
         """Set runtime gains (a dict; the others keep theirs) as ``{prefix}ctrl_set_gains`` does: each checked
         against its domain (a :class:`~afotis_casadi.errors.ParameterError` names a bad one), the derived values
         ``theta`` computed, the memory kept."""
-        unknown = sorted(set(values) - set(self.tunable))
-        if unknown:
-            raise ValueError(f"{unknown[0]!r} is not a runtime gain of this controller (runtime gains: "
-                             f"{', '.join(self.tunable) or 'none'})")
-        g = check_runtime_gains(self.fns, [values.get(n, v) for n, v in zip(self.tunable, self._gains)], self.h)
+        g = check_runtime_gains(self.fns, runtime_values(self.tunable, self._gains, values), self.h)
         theta = np.asarray(self.fns.theta(g)).ravel()
         if not np.all(np.isfinite(theta)):
-            raise ValueError(f"the runtime gains {dict(zip(self.tunable, g))} give non-finite derived values")
+            raise ParameterError(f"the runtime gains {dict(zip(self.tunable, g))} give non-finite derived values")
         self._gains[:], self._theta[:] = g, theta
 
     def step(self, state, ref):

@@ -1,4 +1,5 @@
-"""The yaw command shaper (derivations/01, "Yaw"): a jump of ψ_d flown as fast as the yaw moment allows.
+"""The yaw command shaper (derivations/01, "Yaw command shaper"): a jump of ψ_d flown as fast as the yaw moment
+allows.
 
 A waypoint planner's yaw step is a jump; the attitude law's sliding surface then meets an error it can only
 close at its own exponential rate, with the moment saturated on the way (a 90° step took 0.59–0.83 rad·s of
